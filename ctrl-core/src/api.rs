@@ -1,0 +1,50 @@
+//! The controller's public data types: what goes in each 1 ms step and what comes out.
+//!
+//! Joint order everywhere: `[arm1 joint1, arm1 joint2, arm2 joint1, arm2 joint2]`.
+//! Wrist-force order: `[F_e1x, F_e1y, F_e2x, F_e2y]` (force each end-effector exerts on the object).
+
+/// One sample of everything the controller measures, in SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Measurement {
+    /// Time of the sample since the start of the session.
+    pub t_s: f32,
+    /// Link-side joint angles q.
+    pub q_rad: [f32; 4],
+    /// Link-side joint velocities q̇.
+    pub qd_rad_s: [f32; 4],
+    /// Motor-side angles q_m (reflected through the transmission).
+    pub qm_rad: [f32; 4],
+    /// Motor-side velocities q̇_m.
+    pub qmd_rad_s: [f32; 4],
+    /// Wrist forces F_e that each end-effector exerts on the object.
+    pub fe_n: [f32; 4],
+    /// Contact force λ along the constraint's unit normal (negative means lift-off).
+    pub lambda_n: f32,
+}
+
+/// On-board telemetry of one step, for plotting.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Telemetry {
+    /// Object position error e = x1 − x1d.
+    pub e_m: f32,
+    /// Object velocity error ė.
+    pub ed_m_s: f32,
+    /// Contact-force error e_λ = λ − λ_d.
+    pub e_lambda_n: f32,
+    /// Internal-force errors e_FI = F_I − F_Id.
+    pub e_fi_n: [f32; 4],
+}
+
+/// What the controller commands in one step.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct ControlOutput {
+    /// Motor torques u after saturation.
+    pub u_nm: [f32; 4],
+    /// Errors of this step.
+    pub telemetry: Telemetry,
+    /// Adaptive gains â0, â1, â2 of law (42).
+    pub gains: [f32; 3],
+    /// True when any motor torque hit its saturation limit this step ("limit active",
+    /// a status, not a fault).
+    pub torque_limited: bool,
+}

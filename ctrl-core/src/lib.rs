@@ -1,0 +1,10 @@
+//! `ctrl-core`: the controller of two coordinated flexible-joint arms holding an object on a
+//! constraint line, with backlash-like hysteresis at the joints.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod api;
+pub mod controller;
+pub use controller::{Controller, ControllerConfig};
+pub use api::*;

@@ -1,0 +1,1 @@
+//! `host-hil`: the plant simulator and the HIL session.
