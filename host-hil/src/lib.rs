@@ -1,1 +1,2 @@
 //! `host-hil`: the plant simulator and the HIL session.
+pub mod bus;

@@ -1,0 +1,36 @@
+//! Buses behind one small trait: the in-process bus (default) and SocketCAN (vcan0, can0).
+
+use can_protocol::RawFrame;
+use std::time::Duration;
+
+/// What can go wrong on a bus.
+#[derive(Debug)]
+pub enum BusError {
+    /// The interface could not be opened; the string says what to do about it.
+    Open(String),
+    /// A send or receive failed at the OS level.
+    Io(std::io::Error),
+    /// The other end of an in-process or pipe bus went away.
+    Disconnected,
+}
+
+impl std::fmt::Display for BusError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BusError::Open(s) => write!(f, "cannot open CAN interface: {s}"),
+            BusError::Io(e) => write!(f, "CAN I/O error: {e}"),
+            BusError::Disconnected => write!(f, "the other end of the bus went away"),
+        }
+    }
+}
+
+impl std::error::Error for BusError {}
+
+/// One endpoint on a CAN FD bus.
+pub trait Bus: Send {
+    /// Transmit one frame.
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError>;
+    /// Receive the next frame from the other nodes, waiting at most `timeout`;
+    /// `Ok(None)` on timeout.
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<RawFrame>, BusError>;
+}
