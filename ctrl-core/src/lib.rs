@@ -5,6 +5,9 @@
 #![warn(missing_docs)]
 
 pub mod api;
+pub mod hysteresis;
+pub mod model;
+pub mod trajectory;
 pub mod controller;
 pub use controller::{Controller, ControllerConfig};
 pub use api::*;

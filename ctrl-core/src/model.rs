@@ -1,0 +1,274 @@
+//! Rigid-body model of the two planar 2-link arms, the object and the constraint line
+//! (paper eqs. 1, 7, 57–59), generic over the scalar so the controller runs it in `f32`
+//! and the plant simulator in `f64`.
+//!
+//! Conventions (SPEC section 1): joint `q2` is the elbow angle relative to link 1, gravity
+//! acts along −y, point masses sit at the link ends, `F_ei` is the force end-effector `i`
+//! exerts on the object, and both end-effectors are at the object's centre (`J_o = [I; I]`).
+//! The constraint is the straight line `x2 = Ω(x1)` of eq. (59) with unit normal `n`
+//! (so `J_c = nᵀ` and λ is a force in newtons; λ > 0 means the surface pushes the object).
+
+use nalgebra::{Matrix2, RealField, Vector2};
+
+/// Geometry and masses of one planar 2-link arm.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmParams<T> {
+    /// Length of link 1.
+    pub l1_m: T,
+    /// Length of link 2.
+    pub l2_m: T,
+    /// Point mass at the elbow (end of link 1).
+    pub m1_kg: T,
+    /// Point mass at the wrist (end of link 2).
+    pub m2_kg: T,
+    /// Position of the shoulder joint in the world frame.
+    pub base_m: [T; 2],
+    /// Elbow branch used by inverse kinematics: `+1` picks `q2 > 0`, `−1` picks `q2 < 0`.
+    pub elbow_sign: T,
+}
+
+/// The object, the constraint line and gravity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectParams<T> {
+    /// Object mass m0.
+    pub m0_kg: T,
+    /// Gravitational acceleration (acts along −y).
+    pub g_m_s2: T,
+    /// Incline angle α of the constraint line.
+    pub alpha_rad: T,
+    /// R of eq. (59).
+    pub r_m: T,
+    /// L of eq. (59).
+    pub l_m: T,
+}
+
+/// Everything about one arm at one instant that the closed-chain equations need.
+#[derive(Clone, Copy, Debug)]
+pub struct ArmTerms<T: RealField + Copy> {
+    /// Jacobian J_e (wrist velocity = J q̇).
+    pub j: Matrix2<T>,
+    /// J_e⁻¹.
+    pub j_inv: Matrix2<T>,
+    /// Inertia matrix D(q).
+    pub d: Matrix2<T>,
+    /// Coriolis/centrifugal torque C(q, q̇) q̇.
+    pub c_qd: Vector2<T>,
+    /// Gravity torque G(q).
+    pub g: Vector2<T>,
+    /// J̇_e q̇.
+    pub jd_qd: Vector2<T>,
+}
+
+impl<T: RealField + Copy> ArmParams<T> {
+    fn trig(q: &Vector2<T>) -> (T, T, T, T) {
+        let (s1, c1) = q[0].sin_cos();
+        let (s12, c12) = (q[0] + q[1]).sin_cos();
+        (s1, c1, s12, c12)
+    }
+
+    /// Forward kinematics: wrist position in the world frame.
+    pub fn fk(&self, q: &Vector2<T>) -> Vector2<T> {
+        let (s1, c1, s12, c12) = Self::trig(q);
+        Vector2::new(
+            self.base_m[0] + self.l1_m * c1 + self.l2_m * c12,
+            self.base_m[1] + self.l1_m * s1 + self.l2_m * s12,
+        )
+    }
+
+    /// Elbow position in the world frame.
+    pub fn elbow(&self, q: &Vector2<T>) -> Vector2<T> {
+        let (s1, c1) = q[0].sin_cos();
+        Vector2::new(self.base_m[0] + self.l1_m * c1, self.base_m[1] + self.l1_m * s1)
+    }
+
+    /// Jacobian J_e(q) of eq. (57).
+    pub fn jacobian(&self, q: &Vector2<T>) -> Matrix2<T> {
+        let (s1, c1, s12, c12) = Self::trig(q);
+        Matrix2::new(
+            -self.l1_m * s1 - self.l2_m * s12,
+            -self.l2_m * s12,
+            self.l1_m * c1 + self.l2_m * c12,
+            self.l2_m * c12,
+        )
+    }
+
+    /// Time derivative of the Jacobian, J̇_e(q, q̇).
+    pub fn jacobian_dot(&self, q: &Vector2<T>, qd: &Vector2<T>) -> Matrix2<T> {
+        let (s1, c1, s12, c12) = Self::trig(q);
+        let w12 = qd[0] + qd[1];
+        Matrix2::new(
+            -self.l1_m * c1 * qd[0] - self.l2_m * c12 * w12,
+            -self.l2_m * c12 * w12,
+            -self.l1_m * s1 * qd[0] - self.l2_m * s12 * w12,
+            -self.l2_m * s12 * w12,
+        )
+    }
+
+    /// Inertia matrix D(q) of eq. (57).
+    pub fn inertia(&self, q: &Vector2<T>) -> Matrix2<T> {
+        let c2 = q[1].cos();
+        let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
+        let two = T::one() + T::one();
+        let d11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + two * m2 * l1 * l2 * c2;
+        let d12 = m2 * l2 * l2 + m2 * l1 * l2 * c2;
+        let d22 = m2 * l2 * l2;
+        Matrix2::new(d11, d12, d12, d22)
+    }
+
+    /// Coriolis/centrifugal matrix C(q, q̇) of eq. (57) (Ḋ − 2C is skew-symmetric).
+    pub fn coriolis(&self, q: &Vector2<T>, qd: &Vector2<T>) -> Matrix2<T> {
+        let h = -self.m2_kg * self.l1_m * self.l2_m * q[1].sin();
+        Matrix2::new(h * qd[1], h * (qd[0] + qd[1]), -h * qd[0], T::zero())
+    }
+
+    /// Gravity torque G(q) of eq. (57), gravity g along −y.
+    pub fn gravity(&self, q: &Vector2<T>, g_m_s2: T) -> Vector2<T> {
+        let c1 = q[0].cos();
+        let c12 = (q[0] + q[1]).cos();
+        let g2 = self.m2_kg * g_m_s2 * self.l2_m * c12;
+        Vector2::new((self.m1_kg + self.m2_kg) * g_m_s2 * self.l1_m * c1 + g2, g2)
+    }
+
+    /// Potential energy of the arm's two point masses (zero at the base height).
+    pub fn potential_energy_j(&self, q: &Vector2<T>, g_m_s2: T) -> T {
+        let y1 = self.elbow(q)[1] - self.base_m[1];
+        let y2 = self.fk(q)[1] - self.base_m[1];
+        g_m_s2 * (self.m1_kg * y1 + self.m2_kg * y2)
+    }
+
+    /// Inverse kinematics on the arm's fixed elbow branch; `None` when `p` is out of reach.
+    pub fn ik(&self, p: &Vector2<T>) -> Option<Vector2<T>> {
+        let dx = p[0] - self.base_m[0];
+        let dy = p[1] - self.base_m[1];
+        let two = T::one() + T::one();
+        let c2 = (dx * dx + dy * dy - self.l1_m * self.l1_m - self.l2_m * self.l2_m)
+            / (two * self.l1_m * self.l2_m);
+        if c2 > T::one() || c2 < -T::one() {
+            return None;
+        }
+        let q2 = self.elbow_sign * c2.acos();
+        let q1 = dy.atan2(dx) - (self.l2_m * q2.sin()).atan2(self.l1_m + self.l2_m * q2.cos());
+        Some(Vector2::new(q1, q2))
+    }
+
+    /// All the terms of eq. (1) at `(q, q̇)`; `None` when J_e is singular.
+    pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
+        let j = self.jacobian(q);
+        let j_inv = j.try_inverse()?;
+        Some(ArmTerms {
+            j,
+            j_inv,
+            d: self.inertia(q),
+            c_qd: self.coriolis(q, qd) * qd,
+            g: self.gravity(q, g_m_s2),
+            jd_qd: self.jacobian_dot(q, qd) * qd,
+        })
+    }
+}
+
+impl<T: RealField + Copy> ObjectParams<T> {
+    /// Ω(x1) of eq. (59): the height of the constraint line at `x1`.
+    pub fn omega(&self, x1_m: T) -> T {
+        let (s, c) = self.alpha_rad.sin_cos();
+        self.r_m * c - self.alpha_rad.tan() * (self.l_m - (x1_m + self.r_m * s))
+    }
+
+    /// Object centre at `x1` on the constraint.
+    pub fn position(&self, x1_m: T) -> Vector2<T> {
+        Vector2::new(x1_m, self.omega(x1_m))
+    }
+
+    /// h = H E₁ᵀ = (1, dΩ/dx1): ẋ = h ẋ1 and, the line being straight, ẍ = h ẍ1.
+    pub fn h(&self) -> Vector2<T> {
+        Vector2::new(T::one(), self.alpha_rad.tan())
+    }
+
+    /// Unit normal n of the constraint (J_c = nᵀ), pointing away from the surface (+y side).
+    pub fn normal(&self) -> Vector2<T> {
+        let (s, c) = self.alpha_rad.sin_cos();
+        Vector2::new(-s, c)
+    }
+
+    /// Gravity term G_o of eq. (58).
+    pub fn g_o(&self) -> Vector2<T> {
+        Vector2::new(T::zero(), self.m0_kg * self.g_m_s2)
+    }
+}
+
+/// The result of the closed-chain forward dynamics.
+#[derive(Clone, Copy, Debug)]
+pub struct ChainAccel<T: RealField + Copy> {
+    /// Object acceleration along x1.
+    pub x1dd_m_s2: T,
+    /// Contact force λ along the unit normal.
+    pub lambda_n: T,
+    /// Wrist forces F_e1, F_e2 exerted on the object.
+    pub fe_n: [Vector2<T>; 2],
+}
+
+/// Forward dynamics of the closed chain: given the arms' terms at the current state, the link
+/// torques `w` and the joint disturbances `f`, solve eqs. (1) and (7) with the grasp and
+/// constraint conditions for ẍ1, λ and F_e (six equations, six unknowns).
+///
+/// Derivation (docs/derivation.md): q̈ᵢ = Jᵢ⁻¹(h ẍ1 − J̇ᵢq̇ᵢ) turns eq. (1) into
+/// F_eᵢ = bᵢ − Mᵢ h ẍ1 with Mᵢ = Jᵢ⁻ᵀDᵢJᵢ⁻¹ and bᵢ = Jᵢ⁻ᵀ(wᵢ − fᵢ − Cᵢq̇ᵢ − Gᵢ) + MᵢJ̇ᵢq̇ᵢ;
+/// the object equation then reads (m0 I + M₁ + M₂) h ẍ1 − n λ = b₁ + b₂ − G_o, whose
+/// projections on h (hᵀn = 0) and on n give ẍ1 and λ.
+pub fn chain_forward<T: RealField + Copy>(
+    obj: &ObjectParams<T>,
+    arms: &[ArmTerms<T>; 2],
+    w_nm: &[Vector2<T>; 2],
+    f_nm: &[Vector2<T>; 2],
+) -> ChainAccel<T> {
+    let h = obj.h();
+    let n = obj.normal();
+    let mut m_tot = Matrix2::identity() * obj.m0_kg;
+    let mut b_tot = -obj.g_o();
+    let mut m_i = [Matrix2::zeros(); 2];
+    let mut b_i = [Vector2::zeros(); 2];
+    for k in 0..2 {
+        let a = &arms[k];
+        let jit = a.j_inv.transpose();
+        m_i[k] = jit * a.d * a.j_inv;
+        b_i[k] = jit * (w_nm[k] - f_nm[k] - a.c_qd - a.g) + m_i[k] * a.jd_qd;
+        m_tot += m_i[k];
+        b_tot += b_i[k];
+    }
+    let mh = m_tot * h;
+    let x1dd = h.dot(&b_tot) / h.dot(&mh);
+    let lambda = n.dot(&(mh * x1dd - b_tot));
+    ChainAccel {
+        x1dd_m_s2: x1dd,
+        lambda_n: lambda,
+        fe_n: [b_i[0] - m_i[0] * h * x1dd, b_i[1] - m_i[1] * h * x1dd],
+    }
+}
+
+/// Inverse dynamics of the closed chain (paper eqs. 1 and 11): the link torques `w` that give
+/// object acceleration `x1dd`, contact force `lambda` and internal force `[f_i; −f_i]`
+/// (`f_i` is arm 1's internal-force component), with no disturbance.
+pub fn chain_inverse<T: RealField + Copy>(
+    obj: &ObjectParams<T>,
+    arms: &[ArmTerms<T>; 2],
+    x1dd_m_s2: T,
+    lambda_n: T,
+    f_internal_n: Vector2<T>,
+) -> [Vector2<T>; 2] {
+    let a_obj = obj.h() * x1dd_m_s2;
+    let half = T::one() / (T::one() + T::one());
+    // (J_oᵀ)⁺ (m0 ẍ + G_o − n λ): each arm carries half of the object's external wrench.
+    let shared = (a_obj * obj.m0_kg + obj.g_o() - obj.normal() * lambda_n) * half;
+    let fe = [shared + f_internal_n, shared - f_internal_n];
+    let mut w = [Vector2::zeros(); 2];
+    for k in 0..2 {
+        let a = &arms[k];
+        let qdd = a.j_inv * (a_obj - a.jd_qd);
+        w[k] = a.d * qdd + a.c_qd + a.g + a.j.transpose() * fe[k];
+    }
+    w
+}
+
+/// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], SPEC section 1).
+pub fn internal_force<T: RealField + Copy>(fe_n: &[Vector2<T>; 2]) -> Vector2<T> {
+    (fe_n[0] - fe_n[1]) / (T::one() + T::one())
+}

@@ -1,0 +1,100 @@
+//! The desired object trajectory (paper eq. 59) and the smooth start that blends the measured
+//! initial state into it (SPEC section 2: starting 0.1 m off the trajectory with K = Λ1 = 10
+//! saturates the motors).
+
+use nalgebra::RealField;
+
+/// Position, velocity and acceleration of a reference at one instant.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct RefSample<T> {
+    /// Position.
+    pub x_m: T,
+    /// Velocity.
+    pub xd_m_s: T,
+    /// Acceleration.
+    pub xdd_m_s2: T,
+}
+
+/// x1d(t) = x_off + amp·sin(ω t + φ); the paper's is amp = −0.1 m, ω = 1 rad/s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sinusoid<T> {
+    /// Amplitude (signed; the paper's −0.1 m).
+    pub amp_m: T,
+    /// Angular frequency.
+    pub omega_rad_s: T,
+    /// Constant offset.
+    pub offset_m: T,
+}
+
+impl<T: RealField + Copy> Sinusoid<T> {
+    /// The reference at time `t_s`.
+    pub fn at(&self, t_s: T) -> RefSample<T> {
+        let (s, c) = (self.omega_rad_s * t_s).sin_cos();
+        let w = self.omega_rad_s;
+        RefSample {
+            x_m: self.offset_m + self.amp_m * s,
+            xd_m_s: self.amp_m * w * c,
+            xdd_m_s2: -self.amp_m * w * w * s,
+        }
+    }
+}
+
+/// Quintic blend σ(t) from 0 to 1 over `t_blend_s` with σ̇ = σ̈ = 0 at both ends;
+/// returns (σ, σ̇, σ̈).
+pub fn quintic_blend<T: RealField + Copy>(t_s: T, t_blend_s: T) -> (T, T, T) {
+    if t_blend_s <= T::zero() || t_s >= t_blend_s {
+        return (T::one(), T::zero(), T::zero());
+    }
+    if t_s <= T::zero() {
+        return (T::zero(), T::zero(), T::zero());
+    }
+    let r = t_s / t_blend_s;
+    let c = |v: f64| T::from_f64(v).unwrap_or_else(T::zero);
+    let r2 = r * r;
+    let r3 = r2 * r;
+    let s = r3 * (c(10.0) - c(15.0) * r + c(6.0) * r2);
+    let sd = r2 * (c(30.0) - c(60.0) * r + c(30.0) * r2) / t_blend_s;
+    let sdd = r * (c(60.0) - c(180.0) * r + c(120.0) * r2) / (t_blend_s * t_blend_s);
+    (s, sd, sdd)
+}
+
+/// The reference the controller tracks: it starts at rest at the measured position `x0_m`
+/// and blends into `target` over `t_blend_s`, after which it is exactly `target`.
+pub fn blended<T: RealField + Copy>(target: RefSample<T>, x0_m: T, t_s: T, t_blend_s: T) -> RefSample<T> {
+    let (s, sd, sdd) = quintic_blend(t_s, t_blend_s);
+    let d = target.x_m - x0_m;
+    let two = T::one() + T::one();
+    RefSample {
+        x_m: x0_m + s * d,
+        xd_m_s: sd * d + s * target.xd_m_s,
+        xdd_m_s2: sdd * d + two * sd * target.xd_m_s + s * target.xdd_m_s2,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blend_starts_at_rest_and_ends_on_target() {
+        let tr = Sinusoid { amp_m: -0.1f64, omega_rad_s: 1.0, offset_m: 0.0 };
+        let r0 = blended(tr.at(0.0), 0.1, 0.0, 1.5);
+        assert_eq!((r0.x_m, r0.xd_m_s), (0.1, 0.0));
+        let t = 1.6;
+        let (b, r) = (blended(tr.at(t), 0.1, t, 1.5), tr.at(t));
+        assert!((b.x_m - r.x_m).abs() < 1e-15 && b.xd_m_s == r.xd_m_s && b.xdd_m_s2 == r.xdd_m_s2);
+    }
+
+    #[test]
+    fn blend_derivatives_match_finite_differences() {
+        let tr = Sinusoid { amp_m: -0.1f64, omega_rad_s: 1.0, offset_m: 0.0 };
+        let f = |t: f64| blended(tr.at(t), 0.1, t, 1.5);
+        let h = 1e-6;
+        for &t in &[0.2, 0.7, 1.1, 1.45] {
+            let v = (f(t + h).x_m - f(t - h).x_m) / (2.0 * h);
+            let a = (f(t + h).xd_m_s - f(t - h).xd_m_s) / (2.0 * h);
+            assert!((v - f(t).xd_m_s).abs() < 1e-7);
+            assert!((a - f(t).xdd_m_s2).abs() < 1e-6);
+        }
+    }
+}
