@@ -1,0 +1,69 @@
+#!/bin/busybox sh
+# shellcheck shell=dash
+# /init of the throwaway VM (tests/vcan/mkinitramfs.sh puts it in the initramfs).
+# Loads the CAN and virtio/9p modules, creates vcan0 with the CAN FD MTU, mounts the host root
+# read-only and the output directory read-write over 9p, runs the command in a chroot of the host
+# root, writes its exit code to <out>/.vm/rc and powers off.
+# The kernel passes `hilout=<path>` from its command line in the environment.
+/bin/busybox --install -s /bin
+export PATH=/bin
+mount -t proc proc /proc
+mount -t sysfs sysfs /sys
+mount -t devtmpfs devtmpfs /dev
+# The initramfs has no /dev/console node (building it needs no root): take the console now.
+exec </dev/console >/dev/console 2>&1
+# Plain LF on the serial console, so the host sees lines as the command wrote them.
+stty -onlcr 2>/dev/null
+
+R=/newroot
+out=${hilout:-}
+
+halt_now() {
+    sync
+    poweroff -f
+}
+fail() {
+    echo "vcan-vm: error: $*" >&2
+    if [ -n "$out" ] && [ -d "$R$out/.vm" ]; then
+        echo "$*" >"$R$out/.vm/init-error"
+    fi
+    halt_now
+}
+
+while read -r m; do
+    insmod "/modules/$m" || fail "insmod $m failed"
+done </modules/order
+
+ip link set lo up
+ip link add dev vcan0 type vcan || fail "ip link add vcan0 failed"
+ip link set vcan0 mtu 72 || fail "vcan0: cannot set the CAN FD MTU 72"
+ip link set vcan0 up || fail "vcan0: cannot bring it up"
+
+mkdir -p "$R"
+# The host root barely changes while the VM runs: cache it in the guest (much faster under TCG).
+mount -t 9p -o ro,trans=virtio,version=9p2000.L,msize=262144,cache=loose hostroot "$R" ||
+    fail "mount of the host root over 9p failed"
+mount -t proc proc "$R/proc"
+mount -t sysfs sysfs "$R/sys"
+mount -t devtmpfs devtmpfs "$R/dev"
+mkdir -p "$R/dev/pts" "$R/dev/shm" 2>/dev/null
+mount -t devpts devpts "$R/dev/pts"
+mount -t tmpfs tmpfs "$R/dev/shm"
+mount -t tmpfs tmpfs "$R/tmp"
+mount -t tmpfs tmpfs "$R/run"
+mount -t tmpfs tmpfs "$R/var/tmp"
+[ -n "$out" ] || fail "no hilout= on the kernel command line"
+mkdir -p "$R$out" 2>/dev/null
+# The output directory: no caching, so what the guest writes is on the host at once.
+mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 hostout "$R$out" ||
+    fail "mount of the output directory $out over 9p failed"
+[ -f "$R$out/.vm/cmd.sh" ] || fail "no $out/.vm/cmd.sh"
+
+read -r up _ </proc/uptime
+echo "vcan-vm: vcan0 up (CAN FD, mtu 72), host root mounted, ${up}s after boot" >&2
+echo "$up" >"$R$out/.vm/boot-seconds"
+
+chroot "$R" /bin/bash "$out/.vm/cmd.sh" </dev/null
+rc=$?
+echo "$rc" >"$R$out/.vm/rc"
+halt_now
