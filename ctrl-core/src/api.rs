@@ -42,6 +42,12 @@ pub struct ControlOutput {
     pub u_nm: [f32; 4],
     /// Errors of this step.
     pub telemetry: Telemetry,
+    /// Desired link torques w_d of step 1.
+    pub w_d_nm: [f32; 4],
+    /// Desired transmission torques τ_d of step 2 (before the command filter).
+    pub tau_d_nm: [f32; 4],
+    /// The observer's estimate of the link torques ŵ.
+    pub w_hat_nm: [f32; 4],
     /// Adaptive gains â0, â1, â2 of law (42).
     pub gains: [f32; 3],
     /// True when any motor torque hit its saturation limit this step ("limit active",

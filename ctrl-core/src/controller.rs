@@ -1,39 +1,402 @@
-//! The paper's three-step controller. (Placeholder API; the implementation lands next.)
+//! The paper's three-step controller (Section 3), as implemented (docs/derivation.md lists
+//! every deviation from the paper's algebra and why):
+//!
+//! 1. **w_d** (eq. 39): the object's sliding surface `s = ė + Λ1·e + k_I·∫e`, the adaptive
+//!    robust term `ρ̂ = (â0 + â1‖x‖ + â2‖ẋ‖²)·sat(s/φ)` with law (42) (dead zone at the boundary
+//!    layer, projection onto `[0, â_max]`), the commanded object acceleration
+//!    `ẍ1_c = ẍ1r − Λ1·ė − k_I·e − K·s − ρ̂`, the contact force `λ_c = λ_d − k_λ·∫e_λ`, the
+//!    internal force `f_c = f_d − K_FI·∫e_FI` (integral form, SPEC section 2), all mapped to link
+//!    torques by the nominal closed-chain inverse dynamics.
+//! 2. **τ_d** (eq. 40): the exact inverse of the backlash model run as an observer on the
+//!    measured τ, minus the robust term `Γ·sat(J⁻¹h·s/φ_Γ)`; without compensation `τ_d = w_d`.
+//! 3. **u** (eq. 41): τ_d passes a 2nd-order command filter that supplies τ̇_d and τ̈_d; then
+//!    `u = J̄_m·v̇_τ + ĥ_m − K_τ·s_τ − P_τ·sat(s_τ/φ_τ)` with `s_τ = ė_τ + Λ_τ·e_τ`,
+//!    `v̇_τ = τ̈_d − Λ_τ·ė_τ`, `J̄_m = J_m/K_m`, `ĥ_m = J_m·q̈̂ + τ`; saturated to `±u_max`.
 
-use crate::api::{ControlOutput, Measurement};
+use crate::api::{ControlOutput, Measurement, Telemetry};
+use crate::hysteresis::Backlash;
+use crate::model::{chain_inverse, internal_force, ArmParams, ArmTerms, ObjectParams};
+use crate::trajectory::{blended, RefSample, Sinusoid};
+use nalgebra::Vector2;
 
-/// Controller configuration (nominal model, gains, limits).
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+/// Gains of the three steps. Paper values where the paper gives them (K = 10, K_FI = 20,
+/// Γ = 2, K_τ = 10); the others were chosen in the closed-loop runs reported in
+/// docs/results.md, each with its reason below.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct Gains {
+    /// Λ1 of the sliding surface, 1/s (SPEC section 2: K = Λ1 = 10).
+    pub lambda1_per_s: f32,
+    /// K, gain on s, 1/s (paper: 10).
+    pub k_per_s: f32,
+    /// Integral term k_I of the position surface, 1/s² (SPEC section 2: an integral term
+    /// brought the position error from about 0.65 mm to 0.2 mm).
+    pub ki_per_s2: f32,
+    /// Integral gain on the contact-force error, 1/s (λ responds algebraically to w, so a
+    /// proportional term closes an algebraic loop through the motor lag; integral only).
+    pub k_lambda_per_s: f32,
+    /// K_FI, integral gain on the internal-force error, 1/s (paper: 20; used in integral form).
+    pub k_fi_per_s: f32,
+    /// Γ of eq. (40), N·m (paper: 2).
+    pub gamma_nm: f32,
+    /// Boundary layer of the Γ term, in units of J⁻¹h·s (rad/s).
+    pub gamma_phi_rad_s: f32,
+    /// K_τ of eq. (41), N·m·s/N·m (paper: 10).
+    pub k_tau: f32,
+    /// Λ_τ of the flexible-joint surface, 1/s.
+    pub lambda_tau_per_s: f32,
+    /// P_τ of eq. (41), N·m: bound on the ĥ_m error the robust term covers.
+    pub p_tau_nm: f32,
+    /// Boundary layer of the P_τ term, N·m/s.
+    pub p_tau_phi_nm_s: f32,
+    /// Natural frequency of the τ_d command filter, rad/s.
+    pub cmd_filter_rad_s: f32,
+    /// Reversal band of the hysteresis inverse, N·m: τ_d keeps its direction of motion and a
+    /// reversal is commanded only when w_d lies more than this beyond ŵ against it. Without it
+    /// the exact inverse flips between a small move and a jump past the turning point whenever
+    /// w_d wiggles around ŵ near a reversal, and u chatters into saturation.
+    pub reversal_band_nm: f32,
+    /// Adaptation rate κ of law (42).
+    pub kappa: f32,
+    /// Boundary layer φ of ρ̂ and dead zone of the adaptation, m/s.
+    pub phi_m_s: f32,
+    /// Projection bounds of â0 [m/s²], â1 [1/s²], â2 [1/m].
+    pub a_max: [f32; 3],
+}
+
+/// Everything the controller needs: nominal model, task, gains, limits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct ControllerConfig {
-    /// Motor torque saturation |u| ≤ this.
+    /// Nominal arm models (deliberately off from the plant's, SPEC section 1).
+    pub arms: [ArmParams<f32>; 2],
+    /// Nominal object and constraint.
+    pub object: ObjectParams<f32>,
+    /// Nominal motor inertia J_m per joint, kg·m².
+    pub jm_kg_m2: f32,
+    /// Nominal joint stiffness K_m per joint, N·m/rad.
+    pub km_nm_rad: f32,
+    /// Nominal hysteresis model.
+    pub hysteresis: Backlash<f32>,
+    /// Desired object trajectory x1d(t).
+    pub trajectory: Sinusoid<f32>,
+    /// Desired contact force λ_d, N (paper: 10).
+    pub lambda_d_n: f32,
+    /// Desired internal force of arm 1, f_d (F_Id = [f_d; −f_d]), N (paper: [10, 10]).
+    pub f_internal_d_n: [f32; 2],
+    /// Length of the smooth start from the measured state into x1d, s.
+    pub t_blend_s: f32,
+    /// Ramp of the compensation on↔off switch, s (SPEC section 2: about 2 s).
+    pub comp_ramp_s: f32,
+    /// Motor torque limit |u| ≤ u_max, N·m.
     pub u_max_nm: f32,
+    /// Control period, s.
+    pub dt_s: f32,
+    /// Gains.
+    pub gains: Gains,
+}
+
+impl Default for Gains {
+    fn default() -> Self {
+        Self {
+            lambda1_per_s: 10.0,
+            k_per_s: 10.0,
+            ki_per_s2: 25.0,
+            k_lambda_per_s: 20.0,
+            k_fi_per_s: 20.0,
+            gamma_nm: 0.0,
+            gamma_phi_rad_s: 0.5,
+            k_tau: 10.0,
+            lambda_tau_per_s: 50.0,
+            p_tau_nm: 0.5,
+            p_tau_phi_nm_s: 20.0,
+            cmd_filter_rad_s: 150.0,
+            reversal_band_nm: 0.05,
+            kappa: 0.5,
+            phi_m_s: 0.002,
+            a_max: [0.5, 1.0, 5.0],
+        }
+    }
+}
+
+/// The nominal arm of the default scenario: the paper's 1 m links with masses 15 % low.
+pub const fn nominal_arm(base_x_m: f32, elbow_sign: f32) -> ArmParams<f32> {
+    ArmParams { l1_m: 1.0, l2_m: 1.0, m1_kg: 0.85, m2_kg: 0.85, base_m: [base_x_m, 0.3], elbow_sign }
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            // Arm bases at (∓1.0, 0.3) m, elbows up (SPEC section 1 defaults).
+            arms: [nominal_arm(-1.0, -1.0), nominal_arm(1.0, 1.0)],
+            // m0 nominal 1.7 kg (true 2.0 kg, −15 %); geometry as the plant.
+            object: ObjectParams {
+                m0_kg: 1.7,
+                g_m_s2: 9.8,
+                alpha_rad: core::f32::consts::FRAC_PI_6,
+                r_m: 0.2,
+                l_m: 1.0,
+            },
+            // J_m nominal 5.5 (true 5, +10 %); K_m as the paper.
+            jm_kg_m2: 5.5,
+            km_nm_rad: 100.0,
+            hysteresis: Backlash { a: 1.0, b: 0.345, c: 3.1635 },
+            trajectory: Sinusoid { amp_m: -0.1, omega_rad_s: 1.0, offset_m: 0.0 },
+            lambda_d_n: 10.0,
+            f_internal_d_n: [10.0, 10.0],
+            t_blend_s: 1.5,
+            comp_ramp_s: 2.0,
+            u_max_nm: 200.0,
+            dt_s: 1e-3,
+            gains: Gains::default(),
+        }
+    }
+}
+
+/// Saturation to [−1, 1], the boundary-layer replacement of sgn.
+fn sat(x: f32) -> f32 {
+    x.clamp(-1.0, 1.0)
 }
 
 /// The controller: all its state lives here, owned by the caller.
 #[derive(Clone, Debug)]
 pub struct Controller {
     cfg: ControllerConfig,
+    /// Compensation requested by the last command.
     compensation: bool,
+    /// Blend from compensated (1) to uncompensated (0) τ_d, ramped over `comp_ramp_s`.
+    comp_level: f32,
+    started: bool,
+    t0_s: f32,
+    x1_0_m: f32,
+    e_int_m_s: f32,
+    lambda_int_n_s: f32,
+    fi_int_n_s: [f32; 2],
+    a_hat: [f32; 3],
+    /// Hysteresis observer: estimated w and the τ it was last advanced to.
+    w_hat_nm: [f32; 4],
+    tau_obs_nm: [f32; 4],
+    /// Command filter state (τ_c, τ̇_c) per joint.
+    tau_c_nm: [f32; 4],
+    tau_c_dot_nm_s: [f32; 4],
+    /// Direction (+1/−1) in which the inverse last moved τ_d, per joint.
+    tau_dir: [f32; 4],
 }
 
 impl Controller {
     /// A controller in its initial state.
     pub fn new(cfg: ControllerConfig) -> Self {
-        Self { cfg, compensation: true }
+        Self {
+            cfg,
+            compensation: true,
+            comp_level: 1.0,
+            started: false,
+            t0_s: 0.0,
+            x1_0_m: 0.0,
+            e_int_m_s: 0.0,
+            lambda_int_n_s: 0.0,
+            fi_int_n_s: [0.0; 2],
+            a_hat: [0.0; 3],
+            w_hat_nm: [0.0; 4],
+            tau_obs_nm: [0.0; 4],
+            tau_c_nm: [0.0; 4],
+            tau_c_dot_nm_s: [0.0; 4],
+            tau_dir: [1.0; 4],
+        }
     }
-    /// Forget all dynamic state (adaptive gains, filters, hysteresis estimates, start blend).
-    pub fn reset(&mut self) {}
-    /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d).
+
+    /// The configuration in effect.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// Forget all dynamic state; the next step starts a new smooth start from its measurement.
+    pub fn reset(&mut self) {
+        let comp = self.compensation;
+        *self = Self::new(self.cfg);
+        self.compensation = comp;
+        self.comp_level = if comp { 1.0 } else { 0.0 };
+    }
+
+    /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d); the switch is ramped
+    /// over `comp_ramp_s` once running, and immediate before the first step.
     pub fn set_compensation(&mut self, on: bool) {
         self.compensation = on;
+        if !self.started {
+            self.comp_level = if on { 1.0 } else { 0.0 };
+        }
     }
-    /// Whether hysteresis compensation is on.
+
+    /// Whether hysteresis compensation is requested.
     pub fn compensation(&self) -> bool {
         self.compensation
     }
-    /// One control period. No allocation.
+
+    /// Adaptive gains â0, â1, â2.
+    pub fn adaptive_gains(&self) -> [f32; 3] {
+        self.a_hat
+    }
+
+    /// First step: latch the start of the smooth start and initialise the observers from the
+    /// measured, static state.
+    fn start(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2], tau: &[f32; 4]) {
+        self.started = true;
+        self.t0_s = m.t_s;
+        self.x1_0_m = self.cfg.arms[0].fk(&Vector2::new(m.q_rad[0], m.q_rad[1]))[0];
+        // At rest, w = G(q) + Jᵀ F_e (eq. 1 with q̇ = q̈ = 0), from the nominal model.
+        for k in 0..2 {
+            let fe = Vector2::new(m.fe_n[2 * k], m.fe_n[2 * k + 1]);
+            let w = arms[k].g + arms[k].j.transpose() * fe;
+            self.w_hat_nm[2 * k] = w[0];
+            self.w_hat_nm[2 * k + 1] = w[1];
+        }
+        self.tau_obs_nm = *tau;
+        self.tau_c_nm = *tau;
+        self.tau_c_dot_nm_s = [0.0; 4];
+    }
+
+    /// τ_d for joint `j` from the exact backlash inverse, keeping the direction of motion unless
+    /// w_d lies more than `band` beyond ŵ against it (then the smallest move in either direction).
+    fn invert_hysteresis(&mut self, j: usize, tau: f32, w_d: f32, band: f32) -> f32 {
+        let h = &self.cfg.hysteresis;
+        let w_hat = self.w_hat_nm[j];
+        let dir = self.tau_dir[j];
+        let dw = w_d - w_hat;
+        if dw * dir >= 0.0 {
+            // On the way: continue in the same direction (a root always exists there).
+            return h.inverse_along(w_hat, tau, w_d, dir).unwrap_or(tau);
+        }
+        if dw.abs() <= band {
+            return tau;
+        }
+        let tau_d = h.inverse(w_hat, tau, w_d);
+        if tau_d != tau {
+            self.tau_dir[j] = if tau_d > tau { 1.0 } else { -1.0 };
+        }
+        tau_d
+    }
+
+    /// One control period. No allocation; all state in `self`.
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
-        let _ = (m, self.cfg);
-        ControlOutput::default()
+        let cfg = self.cfg;
+        let g = cfg.gains;
+        let dt = cfg.dt_s;
+        let obj = &cfg.object;
+        let q = [Vector2::new(m.q_rad[0], m.q_rad[1]), Vector2::new(m.q_rad[2], m.q_rad[3])];
+        let qd = [Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]), Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3])];
+        let mut tau = [0.0f32; 4];
+        let mut tau_dot = [0.0f32; 4];
+        for j in 0..4 {
+            tau[j] = cfg.km_nm_rad * (m.qm_rad[j] - m.q_rad[j]);
+            tau_dot[j] = cfg.km_nm_rad * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
+        }
+        let arms = match (cfg.arms[0].terms(&q[0], &qd[0], obj.g_m_s2), cfg.arms[1].terms(&q[1], &qd[1], obj.g_m_s2)) {
+            (Some(a), Some(b)) => [a, b],
+            // A singular Jacobian cannot be controlled through the task space: safe torque.
+            _ => return ControlOutput::default(),
+        };
+        if !self.started {
+            self.start(m, &arms, &tau);
+        }
+
+        // Hysteresis observer: advance the model along the measured τ.
+        for j in 0..4 {
+            self.w_hat_nm[j] = cfg.hysteresis.advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
+            self.tau_obs_nm[j] = tau[j];
+        }
+
+        // ---- Step 1: desired link torque w_d ----
+        let t = m.t_s - self.t0_s;
+        let x = cfg.arms[0].fk(&q[0]);
+        let xd = arms[0].j * qd[0];
+        let target = cfg.trajectory.at(m.t_s);
+        let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
+        let e = x[0] - r.x_m;
+        let e_dot = xd[0] - r.xd_m_s;
+        let s = e_dot + g.lambda1_per_s * e + g.ki_per_s2 * self.e_int_m_s;
+        self.e_int_m_s += e * dt;
+
+        // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone inside the boundary layer.
+        let reg = [1.0, x.norm(), xd.norm_squared()];
+        let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2]) * sat(s / g.phi_m_s);
+        if s.abs() > g.phi_m_s {
+            for k in 0..3 {
+                self.a_hat[k] = (self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt).clamp(0.0, g.a_max[k]);
+            }
+        }
+        let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
+
+        // Force loops (integral form).
+        let fe = [Vector2::new(m.fe_n[0], m.fe_n[1]), Vector2::new(m.fe_n[2], m.fe_n[3])];
+        let f_meas = internal_force(&fe);
+        let f_d = Vector2::new(cfg.f_internal_d_n[0], cfg.f_internal_d_n[1]);
+        let e_f = f_meas - f_d;
+        let e_lambda = m.lambda_n - cfg.lambda_d_n;
+        self.lambda_int_n_s += e_lambda * dt;
+        self.fi_int_n_s[0] += e_f[0] * dt;
+        self.fi_int_n_s[1] += e_f[1] * dt;
+        let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
+        let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
+        let w_d = chain_inverse(obj, &arms, x1dd_c, lambda_c, f_c);
+
+        // ---- Step 2: desired transmission torque τ_d ----
+        let target_rate = if self.compensation { 1.0 } else { 0.0 };
+        let ramp = if cfg.comp_ramp_s > 0.0 { dt / cfg.comp_ramp_s } else { 1.0 };
+        self.comp_level += (target_rate - self.comp_level).clamp(-ramp, ramp);
+        let h = obj.h();
+        let mut tau_d = [0.0f32; 4];
+        for k in 0..2 {
+            let sigma = arms[k].j_inv * h * s;
+            for i in 0..2 {
+                let j = 2 * k + i;
+                let wd = w_d[k][i];
+                let comp = self.invert_hysteresis(j, tau[j], wd, g.reversal_band_nm)
+                    - g.gamma_nm * sat(sigma[i] / g.gamma_phi_rad_s);
+                tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
+            }
+        }
+
+        // ---- Step 3: motor torque u ----
+        let wf = g.cmd_filter_rad_s;
+        let mut u = [0.0f32; 4];
+        let mut limited = false;
+        for k in 0..2 {
+            let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+            for i in 0..2 {
+                let j = 2 * k + i;
+                // Critically damped command filter (semi-implicit Euler; ω·dt = 0.15 here).
+                let tau_c_dd = wf * wf * (tau_d[j] - self.tau_c_nm[j]) - 2.0 * wf * self.tau_c_dot_nm_s[j];
+                self.tau_c_dot_nm_s[j] += tau_c_dd * dt;
+                self.tau_c_nm[j] += self.tau_c_dot_nm_s[j] * dt;
+                let e_tau = tau[j] - self.tau_c_nm[j];
+                let e_tau_dot = tau_dot[j] - self.tau_c_dot_nm_s[j];
+                let s_tau = e_tau_dot + g.lambda_tau_per_s * e_tau;
+                let v_tau_dot = tau_c_dd - g.lambda_tau_per_s * e_tau_dot;
+                let jm_bar = cfg.jm_kg_m2 / cfg.km_nm_rad;
+                let h_m = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
+                let raw = jm_bar * v_tau_dot + h_m - g.k_tau * s_tau - g.p_tau_nm * sat(s_tau / g.p_tau_phi_nm_s);
+                let clamped = raw.clamp(-cfg.u_max_nm, cfg.u_max_nm);
+                limited |= clamped != raw;
+                u[j] = clamped;
+            }
+        }
+
+        let true_ref = target;
+        ControlOutput {
+            u_nm: u,
+            telemetry: Telemetry {
+                e_m: x[0] - true_ref.x_m,
+                ed_m_s: xd[0] - true_ref.xd_m_s,
+                e_lambda_n: e_lambda,
+                e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
+            },
+            w_d_nm: [w_d[0][0], w_d[0][1], w_d[1][0], w_d[1][1]],
+            tau_d_nm: tau_d,
+            w_hat_nm: self.w_hat_nm,
+            gains: self.a_hat,
+            torque_limited: limited,
+        }
     }
 }

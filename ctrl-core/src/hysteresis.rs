@@ -13,6 +13,8 @@ use nalgebra::RealField;
 
 /// Parameters a, b, c of the backlash-like model.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Backlash<T> {
     /// Rate of approach to the saturated branch, 1/(N·m).
     pub a: T,
@@ -72,6 +74,16 @@ impl<T: RealField + Copy> Backlash<T> {
         }
         // A root always exists in the direction of dw (the branch grows like c·Δ).
         best.map_or(tau0_nm, |(s, delta)| tau0_nm + s * delta)
+    }
+
+    /// The τ reached by moving τ from `tau0_nm` only in direction `dir` (`+1` up, `−1` down)
+    /// until the model output equals `w_target_nm`; `None` when that branch never reaches it.
+    pub fn inverse_along(&self, w0_nm: T, tau0_nm: T, w_target_nm: T, dir: T) -> Option<T> {
+        let dw = w_target_nm - w0_nm;
+        if dw == T::zero() {
+            return Some(tau0_nm);
+        }
+        self.first_root(w0_nm, tau0_nm, dir, dw).map(|d| tau0_nm + dir * d)
     }
 
     /// Smallest Δ ≥ 0 with φ(Δ) = dw on the branch of direction `s`, where

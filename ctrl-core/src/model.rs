@@ -12,6 +12,8 @@ use nalgebra::{Matrix2, RealField, Vector2};
 
 /// Geometry and masses of one planar 2-link arm.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct ArmParams<T> {
     /// Length of link 1.
     pub l1_m: T,
@@ -29,6 +31,8 @@ pub struct ArmParams<T> {
 
 /// The object, the constraint line and gravity.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct ObjectParams<T> {
     /// Object mass m0.
     pub m0_kg: T,

@@ -17,6 +17,8 @@ pub struct RefSample<T> {
 
 /// x1d(t) = x_off + amp·sin(ω t + φ); the paper's is amp = −0.1 m, ω = 1 rad/s.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Sinusoid<T> {
     /// Amplitude (signed; the paper's −0.1 m).
     pub amp_m: T,

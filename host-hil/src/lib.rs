@@ -1,2 +1,3 @@
 //! `host-hil`: the plant simulator and the HIL session.
 pub mod bus;
+pub mod plant;
