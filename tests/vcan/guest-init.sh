@@ -35,6 +35,10 @@ while read -r m; do
 done </modules/order
 
 ip link set lo up
+# Room for 8 MiB of frames in each socket's queue, so observers (candump, python-can) that fall
+# behind for a while under TCG do not drop frames.
+echo 8388608 >/proc/sys/net/core/rmem_default
+echo 8388608 >/proc/sys/net/core/rmem_max
 ip link add dev vcan0 type vcan || fail "ip link add vcan0 failed"
 ip link set vcan0 mtu 72 || fail "vcan0: cannot set the CAN FD MTU 72"
 ip link set vcan0 up || fail "vcan0: cannot bring it up"

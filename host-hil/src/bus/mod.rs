@@ -1,5 +1,7 @@
 //! Buses behind one small trait: the in-process bus (default) and SocketCAN (vcan0, can0).
 
+pub mod socketcan;
+
 use can_protocol::RawFrame;
 use std::time::Duration;
 
