@@ -37,7 +37,11 @@ impl RawFrame {
         }
         let mut buf = [0u8; MAX_DATA_LEN];
         buf[..data.len()].copy_from_slice(data);
-        Ok(Self { id, len: data.len() as u8, data: buf })
+        Ok(Self {
+            id,
+            len: data.len() as u8,
+            data: buf,
+        })
     }
     /// The 11-bit identifier.
     pub fn id(&self) -> u16 {
@@ -65,7 +69,10 @@ mod tests {
     #[test]
     fn rejects_bad_id_and_length() {
         assert_eq!(RawFrame::new(0x800, &[]), Err(RawFrameError::IdOutOfRange));
-        assert_eq!(RawFrame::new(0x10, &[0; 9]), Err(RawFrameError::IllegalLength));
+        assert_eq!(
+            RawFrame::new(0x10, &[0; 9]),
+            Err(RawFrameError::IllegalLength)
+        );
         let f = RawFrame::new(0x7FF, &[1; 12]).unwrap();
         assert_eq!(f.data().len(), 12);
         assert_eq!(f.id(), 0x7FF);

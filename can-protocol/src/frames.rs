@@ -1,0 +1,1207 @@
+//! The frame set: one `const` signal table per frame, typed messages, encode and decode.
+//!
+//! Every frame starts with the E2E header: byte 0 = CRC-8 (see [`crate::crc`]) over the data ID
+//! and bytes 1.., byte 1 = 8-bit alive counter. All signals are little-endian (Intel).
+
+use crate::codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
+use crate::signal::{
+    counter_sig, crc_sig, phys, phys_full, uint, EncodeFlag, FrameDef, Schedule, Sender, Signal,
+};
+use crate::RawFrame;
+
+/// Every frame of the protocol. The discriminant indexes [`DEFS`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum FrameKind {
+    /// Controller → HIL, event: a fault was latched.
+    Fault = 0,
+    /// HIL → controller, event: start / stop / fault reset / compensation on/off.
+    Command = 1,
+    /// HIL → controller, every cycle: cycle counter and simulation time.
+    CycleStart = 2,
+    /// HIL → controller, every cycle: joint state of arm 1.
+    JointStateArm1 = 3,
+    /// HIL → controller, every cycle: joint state of arm 2.
+    JointStateArm2 = 4,
+    /// HIL → controller, every cycle: wrist forces and contact force.
+    Forces = 5,
+    /// Controller → HIL, every cycle: the four motor torques for one cycle.
+    TorqueCmd = 6,
+    /// Controller → HIL, 10 Hz: controller heartbeat.
+    HeartbeatCtrl = 7,
+    /// HIL → controller, 10 Hz: HIL heartbeat.
+    HeartbeatHil = 8,
+    /// Controller → HIL, 10 Hz: state, fault, flags, adaptive gains, reject counters.
+    Status = 9,
+    /// Controller → HIL, every second cycle: tracking and force errors for plotting.
+    Telemetry = 10,
+}
+
+impl FrameKind {
+    /// Every frame, in priority (identifier) order.
+    pub const ALL: [FrameKind; 11] = [
+        FrameKind::Fault,
+        FrameKind::Command,
+        FrameKind::CycleStart,
+        FrameKind::JointStateArm1,
+        FrameKind::JointStateArm2,
+        FrameKind::Forces,
+        FrameKind::TorqueCmd,
+        FrameKind::HeartbeatCtrl,
+        FrameKind::HeartbeatHil,
+        FrameKind::Status,
+        FrameKind::Telemetry,
+    ];
+    /// The frame's definition.
+    pub fn def(self) -> &'static FrameDef {
+        &DEFS[self as usize]
+    }
+    /// The frame with identifier `id`.
+    pub fn from_id(id: u16) -> Option<FrameKind> {
+        DEFS.iter().find(|d| d.id == id).map(|d| d.kind)
+    }
+    /// The frame's identifier.
+    pub fn id(self) -> u16 {
+        self.def().id
+    }
+}
+
+/// Length of one control cycle in µs.
+pub const CYCLE_US: u32 = 1000;
+/// Period of the low-rate frames (heartbeats, status) in cycles: 100 cycles = 10 Hz.
+/// 10 Hz is the usual heartbeat rate of CANopen-style nodes and keeps them out of the 1 ms budget.
+pub const LOW_RATE_PERIOD: u32 = 100;
+
+/// Angles: 1 µrad per bit (requirement ≤ 1e-6 rad), 23 bits → ±4.194303 rad (covers ±π).
+const ANGLE_RES: f64 = 1e-6;
+/// Angular velocities: 10 µrad/s per bit (requirement ≤ 1e-5 rad/s), 21 bits → ±10.48575 rad/s.
+const RATE_RES: f64 = 1e-5;
+/// Forces: 1 mN per bit (requirement ≤ 1e-3 N), 21 bits, valid range ±1000 N.
+const FORCE_RES: f64 = 1e-3;
+/// Force range ±1000 N (requirement: at least ±1000 N).
+const FORCE_MAX: f64 = 1000.0;
+/// Torques: 1 mN·m per bit (requirement ≤ 1e-3 N·m), 20 bits, valid range ±500 N·m.
+const TORQUE_RES: f64 = 1e-3;
+/// Torque range ±500 N·m (requirement: at least ±500 N·m).
+const TORQUE_MAX: f64 = 500.0;
+/// Position error: 1 µm per bit (requirement ≤ 1e-6 m), 20 bits, range ±0.5 m
+/// (the scenario starts 0.1 m off the trajectory).
+const POS_ERR_RES: f64 = 1e-6;
+/// Velocity error: 10 µm/s per bit, 19 bits, range ±2.5 m/s (x1d moves at most 0.1 m/s).
+const VEL_ERR_RES: f64 = 1e-5;
+/// Adaptive gains: 1e-4 per bit, 24 bits → ±838.8607 (the controller bounds them by projection).
+const GAIN_RES: f64 = 1e-4;
+
+const CYCLE_START_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("cycle", 16, 32, u32::MAX, ""),
+    uint("sim_time_us", 48, 32, u32::MAX, "us"),
+];
+
+const JOINT_STATE_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    phys_full("q1_rad", 16, 23, ANGLE_RES, "rad"),
+    phys_full("q2_rad", 39, 23, ANGLE_RES, "rad"),
+    phys_full("qd1_rad_s", 62, 21, RATE_RES, "rad/s"),
+    phys_full("qd2_rad_s", 83, 21, RATE_RES, "rad/s"),
+    phys_full("qm1_rad", 104, 23, ANGLE_RES, "rad"),
+    phys_full("qm2_rad", 127, 23, ANGLE_RES, "rad"),
+    phys_full("qmd1_rad_s", 150, 21, RATE_RES, "rad/s"),
+    phys_full("qmd2_rad_s", 171, 21, RATE_RES, "rad/s"),
+];
+
+const FORCES_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    phys("fe1x_n", 16, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("fe1y_n", 37, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("fe2x_n", 58, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("fe2y_n", 79, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("lambda_n", 100, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+];
+
+const TORQUE_CMD_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("cycle", 16, 32, u32::MAX, ""),
+    phys("u1_nm", 48, 20, TORQUE_RES, -TORQUE_MAX, TORQUE_MAX, "N.m"),
+    phys("u2_nm", 68, 20, TORQUE_RES, -TORQUE_MAX, TORQUE_MAX, "N.m"),
+    phys("u3_nm", 88, 20, TORQUE_RES, -TORQUE_MAX, TORQUE_MAX, "N.m"),
+    phys("u4_nm", 108, 20, TORQUE_RES, -TORQUE_MAX, TORQUE_MAX, "N.m"),
+];
+
+const TELEMETRY_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    phys("e_m", 16, 20, POS_ERR_RES, -0.5, 0.5, "m"),
+    phys("ed_m_s", 36, 19, VEL_ERR_RES, -2.5, 2.5, "m/s"),
+    phys("e_lambda_n", 55, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("e_fi1_n", 76, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("e_fi2_n", 97, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("e_fi3_n", 118, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+    phys("e_fi4_n", 139, 21, FORCE_RES, -FORCE_MAX, FORCE_MAX, "N"),
+];
+
+const HEARTBEAT_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("state", 16, 8, 3, ""),
+    uint("count", 24, 32, u32::MAX, ""),
+];
+
+const STATUS_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("state", 16, 8, 3, ""),
+    uint("fault_code", 24, 8, 4, ""),
+    uint("compensation_on", 32, 1, 1, ""),
+    uint("torque_limited", 33, 1, 1, ""),
+    uint("synced", 34, 1, 1, ""),
+    phys_full("gain_a0", 40, 24, GAIN_RES, ""),
+    phys_full("gain_a1", 64, 24, GAIN_RES, ""),
+    phys_full("gain_a2", 88, 24, GAIN_RES, ""),
+    uint("last_reject", 112, 8, 12, ""),
+    uint("reject_count", 120, 16, 65535, ""),
+    uint("lost_count", 136, 16, 65535, ""),
+];
+
+const COMMAND_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("command", 16, 8, 5, ""),
+];
+
+const FAULT_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("fault_code", 16, 8, 4, ""),
+    uint("cycle", 24, 32, u32::MAX, ""),
+];
+
+/// E2E data ID of a frame: `0xC000 | id`, so a payload that shows up under another
+/// identifier fails its CRC.
+const fn data_id(id: u16) -> u16 {
+    0xC000 | id
+}
+
+const fn def(
+    kind: FrameKind,
+    name: &'static str,
+    id: u16,
+    len: u8,
+    sender: Sender,
+    schedule: Schedule,
+    signals: &'static [Signal],
+) -> FrameDef {
+    FrameDef {
+        kind,
+        name,
+        id,
+        len,
+        data_id: data_id(id),
+        sender,
+        schedule,
+        signals,
+    }
+}
+
+/// The frame table, indexed by [`FrameKind`]. Identifiers: fault highest, then commands,
+/// then the cyclic control loop, then heartbeats/status, telemetry lowest.
+pub const DEFS: [FrameDef; 11] = [
+    def(
+        FrameKind::Fault,
+        "Fault",
+        0x010,
+        8,
+        Sender::Controller,
+        Schedule::Event,
+        FAULT_SIGS,
+    ),
+    def(
+        FrameKind::Command,
+        "Command",
+        0x020,
+        3,
+        Sender::Hil,
+        Schedule::Event,
+        COMMAND_SIGS,
+    ),
+    def(
+        FrameKind::CycleStart,
+        "CycleStart",
+        0x100,
+        12,
+        Sender::Hil,
+        Schedule::EveryCycle,
+        CYCLE_START_SIGS,
+    ),
+    def(
+        FrameKind::JointStateArm1,
+        "JointStateArm1",
+        0x101,
+        24,
+        Sender::Hil,
+        Schedule::EveryCycle,
+        JOINT_STATE_SIGS,
+    ),
+    def(
+        FrameKind::JointStateArm2,
+        "JointStateArm2",
+        0x102,
+        24,
+        Sender::Hil,
+        Schedule::EveryCycle,
+        JOINT_STATE_SIGS,
+    ),
+    def(
+        FrameKind::Forces,
+        "Forces",
+        0x103,
+        16,
+        Sender::Hil,
+        Schedule::EveryCycle,
+        FORCES_SIGS,
+    ),
+    def(
+        FrameKind::TorqueCmd,
+        "TorqueCmd",
+        0x110,
+        16,
+        Sender::Controller,
+        Schedule::EveryCycle,
+        TORQUE_CMD_SIGS,
+    ),
+    def(
+        FrameKind::HeartbeatCtrl,
+        "HeartbeatCtrl",
+        0x140,
+        8,
+        Sender::Controller,
+        Schedule::Slotted {
+            period: LOW_RATE_PERIOD,
+            offset: 3,
+        },
+        HEARTBEAT_SIGS,
+    ),
+    def(
+        FrameKind::HeartbeatHil,
+        "HeartbeatHil",
+        0x141,
+        8,
+        Sender::Hil,
+        Schedule::Slotted {
+            period: LOW_RATE_PERIOD,
+            offset: 1,
+        },
+        HEARTBEAT_SIGS,
+    ),
+    def(
+        FrameKind::Status,
+        "Status",
+        0x150,
+        20,
+        Sender::Controller,
+        Schedule::Slotted {
+            period: LOW_RATE_PERIOD,
+            offset: 5,
+        },
+        STATUS_SIGS,
+    ),
+    // Every second cycle (even k): with Telemetry every cycle the six cyclic frames alone
+    // would take 45.6 % and no low-rate frame would fit under 50 % (see bus_load).
+    def(
+        FrameKind::Telemetry,
+        "Telemetry",
+        0x160,
+        20,
+        Sender::Controller,
+        Schedule::Slotted {
+            period: 2,
+            offset: 0,
+        },
+        TELEMETRY_SIGS,
+    ),
+];
+
+/// Which arm a joint-state frame describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Arm {
+    /// Arm 1 (base at negative x).
+    Arm1,
+    /// Arm 2 (base at positive x).
+    Arm2,
+}
+
+/// Start of cycle `k` (HIL → controller).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CycleStart {
+    /// Cycle counter k (the alive counters of this cycle's sensor frames are `k mod 256`).
+    pub cycle: u32,
+    /// Simulation time of the sample, µs.
+    pub sim_time_us: u32,
+}
+
+/// Joint state of one arm (HIL → controller).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointState {
+    /// Which arm.
+    pub arm: Arm,
+    /// Link angles q_i1, q_i2.
+    pub q_rad: [f32; 2],
+    /// Link velocities q̇_i1, q̇_i2.
+    pub qd_rad_s: [f32; 2],
+    /// Motor angles q_mi1, q_mi2.
+    pub qm_rad: [f32; 2],
+    /// Motor velocities q̇_mi1, q̇_mi2.
+    pub qmd_rad_s: [f32; 2],
+}
+
+/// Wrist and contact forces (HIL → controller).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Forces {
+    /// F_e1x, F_e1y, F_e2x, F_e2y.
+    pub fe_n: [f32; 4],
+    /// Contact force λ along the constraint normal.
+    pub lambda_n: f32,
+}
+
+/// Motor torques answering cycle `cycle` (controller → HIL).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct TorqueCmd {
+    /// The cycle counter of the sensor set this command answers.
+    pub cycle: u32,
+    /// Motor torques u, joint order `[arm1 j1, arm1 j2, arm2 j1, arm2 j2]`.
+    pub u_nm: [f32; 4],
+}
+
+/// Errors of one control step (controller → HIL).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Telemetry {
+    /// Object position error e.
+    pub e_m: f32,
+    /// Object velocity error ė.
+    pub ed_m_s: f32,
+    /// Contact-force error e_λ.
+    pub e_lambda_n: f32,
+    /// Internal-force errors e_FI.
+    pub e_fi_n: [f32; 4],
+}
+
+/// Heartbeat of either node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Heartbeat {
+    /// Which node sends it (selects the identifier).
+    pub sender: Sender,
+    /// The sender's state.
+    pub state: NodeState,
+    /// Heartbeats sent since start (wraps).
+    pub count: u32,
+}
+
+/// Controller status (controller → HIL).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Status {
+    /// Drive state.
+    pub state: NodeState,
+    /// Latched fault (`None` outside `Fault`).
+    pub fault: FaultCode,
+    /// Hysteresis compensation on.
+    pub compensation_on: bool,
+    /// Torque saturation was active in the last control step (a status, not a fault).
+    pub torque_limited: bool,
+    /// Complete, valid sensor sets are arriving (watchdog satisfied).
+    pub synced: bool,
+    /// Adaptive gains â0, â1, â2.
+    pub gains: [f32; 3],
+    /// Reason of the most recent rejected frame.
+    pub last_reject: Option<RejectReason>,
+    /// Rejected frames since start (saturating).
+    pub reject_count: u16,
+    /// Frames detected lost by the alive counters since start (saturating).
+    pub lost_count: u16,
+}
+
+/// A command (HIL → controller).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Command {
+    /// What to do.
+    pub command: CommandKind,
+}
+
+/// A fault was latched (controller → HIL).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Fault {
+    /// Which fault.
+    pub code: FaultCode,
+    /// The last cycle counter the controller had seen.
+    pub cycle: u32,
+}
+
+/// Any protocol message, parsed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Message {
+    /// See [`CycleStart`].
+    CycleStart(CycleStart),
+    /// See [`JointState`].
+    JointState(JointState),
+    /// See [`Forces`].
+    Forces(Forces),
+    /// See [`TorqueCmd`].
+    TorqueCmd(TorqueCmd),
+    /// See [`Telemetry`].
+    Telemetry(Telemetry),
+    /// See [`Heartbeat`].
+    Heartbeat(Heartbeat),
+    /// See [`Status`].
+    Status(Status),
+    /// See [`Command`].
+    Command(Command),
+    /// See [`Fault`].
+    Fault(Fault),
+}
+
+/// Which signals had to be saturated or were NaN during encoding (bit i = signal index i of
+/// the frame's table).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct EncodeReport {
+    /// Signals clamped to their range.
+    pub saturated: u32,
+    /// Signals that were NaN (sent as the invalid marker; the receiver rejects the frame).
+    pub nan: u32,
+}
+
+impl EncodeReport {
+    /// Every value was inside its range.
+    pub fn is_clean(&self) -> bool {
+        self.saturated == 0 && self.nan == 0
+    }
+}
+
+/// An encoded frame and what encoding had to change.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Encoded {
+    /// The frame, ready for the bus.
+    pub frame: RawFrame,
+    /// Saturation / NaN flags.
+    pub report: EncodeReport,
+}
+
+/// A decoded frame: its message and its alive counter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decoded {
+    /// The parsed message.
+    pub message: Message,
+    /// The frame's alive counter.
+    pub counter: u8,
+}
+
+struct Writer {
+    def: &'static FrameDef,
+    buf: [u8; crate::MAX_DATA_LEN],
+    report: EncodeReport,
+}
+
+impl Writer {
+    fn new(def: &'static FrameDef) -> Self {
+        Self {
+            def,
+            buf: [0; crate::MAX_DATA_LEN],
+            report: EncodeReport::default(),
+        }
+    }
+    fn flag(&mut self, idx: usize, f: EncodeFlag) {
+        match f {
+            EncodeFlag::Ok => {}
+            EncodeFlag::Saturated => self.report.saturated |= 1 << idx,
+            EncodeFlag::Nan => self.report.nan |= 1 << idx,
+        }
+    }
+    fn phys(&mut self, idx: usize, x: f32) {
+        let s = &self.def.signals[idx];
+        let (raw, f) = s.to_raw(x as f64);
+        s.write_raw(&mut self.buf, raw);
+        self.flag(idx, f);
+    }
+    fn int(&mut self, idx: usize, v: u32) {
+        let s = &self.def.signals[idx];
+        let max = s.raw_max() as u32;
+        if v > max {
+            self.flag(idx, EncodeFlag::Saturated);
+        }
+        s.write_raw(&mut self.buf, v.min(max) as i64);
+    }
+    fn finish(mut self, counter: u8) -> Encoded {
+        let len = self.def.len as usize;
+        self.buf[1] = counter;
+        seal(self.def, &mut self.buf[..len]);
+        let frame = RawFrame::new(self.def.id, &self.buf[..len])
+            .expect("frame table ids and lengths are legal (tested)");
+        Encoded {
+            frame,
+            report: self.report,
+        }
+    }
+}
+
+struct Reader<'a> {
+    def: &'static FrameDef,
+    data: &'a [u8],
+}
+
+impl Reader<'_> {
+    fn phys(&self, idx: usize) -> Result<f32, DecodeError> {
+        let s = &self.def.signals[idx];
+        let raw = s.read_raw(self.data);
+        if Some(raw) == s.invalid_marker() {
+            return Err(DecodeError::InvalidSignal);
+        }
+        if raw < s.raw_min() || raw > s.raw_max() {
+            return Err(DecodeError::OutOfRange);
+        }
+        Ok(s.to_phys(raw) as f32)
+    }
+    /// Raw unsigned value, no range check (enum codes are checked by their type).
+    fn code(&self, idx: usize) -> u8 {
+        self.def.signals[idx].read_raw(self.data) as u8
+    }
+    fn int(&self, idx: usize) -> Result<u32, DecodeError> {
+        let s = &self.def.signals[idx];
+        let raw = s.read_raw(self.data);
+        if raw > s.raw_max() {
+            return Err(DecodeError::OutOfRange);
+        }
+        Ok(raw as u32)
+    }
+    fn flag(&self, idx: usize) -> bool {
+        self.def.signals[idx].read_raw(self.data) == 1
+    }
+}
+
+fn state_from(code: u8) -> Result<NodeState, DecodeError> {
+    NodeState::from_code(code).ok_or(DecodeError::BadEnum)
+}
+fn fault_from(code: u8) -> Result<FaultCode, DecodeError> {
+    FaultCode::from_code(code).ok_or(DecodeError::BadEnum)
+}
+
+impl Message {
+    /// The frame this message is sent in.
+    pub fn kind(&self) -> FrameKind {
+        match self {
+            Message::CycleStart(_) => FrameKind::CycleStart,
+            Message::JointState(j) => match j.arm {
+                Arm::Arm1 => FrameKind::JointStateArm1,
+                Arm::Arm2 => FrameKind::JointStateArm2,
+            },
+            Message::Forces(_) => FrameKind::Forces,
+            Message::TorqueCmd(_) => FrameKind::TorqueCmd,
+            Message::Telemetry(_) => FrameKind::Telemetry,
+            Message::Heartbeat(h) => match h.sender {
+                Sender::Controller => FrameKind::HeartbeatCtrl,
+                Sender::Hil => FrameKind::HeartbeatHil,
+            },
+            Message::Status(_) => FrameKind::Status,
+            Message::Command(_) => FrameKind::Command,
+            Message::Fault(_) => FrameKind::Fault,
+        }
+    }
+
+    /// Encode with alive counter `counter`: values outside a signal's range saturate and are
+    /// flagged in the report, NaN is sent as the invalid marker and flagged.
+    pub fn encode(&self, counter: u8) -> Encoded {
+        let mut w = Writer::new(self.kind().def());
+        match self {
+            Message::CycleStart(m) => {
+                w.int(2, m.cycle);
+                w.int(3, m.sim_time_us);
+            }
+            Message::JointState(m) => {
+                let v = [m.q_rad[0], m.q_rad[1], m.qd_rad_s[0], m.qd_rad_s[1]];
+                let v2 = [m.qm_rad[0], m.qm_rad[1], m.qmd_rad_s[0], m.qmd_rad_s[1]];
+                for (i, x) in v.into_iter().chain(v2).enumerate() {
+                    w.phys(2 + i, x);
+                }
+            }
+            Message::Forces(m) => {
+                for (i, x) in m.fe_n.into_iter().chain([m.lambda_n]).enumerate() {
+                    w.phys(2 + i, x);
+                }
+            }
+            Message::TorqueCmd(m) => {
+                w.int(2, m.cycle);
+                for (i, x) in m.u_nm.into_iter().enumerate() {
+                    w.phys(3 + i, x);
+                }
+            }
+            Message::Telemetry(m) => {
+                for (i, x) in [m.e_m, m.ed_m_s, m.e_lambda_n]
+                    .into_iter()
+                    .chain(m.e_fi_n)
+                    .enumerate()
+                {
+                    w.phys(2 + i, x);
+                }
+            }
+            Message::Heartbeat(m) => {
+                w.int(2, m.state.code() as u32);
+                w.int(3, m.count);
+            }
+            Message::Status(m) => {
+                w.int(2, m.state.code() as u32);
+                w.int(3, m.fault.code() as u32);
+                w.int(4, m.compensation_on as u32);
+                w.int(5, m.torque_limited as u32);
+                w.int(6, m.synced as u32);
+                for (i, x) in m.gains.into_iter().enumerate() {
+                    w.phys(7 + i, x);
+                }
+                w.int(10, m.last_reject.map_or(0, |r| r.code() as u32));
+                w.int(11, m.reject_count as u32);
+                w.int(12, m.lost_count as u32);
+            }
+            Message::Command(m) => w.int(2, m.command.code() as u32),
+            Message::Fault(m) => {
+                w.int(2, m.code.code() as u32);
+                w.int(3, m.cycle);
+            }
+        }
+        w.finish(counter)
+    }
+
+    /// Decode a raw frame: identifier, length, CRC, reserved bits and every signal are checked.
+    pub fn decode(raw: &RawFrame) -> Result<Decoded, DecodeError> {
+        FrameView::new(raw)?.decode()
+    }
+}
+
+/// Write the E2E CRC of `payload` (a frame of type `def`, alive counter already in byte 1)
+/// into byte 0. Fault injection uses it to build frames with bad values but a good CRC.
+/// Does nothing on an empty slice.
+pub fn seal(def: &FrameDef, payload: &mut [u8]) {
+    if let Some((crc, rest)) = payload.split_first_mut() {
+        *crc = crate::crc::e2e_crc(def.data_id, rest);
+    }
+}
+
+/// A raw frame whose identifier is a protocol frame and whose length is that frame's length.
+/// The CRC and the signal values are not yet checked.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameView<'a> {
+    def: &'static FrameDef,
+    raw: &'a RawFrame,
+}
+
+impl<'a> FrameView<'a> {
+    /// Check identifier and length.
+    pub fn new(raw: &'a RawFrame) -> Result<Self, DecodeError> {
+        let kind = FrameKind::from_id(raw.id()).ok_or(DecodeError::UnknownId)?;
+        let def = kind.def();
+        if raw.data().len() != def.len as usize {
+            return Err(DecodeError::WrongLength);
+        }
+        Ok(Self { def, raw })
+    }
+    /// Which frame.
+    pub fn kind(&self) -> FrameKind {
+        self.def.kind
+    }
+    /// The frame's definition.
+    pub fn def(&self) -> &'static FrameDef {
+        self.def
+    }
+    /// The alive counter (byte 1).
+    pub fn counter(&self) -> u8 {
+        self.raw.data()[1]
+    }
+    /// Whether the E2E CRC (byte 0) matches the data ID and the rest of the payload.
+    pub fn crc_ok(&self) -> bool {
+        let d = self.raw.data();
+        d[0] == crate::crc::e2e_crc(self.def.data_id, &d[1..])
+    }
+    /// Check the CRC, the reserved bits and every signal, and parse.
+    pub fn decode(&self) -> Result<Decoded, DecodeError> {
+        if !self.crc_ok() {
+            return Err(DecodeError::BadCrc);
+        }
+        let data = self.raw.data();
+        if data
+            .iter()
+            .enumerate()
+            .any(|(i, &b)| b & self.def.reserved_mask(i) != 0)
+        {
+            return Err(DecodeError::ReservedBits);
+        }
+        let r = Reader {
+            def: self.def,
+            data,
+        };
+        let message = match self.def.kind {
+            FrameKind::CycleStart => Message::CycleStart(CycleStart {
+                cycle: r.int(2)?,
+                sim_time_us: r.int(3)?,
+            }),
+            k @ (FrameKind::JointStateArm1 | FrameKind::JointStateArm2) => {
+                Message::JointState(JointState {
+                    arm: if k == FrameKind::JointStateArm1 {
+                        Arm::Arm1
+                    } else {
+                        Arm::Arm2
+                    },
+                    q_rad: [r.phys(2)?, r.phys(3)?],
+                    qd_rad_s: [r.phys(4)?, r.phys(5)?],
+                    qm_rad: [r.phys(6)?, r.phys(7)?],
+                    qmd_rad_s: [r.phys(8)?, r.phys(9)?],
+                })
+            }
+            FrameKind::Forces => Message::Forces(Forces {
+                fe_n: [r.phys(2)?, r.phys(3)?, r.phys(4)?, r.phys(5)?],
+                lambda_n: r.phys(6)?,
+            }),
+            FrameKind::TorqueCmd => Message::TorqueCmd(TorqueCmd {
+                cycle: r.int(2)?,
+                u_nm: [r.phys(3)?, r.phys(4)?, r.phys(5)?, r.phys(6)?],
+            }),
+            FrameKind::Telemetry => Message::Telemetry(Telemetry {
+                e_m: r.phys(2)?,
+                ed_m_s: r.phys(3)?,
+                e_lambda_n: r.phys(4)?,
+                e_fi_n: [r.phys(5)?, r.phys(6)?, r.phys(7)?, r.phys(8)?],
+            }),
+            k @ (FrameKind::HeartbeatCtrl | FrameKind::HeartbeatHil) => {
+                Message::Heartbeat(Heartbeat {
+                    sender: if k == FrameKind::HeartbeatCtrl {
+                        Sender::Controller
+                    } else {
+                        Sender::Hil
+                    },
+                    state: state_from(r.code(2))?,
+                    count: r.int(3)?,
+                })
+            }
+            FrameKind::Status => Message::Status(Status {
+                state: state_from(r.code(2))?,
+                fault: fault_from(r.code(3))?,
+                compensation_on: r.flag(4),
+                torque_limited: r.flag(5),
+                synced: r.flag(6),
+                gains: [r.phys(7)?, r.phys(8)?, r.phys(9)?],
+                last_reject: match r.code(10) {
+                    0 => None,
+                    c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
+                },
+                reject_count: r.int(11)? as u16,
+                lost_count: r.int(12)? as u16,
+            }),
+            FrameKind::Command => Message::Command(Command {
+                command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
+            }),
+            FrameKind::Fault => Message::Fault(Fault {
+                code: fault_from(r.code(2))?,
+                cycle: r.int(3)?,
+            }),
+        };
+        Ok(Decoded {
+            message,
+            counter: self.counter(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::raw::is_fd_len;
+    use crate::signal::SignalKind;
+
+    fn sample_messages() -> [Message; 11] {
+        [
+            Message::Fault(Fault {
+                code: FaultCode::SensorTimeout,
+                cycle: 123_456,
+            }),
+            Message::Command(Command {
+                command: CommandKind::CompensationOff,
+            }),
+            Message::CycleStart(CycleStart {
+                cycle: 0xDEAD_BEEF,
+                sim_time_us: 42_000,
+            }),
+            Message::JointState(JointState {
+                arm: Arm::Arm1,
+                q_rad: [1.234567, -3.0],
+                qd_rad_s: [0.5, -10.0],
+                qm_rad: [1.3, -3.0],
+                qmd_rad_s: [0.00001, 0.0],
+            }),
+            Message::JointState(JointState {
+                arm: Arm::Arm2,
+                q_rad: [-0.7, 2.2],
+                qd_rad_s: [-0.25, 0.125],
+                qm_rad: [-0.71, 2.21],
+                qmd_rad_s: [1.0, -1.0],
+            }),
+            Message::Forces(Forces {
+                fe_n: [10.001, -10.0, -999.999, 0.0],
+                lambda_n: 9.876,
+            }),
+            Message::TorqueCmd(TorqueCmd {
+                cycle: 77,
+                u_nm: [1.5, -2.25, 499.999, -0.001],
+            }),
+            Message::Heartbeat(Heartbeat {
+                sender: Sender::Controller,
+                state: NodeState::Running,
+                count: 9,
+            }),
+            Message::Heartbeat(Heartbeat {
+                sender: Sender::Hil,
+                state: NodeState::Ready,
+                count: u32::MAX,
+            }),
+            Message::Status(Status {
+                state: NodeState::Fault,
+                fault: FaultCode::SensorTimeout,
+                compensation_on: true,
+                torque_limited: false,
+                synced: true,
+                gains: [0.5, 0.0123, -800.0],
+                last_reject: Some(RejectReason::Repeated),
+                reject_count: 65535,
+                lost_count: 3,
+            }),
+            Message::Telemetry(Telemetry {
+                e_m: 0.000123,
+                ed_m_s: -0.01,
+                e_lambda_n: 0.4,
+                e_fi_n: [1.0, -1.0, 999.0, -0.002],
+            }),
+        ]
+    }
+
+    #[test]
+    fn table_is_consistent() {
+        let mut ids = [0u16; 11];
+        for (i, (d, k)) in DEFS.iter().zip(FrameKind::ALL).enumerate() {
+            assert_eq!(d.kind, k, "DEFS is indexed by FrameKind");
+            assert_eq!(k.def().kind, k);
+            assert_eq!(FrameKind::from_id(d.id), Some(k));
+            assert!(d.id <= 0x7FF && is_fd_len(d.len as usize), "{}", d.name);
+            ids[i] = d.id;
+            assert_eq!(d.signals[0].kind, SignalKind::Crc);
+            assert_eq!((d.signals[0].start_bit, d.signals[0].bits), (0, 8));
+            assert_eq!(d.signals[1].kind, SignalKind::AliveCounter);
+            assert_eq!((d.signals[1].start_bit, d.signals[1].bits), (8, 8));
+            let mut used = [false; 512];
+            for s in d.signals {
+                assert!(s.bits >= 1 && s.bits <= 32, "{}.{}", d.name, s.name);
+                let end = s.start_bit as usize + s.bits as usize;
+                assert!(
+                    end <= d.len as usize * 8,
+                    "{}.{} beyond the frame",
+                    d.name,
+                    s.name
+                );
+                for u in &mut used[s.start_bit as usize..end] {
+                    assert!(!*u, "{}.{} overlaps", d.name, s.name);
+                    *u = true;
+                }
+                let field = if s.signed {
+                    (-(1i64 << (s.bits - 1)), (1i64 << (s.bits - 1)) - 1)
+                } else {
+                    (0, (1i64 << s.bits) - 1)
+                };
+                assert!(
+                    s.raw_min() >= field.0 && s.raw_max() <= field.1,
+                    "{}.{} range exceeds field",
+                    d.name,
+                    s.name
+                );
+                if let Some(m) = s.invalid_marker() {
+                    assert!(m < s.raw_min(), "{}.{} marker inside range", d.name, s.name);
+                }
+            }
+        }
+        // Sorted by id = priority; the fault frame has the highest priority.
+        assert!(ids.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(FrameKind::Fault.id(), ids[0]);
+        let mut data_ids: [u16; 11] = core::array::from_fn(|i| DEFS[i].data_id);
+        data_ids.sort_unstable();
+        assert!(data_ids.windows(2).all(|w| w[0] != w[1]), "data IDs unique");
+    }
+
+    #[test]
+    fn resolution_and_range_requirements() {
+        // Issue 3 / lead's brief: angles ≤ 1e-6 rad, angular velocities ≤ 1e-5 rad/s,
+        // forces ≤ 1e-3 N over ≥ ±1000 N, torques ≤ 1e-3 N·m over ≥ ±500 N·m, positions ≤ 1e-6 m.
+        let mut seen = 0;
+        for d in &DEFS {
+            for s in d.signals {
+                let (res, range) = match s.unit {
+                    "rad" => (1e-6, core::f64::consts::PI),
+                    "rad/s" => (1e-5, 0.0),
+                    "N" => (1e-3, 1000.0),
+                    "N.m" => (1e-3, 500.0),
+                    "m" => (1e-6, 0.0),
+                    _ => continue,
+                };
+                seen += 1;
+                assert!(
+                    s.factor <= res * (1.0 + 1e-12),
+                    "{}.{} resolution {}",
+                    d.name,
+                    s.name,
+                    s.factor
+                );
+                assert!(
+                    s.max >= range && s.min <= -range,
+                    "{}.{} range",
+                    d.name,
+                    s.name
+                );
+            }
+        }
+        assert!(seen > 30);
+    }
+
+    #[test]
+    fn every_frame_round_trips() {
+        for (i, m) in sample_messages().iter().enumerate() {
+            let e = m.encode(i as u8 * 17);
+            assert!(e.report.is_clean(), "{m:?}: {:?}", e.report);
+            assert_eq!(e.frame.id(), m.kind().id());
+            assert_eq!(e.frame.data().len(), m.kind().def().len as usize);
+            let d = Message::decode(&e.frame).unwrap();
+            assert_eq!(d.counter, i as u8 * 17);
+            assert_eq!(d.message.kind(), m.kind());
+            assert_close(m, &d.message);
+        }
+    }
+
+    fn floats(m: &Message) -> flat::Floats {
+        flat::floats(m)
+    }
+
+    /// Flattening helper for comparisons (test-only, no alloc needed).
+    mod flat {
+        use super::super::*;
+        pub struct Floats(pub [f32; 10], pub usize, pub [f64; 10]);
+        pub fn floats(m: &Message) -> Floats {
+            let mut v = [0f32; 10];
+            let mut r = [0f64; 10];
+            let vals: &[(f32, f64)] = &match m {
+                Message::JointState(j) => [
+                    (j.q_rad[0], 1e-6),
+                    (j.q_rad[1], 1e-6),
+                    (j.qd_rad_s[0], 1e-5),
+                    (j.qd_rad_s[1], 1e-5),
+                    (j.qm_rad[0], 1e-6),
+                    (j.qm_rad[1], 1e-6),
+                    (j.qmd_rad_s[0], 1e-5),
+                    (j.qmd_rad_s[1], 1e-5),
+                    (0.0, 0.0),
+                    (0.0, 0.0),
+                ],
+                Message::Forces(f) => {
+                    let mut a = [(0.0, 0.0); 10];
+                    for (i, x) in f.fe_n.iter().chain([f.lambda_n].iter()).enumerate() {
+                        a[i] = (*x, 1e-3);
+                    }
+                    a
+                }
+                Message::TorqueCmd(t) => {
+                    let mut a = [(0.0, 0.0); 10];
+                    for (i, x) in t.u_nm.iter().enumerate() {
+                        a[i] = (*x, 1e-3);
+                    }
+                    a[9] = (t.cycle as f32, 0.0);
+                    a
+                }
+                Message::Telemetry(t) => {
+                    let mut a = [(0.0, 0.0); 10];
+                    a[0] = (t.e_m, 1e-6);
+                    a[1] = (t.ed_m_s, 1e-5);
+                    a[2] = (t.e_lambda_n, 1e-3);
+                    for (i, x) in t.e_fi_n.iter().enumerate() {
+                        a[3 + i] = (*x, 1e-3);
+                    }
+                    a
+                }
+                Message::Status(s) => {
+                    let mut a = [(0.0, 0.0); 10];
+                    for (i, x) in s.gains.iter().enumerate() {
+                        a[i] = (*x, 1e-4);
+                    }
+                    a
+                }
+                _ => [(0.0, 0.0); 10],
+            };
+            for (i, (x, res)) in vals.iter().enumerate() {
+                v[i] = *x;
+                r[i] = *res;
+            }
+            Floats(v, vals.len(), r)
+        }
+    }
+
+    fn assert_close(a: &Message, b: &Message) {
+        let (fa, fb) = (floats(a), floats(b));
+        for i in 0..fa.1 {
+            let tol = fa.2[i] / 2.0 + (fa.0[i].abs() as f64) * 2f64.powi(-23);
+            assert!(
+                ((fa.0[i] - fb.0[i]) as f64).abs() <= tol,
+                "signal {i}: {} vs {} (tol {tol})\n{a:?}\n{b:?}",
+                fa.0[i],
+                fb.0[i]
+            );
+        }
+        // Non-float content must be identical.
+        match (a, b) {
+            (Message::Status(x), Message::Status(y)) => {
+                assert_eq!(
+                    (
+                        x.state,
+                        x.fault,
+                        x.compensation_on,
+                        x.torque_limited,
+                        x.synced
+                    ),
+                    (
+                        y.state,
+                        y.fault,
+                        y.compensation_on,
+                        y.torque_limited,
+                        y.synced
+                    )
+                );
+                assert_eq!(
+                    (x.last_reject, x.reject_count, x.lost_count),
+                    (y.last_reject, y.reject_count, y.lost_count)
+                );
+            }
+            (Message::TorqueCmd(x), Message::TorqueCmd(y)) => assert_eq!(x.cycle, y.cycle),
+            (Message::JointState(x), Message::JointState(y)) => assert_eq!(x.arm, y.arm),
+            (Message::Telemetry(_), _) | (Message::Forces(_), _) => {}
+            _ => assert_eq!(a, b),
+        }
+    }
+
+    #[test]
+    fn encode_saturates_and_flags_never_wraps() {
+        let m = Message::Forces(Forces {
+            fe_n: [2000.0, -1e9, f32::INFINITY, 5.0],
+            lambda_n: f32::NAN,
+        });
+        let e = m.encode(0);
+        assert_eq!(
+            e.report.saturated,
+            0b1110 << 1,
+            "fe1x, fe1y, fe2x saturated"
+        );
+        assert_eq!(e.report.nan, 1 << 6, "lambda NaN");
+        let mut ok = m;
+        if let Message::Forces(f) = &mut ok {
+            f.lambda_n = 1.0;
+        }
+        let d = Message::decode(&ok.encode(0).frame).unwrap();
+        let Message::Forces(f) = d.message else {
+            panic!("{d:?}")
+        };
+        assert_eq!(f.fe_n[0], 1000.0);
+        assert_eq!(f.fe_n[1], -1000.0);
+        assert_eq!(f.fe_n[2], 1000.0);
+        // The NaN frame is rejected by the receiver.
+        assert_eq!(Message::decode(&e.frame), Err(DecodeError::InvalidSignal));
+        // Integer fields saturate too (Status counters are u16 on the Rust side, so use a
+        // torque just past the range).
+        let t = Message::TorqueCmd(TorqueCmd {
+            cycle: 1,
+            u_nm: [500.0006, -500.0006, 500.0004, 0.0],
+        })
+        .encode(0);
+        assert_eq!(t.report.saturated, 0b11 << 3);
+    }
+
+    fn tamper(f: &RawFrame, edit: impl FnOnce(&mut [u8])) -> RawFrame {
+        let mut d = [0u8; 64];
+        let n = f.data().len();
+        d[..n].copy_from_slice(f.data());
+        edit(&mut d[..n]);
+        let def = FrameKind::from_id(f.id()).unwrap().def();
+        seal(def, &mut d[..n]);
+        RawFrame::new(f.id(), &d[..n]).unwrap()
+    }
+
+    #[test]
+    fn every_decode_error() {
+        let msgs = sample_messages();
+        let cs = msgs[2].encode(0).frame;
+        assert_eq!(
+            Message::decode(&RawFrame::new(0x7FF, &[0; 8]).unwrap()),
+            Err(DecodeError::UnknownId)
+        );
+        assert_eq!(
+            Message::decode(&RawFrame::new(cs.id(), &cs.data()[..8]).unwrap()),
+            Err(DecodeError::WrongLength)
+        );
+        let mut flipped = [0u8; 12];
+        flipped.copy_from_slice(cs.data());
+        flipped[7] ^= 4;
+        assert_eq!(
+            Message::decode(&RawFrame::new(cs.id(), &flipped).unwrap()),
+            Err(DecodeError::BadCrc)
+        );
+        // Reserved bits 80..96 of CycleStart.
+        assert_eq!(
+            Message::decode(&tamper(&cs, |d| d[11] = 0x80)),
+            Err(DecodeError::ReservedBits)
+        );
+        // Force raw value just past +1000 N with a good CRC.
+        let forces = msgs[5].encode(0).frame;
+        let sig = FrameKind::Forces.def().signals[2];
+        assert_eq!(
+            Message::decode(&tamper(&forces, |d| sig.write_raw(d, 1_000_001))),
+            Err(DecodeError::OutOfRange)
+        );
+        assert_eq!(
+            Message::decode(&tamper(&forces, |d| sig.write_raw(d, -(1 << 20)))),
+            Err(DecodeError::InvalidSignal)
+        );
+        let cmd = msgs[1].encode(0).frame;
+        assert_eq!(
+            Message::decode(&tamper(&cmd, |d| d[2] = 0)),
+            Err(DecodeError::BadEnum)
+        );
+        assert_eq!(
+            Message::decode(&tamper(&cmd, |d| d[2] = 6)),
+            Err(DecodeError::BadEnum)
+        );
+        let status = msgs[9].encode(0).frame;
+        assert_eq!(
+            Message::decode(&tamper(&status, |d| d[2] = 4)),
+            Err(DecodeError::BadEnum),
+            "state"
+        );
+        assert_eq!(
+            Message::decode(&tamper(&status, |d| d[3] = 5)),
+            Err(DecodeError::BadEnum),
+            "fault code"
+        );
+        assert_eq!(
+            Message::decode(&tamper(&status, |d| d[14] = 13)),
+            Err(DecodeError::BadEnum),
+            "reject reason"
+        );
+        assert_eq!(
+            Message::decode(&tamper(&status, |d| d[4] |= 0x08)),
+            Err(DecodeError::ReservedBits)
+        );
+    }
+}

@@ -1,0 +1,216 @@
+//! `protocol.dbc` matches the Rust frame table: parsed here with a small independent parser.
+
+use can_protocol::{Schedule, DEFS};
+
+const DBC: &str = include_str!("../protocol.dbc");
+
+#[derive(Debug)]
+struct Sig {
+    name: String,
+    start: u16,
+    bits: u8,
+    little_endian: bool,
+    signed: bool,
+    factor: f64,
+    offset: f64,
+    min: f64,
+    max: f64,
+    unit: String,
+}
+
+#[derive(Debug, Default)]
+struct Msg {
+    id: u16,
+    name: String,
+    len: u8,
+    sender: String,
+    sigs: Vec<Sig>,
+    attrs: Vec<(String, String)>,
+}
+
+fn parse_sg(line: &str) -> Sig {
+    // SG_ name : start|bits@1- (factor,offset) [min|max] "unit" receivers
+    let rest = line.trim().strip_prefix("SG_ ").unwrap();
+    let (name, rest) = rest.split_once(" : ").unwrap();
+    let (pos, rest) = rest.split_once(' ').unwrap();
+    let (start, rest_pos) = pos.split_once('|').unwrap();
+    let (bits, fmt) = rest_pos.split_once('@').unwrap();
+    let (fo, rest) = rest
+        .trim()
+        .strip_prefix('(')
+        .unwrap()
+        .split_once(')')
+        .unwrap();
+    let (factor, offset) = fo.split_once(',').unwrap();
+    let (mm, rest) = rest
+        .trim()
+        .strip_prefix('[')
+        .unwrap()
+        .split_once(']')
+        .unwrap();
+    let (min, max) = mm.split_once('|').unwrap();
+    let unit = rest
+        .trim()
+        .strip_prefix('"')
+        .unwrap()
+        .split_once('"')
+        .unwrap()
+        .0;
+    Sig {
+        name: name.trim().to_string(),
+        start: start.parse().unwrap(),
+        bits: bits.parse().unwrap(),
+        little_endian: fmt.starts_with('1'),
+        signed: fmt.ends_with('-'),
+        factor: factor.parse().unwrap(),
+        offset: offset.parse().unwrap(),
+        min: min.parse().unwrap(),
+        max: max.parse().unwrap(),
+        unit: unit.to_string(),
+    }
+}
+
+fn parse() -> (Vec<Msg>, Vec<String>) {
+    let mut msgs: Vec<Msg> = Vec::new();
+    let mut global = Vec::new();
+    for line in DBC.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix("BO_ ") {
+            let mut it = rest.split_whitespace();
+            let id = it.next().unwrap().parse().unwrap();
+            let name = it.next().unwrap().trim_end_matches(':').to_string();
+            let len = it.next().unwrap().parse().unwrap();
+            let sender = it.next().unwrap().to_string();
+            msgs.push(Msg {
+                id,
+                name,
+                len,
+                sender,
+                ..Default::default()
+            });
+        } else if t.starts_with("SG_ ") {
+            msgs.last_mut()
+                .expect("SG_ before BO_")
+                .sigs
+                .push(parse_sg(t));
+        } else if let Some(rest) = t.strip_prefix("BA_ ") {
+            let (attr, rest) = rest.split_once(' ').unwrap();
+            let attr = attr.trim_matches('"').to_string();
+            if let Some(r) = rest.strip_prefix("BO_ ") {
+                let mut it = r.trim_end_matches(';').split_whitespace();
+                let id: u16 = it.next().unwrap().parse().unwrap();
+                let v = it.next().unwrap().to_string();
+                msgs.iter_mut()
+                    .find(|m| m.id == id)
+                    .expect("BA_ for unknown message")
+                    .attrs
+                    .push((attr, v));
+            } else {
+                global.push(format!("{attr} {}", rest.trim_end_matches(';')));
+            }
+        }
+    }
+    (msgs, global)
+}
+
+fn attr<'a>(m: &'a Msg, name: &str) -> Option<&'a str> {
+    m.attrs
+        .iter()
+        .find(|(a, _)| a == name)
+        .map(|(_, v)| v.as_str())
+}
+
+#[test]
+fn dbc_matches_rust_definitions() {
+    let (msgs, global) = parse();
+    assert!(
+        global.iter().any(|g| g == "BusType \"CAN FD\""),
+        "{global:?}"
+    );
+    assert_eq!(msgs.len(), DEFS.len());
+    for d in &DEFS {
+        let m = msgs
+            .iter()
+            .find(|m| m.id == d.id)
+            .unwrap_or_else(|| panic!("{} missing", d.name));
+        assert_eq!(m.name, d.name);
+        assert_eq!(m.len, d.len, "{}", d.name);
+        let sender = match d.sender {
+            can_protocol::Sender::Hil => "HIL",
+            can_protocol::Sender::Controller => "CTRL",
+        };
+        assert_eq!(m.sender, sender, "{}", d.name);
+        assert_eq!(
+            attr(m, "VFrameFormat"),
+            Some("14"),
+            "{} must be StandardCAN_FD",
+            d.name
+        );
+        assert_eq!(attr(m, "CANFD_BRS"), Some("1"), "{}", d.name);
+        assert_eq!(
+            attr(m, "E2E_DataID").map(|v| v.parse::<u16>().unwrap()),
+            Some(d.data_id),
+            "{}",
+            d.name
+        );
+        let cycle: u32 = attr(m, "GenMsgCycleTime").unwrap().parse().unwrap();
+        let (want_cycle, want_slot) = match d.schedule {
+            Schedule::EveryCycle => (1, None),
+            Schedule::Slotted { period, offset } => (period, Some(offset)),
+            Schedule::Event => (0, None),
+        };
+        assert_eq!(cycle, want_cycle, "{}", d.name);
+        assert_eq!(
+            attr(m, "GenMsgSlotOffset").map(|v| v.parse::<u32>().unwrap()),
+            want_slot,
+            "{}",
+            d.name
+        );
+        assert_eq!(m.sigs.len(), d.signals.len(), "{} signal count", d.name);
+        for s in d.signals {
+            let p = m
+                .sigs
+                .iter()
+                .find(|p| p.name == s.name)
+                .unwrap_or_else(|| panic!("{}.{} missing", d.name, s.name));
+            let what = format!("{}.{}", d.name, s.name);
+            assert!(p.little_endian, "{what}");
+            assert_eq!(
+                (p.start, p.bits, p.signed),
+                (s.start_bit, s.bits, s.signed),
+                "{what}"
+            );
+            assert_eq!(p.factor, s.factor, "{what}");
+            assert_eq!(p.offset, s.offset, "{what}");
+            let tol = s.factor * 1e-6;
+            assert!(
+                (p.min - s.min).abs() <= tol && (p.max - s.max).abs() <= tol,
+                "{what} range {p:?}"
+            );
+            assert_eq!(p.unit, s.unit, "{what}");
+        }
+    }
+}
+
+#[test]
+fn dbc_file_is_the_generated_one() {
+    let mut s = String::new();
+    can_protocol::dbc::write_dbc(&mut s).unwrap();
+    assert!(
+        s == DBC,
+        "protocol.dbc is stale: run `cargo run -p can-protocol --example gen_dbc > can-protocol/protocol.dbc`"
+    );
+}
+
+#[test]
+fn parser_sees_a_changed_signal() {
+    // The check can fail: a DBC whose signal moved by one bit does not match.
+    let moved = DBC.replacen("SG_ q1_rad : 16|23", "SG_ q1_rad : 17|23", 1);
+    assert_ne!(moved, DBC);
+    let line = moved.lines().find(|l| l.contains("SG_ q1_rad")).unwrap();
+    assert_eq!(parse_sg(line).start, 17);
+    assert_ne!(
+        parse_sg(line).start,
+        DEFS[can_protocol::FrameKind::JointStateArm1 as usize].signals[2].start_bit
+    );
+}
