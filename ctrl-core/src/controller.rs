@@ -106,17 +106,17 @@ impl Default for Gains {
             ki_per_s2: 25.0,
             k_lambda_per_s: 20.0,
             k_fi_per_s: 20.0,
-            gamma_nm: 0.0,
-            gamma_phi_rad_s: 0.5,
+            gamma_nm: 2.0,
+            gamma_phi_rad_s: 5.0,
             k_tau: 10.0,
             lambda_tau_per_s: 50.0,
             p_tau_nm: 0.5,
             p_tau_phi_nm_s: 20.0,
             cmd_filter_rad_s: 150.0,
-            reversal_band_nm: 0.05,
-            kappa: 0.5,
-            phi_m_s: 0.002,
-            a_max: [0.5, 1.0, 5.0],
+            reversal_band_nm: 0.0,
+            kappa: 100.0,
+            phi_m_s: 0.03,
+            a_max: [2.0, 2.0, 10.0],
         }
     }
 }
@@ -217,16 +217,14 @@ impl Controller {
         let comp = self.compensation;
         *self = Self::new(self.cfg);
         self.compensation = comp;
-        self.comp_level = if comp { 1.0 } else { 0.0 };
     }
 
-    /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d); the switch is ramped
-    /// over `comp_ramp_s` once running, and immediate before the first step.
+    /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d). Every switch, including
+    /// the one to "off" at the start (the controller always starts compensated, from a
+    /// hysteresis-consistent static state), is ramped over `comp_ramp_s`: an abrupt switch makes
+    /// w jump to about c times the needed torque and lifts the object off (SPEC section 2).
     pub fn set_compensation(&mut self, on: bool) {
         self.compensation = on;
-        if !self.started {
-            self.comp_level = if on { 1.0 } else { 0.0 };
-        }
     }
 
     /// Whether hysteresis compensation is requested.

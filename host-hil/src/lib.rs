@@ -1,3 +1,6 @@
 //! `host-hil`: the plant simulator and the HIL session.
 pub mod bus;
 pub mod plant;
+pub mod session;
+pub mod plots;
+pub mod output;

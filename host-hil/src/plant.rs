@@ -84,7 +84,7 @@ impl Default for PlantConfig {
             f_internal_0_n: [10.0, 10.0],
             delta_0_nm: [0.0; 4],
             dt_s: 1e-3,
-            substeps: 10,
+            substeps: 2,
         }
     }
 }

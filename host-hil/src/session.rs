@@ -1,0 +1,300 @@
+//! One HIL session: the scenario, the loop that exchanges sensor data and motor torques with a
+//! controller endpoint every 1 ms, the recorded trace and the metrics.
+
+use crate::plant::{Plant, PlantConfig, PlantError, PlantOutputs};
+use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement};
+use serde::{Deserialize, Serialize};
+
+/// Everything a run depends on; `DIR/config.json` is this, and `hil run --config` reads it back.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// The true plant.
+    pub plant: PlantConfig,
+    /// The controller's configuration (nominal model, gains, task).
+    pub controller: ControllerConfig,
+    /// Length of the run, s.
+    pub duration_s: f64,
+    /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d).
+    pub compensation: bool,
+    /// Start of the settled window over which tracking metrics are computed, s.
+    pub settle_s: f64,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            plant: PlantConfig::default(),
+            controller: ControllerConfig::default(),
+            duration_s: 20.0,
+            compensation: true,
+            settle_s: 5.0,
+        }
+    }
+}
+
+impl Scenario {
+    /// Number of control periods in the run.
+    pub fn steps(&self) -> u64 {
+        (self.duration_s / self.plant.dt_s).round() as u64
+    }
+}
+
+/// Why a session stopped early.
+#[derive(Debug)]
+pub enum SessionError {
+    /// The plant left its valid domain.
+    Plant(PlantError),
+    /// The controller endpoint failed (bus error, timeout policy, dead process...).
+    Endpoint(String),
+}
+
+impl std::fmt::Display for SessionError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SessionError::Plant(e) => write!(f, "plant: {e}"),
+            SessionError::Endpoint(e) => write!(f, "controller: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for SessionError {}
+
+impl From<PlantError> for SessionError {
+    fn from(e: PlantError) -> Self {
+        SessionError::Plant(e)
+    }
+}
+
+/// What the controller endpoint answered for one cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reply {
+    /// Motor torques to hold over the next period.
+    pub u_nm: [f64; 4],
+    /// The controller's own view (telemetry and adaptive gains), as far as it reached the HIL.
+    pub output: ControlOutput,
+}
+
+/// Something that closes the loop: given cycle `k`'s sensor data, return the motor torques.
+pub trait Endpoint {
+    /// One control cycle.
+    fn cycle(&mut self, k: u64, sensors: &PlantOutputs) -> Result<Reply, SessionError>;
+    /// Counters and timing the endpoint wants in `metrics.json`.
+    fn extra_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
+        serde_json::Map::new()
+    }
+}
+
+/// Sensor values as the controller sees them (f32).
+pub fn measurement(o: &PlantOutputs) -> Measurement {
+    let f = |a: [f64; 4]| a.map(|v| v as f32);
+    Measurement {
+        t_s: o.t_s as f32,
+        q_rad: f(o.q_rad),
+        qd_rad_s: f(o.qd_rad_s),
+        qm_rad: f(o.qm_rad),
+        qmd_rad_s: f(o.qmd_rad_s),
+        fe_n: f(o.fe_n),
+        lambda_n: o.lambda_n as f32,
+    }
+}
+
+/// The controller called directly, without frames: for benchmarks and controller-only tests.
+pub struct Direct(pub Controller);
+
+impl Direct {
+    /// A direct endpoint for a scenario.
+    pub fn new(cfg: ControllerConfig, compensation: bool) -> Self {
+        let mut c = Controller::new(cfg);
+        c.set_compensation(compensation);
+        Self(c)
+    }
+}
+
+impl Endpoint for Direct {
+    fn cycle(&mut self, _k: u64, sensors: &PlantOutputs) -> Result<Reply, SessionError> {
+        let out = self.0.step(&measurement(sensors));
+        Ok(Reply { u_nm: out.u_nm.map(f64::from), output: out })
+    }
+}
+
+/// One row of `trace.csv` (one per control period).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TraceRow {
+    /// Plant outputs at the sample.
+    pub o: PlantOutputs,
+    /// Desired x1d, ẋ1d.
+    pub x1d_m: f64,
+    /// Desired velocity.
+    pub x1d_dot_m_s: f64,
+    /// Internal force F_I = [f; −f] measured by the plant.
+    pub fi_n: [f64; 4],
+    /// What the controller answered.
+    pub reply: Reply,
+}
+
+/// The columns of `trace.csv`, in order.
+pub const TRACE_HEADER: &str = "t_s,x1_m,x1d_m,x1dot_m_s,x1dot_d_m_s,lambda_n,fi1x_n,fi1y_n,fi2x_n,fi2y_n,\
+w1_nm,w2_nm,w3_nm,w4_nm,tau1_nm,tau2_nm,tau3_nm,tau4_nm,u1_nm,u2_nm,u3_nm,u4_nm,\
+a0_hat,a1_hat,a2_hat,e_ctrl_m,e_lambda_ctrl_n,constraint_residual_m";
+
+impl TraceRow {
+    /// The row as CSV (fixed formatting so equal runs give byte-identical files).
+    pub fn csv(&self) -> String {
+        use std::fmt::Write;
+        let o = &self.o;
+        let mut s = String::with_capacity(400);
+        let _ = write!(s, "{:.3},{:.9},{:.9},{:.9},{:.9},{:.6}", o.t_s, o.x_m[0], self.x1d_m, o.x1d_m_s, self.x1d_dot_m_s, o.lambda_n);
+        for v in self.fi_n.iter().chain(&o.w_nm).chain(&o.tau_nm).chain(&self.reply.u_nm) {
+            let _ = write!(s, ",{v:.6}");
+        }
+        let out = &self.reply.output;
+        for g in out.gains {
+            let _ = write!(s, ",{g:.6}");
+        }
+        let _ = write!(s, ",{:.9},{:.6},{:.3e}", out.telemetry.e_m, out.telemetry.e_lambda_n, o.constraint_residual_m);
+        s
+    }
+}
+
+/// The metrics of one run (`metrics.json`; later issues add keys, these stay).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// max |x1 − x1d| over t ≥ settle_s, m.
+    pub pos_err_max_m: f64,
+    /// RMS of x1 − x1d over t ≥ settle_s, m.
+    pub pos_err_rms_m: f64,
+    /// max |λ − λ_d| over t ≥ settle_s, N.
+    pub contact_force_err_max_n: f64,
+    /// RMS of λ − λ_d over t ≥ settle_s, N.
+    pub contact_force_err_rms_n: f64,
+    /// max over components of |F_I − F_Id| over t ≥ settle_s, N.
+    pub internal_force_err_max_n: f64,
+    /// RMS over components and time of F_I − F_Id over t ≥ settle_s, N.
+    pub internal_force_err_rms_n: f64,
+    /// max distance of the object from the constraint line over the run, m.
+    pub constraint_residual_max_m: f64,
+    /// max distance of a wrist from the object centre over the run, m.
+    pub grasp_residual_max_m: f64,
+    /// min λ over the run (negative: the object would lift off), N.
+    pub lambda_min_n: f64,
+    /// Control periods run.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_time_s: f64,
+    /// Hysteresis compensation on.
+    pub compensation: bool,
+    /// Periods in which the controller reported an active torque limit.
+    pub torque_limited_steps: u64,
+}
+
+/// Running accumulation of [`Metrics`].
+#[derive(Default)]
+struct Acc {
+    m: Metrics,
+    n_settled: u64,
+    pos_sq: f64,
+    lam_sq: f64,
+    fi_sq: f64,
+}
+
+impl Acc {
+    fn new(compensation: bool) -> Self {
+        Self { m: Metrics { lambda_min_n: f64::INFINITY, compensation, ..Default::default() }, ..Default::default() }
+    }
+
+    fn add(&mut self, scn: &Scenario, row: &TraceRow) {
+        let o = &row.o;
+        let m = &mut self.m;
+        m.constraint_residual_max_m = m.constraint_residual_max_m.max(o.constraint_residual_m);
+        m.grasp_residual_max_m = m.grasp_residual_max_m.max(o.grasp_residual_m);
+        m.lambda_min_n = m.lambda_min_n.min(o.lambda_n);
+        m.torque_limited_steps += row.reply.output.torque_limited as u64;
+        if o.t_s + 1e-9 >= scn.settle_s {
+            let e = o.x_m[0] - row.x1d_m;
+            let el = o.lambda_n - f64::from(scn.controller.lambda_d_n);
+            let fd = scn.controller.f_internal_d_n.map(f64::from);
+            let fid = [fd[0], fd[1], -fd[0], -fd[1]];
+            m.pos_err_max_m = m.pos_err_max_m.max(e.abs());
+            m.contact_force_err_max_n = m.contact_force_err_max_n.max(el.abs());
+            self.pos_sq += e * e;
+            self.lam_sq += el * el;
+            for j in 0..4 {
+                let ef = row.fi_n[j] - fid[j];
+                m.internal_force_err_max_n = m.internal_force_err_max_n.max(ef.abs());
+                self.fi_sq += ef * ef / 4.0;
+            }
+            self.n_settled += 1;
+        }
+    }
+
+    fn finish(mut self, steps: u64, sim_time_s: f64, wall_time_s: f64) -> Metrics {
+        let n = self.n_settled.max(1) as f64;
+        self.m.pos_err_rms_m = (self.pos_sq / n).sqrt();
+        self.m.contact_force_err_rms_n = (self.lam_sq / n).sqrt();
+        self.m.internal_force_err_rms_n = (self.fi_sq / n).sqrt();
+        self.m.steps = steps;
+        self.m.sim_time_s = sim_time_s;
+        self.m.wall_time_s = wall_time_s;
+        self.m
+    }
+}
+
+/// The result of a run: every row and the metrics (plus the endpoint's own counters).
+pub struct RunResult {
+    /// One row per control period.
+    pub trace: Vec<TraceRow>,
+    /// Metrics over the run.
+    pub metrics: Metrics,
+    /// Endpoint counters (frames, rejects, latency...).
+    pub extra: serde_json::Map<String, serde_json::Value>,
+    /// Set when the run stopped early; the trace holds what ran.
+    pub error: Option<SessionError>,
+}
+
+/// Run a scenario against an endpoint; `progress(k, n)` is called every 100 periods.
+pub fn run(scn: &Scenario, endpoint: &mut dyn Endpoint, mut progress: impl FnMut(u64, u64)) -> Result<RunResult, SessionError> {
+    let start = std::time::Instant::now();
+    let mut plant = Plant::new(scn.plant)?;
+    let n = scn.steps();
+    let mut trace = Vec::with_capacity(n as usize);
+    let mut acc = Acc::new(scn.compensation);
+    let traj = scn.controller.trajectory;
+    let traj = ctrl_core::trajectory::Sinusoid {
+        amp_m: f64::from(traj.amp_m),
+        omega_rad_s: f64::from(traj.omega_rad_s),
+        offset_m: f64::from(traj.offset_m),
+    };
+    let mut error = None;
+    for k in 0..n {
+        let o = plant.outputs()?;
+        let reply = match endpoint.cycle(k, &o) {
+            Ok(r) => r,
+            Err(e) => {
+                error = Some(e);
+                break;
+            }
+        };
+        let d = traj.at(o.t_s);
+        let f = ctrl_core::model::internal_force(&[
+            nalgebra::Vector2::new(o.fe_n[0], o.fe_n[1]),
+            nalgebra::Vector2::new(o.fe_n[2], o.fe_n[3]),
+        ]);
+        let row = TraceRow { o, x1d_m: d.x_m, x1d_dot_m_s: d.xd_m_s, fi_n: [f[0], f[1], -f[0], -f[1]], reply };
+        acc.add(scn, &row);
+        trace.push(row);
+        if let Err(e) = plant.step(&reply.u_nm) {
+            error = Some(e.into());
+            break;
+        }
+        if k % 100 == 0 {
+            progress(k, n);
+        }
+    }
+    progress(n, n);
+    let steps = trace.len() as u64;
+    let metrics = acc.finish(steps, steps as f64 * scn.plant.dt_s, start.elapsed().as_secs_f64());
+    Ok(RunResult { trace, metrics, extra: endpoint.extra_metrics(), error })
+}
