@@ -7,7 +7,8 @@
 #  - otherwise inside a throwaway QEMU/TCG VM running Debian's linux-image-amd64 kernel: the host root
 #    is mounted read-only over 9p and CMD runs in a chroot of it, in the current directory, with this
 #    environment; only the output directory (a second 9p share) is writable, and what CMD writes there
-#    is on the host afterwards. /tmp, /run, /dev/shm are private tmpfs in the VM.
+#    is on the host afterwards. /tmp, /run, /var/tmp, /dev/shm are private tmpfs in the VM: files the
+#    command needs must not live there on the host (put them in the output directory).
 # CMD finds the output directory in $VCAN_OUT and the interface name in $VCAN_IFACE (vcan0);
 # $VCAN_WHERE is "host" or "vm".
 #
@@ -16,7 +17,8 @@
 #                   kept and printed at the end
 #   --timeout SECS  whole run, boot included [VCAN_TIMEOUT, default 600]; on expiry: exit 124
 #   --mode MODE     auto | host | vm [VCAN_MODE, default auto]
-#   VCAN_MEM (MiB, default 1024), VCAN_SMP (default 2): the VM's size.
+#   VCAN_MEM (MiB, default 1024), VCAN_SMP (default 2): the VM's size; VCAN_CPU (default qemu64: the
+#   baseline x86-64 that host binaries are built for; TCG runs it faster than "max").
 # It installs what it needs with apt-get when missing (qemu-system-x86, busybox-static, kmod) and
 # fetches the guest kernel once into /var/cache/hil-vcan (see lib.sh).
 set -euo pipefail
@@ -118,7 +120,7 @@ work=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")
 mkdir -p "$out/.vm"
 {
     echo '# written by tests/vcan/vm.sh'
-    skip='^(BASH.*|BASHOPTS|SHELLOPTS|SHLVL|PWD|OLDPWD|_|EUID|UID|PPID|TERM|COLUMNS|LINES|VCAN_.*)$'
+    skip='^(BASH.*|BASHOPTS|SHELLOPTS|SHLVL|PWD|OLDPWD|_|EUID|UID|PPID|TERM|COLUMNS|LINES|VCAN_OUT|VCAN_IFACE|VCAN_WHERE)$'
     while read -r name; do
         [[ "$name" =~ $skip ]] && continue
         printf 'export %s=%q\n' "$name" "${!name}"
@@ -136,7 +138,7 @@ say "booting the VM (kernel $KVER, TCG, ${smp} vCPU, ${mem} MiB; timeout ${timeo
 t0=$(date +%s.%N)
 set +e
 timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 \
-    -machine pc,accel=tcg -cpu max -smp "$smp" -m "$mem" \
+    -machine pc,accel=tcg -cpu "${VCAN_CPU:-qemu64}" -smp "$smp" -m "$mem" \
     -nographic -vga none -no-reboot -nic none \
     -fw_cfg name=etc/sercon-port,string=0 \
     -kernel "$KERNEL" -initrd "$work/initrd.cpio" \

@@ -1,0 +1,221 @@
+#!/usr/bin/env python3
+"""Host side of tests/vcan/run.sh.
+
+  evaluate.py spec DBC OUT.json
+      The frame table the python-can listener needs (id -> name, cyclic), from the DBC via cantools.
+  evaluate.py check --dbc DBC --run DIR --inproc DIR [--boot S] [--wall S]
+      Judges a session that tests/vcan/session.sh left in DIR (see there) against the in-process run in
+      --inproc, prints the summary and exits 0 only when every criterion holds:
+        - `cantools decode` (the CLI) decodes every frame of the candump capture with the DBC;
+        - the capture is complete (candump reported no drops) and its frame count equals metrics.json's;
+        - the python-can listener saw every cyclic frame's alive counter advance without gaps;
+        - the closed-loop thresholds hold in the lockstep run's metrics.json;
+        - the lockstep trace.csv over vcan0 is byte-identical to the in-process one.
+      The real-time run's deadline misses and latency p50/p99 are printed, not judged.
+"""
+import argparse
+import json
+import re
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+# The closed-loop acceptance of the default scenario, compensation on (issue 2, point 5).
+THRESHOLDS = [
+    ("pos_err_max_m", "<=", 1e-3),
+    ("contact_force_err_rms_n", "<=", 0.1),
+    ("contact_force_err_max_n", "<=", 1.0),
+    ("internal_force_err_max_n", "<=", 1.0),
+    ("lambda_min_n", ">", 0.0),
+    ("constraint_residual_max_m", "<=", 1e-9),
+]
+# Where metrics.json keeps the numbers this script reads, first match wins (dotted paths, regex).
+FRAMES_KEYS = [r"frames_total", r"frames\.total", r"frame_counts?\.total", r"total_frames",
+               r"frames_on_bus", r"bus_frames(_total)?", r"frames"]
+MISS_KEYS = [r"deadline_misses(_total)?", r"(.*\.)?deadline_miss(es)?(_total|\.total)?", r".*deadline_miss.*"]
+P50_KEYS = [r"(.*\.)?(latency|rtt|round_trip)[a-z_]*p50[a-z_]*", r".*(latency|rtt|round_trip).*p50.*"]
+P99_KEYS = [r"(.*\.)?(latency|rtt|round_trip)[a-z_]*p99[a-z_]*", r".*(latency|rtt|round_trip).*p99.*"]
+
+
+def flatten(obj, prefix=""):
+    out = {}
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.update(flatten(v, f"{prefix}{k}."))
+    else:
+        out[prefix[:-1]] = obj
+    return out
+
+
+def find(flat, patterns):
+    for pat in patterns:
+        for k, v in flat.items():
+            if re.fullmatch(pat, k) and isinstance(v, (int, float)) and not isinstance(v, bool):
+                return k, v
+    return None, None
+
+
+def load_json(path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        return {"__error__": f"{path}: {e}"}
+
+
+def cmd_spec(a):
+    import cantools
+
+    db = cantools.database.load_file(a.dbc)
+    spec = {}
+    for m in db.messages:
+        send_type = m.dbc.attributes.get("GenMsgSendType") if m.dbc else None
+        # Enum attributes: value is the index ("Cyclic" = 0) or the name, depending on the version.
+        v = send_type.value if send_type is not None else 0
+        cyclic = v in (0, "Cyclic") or (m.cycle_time or 0) > 0
+        spec[str(m.frame_id)] = {"name": m.name, "length": m.length, "cyclic": bool(cyclic)}
+    Path(a.out).write_text(json.dumps(spec, indent=1))
+    return 0
+
+
+def decode_capture(dbc, capture_lines):
+    """Runs `cantools decode` on the capture; returns (decoded, failures[list of lines])."""
+    p = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", dbc],
+                       input="".join(capture_lines), capture_output=True, text=True)
+    if p.returncode != 0:
+        return 0, [f"cantools decode failed ({p.returncode}): {p.stderr.strip()[-500:]}"]
+    ok, bad = 0, []
+    for line in p.stdout.splitlines():
+        if re.search(r" :: [A-Za-z_][A-Za-z0-9_]*\(", line):
+            ok += 1
+        else:
+            bad.append(line)
+    return ok, bad
+
+
+def capture_ids(lines):
+    ids = Counter()
+    for line in lines:
+        m = re.match(r"^\(\S+\)\s+\S+\s+([0-9A-Fa-f]+)#", line)
+        if m:
+            ids[int(m.group(1), 16)] += 1
+    return ids
+
+
+def cmd_check(a):
+    run, inproc = Path(a.run), Path(a.inproc)
+    results = []  # (name, ok, detail)
+
+    def crit(name, ok, detail):
+        results.append((name, bool(ok), detail))
+
+    session = load_json(run / "session.json")
+    lock = load_json(run / "lockstep" / "metrics.json")
+    rt = load_json(run / "realtime" / "metrics.json")
+    lflat, rflat = flatten(lock), flatten(rt)
+
+    crit("lockstep run over vcan0", session.get("lockstep_rc") == 0 and "__error__" not in lock,
+         f"exit {session.get('lockstep_rc')}, {lock.get('__error__', 'metrics.json written')}")
+
+    # Capture: complete, decodable, counted.
+    raw = (run / "capture.log").read_text().splitlines(keepends=True) if (run / "capture.log").exists() else []
+    drops = [ln for ln in raw if ln.startswith("DROPCOUNT")]
+    frames = [ln for ln in raw if ln.startswith("(")]
+    crit("candump capture complete", frames and not drops,
+         f"{len(frames)} frames" + (f", candump reported drops: {drops[-1].strip()}" if drops else ""))
+    ok, bad = decode_capture(a.dbc, frames) if frames else (0, ["empty capture"])
+    crit("cantools decode of every captured frame", not bad and ok == len(frames),
+         f"{ok}/{len(frames)} decoded" + (f"; first failures: {bad[:3]}" if bad else ""))
+    key, n_metrics = find(lflat, FRAMES_KEYS)
+    if key is None:
+        crit("capture frame count = metrics.json", False,
+             "metrics.json has no total frame count (looked for "
+             f"{', '.join(FRAMES_KEYS)}); keys with 'frame': "
+             f"{[k for k in lflat if 'frame' in k][:12]}")
+    else:
+        detail = f"capture {len(frames)}, metrics.json {key} = {n_metrics}"
+        if len(frames) != n_metrics:
+            logged = run / "lockstep" / "frames.log"
+            if logged.exists():
+                want = capture_ids(logged.read_text().splitlines())
+                got = capture_ids(frames)
+                diff = {f"0x{i:03X}": (got[i], want[i]) for i in sorted(set(want) | set(got)) if got[i] != want[i]}
+                detail += f"; per id (capture, frames.log) where they differ: {diff}"
+        crit("capture frame count = metrics.json", len(frames) == n_metrics, detail)
+
+    alive = load_json(run / "alive.json")
+    crit("python-can: alive counters of cyclic frames without gaps", alive.get("ok") is True,
+         f"{alive.get('cyclic_frames', '?')} cyclic frames, {alive.get('cyclic_gaps_or_repeats', '?')} gaps/repeats"
+         + (f", unknown ids {alive['unknown_ids']}" if alive.get("unknown_ids") else "")
+         + (f"; {alive['problems'][:3]}" if alive.get("problems") else "")
+         + (f"; {alive['__error__']}" if "__error__" in alive else ""))
+
+    # Closed loop.
+    fails, shown = [], []
+    for k, op, lim in THRESHOLDS:
+        v = lock.get(k)
+        if not isinstance(v, (int, float)):
+            fails.append(f"{k} missing")
+            continue
+        good = v <= lim if op == "<=" else v > lim
+        shown.append(f"{k}={v:.3g}")
+        if not good:
+            fails.append(f"{k}={v:.6g} (want {op} {lim:g})")
+    crit("closed-loop thresholds (lockstep over vcan0)", not fails, "; ".join(fails or shown))
+
+    # Transport must not change the result.
+    t_can, t_mem = run / "lockstep" / "trace.csv", inproc / "trace.csv"
+    if t_can.exists() and t_mem.exists():
+        same = t_can.read_bytes() == t_mem.read_bytes()
+        detail = f"{t_can.stat().st_size} bytes, " + ("identical" if same else "DIFFERENT")
+        if not same:
+            for i, (x, y) in enumerate(zip(t_can.read_text().splitlines(), t_mem.read_text().splitlines())):
+                if x != y:
+                    detail += f"; first difference at line {i + 1}: vcan {x[:80]!r} / in-process {y[:80]!r}"
+                    break
+        crit("trace.csv over vcan0 == in-process", same, detail)
+    else:
+        crit("trace.csv over vcan0 == in-process", False, f"missing: {[str(p) for p in (t_can, t_mem) if not p.exists()]}")
+
+    # Real time: printed only.
+    mk, misses = find(rflat, MISS_KEYS)
+    pk50, p50 = find(rflat, P50_KEYS)
+    pk99, p99 = find(rflat, P99_KEYS)
+    rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; "
+               f"deadline misses {misses} ({mk}), latency p50 {p50} ({pk50}), p99 {p99} ({pk99})"
+               if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
+
+    width = max(len(r[0]) for r in results)
+    print()
+    print("=" * 100)
+    print(f"vcan HIL session ({session.get('where', '?')}, {session.get('nproc', '?')} CPUs in it)")
+    for name, good, detail in results:
+        print(f"  {'PASS' if good else 'FAIL'}  {name:<{width}}  {detail}")
+    rt_name = f"real-time run ({session.get('realtime_s', '?')} s, 1 kHz)"
+    print(f"  info  {rt_name:<{width}}  {rt_line}")
+    print(f"  info  {'wall time':<{width}}  lockstep {session.get('lockstep_wall_s')} s, "
+          f"VM boot to vcan0 {a.boot or '-'} s, whole session {a.wall or '?'} s")
+    n_fail = sum(1 for r in results if not r[1])
+    print("=" * 100)
+    print(f"vcan: {len(results) - n_fail} passed, {n_fail} failed")
+    return 0 if n_fail == 0 else 1
+
+
+def main():
+    ap = argparse.ArgumentParser(description="host side of tests/vcan/run.sh")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("spec")
+    s.add_argument("dbc")
+    s.add_argument("out")
+    c = sub.add_parser("check")
+    c.add_argument("--dbc", required=True)
+    c.add_argument("--run", required=True)
+    c.add_argument("--inproc", required=True)
+    c.add_argument("--boot", default="")
+    c.add_argument("--wall", default="")
+    a = ap.parse_args()
+    return cmd_spec(a) if a.cmd == "spec" else cmd_check(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
