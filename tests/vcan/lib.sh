@@ -52,7 +52,7 @@ ensure_pip() {
     [ "${#missing[@]}" -eq 0 ] && return 0
     say "pip install ${missing[*]}"
     "$py" -m pip install --quiet --disable-pip-version-check --root-user-action=ignore "${missing[@]}" ||
-        die "pip install ${missing[*]} failed"
+        die "pip install ${missing[*]} failed; install them yourself (e.g. python3 -m venv ~/.venv-hil && . ~/.venv-hil/bin/activate && pip install ${missing[*]}) and run again with that python3 first in PATH"
 }
 
 # busybox_static_ok: /bin/busybox exists and is statically linked (it is the VM's init).
