@@ -3,8 +3,9 @@
 # /init of the throwaway VM (tests/vcan/mkinitramfs.sh puts it in the initramfs).
 # Loads the CAN and virtio/9p modules, creates vcan0 with the CAN FD MTU, mounts the host root
 # read-only and the output directory read-write over 9p, runs the command in a chroot of the host
-# root, writes its exit code to <out>/.vm/rc and powers off.
-# The kernel passes `hilout=<path>` from its command line in the environment.
+# root, writes its exit code to <out>/<ctl>/rc and powers off.
+# The kernel passes `hilout=<path>` (the output directory) and `hilctl=<name>` (the directory of the
+# control files inside it) from its command line in the environment.
 /bin/busybox --install -s /bin
 export PATH=/bin
 mount -t proc proc /proc
@@ -17,6 +18,7 @@ stty -onlcr 2>/dev/null
 
 R=/newroot
 out=${hilout:-}
+ctl=$out/${hilctl:-.vm}
 
 halt_now() {
     sync
@@ -24,8 +26,8 @@ halt_now() {
 }
 fail() {
     echo "vcan-vm: error: $*" >&2
-    if [ -n "$out" ] && [ -d "$R$out/.vm" ]; then
-        echo "$*" >"$R$out/.vm/init-error"
+    if [ -n "$out" ] && [ -d "$R$ctl" ]; then
+        echo "$*" >"$R$ctl/init-error"
     fi
     halt_now
 }
@@ -61,13 +63,13 @@ mkdir -p "$R$out" 2>/dev/null
 # The output directory: no caching, so what the guest writes is on the host at once.
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 hostout "$R$out" ||
     fail "mount of the output directory $out over 9p failed"
-[ -f "$R$out/.vm/cmd.sh" ] || fail "no $out/.vm/cmd.sh"
+[ -f "$R$ctl/cmd.sh" ] || fail "no $ctl/cmd.sh"
 
 read -r up _ </proc/uptime
 echo "vcan-vm: vcan0 up (CAN FD, mtu 72), host root mounted, ${up}s after boot" >&2
-echo "$up" >"$R$out/.vm/boot-seconds"
+echo "$up" >"$R$ctl/boot-seconds"
 
-chroot "$R" /bin/bash "$out/.vm/cmd.sh" </dev/null
+chroot "$R" /bin/bash "$ctl/cmd.sh" </dev/null
 rc=$?
-echo "$rc" >"$R$out/.vm/rc"
+echo "$rc" >"$R$ctl/rc"
 halt_now

@@ -63,6 +63,10 @@ busybox_static_ok() {
 
 # kernel_af_can: does the running kernel give AF_CAN raw sockets?
 kernel_af_can() {
+    # The CAN core is loaded (it lists itself in /proc/net/can); otherwise try a socket, which also
+    # makes the kernel load can.ko and can-raw.ko on demand where they exist.
+    [ -d /proc/net/can ] && return 0
+    command -v python3 >/dev/null 2>&1 || return 1
     python3 - <<'EOF' 2>/dev/null
 import socket, sys
 try:

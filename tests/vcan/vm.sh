@@ -62,6 +62,7 @@ out=$(cd "$out" && pwd -P)
 
 qpid=""
 work=""
+ctl=""
 # shellcheck disable=SC2317 # called by the EXIT trap
 cleanup() {
     local rc=$?
@@ -70,7 +71,7 @@ cleanup() {
         wait "$qpid" 2>/dev/null || true
     fi
     [ -n "$work" ] && rm -rf "$work"
-    rm -rf "$out/.vm"
+    [ -n "$ctl" ] && rm -rf "$ctl"
     if [ "$VCAN_CREATED" -eq 1 ]; then
         ip link delete vcan0 2>/dev/null || true
     fi
@@ -117,7 +118,8 @@ work=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")
 "$here/mkinitramfs.sh" "$MODROOT" "$KVER" "$work/initrd.cpio"
 
 # The command, its directory and its environment, for the chroot.
-mkdir -p "$out/.vm"
+# The control files (command, exit code) in a directory of this run's own, inside the output share.
+ctl=$(mktemp -d "$out/.vm.XXXXXX")
 {
     echo '# written by tests/vcan/vm.sh'
     skip='^(BASH.*|BASHOPTS|SHELLOPTS|SHLVL|PWD|OLDPWD|_|EUID|UID|PPID|TERM|COLUMNS|LINES|VCAN_OUT|VCAN_IFACE|VCAN_WHERE)$'
@@ -132,7 +134,7 @@ mkdir -p "$out/.vm"
     printf 'exec'
     printf ' %q' "$@"
     printf '\n'
-} >"$out/.vm/cmd.sh"
+} >"$ctl/cmd.sh"
 
 say "booting the VM (kernel $KVER, TCG, ${smp} vCPU, ${mem} MiB; timeout ${timeout_s}s)"
 t0=$(date +%s.%N)
@@ -142,7 +144,7 @@ timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 \
     -nographic -vga none -no-reboot -nic none \
     -fw_cfg name=etc/sercon-port,string=0 \
     -kernel "$KERNEL" -initrd "$work/initrd.cpio" \
-    -append "console=ttyS0 quiet loglevel=3 panic=-1 hilout=$out" \
+    -append "console=ttyS0 quiet loglevel=3 panic=-1 hilout=$out hilctl=${ctl##*/}" \
     -virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap" \
     -virtfs "local,path=$out,mount_tag=hostout,security_model=none,multidevs=remap" \
     </dev/null \
@@ -161,12 +163,12 @@ if [ "$qrc" -eq 124 ] || [ "$qrc" -eq 137 ]; then
     exit 124
 fi
 [ "$qrc" -eq 0 ] || die "qemu-system-x86_64 failed (exit $qrc)"
-if [ -f "$out/.vm/init-error" ]; then
-    die "the VM could not set up vcan0 or its mounts: $(cat "$out/.vm/init-error")"
+if [ -f "$ctl/init-error" ]; then
+    die "the VM could not set up vcan0 or its mounts: $(cat "$ctl/init-error")"
 fi
-[ -f "$out/.vm/rc" ] || die "the VM stopped without reporting the command's exit code (kernel panic or crash? see the console output above)"
-rc=$(cat "$out/.vm/rc")
-boot=$(cat "$out/.vm/boot-seconds" 2>/dev/null || echo '?')
+[ -f "$ctl/rc" ] || die "the VM stopped without reporting the command's exit code (kernel panic or crash? see the console output above)"
+rc=$(cat "$ctl/rc")
+boot=$(cat "$ctl/boot-seconds" 2>/dev/null || echo '?')
 say "VM done in ${wall}s (vcan0 ready ${boot}s after boot); command exit code $rc"
 printf '%s\n' "$boot" >"$out/vm-boot-seconds"
 exit "$rc"
