@@ -1,3 +1,23 @@
-//! `ctrl-node`: the controller node, written once for the MCU image, the host SIL controller and tests.
+//! `ctrl-node`: the controller node, written once for the MCU image, the QEMU image, the host
+//! SIL controller and tests. No HAL, no alloc, no std: frames come in through
+//! [`Node::on_frame`], time through [`Node::tick`], frames go out through a [`FrameSink`].
+//!
+//! - [`state`]: the CiA 402-style state machine (Init → Ready → Running → Fault).
+//! - [`assembler`]: pairing of the four sensor frames of one cycle.
+//! - [`node`]: E2E checks, reject counting, watchdog, scheduling of the output frames.
+//! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod assembler;
+pub mod law;
+pub mod node;
+pub mod sink;
+pub mod state;
+
+pub use assembler::SensorSet;
+pub use law::ControlLaw;
+pub use node::{Counters, Node, NodeConfig, DEFAULT_WATCHDOG_CYCLES};
+pub use sink::{FrameBuf, FrameSink};
+pub use state::StateMachine;

@@ -1,0 +1,35 @@
+//! The control law the node drives, behind a small trait so that tests can observe every call.
+
+use ctrl_core::{ControlOutput, Controller, Measurement};
+
+/// What the node needs from a controller. Implemented by [`ctrl_core::Controller`].
+pub trait ControlLaw {
+    /// One control period.
+    fn step(&mut self, m: &Measurement) -> ControlOutput;
+    /// Forget all dynamic state (called on `Start`).
+    fn reset(&mut self);
+    /// Hysteresis compensation on or off.
+    fn set_compensation(&mut self, on: bool);
+    /// Whether compensation is on.
+    fn compensation(&self) -> bool;
+    /// Adaptive gains â0, â1, â2.
+    fn adaptive_gains(&self) -> [f32; 3];
+}
+
+impl ControlLaw for Controller {
+    fn step(&mut self, m: &Measurement) -> ControlOutput {
+        Controller::step(self, m)
+    }
+    fn reset(&mut self) {
+        Controller::reset(self)
+    }
+    fn set_compensation(&mut self, on: bool) {
+        Controller::set_compensation(self, on)
+    }
+    fn compensation(&self) -> bool {
+        Controller::compensation(self)
+    }
+    fn adaptive_gains(&self) -> [f32; 3] {
+        Controller::adaptive_gains(self)
+    }
+}

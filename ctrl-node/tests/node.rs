@@ -1,0 +1,695 @@
+//! Node-level behaviour, including every fault reaction of issue 3 item 8.
+
+use can_protocol::*;
+use ctrl_core::{ControlOutput, Measurement};
+use ctrl_node::{ControlLaw, Node, NodeConfig};
+
+/// A control law that records every call and returns a fixed output.
+#[derive(Clone, Debug, Default)]
+struct Probe {
+    steps: Vec<Measurement>,
+    resets: u32,
+    compensation: bool,
+    output: ControlOutput,
+}
+
+impl ControlLaw for Probe {
+    fn step(&mut self, m: &Measurement) -> ControlOutput {
+        assert!(m
+            .q_rad
+            .iter()
+            .chain(&m.qd_rad_s)
+            .chain(&m.qm_rad)
+            .chain(&m.qmd_rad_s)
+            .chain(&m.fe_n)
+            .all(|x| x.is_finite()));
+        assert!(m.lambda_n.is_finite() && m.t_s.is_finite());
+        self.steps.push(*m);
+        self.output
+    }
+    fn reset(&mut self) {
+        self.resets += 1;
+    }
+    fn set_compensation(&mut self, on: bool) {
+        self.compensation = on;
+    }
+    fn compensation(&self) -> bool {
+        self.compensation
+    }
+    fn adaptive_gains(&self) -> [f32; 3] {
+        [0.5, 0.25, 0.125]
+    }
+}
+
+const U: [f32; 4] = [1.5, -2.0, 3.25, -4.0];
+
+fn probe() -> Probe {
+    let mut p = Probe {
+        compensation: true,
+        ..Default::default()
+    };
+    p.output.u_nm = U;
+    p.output.telemetry.e_m = 1e-4;
+    p
+}
+
+/// The HIL side of the test: sends the sensor frames of cycle k with alive counter k mod 256.
+struct Hil {
+    node: Node<Probe>,
+    k: u32,
+    now_us: u64,
+    cmd: TxCounter,
+    /// Frames the node sent, with the cycle during which it sent them.
+    out: Vec<(u32, Decoded)>,
+}
+
+fn joint(arm: Arm, k: u32) -> JointState {
+    let q = 0.3 + k as f32 * 1e-4;
+    JointState {
+        arm,
+        q_rad: [q, -q],
+        qd_rad_s: [0.1, -0.1],
+        qm_rad: [q + 0.01, -q - 0.01],
+        qmd_rad_s: [0.1, -0.1],
+    }
+}
+
+fn sensor_frames(k: u32) -> [RawFrame; 4] {
+    let c = k as u8;
+    [
+        Message::CycleStart(CycleStart {
+            cycle: k,
+            sim_time_us: k * 1000,
+        })
+        .encode(c)
+        .frame,
+        Message::JointState(joint(Arm::Arm1, k)).encode(c).frame,
+        Message::JointState(joint(Arm::Arm2, k)).encode(c).frame,
+        Message::Forces(Forces {
+            fe_n: [10.0, 0.0, -10.0, 0.0],
+            lambda_n: 10.0,
+        })
+        .encode(c)
+        .frame,
+    ]
+}
+
+impl Hil {
+    fn new() -> Self {
+        Self::with(NodeConfig::default())
+    }
+    fn with(cfg: NodeConfig) -> Self {
+        let mut h = Self {
+            node: Node::new(cfg, probe()),
+            k: 1000,
+            now_us: 5_000_000,
+            cmd: TxCounter::new(),
+            out: vec![],
+        };
+        h.tick();
+        h.out.clear();
+        h
+    }
+    fn tick(&mut self) {
+        let (k, mut buf) = (self.k, vec![]);
+        self.node.tick(self.now_us, &mut |f| buf.push(f));
+        self.out.extend(
+            buf.into_iter()
+                .map(|f| (k, Message::decode(&f).expect("node frames decode"))),
+        );
+    }
+    fn send(&mut self, f: &RawFrame) {
+        let (k, mut buf) = (self.k, vec![]);
+        self.node.on_frame(f, &mut |f| buf.push(f));
+        self.out.extend(
+            buf.into_iter()
+                .map(|f| (k, Message::decode(&f).expect("node frames decode"))),
+        );
+    }
+    /// One cycle: tick, then the frames (default: all four sensor frames), then advance.
+    fn cycle_with(&mut self, edit: impl FnOnce(u32, &mut Vec<RawFrame>)) {
+        self.tick();
+        let mut frames = sensor_frames(self.k).to_vec();
+        edit(self.k, &mut frames);
+        for f in &frames {
+            self.send(f);
+        }
+        self.k += 1;
+        self.now_us += 1000;
+    }
+    fn cycle(&mut self) {
+        self.cycle_with(|_, _| {});
+    }
+    fn silent_cycle(&mut self) {
+        self.tick();
+        self.k += 1;
+        self.now_us += 1000;
+    }
+    fn command(&mut self, c: CommandKind) {
+        let f = Message::Command(Command { command: c })
+            .encode(self.cmd.next_counter())
+            .frame;
+        self.send(&f);
+    }
+    fn running() -> Self {
+        let mut h = Self::new();
+        h.cycle();
+        assert_eq!(h.node.state(), NodeState::Ready);
+        h.command(CommandKind::Start);
+        assert_eq!(h.node.state(), NodeState::Running);
+        h.cycle();
+        h
+    }
+    fn sent(&self, kind: FrameKind) -> Vec<(u32, Message)> {
+        self.out
+            .iter()
+            .filter(|(_, d)| d.message.kind() == kind)
+            .map(|(k, d)| (*k, d.message))
+            .collect()
+    }
+    fn torque_cmds(&self) -> Vec<TorqueCmd> {
+        self.sent(FrameKind::TorqueCmd)
+            .into_iter()
+            .map(|(_, m)| match m {
+                Message::TorqueCmd(t) => t,
+                _ => unreachable!(),
+            })
+            .collect()
+    }
+    fn steps(&self) -> usize {
+        self.node.law().steps.len()
+    }
+}
+
+/// The frame with its bytes edited and the CRC recomputed (bad values, good CRC).
+fn tampered(f: &RawFrame, edit: impl FnOnce(&mut [u8])) -> RawFrame {
+    let mut d = f.data().to_vec();
+    edit(&mut d);
+    can_protocol::frames::seal(FrameKind::from_id(f.id()).unwrap().def(), &mut d);
+    RawFrame::new(f.id(), &d).unwrap()
+}
+
+#[test]
+fn normal_operation_and_schedule() {
+    let mut h = Hil::new();
+    assert_eq!(h.node.state(), NodeState::Init);
+    h.cycle();
+    assert_eq!(h.node.state(), NodeState::Ready);
+    assert_eq!(
+        h.torque_cmds().last().unwrap().u_nm,
+        [0.0; 4],
+        "safe torque while Ready"
+    );
+    assert_eq!(h.steps(), 0, "no control law outside Running");
+    h.command(CommandKind::Start);
+    assert_eq!(h.node.law().resets, 1);
+    h.out.clear();
+    for _ in 0..200 {
+        h.cycle();
+    }
+    assert_eq!(h.steps(), 200);
+    let cmds = h.torque_cmds();
+    assert_eq!(cmds.len(), 200);
+    for (i, c) in cmds.iter().enumerate() {
+        assert_eq!(c.cycle, 1001 + i as u32, "TorqueCmd answers its cycle");
+        assert_eq!(c.u_nm, U);
+    }
+    assert_eq!(h.node.torque_nm(), U);
+    // Telemetry on even cycles, heartbeat at k % 100 == 3, status at k % 100 == 5.
+    let tel = h.sent(FrameKind::Telemetry);
+    assert_eq!(tel.len(), 100);
+    assert!(tel.iter().all(|(k, _)| k % 2 == 0));
+    let hb: Vec<u32> = h
+        .sent(FrameKind::HeartbeatCtrl)
+        .iter()
+        .map(|(k, _)| *k)
+        .collect();
+    assert_eq!(hb, vec![1003, 1103]);
+    let st = h.sent(FrameKind::Status);
+    assert_eq!(
+        st.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
+        vec![1005, 1105]
+    );
+    let Message::Status(s) = st[0].1 else {
+        unreachable!()
+    };
+    assert_eq!(
+        (s.state, s.fault, s.synced, s.compensation_on),
+        (NodeState::Running, FaultCode::None, true, true)
+    );
+    assert_eq!(s.gains, [0.5, 0.25, 0.125]);
+    // At most one slotted frame per cycle (the bus-load budget's assumption).
+    for k in 1001..1201 {
+        let n = h
+            .out
+            .iter()
+            .filter(|(kk, d)| {
+                *kk == k
+                    && matches!(
+                        d.message.kind(),
+                        FrameKind::Telemetry | FrameKind::HeartbeatCtrl | FrameKind::Status
+                    )
+            })
+            .count();
+        assert!(n <= 1, "cycle {k}: {n} slotted frames");
+    }
+    // Measurement mapping reached the law.
+    let m = h.node.last_measurement().unwrap();
+    assert!(
+        (m.q_rad[0] - joint(Arm::Arm1, 1200).q_rad[0]).abs() <= 1e-6,
+        "{}",
+        m.q_rad[0]
+    );
+    assert!((m.t_s - 1.2).abs() < 1e-6);
+    // Stop: safe torque at once.
+    h.command(CommandKind::Stop);
+    assert_eq!(h.node.state(), NodeState::Ready);
+    assert_eq!(h.node.torque_nm(), [0.0; 4]);
+    h.cycle();
+    assert_eq!(h.torque_cmds().last().unwrap().u_nm, [0.0; 4]);
+    assert_eq!(h.steps(), 200);
+    assert_eq!(h.node.counters().rejected_total(), 0);
+}
+
+#[test]
+fn watchdog_safe_torque_fault_frame_latched() {
+    let n = 5;
+    let mut h = Hil::with(NodeConfig {
+        watchdog_cycles: n,
+        ..Default::default()
+    });
+    h.cycle();
+    h.command(CommandKind::Start);
+    for _ in 0..10 {
+        h.cycle();
+    }
+    let steps = h.steps();
+    assert_eq!(h.node.torque_nm(), U);
+    let last_cycle = h.k - 1;
+    h.out.clear();
+    // Sensor frames stop. Cycles 1..=n without data are tolerated.
+    for i in 1..=n {
+        h.silent_cycle();
+        assert_eq!(
+            h.node.state(),
+            NodeState::Running,
+            "still running after {i} silent cycles"
+        );
+    }
+    assert!(h.sent(FrameKind::Fault).is_empty());
+    // The tick after n missing cycles trips the watchdog: safe torque and a Fault frame at once.
+    h.silent_cycle();
+    assert_eq!(
+        (h.node.state(), h.node.fault()),
+        (NodeState::Fault, FaultCode::SensorTimeout)
+    );
+    assert_eq!(h.node.torque_nm(), [0.0; 4]);
+    let faults = h.sent(FrameKind::Fault);
+    assert_eq!(faults.len(), 1);
+    assert_eq!(
+        faults[0].1,
+        Message::Fault(Fault {
+            code: FaultCode::SensorTimeout,
+            cycle: last_cycle
+        })
+    );
+    assert_eq!(
+        faults[0].0,
+        last_cycle + n + 1,
+        "within n + 1 cycles of the last valid set"
+    );
+    // Latched: data comes back, torque stays zero and the law is not called.
+    for _ in 0..20 {
+        h.cycle();
+    }
+    assert_eq!(h.node.state(), NodeState::Fault);
+    assert!(h.torque_cmds().iter().all(|c| c.u_nm == [0.0; 4]));
+    assert_eq!(
+        h.steps(),
+        steps,
+        "no motion afterwards: the control law is not called"
+    );
+    assert_eq!(
+        h.sent(FrameKind::Fault).len(),
+        1,
+        "one Fault frame per fault"
+    );
+    h.command(CommandKind::Start);
+    assert_eq!(
+        h.node.state(),
+        NodeState::Fault,
+        "start does not clear a fault"
+    );
+    assert_eq!(h.node.counters().rejected(RejectReason::CommandRejected), 1);
+    // Fault reset → Init → (data) Ready → Start → Running.
+    h.command(CommandKind::FaultReset);
+    assert_eq!(
+        (h.node.state(), h.node.fault()),
+        (NodeState::Init, FaultCode::None)
+    );
+    h.cycle();
+    assert_eq!(h.node.state(), NodeState::Ready);
+    h.command(CommandKind::Start);
+    h.cycle();
+    assert_eq!(h.node.state(), NodeState::Running);
+    assert_eq!(h.steps(), steps + 1);
+}
+
+#[test]
+fn watchdog_trips_on_invalid_data_too_and_in_ready() {
+    // Frames keep coming but every joint state is corrupted: no valid set → watchdog.
+    let mut h = Hil::running();
+    for _ in 0..7 {
+        h.cycle_with(|_, f| {
+            let mut d = f[1].data().to_vec();
+            d[3] ^= 1;
+            f[1] = RawFrame::new(f[1].id(), &d).unwrap();
+        });
+    }
+    assert_eq!(h.node.fault(), FaultCode::SensorTimeout);
+    assert_eq!(h.node.counters().rejected(RejectReason::BadCrc), 7);
+    // In Ready the watchdog is armed too (torque is already zero there).
+    let mut h = Hil::new();
+    h.cycle();
+    for _ in 0..7 {
+        h.silent_cycle();
+    }
+    assert_eq!(h.node.state(), NodeState::Fault);
+}
+
+/// Run one bad cycle in Running and check: rejected with `reason`, no control step for it,
+/// the measurement the law saw last is unchanged, and the node recovers next cycle.
+fn rejected_cycle(reason: RejectReason, edit: impl FnOnce(u32, &mut Vec<RawFrame>)) -> Hil {
+    let mut h = Hil::running();
+    let steps = h.steps();
+    let before = *h.node.last_measurement().unwrap();
+    let cmds = h.torque_cmds().len();
+    h.cycle_with(edit);
+    assert_eq!(
+        h.node.counters().rejected(reason),
+        1,
+        "{reason:?} counted: {:?}",
+        h.node.counters()
+    );
+    assert_eq!(h.node.counters().last_reject, Some(reason));
+    assert_eq!(
+        h.steps(),
+        steps,
+        "{reason:?}: the control law is not called"
+    );
+    assert_eq!(*h.node.last_measurement().unwrap(), before);
+    assert_eq!(
+        h.torque_cmds().len(),
+        cmds,
+        "no TorqueCmd for an incomplete cycle"
+    );
+    h.cycle();
+    assert_eq!(h.steps(), steps + 1, "recovers on the next cycle");
+    assert_eq!(h.node.state(), NodeState::Running);
+    h
+}
+
+#[test]
+fn corrupted_crc_is_rejected() {
+    let h = rejected_cycle(RejectReason::BadCrc, |_, f| {
+        let mut d = f[2].data().to_vec();
+        d[10] ^= 0x40;
+        f[2] = RawFrame::new(f[2].id(), &d).unwrap();
+    });
+    // The corrupted frame did not advance the checker: the next one reports one lost frame.
+    assert_eq!(h.node.counters().lost_frames, 1);
+}
+
+#[test]
+fn repeated_counter_is_rejected() {
+    let mut h = Hil::running();
+    let steps = h.steps();
+    h.cycle_with(|_, f| {
+        let dup = f[1];
+        f.insert(2, dup);
+    });
+    assert_eq!(h.node.counters().rejected(RejectReason::Repeated), 1);
+    assert_eq!(h.steps(), steps + 1, "the cycle itself still runs once");
+    // A stale joint state re-sent with its old counter in the next cycle is rejected too.
+    let old = sensor_frames(h.k - 1)[1];
+    rejected_cycle_on(&mut h, RejectReason::Repeated, move |_, f| f[1] = old);
+}
+
+fn rejected_cycle_on(
+    h: &mut Hil,
+    reason: RejectReason,
+    edit: impl FnOnce(u32, &mut Vec<RawFrame>),
+) {
+    let steps = h.steps();
+    let before = h.node.counters().rejected(reason);
+    h.cycle_with(edit);
+    assert_eq!(
+        h.node.counters().rejected(reason),
+        before + 1,
+        "{reason:?}: {:?}",
+        h.node.counters()
+    );
+    assert_eq!(
+        h.steps(),
+        steps,
+        "{reason:?}: the control law is not called"
+    );
+}
+
+#[test]
+fn lost_frame_skips_the_cycle_and_is_counted() {
+    let mut h = Hil::running();
+    let steps = h.steps();
+    h.cycle_with(|_, f| {
+        f.remove(3);
+    });
+    assert_eq!(h.steps(), steps, "incomplete set: no control step");
+    h.cycle();
+    let c = h.node.counters();
+    assert_eq!((c.lost_frames, c.incomplete_sets), (1, 1));
+    assert_eq!(h.steps(), steps + 1);
+    assert_eq!(
+        c.rejected_total(),
+        0,
+        "a lost frame is counted as lost, nothing was rejected"
+    );
+}
+
+#[test]
+fn nan_signal_is_rejected() {
+    rejected_cycle(RejectReason::InvalidSignal, |k, f| {
+        let mut js = joint(Arm::Arm1, k);
+        js.qd_rad_s[1] = f32::NAN;
+        f[1] = Message::JointState(js).encode(k as u8).frame;
+    });
+}
+
+#[test]
+fn out_of_range_signal_is_rejected() {
+    rejected_cycle(RejectReason::OutOfRange, |_, f| {
+        let lambda = FrameKind::Forces.def().signals[6];
+        f[3] = tampered(&f[3], |d| lambda.write_raw(d, 1_000_001));
+    });
+}
+
+#[test]
+fn wrong_length_is_rejected() {
+    rejected_cycle(RejectReason::WrongLength, |_, f| {
+        f[1] = RawFrame::new(f[1].id(), &f[1].data()[..20]).unwrap();
+    });
+}
+
+#[test]
+fn unknown_and_unexpected_ids_are_rejected() {
+    let mut h = Hil::running();
+    let steps = h.steps();
+    h.cycle_with(|k, f| {
+        f.push(RawFrame::new(0x7FF, &[0; 8]).unwrap());
+        f.push(
+            Message::TorqueCmd(TorqueCmd {
+                cycle: k,
+                u_nm: [100.0; 4],
+            })
+            .encode(0)
+            .frame,
+        );
+    });
+    let c = h.node.counters();
+    assert_eq!(c.rejected(RejectReason::UnknownId), 1);
+    assert_eq!(c.rejected(RejectReason::UnexpectedFrame), 1);
+    assert_eq!(h.steps(), steps + 1);
+    // An unknown id instead of a sensor frame: that cycle does not run.
+    rejected_cycle_on(&mut h, RejectReason::UnknownId, |_, f| {
+        f[2] = RawFrame::new(0x555, f[2].data()).unwrap()
+    });
+}
+
+#[test]
+fn delayed_frame_from_an_older_cycle_is_rejected() {
+    let mut h = Hil::running();
+    // Cycle k's forces are held back and delivered in cycle k + 2 (after that cycle's own).
+    let k = h.k;
+    let late = sensor_frames(k)[3];
+    h.cycle_with(|_, f| {
+        f.remove(3);
+    });
+    h.cycle();
+    let steps = h.steps();
+    h.cycle_with(|_, f| f.push(late));
+    assert_eq!(h.node.counters().rejected(RejectReason::WrongSequence), 1);
+    assert_eq!(h.steps(), steps + 1);
+    // Frames of the right sequence but the wrong cycle (HIL bug) are a cycle mismatch.
+    let mut h = Hil::running();
+    rejected_cycle_on(&mut h, RejectReason::CycleMismatch, |k, f| {
+        let wrong = Message::CycleStart(CycleStart {
+            cycle: k + 7,
+            sim_time_us: 0,
+        })
+        .encode(k as u8)
+        .frame;
+        f[0] = wrong;
+    });
+}
+
+#[test]
+fn invalid_control_output_is_a_fault() {
+    let mut h = Hil::running();
+    h.node = {
+        let mut p = probe();
+        p.output.u_nm[2] = f32::NAN;
+        Node::new(NodeConfig::default(), p)
+    };
+    h.out.clear();
+    h.cycle();
+    h.command(CommandKind::Start);
+    h.cycle();
+    assert_eq!(
+        (h.node.state(), h.node.fault()),
+        (NodeState::Fault, FaultCode::ControlOutputInvalid)
+    );
+    assert_eq!(h.node.torque_nm(), [0.0; 4]);
+    assert_eq!(
+        h.torque_cmds().last().unwrap().u_nm,
+        [0.0; 4],
+        "the cycle is answered with safe torque"
+    );
+    assert_eq!(h.sent(FrameKind::Fault).len(), 1);
+    assert!(h.sent(FrameKind::Telemetry).is_empty());
+}
+
+#[test]
+fn limit_is_a_status_not_a_fault() {
+    let mut h = Hil::running();
+    let mut p = probe();
+    p.output.u_nm = [900.0, 0.0, 0.0, 0.0];
+    p.output.torque_limited = false;
+    h.node = Node::new(NodeConfig::default(), p);
+    h.cycle();
+    h.command(CommandKind::Start);
+    while h.k % 100 != 6 {
+        h.cycle();
+    }
+    assert_eq!(h.node.state(), NodeState::Running);
+    assert_eq!(
+        h.node.torque_nm()[0],
+        500.0,
+        "clamped to the TorqueCmd range"
+    );
+    let Some((_, Message::Status(s))) = h.sent(FrameKind::Status).last().copied() else {
+        panic!()
+    };
+    assert!(s.torque_limited);
+    assert_eq!(s.fault, FaultCode::None);
+}
+
+#[test]
+fn commands_and_duplicates() {
+    let mut h = Hil::new();
+    h.command(CommandKind::Start);
+    assert_eq!(
+        h.node.counters().rejected(RejectReason::CommandRejected),
+        1,
+        "start in Init"
+    );
+    h.cycle();
+    let start = Message::Command(Command {
+        command: CommandKind::Start,
+    })
+    .encode(h.cmd.next_counter())
+    .frame;
+    h.send(&start);
+    h.command(CommandKind::Stop);
+    // A duplicated (replayed) Start is not executed again.
+    h.send(&start);
+    assert_eq!(h.node.state(), NodeState::Ready);
+    assert_eq!(h.node.law().resets, 1);
+    assert!(
+        h.node.counters().rejected(RejectReason::WrongSequence)
+            + h.node.counters().rejected(RejectReason::Repeated)
+            >= 1
+    );
+    h.command(CommandKind::CompensationOff);
+    assert!(!h.node.law().compensation);
+    h.command(CommandKind::CompensationOn);
+    assert!(h.node.law().compensation);
+}
+
+#[test]
+fn heartbeat_and_status_on_time_without_data() {
+    let mut h = Hil::new();
+    h.out.clear();
+    for _ in 0..250 {
+        h.silent_cycle();
+    }
+    // First pair at the start (before the clear), then every 100 ms.
+    assert_eq!(h.sent(FrameKind::HeartbeatCtrl).len(), 2);
+    assert_eq!(h.sent(FrameKind::Status).len(), 2);
+    let Some((_, Message::Heartbeat(hb))) = h.sent(FrameKind::HeartbeatCtrl).last().copied() else {
+        panic!()
+    };
+    assert_eq!((hb.state, hb.count), (NodeState::Init, 2));
+    assert!(h.torque_cmds().is_empty());
+}
+
+#[test]
+fn hil_heartbeat_is_tracked() {
+    let mut h = Hil::new();
+    let f = Message::Heartbeat(Heartbeat {
+        sender: Sender::Hil,
+        state: NodeState::Running,
+        count: 1,
+    })
+    .encode(0)
+    .frame;
+    h.send(&f);
+    assert_eq!(h.node.hil_state(), Some(NodeState::Running));
+}
+
+#[test]
+fn real_controller_runs_in_the_node() {
+    let mut node = Node::with_controller(
+        NodeConfig::default(),
+        ctrl_core::ControllerConfig::default(),
+    );
+    let mut out = vec![];
+    let mut sink = |f: RawFrame| out.push(f);
+    node.tick(0, &mut sink);
+    for f in sensor_frames(0) {
+        node.on_frame(&f, &mut sink);
+    }
+    let start = Message::Command(Command {
+        command: CommandKind::Start,
+    })
+    .encode(0)
+    .frame;
+    node.on_frame(&start, &mut sink);
+    for k in 1..50u32 {
+        node.tick(k as u64 * 1000, &mut sink);
+        for f in sensor_frames(k) {
+            node.on_frame(&f, &mut sink);
+        }
+    }
+    assert_eq!(node.counters().control_steps, 49);
+    assert!(node.torque_nm().iter().all(|u| u.is_finite()));
+    assert_ne!(node.state(), NodeState::Init);
+}
