@@ -156,17 +156,33 @@ impl<T: RealField + Copy> ArmParams<T> {
     }
 
     /// All the terms of eq. (1) at `(q, q̇)`; `None` when J_e is singular.
+    ///
+    /// Computes the three sin/cos pairs once and builds J, J̇q̇, D, Cq̇ and G from them: this is
+    /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
-        let j = self.jacobian(q);
+        let (s1, c1, s12, c12) = Self::trig(q);
+        let (s2, c2) = q[1].sin_cos();
+        let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
+        let j = Matrix2::new(-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12);
         let j_inv = j.try_inverse()?;
-        Some(ArmTerms {
-            j,
-            j_inv,
-            d: self.inertia(q),
-            c_qd: self.coriolis(q, qd) * qd,
-            g: self.gravity(q, g_m_s2),
-            jd_qd: self.jacobian_dot(q, qd) * qd,
-        })
+        let w12 = qd[0] + qd[1];
+        let jd_qd = Vector2::new(
+            (-l1 * c1 * qd[0] - l2 * c12 * w12) * qd[0] - l2 * c12 * w12 * qd[1],
+            (-l1 * s1 * qd[0] - l2 * s12 * w12) * qd[0] - l2 * s12 * w12 * qd[1],
+        );
+        let two = T::one() + T::one();
+        let d12 = m2 * l2 * l2 + m2 * l1 * l2 * c2;
+        let d = Matrix2::new(
+            (m1 + m2) * l1 * l1 + m2 * l2 * l2 + two * m2 * l1 * l2 * c2,
+            d12,
+            d12,
+            m2 * l2 * l2,
+        );
+        let h = -m2 * l1 * l2 * s2;
+        let c_qd = Vector2::new(h * qd[1] * qd[0] + h * w12 * qd[1], -h * qd[0] * qd[0]);
+        let g2 = m2 * g_m_s2 * l2 * c12;
+        let g = Vector2::new((m1 + m2) * g_m_s2 * l1 * c1 + g2, g2);
+        Some(ArmTerms { j, j_inv, d, c_qd, g, jd_qd })
     }
 }
 

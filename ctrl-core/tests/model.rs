@@ -137,3 +137,15 @@ fn inverse_dynamics_inverts_forward_dynamics() {
     assert!((fwd.lambda_n - 10.0).abs() < 1e-9);
     assert!((internal_force(&fwd.fe_n) - fi).norm() < 1e-9);
 }
+
+#[test]
+fn fused_terms_equal_the_separate_functions() {
+    for (q, qd) in samples() {
+        let t = ARM.terms(&q, &qd, 9.8).unwrap();
+        assert!((t.j - ARM.jacobian(&q)).norm() < 1e-14);
+        assert!((t.d - ARM.inertia(&q)).norm() < 1e-14);
+        assert!((t.c_qd - ARM.coriolis(&q, &qd) * qd).norm() < 1e-13);
+        assert!((t.g - ARM.gravity(&q, 9.8)).norm() < 1e-13);
+        assert!((t.jd_qd - ARM.jacobian_dot(&q, &qd) * qd).norm() < 1e-13);
+    }
+}

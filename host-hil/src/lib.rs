@@ -4,3 +4,4 @@ pub mod plant;
 pub mod session;
 pub mod plots;
 pub mod output;
+pub mod link;

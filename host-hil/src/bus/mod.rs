@@ -1,5 +1,6 @@
 //! Buses behind one small trait: the in-process bus (default) and SocketCAN (vcan0, can0).
 
+pub mod inproc;
 pub mod socketcan;
 
 use can_protocol::RawFrame;

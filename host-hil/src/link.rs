@@ -1,0 +1,384 @@
+//! The plant's side of the CAN link: every cycle it sends the sensor frames and takes the motor
+//! torques only from a valid `TorqueCmd` frame, in lockstep or in real time; it records every
+//! frame in candump log format and counts what it rejected, what was late and how long a
+//! round trip took.
+
+use crate::bus::Bus;
+use crate::plant::PlantOutputs;
+use crate::session::{Endpoint, Reply, SessionError};
+use can_protocol::{
+    Arm, Command, CommandKind, CycleStart, E2eChecker, E2eStatus, FaultCode, Forces, FrameKind, FrameView, Heartbeat,
+    JointState, Message, NodeState, RawFrame, Sender, TxCounter, LOW_RATE_PERIOD,
+};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+/// How the plant and the controller keep time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Timing {
+    /// The plant waits for cycle k's torque command (deterministic); waiting longer than
+    /// `timeout` counts as a deadline miss.
+    Lockstep {
+        /// How long to wait for a command.
+        timeout: Duration,
+    },
+    /// 1 kHz wall-clock pacing; a command that has not arrived by the end of its cycle is a miss.
+    Realtime,
+}
+
+/// What the plant does when the controller misses a deadline (docs/protocol.md, "faults"):
+/// the last torque is held for `hold_cycles` cycles (one late frame must not jerk the arms),
+/// then the motors get zero torque, as a drive's power stage does when its command stream
+/// stops; after `abort_after` consecutive misses the session ends with an error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MissPolicy {
+    /// Cycles the last command is held.
+    pub hold_cycles: u32,
+    /// Consecutive misses that end the session.
+    pub abort_after: u32,
+}
+
+impl Default for MissPolicy {
+    fn default() -> Self {
+        // 3 cycles = 3 ms of hold: shorter than the flexible joints' time constants (the
+        // slowest τ-loop pole is at Λ_τ = 50 /s, 20 ms); 500 ms of silence ends the run.
+        Self { hold_cycles: 3, abort_after: 500 }
+    }
+}
+
+/// Candump log writer (`(time) iface ID##FDATA`), readable by `canplayer` and `cantools`.
+pub struct FrameLog {
+    out: Option<std::io::BufWriter<std::fs::File>>,
+    iface: String,
+}
+
+impl FrameLog {
+    /// A log into `path`, naming the interface `iface`; `None` path logs nothing.
+    pub fn create(path: Option<&std::path::Path>, iface: &str) -> std::io::Result<Self> {
+        let out = match path {
+            Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
+            None => None,
+        };
+        Ok(Self { out, iface: iface.to_string() })
+    }
+
+    /// Record one frame at time `t_s` (sim time in lockstep, wall time in real time).
+    pub fn record(&mut self, t_s: f64, f: &RawFrame) {
+        if let Some(w) = &mut self.out {
+            let _ = write!(w, "({t_s:.6}) {} {:03X}##1", self.iface, f.id());
+            for b in f.data() {
+                let _ = write!(w, "{b:02X}");
+            }
+            let _ = writeln!(w);
+        }
+    }
+
+    /// Flush to disk.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        match &mut self.out {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Counters of the link, reported in `metrics.json`.
+#[derive(Clone, Debug, Default)]
+pub struct LinkStats {
+    /// Frames sent by the plant, by frame name.
+    pub tx: BTreeMap<String, u64>,
+    /// Frames received and accepted, by frame name.
+    pub rx: BTreeMap<String, u64>,
+    /// Frames received and rejected, by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// Cycles whose command did not arrive in time.
+    pub deadline_misses: u64,
+    /// Round-trip latencies (last sensor frame sent → torque command received), µs.
+    pub latency_us: Vec<f64>,
+    /// Fault frames received: (cycle, code).
+    pub faults: Vec<(u32, String)>,
+    /// The controller's last reported state.
+    pub controller_state: Option<NodeState>,
+}
+
+fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
+    *m.entry(k.to_string()).or_default() += 1;
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// The plant-side endpoint that talks to a controller node over a [`Bus`].
+pub struct CanLink {
+    bus: Box<dyn Bus>,
+    timing: Timing,
+    policy: MissPolicy,
+    compensation: bool,
+    log: FrameLog,
+    tx_hb: TxCounter,
+    tx_cmd: TxCounter,
+    rx_check: BTreeMap<u16, E2eChecker>,
+    stats: LinkStats,
+    last: Reply,
+    consecutive_misses: u32,
+    t0: Instant,
+    hb_count: u32,
+}
+
+impl CanLink {
+    /// A link over `bus`; `compensation` is commanded at the start.
+    pub fn new(bus: Box<dyn Bus>, timing: Timing, policy: MissPolicy, compensation: bool, log: FrameLog) -> Self {
+        let rx_kinds = [
+            FrameKind::TorqueCmd,
+            FrameKind::Telemetry,
+            FrameKind::Status,
+            FrameKind::HeartbeatCtrl,
+            FrameKind::Fault,
+        ];
+        Self {
+            bus,
+            timing,
+            policy,
+            compensation,
+            log,
+            tx_hb: TxCounter::new(),
+            tx_cmd: TxCounter::new(),
+            rx_check: rx_kinds.iter().map(|k| (k.id(), E2eChecker::new(*k))).collect(),
+            stats: LinkStats::default(),
+            last: Reply::default(),
+            consecutive_misses: 0,
+            t0: Instant::now(),
+            hb_count: 0,
+        }
+    }
+
+    /// The link's counters.
+    pub fn stats(&self) -> &LinkStats {
+        &self.stats
+    }
+
+    fn stamp(&self, sim_t_s: f64) -> f64 {
+        match self.timing {
+            Timing::Lockstep { .. } => sim_t_s,
+            Timing::Realtime => self.t0.elapsed().as_secs_f64(),
+        }
+    }
+
+    fn send(&mut self, msg: Message, counter: u8, sim_t_s: f64) -> Result<(), SessionError> {
+        let enc = msg.encode(counter);
+        self.bus.send(&enc.frame).map_err(|e| SessionError::Endpoint(e.to_string()))?;
+        let t = self.stamp(sim_t_s);
+        self.log.record(t, &enc.frame);
+        bump(&mut self.stats.tx, msg.kind().def().name);
+        Ok(())
+    }
+
+    /// Send a command frame (start, stop, fault reset, compensation on/off).
+    pub fn command(&mut self, command: CommandKind, sim_t_s: f64) -> Result<(), SessionError> {
+        let c = self.tx_cmd.next_counter();
+        self.send(Message::Command(Command { command }), c, sim_t_s)
+    }
+
+    /// Check and apply one received frame; returns the torque command's cycle if it is one.
+    fn accept(&mut self, f: &RawFrame, sim_t_s: f64) -> Option<u32> {
+        let t = self.stamp(sim_t_s);
+        self.log.record(t, f);
+        let view = match FrameView::new(f) {
+            Ok(v) => v,
+            Err(e) => {
+                bump(&mut self.stats.rejected, &format!("{e:?}"));
+                return None;
+            }
+        };
+        let Some(check) = self.rx_check.get_mut(&f.id()) else {
+            // A frame the plant itself sends (an echo), or another node's: not ours to use.
+            bump(&mut self.stats.rejected, "UnexpectedFrame");
+            return None;
+        };
+        let status = check.check(&view);
+        if !status.accepted() {
+            let reason = match status {
+                E2eStatus::Repeated => "Repeated",
+                E2eStatus::WrongSequence => "WrongSequence",
+                _ => "BadCrc",
+            };
+            bump(&mut self.stats.rejected, reason);
+            return None;
+        }
+        let msg = match view.decode() {
+            Ok(d) => d.message,
+            Err(e) => {
+                bump(&mut self.stats.rejected, &format!("{e:?}"));
+                return None;
+            }
+        };
+        bump(&mut self.stats.rx, view.def().name);
+        match msg {
+            Message::TorqueCmd(c) => {
+                self.last.u_nm = c.u_nm.map(f64::from);
+                return Some(c.cycle);
+            }
+            Message::Telemetry(tm) => {
+                let t = &mut self.last.output.telemetry;
+                t.e_m = tm.e_m;
+                t.ed_m_s = tm.ed_m_s;
+                t.e_lambda_n = tm.e_lambda_n;
+                t.e_fi_n = tm.e_fi_n;
+            }
+            Message::Status(s) => {
+                self.last.output.gains = s.gains;
+                self.last.output.torque_limited = s.torque_limited;
+                self.stats.controller_state = Some(s.state);
+            }
+            Message::Heartbeat(h) => self.stats.controller_state = Some(h.state),
+            Message::Fault(fault) => {
+                if fault.code != FaultCode::None {
+                    self.stats.faults.push((fault.cycle, format!("{:?}", fault.code)));
+                }
+            }
+            _ => {}
+        }
+        None
+    }
+
+    /// Receive until the torque command for `cycle` arrives or `deadline` passes.
+    fn await_command(&mut self, cycle: u32, deadline: Instant, sim_t_s: f64) -> Result<bool, SessionError> {
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            match self.bus.recv_timeout(deadline - now) {
+                Ok(Some(f)) => {
+                    if self.accept(&f, sim_t_s) == Some(cycle) {
+                        return Ok(true);
+                    }
+                }
+                Ok(None) => return Ok(false),
+                Err(e) => return Err(SessionError::Endpoint(e.to_string())),
+            }
+        }
+    }
+
+    /// Drain whatever already arrived (status, telemetry sent after the torque command).
+    fn drain(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
+        while let Some(f) = self.bus.recv_timeout(Duration::ZERO).map_err(|e| SessionError::Endpoint(e.to_string()))? {
+            self.accept(&f, sim_t_s);
+        }
+        Ok(())
+    }
+
+    /// Flush the frame log.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        self.log.flush()
+    }
+}
+
+impl Endpoint for CanLink {
+    fn cycle(&mut self, k: u64, o: &PlantOutputs) -> Result<Reply, SessionError> {
+        let cycle = k as u32;
+        let t = o.t_s;
+        if k == 0 {
+            self.t0 = Instant::now();
+            let comp = if self.compensation { CommandKind::CompensationOn } else { CommandKind::CompensationOff };
+            self.command(comp, t)?;
+            self.command(CommandKind::Start, t)?;
+        }
+        let cycle_start = match self.timing {
+            Timing::Realtime => {
+                let due = self.t0 + Duration::from_micros(k * u64::from(can_protocol::CYCLE_US));
+                let now = Instant::now();
+                if due > now {
+                    std::thread::sleep(due - now);
+                }
+                due
+            }
+            Timing::Lockstep { .. } => Instant::now(),
+        };
+        // Sensor frames carry k mod 256 as their alive counter (docs/protocol.md).
+        let c = (k % 256) as u8;
+        let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
+        self.send(Message::CycleStart(CycleStart { cycle, sim_time_us: (t * 1e6).round() as u32 }), c, t)?;
+        for (i, arm) in [Arm::Arm1, Arm::Arm2].into_iter().enumerate() {
+            let js = JointState {
+                arm,
+                q_rad: f(o.q_rad, i),
+                qd_rad_s: f(o.qd_rad_s, i),
+                qm_rad: f(o.qm_rad, i),
+                qmd_rad_s: f(o.qmd_rad_s, i),
+            };
+            self.send(Message::JointState(js), c, t)?;
+        }
+        let forces = Forces { fe_n: o.fe_n.map(|v| v as f32), lambda_n: o.lambda_n as f32 };
+        self.send(Message::Forces(forces), c, t)?;
+        if cycle % LOW_RATE_PERIOD == 0 {
+            let hb = Heartbeat { sender: Sender::Hil, state: NodeState::Running, count: self.hb_count };
+            self.hb_count = self.hb_count.wrapping_add(1);
+            let hc = self.tx_hb.next_counter();
+            self.send(Message::Heartbeat(hb), hc, t)?;
+        }
+        let sent = Instant::now();
+        let deadline = match self.timing {
+            Timing::Lockstep { timeout } => sent + timeout,
+            Timing::Realtime => cycle_start + Duration::from_micros(u64::from(can_protocol::CYCLE_US)),
+        };
+        let got = self.await_command(cycle, deadline, t)?;
+        if got {
+            self.stats.latency_us.push(sent.elapsed().as_secs_f64() * 1e6);
+            self.consecutive_misses = 0;
+            if matches!(self.timing, Timing::Lockstep { .. }) {
+                // In lockstep the node sends everything of cycle k before its torque command.
+                self.drain(t)?;
+            }
+        } else {
+            self.stats.deadline_misses += 1;
+            self.consecutive_misses += 1;
+            if self.consecutive_misses > self.policy.hold_cycles {
+                self.last.u_nm = [0.0; 4];
+            }
+            if self.consecutive_misses >= self.policy.abort_after {
+                return Err(SessionError::Endpoint(format!(
+                    "controller silent for {} consecutive cycles (last command before cycle {})",
+                    self.consecutive_misses,
+                    cycle + 1 - self.consecutive_misses
+                )));
+            }
+        }
+        Ok(self.last)
+    }
+
+    fn extra_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
+        use serde_json::{json, Value};
+        let s = &self.stats;
+        let mut lat = s.latency_us.clone();
+        lat.sort_by(f64::total_cmp);
+        let total_tx: u64 = s.tx.values().sum();
+        let total_rx: u64 = s.rx.values().sum();
+        let total_rej: u64 = s.rejected.values().sum();
+        let mut m = serde_json::Map::new();
+        m.insert("frames_tx".into(), json!(s.tx));
+        m.insert("frames_rx".into(), json!(s.rx));
+        m.insert("frames_total".into(), json!(total_tx + total_rx + total_rej));
+        m.insert("frames_rejected".into(), json!(s.rejected));
+        m.insert("frames_rejected_total".into(), json!(total_rej));
+        m.insert("deadline_misses".into(), json!(s.deadline_misses));
+        m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
+        m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));
+        m.insert("latency_max_us".into(), json!(lat.last().copied().unwrap_or(f64::NAN)));
+        m.insert("controller_faults".into(), Value::Array(s.faults.iter().map(|(c, f)| json!({"cycle": c, "code": f})).collect()));
+        m.insert(
+            "timing".into(),
+            json!(match self.timing {
+                Timing::Lockstep { .. } => "lockstep",
+                Timing::Realtime => "realtime",
+            }),
+        );
+        m
+    }
+}
