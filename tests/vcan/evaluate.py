@@ -3,14 +3,16 @@
 
   evaluate.py spec DBC OUT.json
       The frame table the python-can listener needs (id -> name, cyclic), from the DBC via cantools.
-  evaluate.py check --dbc DBC --run DIR --inproc DIR [--boot S] [--wall S]
+  evaluate.py check --dbc DBC --run DIR --inproc DIR [--host-inproc DIR] [--boot S] [--wall S]
       Judges a session that tests/vcan/session.sh left in DIR (see there) against the in-process run in
       --inproc, prints the summary and exits 0 only when every criterion holds:
         - `cantools decode` (the CLI) decodes every frame of the candump capture with the DBC;
         - the capture is complete (candump reported no drops) and its frame count equals metrics.json's;
         - the python-can listener saw every cyclic frame's alive counter advance without gaps;
         - the closed-loop thresholds hold in the lockstep run's metrics.json;
-        - the lockstep trace.csv over vcan0 is byte-identical to the in-process one.
+        - the lockstep trace.csv over vcan0 is byte-identical to the in-process one (--inproc, run on
+          the same machine as the vcan0 runs: glibc's libm picks FMA or SSE2 code by CPU, and the last
+          bits differ between the two).
       The real-time run's deadline misses and latency p50/p99 are printed, not judged.
 """
 import argparse
@@ -177,6 +179,13 @@ def cmd_check(a):
     else:
         crit("trace.csv over vcan0 == in-process", False, f"missing: {[str(p) for p in (t_can, t_mem) if not p.exists()]}")
 
+    host_line = None
+    if a.host_inproc:
+        t_host = Path(a.host_inproc) / "trace.csv"
+        if t_host.exists() and t_mem.exists():
+            host_line = ("identical" if t_host.read_bytes() == t_mem.read_bytes() else
+                         "different (expected when the VM's CPU model differs: libm FMA vs SSE2 paths)")
+
     # Real time: printed only.
     mk, misses = find(rflat, MISS_KEYS)
     pk50, p50 = find(rflat, P50_KEYS)
@@ -193,6 +202,8 @@ def cmd_check(a):
         print(f"  {'PASS' if good else 'FAIL'}  {name:<{width}}  {detail}")
     rt_name = f"real-time run ({session.get('realtime_s', '?')} s, 1 kHz)"
     print(f"  info  {rt_name:<{width}}  {rt_line}")
+    if host_line:
+        print(f"  info  {'in-process trace.csv, host vs VM':<{width}}  {host_line}")
     print(f"  info  {'wall time':<{width}}  lockstep {session.get('lockstep_wall_s')} s, "
           f"VM boot to vcan0 {a.boot or '-'} s, whole session {a.wall or '?'} s")
     n_fail = sum(1 for r in results if not r[1])
@@ -211,6 +222,7 @@ def main():
     c.add_argument("--dbc", required=True)
     c.add_argument("--run", required=True)
     c.add_argument("--inproc", required=True)
+    c.add_argument("--host-inproc", default="")
     c.add_argument("--boot", default="")
     c.add_argument("--wall", default="")
     a = ap.parse_args()

@@ -17,7 +17,7 @@ _APT_UPDATED=0
 _apt_update_once() {
     [ "$_APT_UPDATED" -eq 1 ] && return 0
     say "apt-get update (once)"
-    apt-get update -qq >/dev/null || die "apt-get update failed"
+    apt-get update -qq -o DPkg::Lock::Timeout=300 >/dev/null || die "apt-get update failed"
     _APT_UPDATED=1
 }
 
@@ -33,7 +33,7 @@ ensure_apt() {
     is_root || die "missing packages (${missing[*]}): run as root, or: sudo apt-get install ${missing[*]}"
     _apt_update_once
     say "apt-get install ${missing[*]}"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null ||
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -o DPkg::Lock::Timeout=300 --no-install-recommends "${missing[@]}" >/dev/null ||
         die "apt-get install ${missing[*]} failed"
 }
 

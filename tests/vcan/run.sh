@@ -5,16 +5,17 @@
 #
 # 1. Builds `hil` and the can_echo example in release, installs what is missing (can-utils; cantools
 #    and python-can from PyPI; for the VM qemu-system-x86, busybox-static and Debian's kernel).
-# 2. Runs the default scenario on the in-process bus on this host (the reference).
+# 2. Runs the default scenario on the in-process bus on this host (for information: libm results
+#    depend on the CPU, so the reference that counts is run next to the vcan0 runs, in the VM).
 # 3. Where vcan0 exists (this host if its kernel has AF_CAN and vcan, otherwise a throwaway QEMU VM
 #    booted by tests/vcan/vm.sh): a transport self-test (can_echo through SocketCanBus, two processes),
-#    then `hil run --iface vcan0 --controller sil --timing lockstep` with candump -L recording vcan0
+#    the in-process reference run, then `hil run --iface vcan0 --controller sil --timing lockstep` with candump -L recording vcan0
 #    and a python-can listener checking the alive counters, then a 10 s `--timing realtime` run.
 # 4. tests/vcan/evaluate.py: `cantools decode` of the capture with can-protocol/protocol.dbc, frame
 #    count vs metrics.json, alive counters, closed-loop thresholds, trace.csv over vcan0 byte-identical to
 #    the in-process one; prints the summary. Exit 0 only when all hold.
 # Results stay in DIR (default target/vcan). Environment: VCAN_MODE, VCAN_TIMEOUT (VM, default 420 s),
-# VCAN_HIL_ARGS (default "--compensation on --duration 20"), VCAN_RT_SECONDS (10),
+# VCAN_HIL_ARGS (default "--compensation on --duration 20 --quiet"), VCAN_RT_SECONDS (10),
 # VCAN_REQUIRE_SESSION=1 (fail instead of skipping when `hil run` has no --iface yet).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -33,7 +34,7 @@ while [ $# -gt 0 ]; do
     *) die "unknown argument $1 (see --help)" ;;
     esac
 done
-export VCAN_HIL_ARGS=${VCAN_HIL_ARGS:---compensation on --duration 20}
+export VCAN_HIL_ARGS=${VCAN_HIL_ARGS:---compensation on --duration 20 --quiet}
 export VCAN_RT_SECONDS=${VCAN_RT_SECONDS:-10}
 read -r -a hil_args <<<"$VCAN_HIL_ARGS"
 t_start=$(date +%s.%N)
@@ -74,13 +75,13 @@ fi
 # --- reference: the same scenario on the in-process bus -------------------------------------------------
 "$py" "$here/evaluate.py" spec "$root/can-protocol/protocol.dbc" "$out/run/frames-spec.json" ||
     die "cannot read can-protocol/protocol.dbc with cantools"
-say "in-process reference: hil run ${hil_args[*]} --out $out/inproc"
+say "in-process run on this host: hil run ${hil_args[*]} --out $out/inproc"
 t=$(date +%s)
 "$hil" run "${hil_args[@]}" --out "$out/inproc" >"$out/inproc.log" 2>&1 || {
     tail -n 20 "$out/inproc.log" >&2
-    die "the in-process reference run failed (log: $out/inproc.log)"
+    die "the in-process run on this host failed (log: $out/inproc.log)"
 }
-say "in-process reference done in $(($(date +%s) - t))s"
+say "in-process run on this host done in $(($(date +%s) - t))s"
 
 # --- vcan0: self-test, lockstep session with observers, real-time run ------------------------------------
 "$here/vm.sh" --mode "$mode" --out "$out/run" --timeout "${VCAN_TIMEOUT:-420}" \
@@ -91,6 +92,6 @@ say "in-process reference done in $(($(date +%s) - t))s"
 boot=$(cat "$out/run/vm-boot-seconds" 2>/dev/null || true)
 rc=0
 "$py" "$here/evaluate.py" check --dbc "$root/can-protocol/protocol.dbc" --run "$out/run" \
-    --inproc "$out/inproc" --boot "$boot" --wall "$(elapsed)" || rc=$?
+    --inproc "$out/run/inproc" --host-inproc "$out/inproc" --boot "$boot" --wall "$(elapsed)" || rc=$?
 say "results in $out"
 exit "$rc"

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # tests/vcan/session.sh HIL SPEC.json [BIN_DIR]: the part of tests/vcan/run.sh that needs vcan0 (it runs inside
 # tests/vcan/vm.sh, in the VM or on a host with vcan). Writes into $VCAN_OUT:
+#   inproc/              hil run on the in-process bus: the reference, on the same (virtual) machine
 #   lockstep/            hil run --iface vcan0 --controller sil --timing lockstep (metrics.json, trace.csv, ...)
 #   realtime/            the same with --timing realtime, 10 s
 #   capture.log          candump -L of vcan0 during the lockstep run (the observers' stop frame removed)
@@ -10,7 +11,7 @@
 # With BIN_DIR it first runs the transport self-test (echo-check.sh BIN_DIR) while the python-can
 # listener is still importing (that takes 20 s under TCG), before any observer binds to vcan0.
 # It exits non-zero only when the self-test fails or the observers cannot start; evaluate.py judges.
-# Environment: VCAN_HIL_ARGS (default "--compensation on --duration 20"), VCAN_RT_SECONDS (10),
+# Environment: VCAN_HIL_ARGS (default "--compensation on --duration 20 --quiet"), VCAN_RT_SECONDS (10),
 # VCAN_PY (the Python interpreter), VCAN_IFACE (vcan0), VCAN_CONTROLLER (sil).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -25,7 +26,7 @@ out=${VCAN_OUT:?VCAN_OUT is not set (run me through tests/vcan/vm.sh)}
 iface=${VCAN_IFACE:-vcan0}
 py=${VCAN_PY:-python3}
 controller=${VCAN_CONTROLLER:-sil}
-read -r -a hil_args <<<"${VCAN_HIL_ARGS:---compensation on --duration 20}"
+read -r -a hil_args <<<"${VCAN_HIL_ARGS:---compensation on --duration 20 --quiet}"
 rt_seconds=${VCAN_RT_SECONDS:-10}
 stop_id=7FF
 
@@ -53,6 +54,19 @@ pids+=("$al_pid")
 if [ -n "$selftest_bin" ]; then
     "$here/echo-check.sh" "$selftest_bin" 50 || die "the transport self-test over $iface failed"
 fi
+
+# --- reference: the same scenario on the in-process bus, here (libm results depend on the CPU) -------
+say "in-process reference: hil run ${hil_args[*]}"
+t=$(now)
+set +e
+"$hil" run "${hil_args[@]}" --out "$out/inproc" >"$out/inproc.log" 2>&1
+ip_rc=$?
+set -e
+ip_wall=$(since "$t")
+say "in-process run: exit $ip_rc after ${ip_wall}s"
+[ "$ip_rc" -eq 0 ] || tail -n 20 "$out/inproc.log" >&2
+
+t=$(now)
 stdbuf -oL candump -L -d -r 8388608 "$iface" >"$tmp/capture.raw" 2>"$out/candump.log" &
 cd_pid=$!
 pids+=("$cd_pid")
@@ -118,5 +132,5 @@ rt_wall=$(since "$t")
 say "real-time run: exit $rt_rc after ${rt_wall}s"
 [ "$rt_rc" -eq 0 ] || tail -n 20 "$out/realtime.log" >&2
 
-printf '{"where": "%s", "realtime_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "nproc": %d}\n' \
-    "${VCAN_WHERE:-?}" "$rt_seconds" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$(nproc)" >"$out/session.json"
+printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "nproc": %d}\n' \
+    "${VCAN_WHERE:-?}" "$rt_seconds" "$ip_rc" "$ip_wall" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$(nproc)" >"$out/session.json"
