@@ -18,9 +18,22 @@ fn main() {
         );
     }
     let w = worst_cycle();
-    println!("\nworst cycle (k mod 100 = {}): {:.1} µs = {:.1} %", w.cycle, w.busy_us, w.load() * 100.0);
+    println!(
+        "\nworst cycle (k mod 100 = {}): {:.1} µs = {:.1} %",
+        w.cycle,
+        w.busy_us,
+        w.load() * 100.0
+    );
     let c = control_path_with_events();
-    println!("control-loop frames + one Command + one Fault: {:.1} µs = {:.1} %", c.busy_us, c.load() * 100.0);
+    println!(
+        "control-loop frames + one Command + one Fault: {:.1} µs = {:.1} %",
+        c.busy_us,
+        c.load() * 100.0
+    );
     let e = worst_cycle_with_events();
-    println!("worst cycle + one Command + one Fault: {:.1} µs = {:.1} %", e.busy_us, e.load() * 100.0);
+    println!(
+        "worst cycle + one Command + one Fault: {:.1} µs = {:.1} %",
+        e.busy_us,
+        e.load() * 100.0
+    );
 }

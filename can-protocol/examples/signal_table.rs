@@ -7,10 +7,15 @@ fn main() {
     for d in &DEFS {
         let when = match d.schedule {
             Schedule::EveryCycle => "every cycle (1 ms)".to_string(),
-            Schedule::Slotted { period, offset } => format!("cycles k with k mod {period} = {offset} ({} ms)", period),
+            Schedule::Slotted { period, offset } => {
+                format!("cycles k with k mod {period} = {offset} ({} ms)", period)
+            }
             Schedule::Event => "event".to_string(),
         };
-        println!("#### {} — id 0x{:03X}, {} bytes, sent by {:?}, {}, data ID 0x{:04X}\n", d.name, d.id, d.len, d.sender, when, d.data_id);
+        println!(
+            "#### {} — id 0x{:03X}, {} bytes, sent by {:?}, {}, data ID 0x{:04X}\n",
+            d.name, d.id, d.len, d.sender, when, d.data_id
+        );
         println!("| signal | start bit | bits | signed | factor | offset | min | max | unit |");
         println!("|---|---|---|---|---|---|---|---|---|");
         for s in d.signals {

@@ -5,7 +5,8 @@
 
 use crate::codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
 use crate::signal::{
-    counter_sig, crc_sig, phys, phys_full, uint, EncodeFlag, FrameDef, Schedule, Sender, Signal,
+    counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, FrameDef, Schedule,
+    Sender, Signal,
 };
 use crate::RawFrame;
 
@@ -204,6 +205,7 @@ const fn def(
         sender,
         schedule,
         signals,
+        reserved: reserved_bits(signals),
     }
 }
 
@@ -927,6 +929,12 @@ mod tests {
                 if let Some(m) = s.invalid_marker() {
                     assert!(m < s.raw_min(), "{}.{} marker inside range", d.name, s.name);
                 }
+            }
+            for byte in 0..d.len as usize {
+                let m = (0..8)
+                    .filter(|b| !used[byte * 8 + b])
+                    .fold(0u8, |m, b| m | 1 << b);
+                assert_eq!(d.reserved_mask(byte), m, "{} byte {byte}", d.name);
             }
         }
         // Sorted by id = priority; the fault frame has the highest priority.

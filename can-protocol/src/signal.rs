@@ -107,21 +107,31 @@ pub struct FrameDef {
     pub schedule: Schedule,
     /// Signals, `[0]` is the CRC and `[1]` the alive counter.
     pub signals: &'static [Signal],
+    /// Per payload byte, the bits no signal covers (derived from `signals`).
+    pub reserved: [u8; crate::MAX_DATA_LEN],
 }
 
 impl FrameDef {
-    /// Bit mask (per payload byte) of the bits no signal covers; they must be zero.
+    /// Bit mask of the bits of payload byte `byte` that no signal covers; they must be zero.
     pub fn reserved_mask(&self, byte: usize) -> u8 {
-        let mut used = 0u8;
-        for s in self.signals {
-            for b in s.start_bit as usize..s.start_bit as usize + s.bits as usize {
-                if b / 8 == byte {
-                    used |= 1 << (b % 8);
-                }
-            }
-        }
-        !used
+        self.reserved.get(byte).copied().unwrap_or(0xFF)
     }
+}
+
+/// Per payload byte, the bits no signal of `signals` covers (computed at compile time).
+pub(crate) const fn reserved_bits(signals: &[Signal]) -> [u8; crate::MAX_DATA_LEN] {
+    let mut m = [0xFFu8; crate::MAX_DATA_LEN];
+    let mut i = 0;
+    while i < signals.len() {
+        let s = &signals[i];
+        let mut b = s.start_bit as usize;
+        while b < s.start_bit as usize + s.bits as usize {
+            m[b / 8] &= !(1u8 << (b % 8));
+            b += 1;
+        }
+        i += 1;
+    }
+    m
 }
 
 /// Why a physical value could not be encoded exactly (the value was still encoded).
