@@ -5,3 +5,5 @@ pub mod session;
 pub mod plots;
 pub mod output;
 pub mod link;
+pub mod sil;
+pub mod report;

@@ -8,7 +8,7 @@ use crate::plant::PlantOutputs;
 use crate::session::{Endpoint, Reply, SessionError};
 use can_protocol::{
     Arm, Command, CommandKind, CycleStart, E2eChecker, E2eStatus, FaultCode, Forces, FrameKind, FrameView, Heartbeat,
-    JointState, Message, NodeState, RawFrame, Sender, TxCounter, LOW_RATE_PERIOD,
+    JointState, Message, NodeState, RawFrame, Sender, TxCounter,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -100,6 +100,10 @@ pub struct LinkStats {
     pub faults: Vec<(u32, String)>,
     /// The controller's last reported state.
     pub controller_state: Option<NodeState>,
+    /// Status frames that reported an active torque limit.
+    pub status_torque_limited: u64,
+    /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
+    pub due_frames_missing: u64,
 }
 
 fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
@@ -234,6 +238,7 @@ impl CanLink {
             Message::Status(s) => {
                 self.last.output.gains = s.gains;
                 self.last.output.torque_limited = s.torque_limited;
+                self.stats.status_torque_limited += u64::from(s.torque_limited);
                 self.stats.controller_state = Some(s.state);
             }
             Message::Heartbeat(h) => self.stats.controller_state = Some(h.state),
@@ -265,44 +270,14 @@ impl CanLink {
             }
         }
     }
-
-    /// Drain whatever already arrived (status, telemetry sent after the torque command).
-    fn drain(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
-        while let Some(f) = self.bus.recv_timeout(Duration::ZERO).map_err(|e| SessionError::Endpoint(e.to_string()))? {
-            self.accept(&f, sim_t_s);
-        }
-        Ok(())
-    }
-
-    /// Flush the frame log.
-    pub fn finish(&mut self) -> std::io::Result<()> {
-        self.log.flush()
-    }
 }
 
-impl Endpoint for CanLink {
-    fn cycle(&mut self, k: u64, o: &PlantOutputs) -> Result<Reply, SessionError> {
-        let cycle = k as u32;
+impl CanLink {
+    /// Send the four sensor frames (and the HIL heartbeat when due) of wire cycle `cycle`.
+    fn send_sensors(&mut self, cycle: u32, o: &PlantOutputs) -> Result<(), SessionError> {
         let t = o.t_s;
-        if k == 0 {
-            self.t0 = Instant::now();
-            let comp = if self.compensation { CommandKind::CompensationOn } else { CommandKind::CompensationOff };
-            self.command(comp, t)?;
-            self.command(CommandKind::Start, t)?;
-        }
-        let cycle_start = match self.timing {
-            Timing::Realtime => {
-                let due = self.t0 + Duration::from_micros(k * u64::from(can_protocol::CYCLE_US));
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
-                due
-            }
-            Timing::Lockstep { .. } => Instant::now(),
-        };
-        // Sensor frames carry k mod 256 as their alive counter (docs/protocol.md).
-        let c = (k % 256) as u8;
+        // Sensor frames carry the cycle counter mod 256 as their alive counter (docs/protocol.md).
+        let c = (cycle % 256) as u8;
         let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
         self.send(Message::CycleStart(CycleStart { cycle, sim_time_us: (t * 1e6).round() as u32 }), c, t)?;
         for (i, arm) in [Arm::Arm1, Arm::Arm2].into_iter().enumerate() {
@@ -317,12 +292,98 @@ impl Endpoint for CanLink {
         }
         let forces = Forces { fe_n: o.fe_n.map(|v| v as f32), lambda_n: o.lambda_n as f32 };
         self.send(Message::Forces(forces), c, t)?;
-        if cycle % LOW_RATE_PERIOD == 0 {
+        if FrameKind::HeartbeatHil.def().schedule.due(cycle) {
             let hb = Heartbeat { sender: Sender::Hil, state: NodeState::Running, count: self.hb_count };
             self.hb_count = self.hb_count.wrapping_add(1);
             let hc = self.tx_hb.next_counter();
             self.send(Message::Heartbeat(hb), hc, t)?;
         }
+        Ok(())
+    }
+
+    /// Start-up, before the plant moves: one sensor set (wire cycle 0) takes the node from
+    /// Init to Ready, then the compensation command and Start take it to Running. The plant is
+    /// held (not stepped) meanwhile, as a brake would hold a real arm.
+    fn preamble(&mut self, o: &PlantOutputs) -> Result<(), SessionError> {
+        self.t0 = Instant::now();
+        self.send_sensors(0, o)?;
+        let wait = match self.timing {
+            Timing::Lockstep { timeout } => timeout,
+            Timing::Realtime => Duration::from_secs(2),
+        };
+        if !self.await_command(0, Instant::now() + wait, o.t_s)? {
+            return Err(SessionError::Endpoint(format!(
+                "no controller answered the first sensor set within {:.1} s: is a controller node on the bus?",
+                wait.as_secs_f64()
+            )));
+        }
+        let comp = if self.compensation { CommandKind::CompensationOn } else { CommandKind::CompensationOff };
+        self.command(comp, o.t_s)?;
+        self.command(CommandKind::Start, o.t_s)?;
+        self.t0 = Instant::now();
+        Ok(())
+    }
+
+    /// Lockstep: after `TorqueCmd(cycle)`, also wait for the controller frames due in that
+    /// cycle (telemetry, heartbeat, status), so the trace does not depend on thread timing.
+    fn await_due(&mut self, cycle: u32, sim_t_s: f64) -> Result<(), SessionError> {
+        if !self.stats.faults.is_empty() {
+            return Ok(());
+        }
+        let due: Vec<&'static str> = [FrameKind::Telemetry, FrameKind::HeartbeatCtrl, FrameKind::Status]
+            .into_iter()
+            .filter(|k| k.def().schedule.due(cycle))
+            .map(|k| k.def().name)
+            .collect();
+        let before: Vec<u64> = due.iter().map(|n| self.stats.rx.get(*n).copied().unwrap_or(0)).collect();
+        let deadline = Instant::now() + Duration::from_millis(200);
+        loop {
+            let missing = due.iter().zip(&before).any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
+            if !missing {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                self.stats.due_frames_missing += 1;
+                return Ok(());
+            }
+            match self.bus.recv_timeout(deadline - now) {
+                Ok(Some(f)) => {
+                    self.accept(&f, sim_t_s);
+                }
+                Ok(None) => {}
+                Err(e) => return Err(SessionError::Endpoint(e.to_string())),
+            }
+        }
+    }
+
+    /// End of session: command Stop (torque off) and flush the frame log.
+    pub fn stop(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
+        self.command(CommandKind::Stop, sim_t_s)?;
+        self.log.flush().map_err(|e| SessionError::Endpoint(format!("writing frames.log: {e}")))
+    }
+}
+
+impl Endpoint for CanLink {
+    fn cycle(&mut self, k: u64, o: &PlantOutputs) -> Result<Reply, SessionError> {
+        if k == 0 {
+            self.preamble(o)?;
+        }
+        // Wire cycle 0 was the preamble; plant period k is wire cycle k + 1.
+        let cycle = (k + 1) as u32;
+        let t = o.t_s;
+        let cycle_start = match self.timing {
+            Timing::Realtime => {
+                let due = self.t0 + Duration::from_micros(k * u64::from(can_protocol::CYCLE_US));
+                let now = Instant::now();
+                if due > now {
+                    std::thread::sleep(due - now);
+                }
+                due
+            }
+            Timing::Lockstep { .. } => Instant::now(),
+        };
+        self.send_sensors(cycle, o)?;
         let sent = Instant::now();
         let deadline = match self.timing {
             Timing::Lockstep { timeout } => sent + timeout,
@@ -333,8 +394,7 @@ impl Endpoint for CanLink {
             self.stats.latency_us.push(sent.elapsed().as_secs_f64() * 1e6);
             self.consecutive_misses = 0;
             if matches!(self.timing, Timing::Lockstep { .. }) {
-                // In lockstep the node sends everything of cycle k before its torque command.
-                self.drain(t)?;
+                self.await_due(cycle, t)?;
             }
         } else {
             self.stats.deadline_misses += 1;
@@ -368,6 +428,8 @@ impl Endpoint for CanLink {
         m.insert("frames_rejected".into(), json!(s.rejected));
         m.insert("frames_rejected_total".into(), json!(total_rej));
         m.insert("deadline_misses".into(), json!(s.deadline_misses));
+        m.insert("due_frames_missing".into(), json!(s.due_frames_missing));
+        m.insert("status_torque_limited".into(), json!(s.status_torque_limited));
         m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
         m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));
         m.insert("latency_max_us".into(), json!(lat.last().copied().unwrap_or(f64::NAN)));

@@ -186,8 +186,6 @@ pub struct Metrics {
     pub wall_time_s: f64,
     /// Hysteresis compensation on.
     pub compensation: bool,
-    /// Periods in which the controller reported an active torque limit.
-    pub torque_limited_steps: u64,
 }
 
 /// Running accumulation of [`Metrics`].
@@ -211,7 +209,6 @@ impl Acc {
         m.constraint_residual_max_m = m.constraint_residual_max_m.max(o.constraint_residual_m);
         m.grasp_residual_max_m = m.grasp_residual_max_m.max(o.grasp_residual_m);
         m.lambda_min_n = m.lambda_min_n.min(o.lambda_n);
-        m.torque_limited_steps += row.reply.output.torque_limited as u64;
         if o.t_s + 1e-9 >= scn.settle_s {
             let e = o.x_m[0] - row.x1d_m;
             let el = o.lambda_n - f64::from(scn.controller.lambda_d_n);

@@ -1,0 +1,117 @@
+//! The controller node on the host (software in the loop): `ctrl_node::Node` — the same code the
+//! firmware runs — driven by a [`Bus`] and a host clock. Used in a thread for the default
+//! in-process session and as the `hil controller --iface IFACE` process.
+
+use crate::bus::{Bus, BusError};
+use can_protocol::{FrameKind, FrameView, Message, RawFrame};
+use ctrl_core::ControllerConfig;
+use ctrl_node::{Counters, Node, NodeConfig};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Where the node's clock (for its watchdog and timed frames) comes from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NodeClock {
+    /// Wall clock: for real-time sessions, as on the MCU.
+    Wall,
+    /// Lockstep: the time in the last `CycleStart` frame, so a slow host cannot trip the
+    /// watchdog; when no frame arrives for `grace`, wall time beyond it is added, so a
+    /// silent plant still trips it.
+    Virtual {
+        /// Silence tolerated before the wall clock takes over.
+        grace: Duration,
+    },
+}
+
+/// When the runner stops.
+#[derive(Clone, Debug, Default)]
+pub struct StopWhen {
+    /// Set by the owner to stop the runner.
+    pub flag: Arc<AtomicBool>,
+    /// Stop after this long without any received frame (`None`: never).
+    pub idle: Option<Duration>,
+}
+
+/// What the runner saw.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NodeReport {
+    /// The node's counters at the end.
+    pub counters: Counters,
+    /// Frames received from the bus.
+    pub frames_in: u64,
+    /// Frames sent to the bus.
+    pub frames_out: u64,
+}
+
+/// Run a node on `bus` until `stop` says so or the bus goes away.
+pub fn run_node(
+    bus: &mut dyn Bus,
+    controller: ControllerConfig,
+    cfg: NodeConfig,
+    clock: NodeClock,
+    stop: &StopWhen,
+) -> Result<NodeReport, BusError> {
+    let mut node = Node::with_controller(cfg, controller);
+    let t0 = Instant::now();
+    let mut last_rx = Instant::now();
+    let mut sim_us: u64 = 0;
+    let mut report = NodeReport::default();
+    let mut out: Vec<RawFrame> = Vec::with_capacity(8);
+    let now = |sim_us: u64, last_rx: Instant| -> u64 {
+        match clock {
+            NodeClock::Wall => t0.elapsed().as_micros() as u64,
+            NodeClock::Virtual { grace } => {
+                let silent = last_rx.elapsed().saturating_sub(grace);
+                sim_us + silent.as_micros() as u64
+            }
+        }
+    };
+    loop {
+        if stop.flag.load(Ordering::Relaxed) {
+            break;
+        }
+        let rx = match bus.recv_timeout(Duration::from_millis(1)) {
+            Ok(f) => f,
+            Err(BusError::Disconnected) => break,
+            Err(e) => return Err(e),
+        };
+        match rx {
+            Some(f) => {
+                report.frames_in += 1;
+                last_rx = Instant::now();
+                if let NodeClock::Virtual { .. } = clock {
+                    if let Some(t) = cycle_time_us(&f) {
+                        sim_us = sim_us.max(t);
+                    }
+                }
+                node.tick(now(sim_us, last_rx), &mut |fr| out.push(fr));
+                node.on_frame(&f, &mut |fr| out.push(fr));
+            }
+            None => {
+                if stop.idle.is_some_and(|d| last_rx.elapsed() > d) {
+                    break;
+                }
+                node.tick(now(sim_us, last_rx), &mut |fr| out.push(fr));
+            }
+        }
+        for fr in out.drain(..) {
+            bus.send(&fr)?;
+            report.frames_out += 1;
+        }
+    }
+    report.counters = node.counters();
+    Ok(report)
+}
+
+/// The simulation time carried by a valid `CycleStart` frame.
+fn cycle_time_us(f: &RawFrame) -> Option<u64> {
+    let v = FrameView::new(f).ok()?;
+    if v.kind() != FrameKind::CycleStart || !v.crc_ok() {
+        return None;
+    }
+    match v.decode().ok()?.message {
+        Message::CycleStart(cs) => Some(u64::from(cs.sim_time_us)),
+        _ => None,
+    }
+}
