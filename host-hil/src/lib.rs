@@ -7,3 +7,4 @@ pub mod output;
 pub mod link;
 pub mod sil;
 pub mod report;
+pub mod transport;

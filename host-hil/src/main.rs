@@ -3,12 +3,11 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use host_hil::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
-use host_hil::link::{CanLink, FrameLog, MissPolicy, Timing};
+use host_hil::bus::socketcan::SocketCanBus;
 use host_hil::output;
 use host_hil::session::{self, RunResult, Scenario};
-use host_hil::sil::{run_node, NodeClock, StopWhen};
-use std::sync::atomic::Ordering;
+use host_hil::sil::{run_node, StopWhen};
+use host_hil::transport::{node_clock, run_session, ControllerKind, TimingKind, Transport};
 use std::time::Duration;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -26,23 +25,7 @@ enum OnOff {
     Off,
 }
 
-#[derive(Clone, Copy, ValueEnum, PartialEq, Eq, Debug)]
-enum ControllerKind {
-    /// The controller node in a thread of this process (default).
-    Inproc,
-    /// `hil controller` started as a second process (needs --iface).
-    Sil,
-    /// A controller already on the bus, e.g. a real board (needs --iface).
-    External,
-}
 
-#[derive(Clone, Copy, ValueEnum, PartialEq, Eq, Debug)]
-enum TimingKind {
-    /// The plant waits for each cycle's command (deterministic).
-    Lockstep,
-    /// 1 kHz wall-clock pacing.
-    Realtime,
-}
 
 #[derive(Subcommand)]
 enum Cmd {
@@ -101,103 +84,6 @@ struct RunArgs {
     lockstep_timeout_s: f64,
 }
 
-/// How the session reaches the controller.
-#[derive(Clone, Debug)]
-struct Transport {
-    iface: Option<String>,
-    controller: ControllerKind,
-    timing: TimingKind,
-    lockstep_timeout_s: f64,
-}
-
-fn open_bus(iface: &Option<String>) -> Result<Box<dyn Bus>> {
-    match iface {
-        Some(i) => Ok(Box::new(SocketCanBus::open(i).map_err(|e| anyhow::anyhow!("{e}"))?)),
-        None => bail!("internal: no interface"),
-    }
-}
-
-/// A spawned helper that is stopped when dropped: a node thread or a `hil controller` process.
-enum Peer {
-    None,
-    Thread(StopWhen, Option<std::thread::JoinHandle<()>>),
-    Process(std::process::Child),
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        match self {
-            Peer::None => {}
-            Peer::Thread(stop, h) => {
-                stop.flag.store(true, Ordering::Relaxed);
-                if let Some(h) = h.take() {
-                    let _ = h.join();
-                }
-            }
-            Peer::Process(c) => {
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-        }
-    }
-}
-
-fn node_clock(t: TimingKind) -> NodeClock {
-    match t {
-        TimingKind::Lockstep => NodeClock::Virtual { grace: Duration::from_millis(500) },
-        TimingKind::Realtime => NodeClock::Wall,
-    }
-}
-
-fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn Bus>, Peer)> {
-    let spawn_thread = |mut bus: Box<dyn Bus>| {
-        let stop = StopWhen::default();
-        let s2 = stop.clone();
-        let cfg = scn.controller;
-        let clock = node_clock(tr.timing);
-        let h = std::thread::spawn(move || {
-            if let Err(e) = run_node(bus.as_mut(), cfg, ctrl_node::NodeConfig::default(), clock, &s2) {
-                eprintln!("controller node stopped: {e}");
-            }
-        });
-        Peer::Thread(stop, Some(h))
-    };
-    match (tr.controller, &tr.iface) {
-        (ControllerKind::Inproc, None) => {
-            let (a, b) = InProcBus::pair();
-            Ok((Box::new(a), spawn_thread(Box::new(b))))
-        }
-        (ControllerKind::Inproc, Some(_)) => {
-            let plant = open_bus(&tr.iface)?;
-            let node = open_bus(&tr.iface)?;
-            Ok((plant, spawn_thread(node)))
-        }
-        (ControllerKind::Sil | ControllerKind::External, None) => {
-            bail!("--controller {:?} needs a CAN interface: add --iface vcan0 (or can0)", tr.controller)
-        }
-        (ControllerKind::Sil, Some(iface)) => {
-            let plant = open_bus(&tr.iface)?;
-            let cfg_path = dir.join("controller-config.json");
-            std::fs::write(&cfg_path, serde_json::to_string_pretty(scn)?)?;
-            let exe = std::env::current_exe().context("locating the hil binary")?;
-            let timing = match tr.timing {
-                TimingKind::Lockstep => "lockstep",
-                TimingKind::Realtime => "realtime",
-            };
-            let child = std::process::Command::new(exe)
-                .args(["controller", "--iface", iface, "--timing", timing, "--idle-exit-s", "10", "--config"])
-                .arg(&cfg_path)
-                .stdin(std::process::Stdio::null())
-                .spawn()
-                .context("starting `hil controller`")?;
-            // Let the child open its socket before the first sensor set goes out.
-            std::thread::sleep(Duration::from_millis(200));
-            Ok((plant, Peer::Process(child)))
-        }
-        (ControllerKind::External, Some(_)) => Ok((open_bus(&tr.iface)?, Peer::None)),
-    }
-}
-
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
     if quiet {
         return ProgressBar::hidden();
@@ -215,25 +101,14 @@ fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
 fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
     output::prepare_dir(dir)?;
     let label = if scn.compensation { "compensation on" } else { "compensation off" };
-    let (bus, peer) = start_peer(tr, scn, dir)?;
-    let timing = match tr.timing {
-        TimingKind::Lockstep => Timing::Lockstep { timeout: Duration::from_secs_f64(tr.lockstep_timeout_s) },
-        TimingKind::Realtime => Timing::Realtime,
-    };
-    let log = FrameLog::create(Some(&dir.join("frames.log")), tr.iface.as_deref().unwrap_or("inproc"))
-        .with_context(|| format!("creating {}", dir.join("frames.log").display()))?;
-    let mut link = CanLink::new(bus, timing, MissPolicy::default(), scn.compensation, log);
     let pb = progress_bar(quiet, scn.steps(), label);
     let dt = scn.plant.dt_s;
-    let res = session::run(scn, &mut link, |k, _| {
+    let res = run_session(scn, tr, Some(dir), |k, _| {
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
     pb.finish();
-    let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
-    link.stop(res.metrics.sim_time_s).map_err(|e| anyhow::anyhow!("{e}"))?;
-    drop(peer);
-    res.extra = session::Endpoint::extra_metrics(&link);
+    let res = res?;
     output::write_run(dir, scn, &res)?;
     if let Some(e) = &res.error {
         bail!("run stopped at t = {:.3} s: {e} (partial results in {})", res.metrics.sim_time_s, dir.display());

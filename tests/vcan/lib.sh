@@ -128,7 +128,7 @@ guest_kernel() {
         fi
     fi
     command -v apt-get >/dev/null 2>&1 ||
-        die "no apt-get: to boot a VM with vcan, set VCAN_KERNEL=/path/vmlinuz and VCAN_MODROOT=/root/with/lib/modules"
+        die "no apt-get: to boot a VM with vcan, set VCAN_KERNEL=/path/vmlinuz, VCAN_KVER=its modules version and VCAN_MODROOT=a root holding lib/modules/VERSION with modules.dep"
     _apt_cache_has() { apt-cache depends linux-image-amd64 2>/dev/null | grep -o 'linux-image-[0-9][^ ]*' | head -n1; }
     pkg=$(_apt_cache_has)
     if [ -z "$pkg" ]; then

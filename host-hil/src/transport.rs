@@ -1,0 +1,171 @@
+//! How a session reaches its controller: the transports and peers behind `hil run`.
+
+use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
+use crate::link::{CanLink, FrameLog, MissPolicy, Timing};
+use crate::session::{self, RunResult, Scenario};
+use crate::sil::{run_node, NodeClock, StopWhen};
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+#[derive(Clone, Copy, clap::ValueEnum, PartialEq, Eq, Debug)]
+pub enum TimingKind {
+    /// The plant waits for each cycle's command (deterministic).
+    Lockstep,
+    /// 1 kHz wall-clock pacing.
+    Realtime,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum, PartialEq, Eq, Debug)]
+pub enum ControllerKind {
+    /// The controller node in a thread of this process (default).
+    Inproc,
+    /// `hil controller` started as a second process (needs --iface).
+    Sil,
+    /// A controller already on the bus, e.g. a real board (needs --iface).
+    External,
+}
+
+/// How the session reaches the controller.
+#[derive(Clone, Debug)]
+pub struct Transport {
+    /// CAN interface; `None`: the in-process bus.
+    pub iface: Option<String>,
+    /// Where the controller node runs.
+    pub controller: ControllerKind,
+    /// Lockstep or real time.
+    pub timing: TimingKind,
+    /// Lockstep: wait for a command this long before counting a deadline miss.
+    pub lockstep_timeout_s: f64,
+}
+
+impl Default for Transport {
+    fn default() -> Self {
+        Self { iface: None, controller: ControllerKind::Inproc, timing: TimingKind::Lockstep, lockstep_timeout_s: 2.0 }
+    }
+}
+
+/// Open a SocketCAN interface as a bus.
+pub fn open_bus(iface: &Option<String>) -> Result<Box<dyn Bus>> {
+    match iface {
+        Some(i) => Ok(Box::new(SocketCanBus::open(i).map_err(|e| anyhow::anyhow!("{e}"))?)),
+        None => bail!("internal: no interface"),
+    }
+}
+
+/// A spawned helper that is stopped when dropped: a node thread or a `hil controller` process.
+pub enum Peer {
+    /// Nothing to stop.
+    None,
+    /// A node thread.
+    Thread(StopWhen, Option<std::thread::JoinHandle<()>>),
+    /// A `hil controller` process.
+    Process(std::process::Child),
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        match self {
+            Peer::None => {}
+            Peer::Thread(stop, h) => {
+                stop.flag.store(true, Ordering::Relaxed);
+                if let Some(h) = h.take() {
+                    let _ = h.join();
+                }
+            }
+            Peer::Process(c) => {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+/// The node clock that goes with a timing mode.
+pub fn node_clock(t: TimingKind) -> NodeClock {
+    match t {
+        TimingKind::Lockstep => NodeClock::Virtual { grace: Duration::from_millis(500) },
+        TimingKind::Realtime => NodeClock::Wall,
+    }
+}
+
+/// Open the plant's bus and start the controller peer the transport asks for.
+pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn Bus>, Peer)> {
+    let spawn_thread = |mut bus: Box<dyn Bus>| {
+        let stop = StopWhen::default();
+        let s2 = stop.clone();
+        let cfg = scn.controller;
+        let clock = node_clock(tr.timing);
+        let h = std::thread::spawn(move || {
+            if let Err(e) = run_node(bus.as_mut(), cfg, ctrl_node::NodeConfig::default(), clock, &s2) {
+                eprintln!("controller node stopped: {e}");
+            }
+        });
+        Peer::Thread(stop, Some(h))
+    };
+    match (tr.controller, &tr.iface) {
+        (ControllerKind::Inproc, None) => {
+            let (a, b) = InProcBus::pair();
+            Ok((Box::new(a), spawn_thread(Box::new(b))))
+        }
+        (ControllerKind::Inproc, Some(_)) => {
+            let plant = open_bus(&tr.iface)?;
+            let node = open_bus(&tr.iface)?;
+            Ok((plant, spawn_thread(node)))
+        }
+        (ControllerKind::Sil | ControllerKind::External, None) => {
+            bail!("--controller {:?} needs a CAN interface: add --iface vcan0 (or can0)", tr.controller)
+        }
+        (ControllerKind::Sil, Some(iface)) => {
+            let plant = open_bus(&tr.iface)?;
+            let cfg_path = dir.join("controller-config.json");
+            std::fs::write(&cfg_path, serde_json::to_string_pretty(scn)?)?;
+            let exe = std::env::current_exe().context("locating the hil binary")?;
+            let timing = match tr.timing {
+                TimingKind::Lockstep => "lockstep",
+                TimingKind::Realtime => "realtime",
+            };
+            let child = std::process::Command::new(exe)
+                .args(["controller", "--iface", iface, "--timing", timing, "--idle-exit-s", "10", "--config"])
+                .arg(&cfg_path)
+                .stdin(std::process::Stdio::null())
+                .spawn()
+                .context("starting `hil controller`")?;
+            // Let the child open its socket before the first sensor set goes out.
+            std::thread::sleep(Duration::from_millis(200));
+            Ok((plant, Peer::Process(child)))
+        }
+        (ControllerKind::External, Some(_)) => Ok((open_bus(&tr.iface)?, Peer::None)),
+    }
+}
+
+
+
+/// Run a scenario through frames over the transport; writes `frames.log` (and the SIL
+/// controller's config) into `dir` when given.
+pub fn run_session(scn: &Scenario, tr: &Transport, dir: Option<&Path>, progress: impl FnMut(u64, u64)) -> Result<RunResult> {
+    let tmp;
+    let dir = match dir {
+        Some(d) => d,
+        None => {
+            tmp = std::env::temp_dir();
+            tmp.as_path()
+        }
+    };
+    let (bus, peer) = start_peer(tr, scn, dir)?;
+    let timing = match tr.timing {
+        TimingKind::Lockstep => Timing::Lockstep { timeout: Duration::from_secs_f64(tr.lockstep_timeout_s) },
+        TimingKind::Realtime => Timing::Realtime,
+    };
+    let log_path = dir.join("frames.log");
+    let log = FrameLog::create(Some(&log_path), tr.iface.as_deref().unwrap_or("inproc"))
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let mut link = CanLink::new(bus, timing, MissPolicy::default(), scn.compensation, log);
+    let res = session::run(scn, &mut link, progress);
+    let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
+    link.stop(res.metrics.sim_time_s).map_err(|e| anyhow::anyhow!("{e}"))?;
+    drop(peer);
+    res.extra = session::Endpoint::extra_metrics(&link);
+    Ok(res)
+}
