@@ -684,6 +684,25 @@ impl Message {
     }
 }
 
+/// The four sensor frames of cycle `cycle` as the HIL must send them: CycleStart,
+/// JointStateArm1, JointStateArm2, Forces, each with alive counter `cycle mod 256` (the cycle
+/// tag the controller pairs them by). `joints[i].arm` is overridden to match its slot.
+pub fn encode_sensor_set(
+    cycle: u32,
+    sim_time_us: u32,
+    joints: &[JointState; 2],
+    forces: &Forces,
+) -> [Encoded; 4] {
+    let tag = cycle as u8;
+    let j = |i: usize, arm| Message::JointState(JointState { arm, ..joints[i] }).encode(tag);
+    [
+        Message::CycleStart(CycleStart { cycle, sim_time_us }).encode(tag),
+        j(0, Arm::Arm1),
+        j(1, Arm::Arm2),
+        Message::Forces(*forces).encode(tag),
+    ]
+}
+
 /// Write the E2E CRC of `payload` (a frame of type `def`, alive counter already in byte 1)
 /// into byte 0. Fault injection uses it to build frames with bad values but a good CRC.
 /// Does nothing on an empty slice.
@@ -1098,6 +1117,29 @@ mod tests {
             (Message::JointState(x), Message::JointState(y)) => assert_eq!(x.arm, y.arm),
             (Message::Telemetry(_), _) | (Message::Forces(_), _) => {}
             _ => assert_eq!(a, b),
+        }
+    }
+
+    #[test]
+    fn sensor_set_carries_the_cycle_tag() {
+        let js = JointState {
+            arm: Arm::Arm2,
+            q_rad: [0.1, 0.2],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.1, 0.2],
+            qmd_rad_s: [0.0; 2],
+        };
+        let set = encode_sensor_set(0x1_0203, 5, &[js, js], &Forces::default());
+        let kinds = [
+            FrameKind::CycleStart,
+            FrameKind::JointStateArm1,
+            FrameKind::JointStateArm2,
+            FrameKind::Forces,
+        ];
+        for (e, k) in set.iter().zip(kinds) {
+            let d = Message::decode(&e.frame).unwrap();
+            assert_eq!(d.counter, 0x03);
+            assert_eq!(d.message.kind(), k);
         }
     }
 

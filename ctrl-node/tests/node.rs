@@ -74,24 +74,19 @@ fn joint(arm: Arm, k: u32) -> JointState {
     }
 }
 
+/// The HIL's sensor frames of cycle k, built by the protocol's own helper (tag = k mod 256).
 fn sensor_frames(k: u32) -> [RawFrame; 4] {
-    let c = k as u8;
-    [
-        Message::CycleStart(CycleStart {
-            cycle: k,
-            sim_time_us: k * 1000,
-        })
-        .encode(c)
-        .frame,
-        Message::JointState(joint(Arm::Arm1, k)).encode(c).frame,
-        Message::JointState(joint(Arm::Arm2, k)).encode(c).frame,
-        Message::Forces(Forces {
-            fe_n: [10.0, 0.0, -10.0, 0.0],
-            lambda_n: 10.0,
-        })
-        .encode(c)
-        .frame,
-    ]
+    let forces = Forces {
+        fe_n: [10.0, 0.0, -10.0, 0.0],
+        lambda_n: 10.0,
+    };
+    encode_sensor_set(
+        k,
+        k * 1000,
+        &[joint(Arm::Arm1, k), joint(Arm::Arm2, k)],
+        &forces,
+    )
+    .map(|e| e.frame)
 }
 
 impl Hil {
