@@ -1,0 +1,56 @@
+//! The QEMU mps2-an386 image: the controller node with its CAN frames on UART0.
+//!
+//! Run (see docs/firmware.md):
+//! `qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic -monitor none
+//!  -semihosting-config enable=on,target=native -serial stdio -kernel target/firmware/qemu.elf`
+//! With `-append bench` it runs the trig and step benchmarks instead and exits.
+#![no_std]
+#![no_main]
+#![deny(unsafe_code)]
+
+use cortex_m_rt::entry;
+use cortex_m_semihosting::{debug, heprintln};
+use firmware::app::{App, Io};
+use firmware::board::qemu::{self, Timer0, UartCan, VirtualPin};
+
+/// Time without a cycle-start frame before the (virtual) driver is disabled. The HIL drives QEMU
+/// as fast as the UART0 model allows (~8 ms per 1 ms cycle, see docs/firmware.md), not in real
+/// time, so the STM32's 5 ms would trip on every cycle; 1 s means "the host has gone".
+const SILENCE_US: u64 = 1_000_000;
+
+#[entry]
+fn main() -> ! {
+    let mut buf = [0u8; 128];
+    let bench = qemu::cmdline(&mut buf)
+        .split_ascii_whitespace()
+        .any(|w| w == "bench");
+    if bench {
+        let mut t = Timer0::new();
+        firmware::trig_bench::run(&mut t);
+        debug::exit(debug::EXIT_SUCCESS);
+    }
+    heprintln!("firmware qemu: up, UART0 framing v1");
+    let mut io = Io {
+        can: UartCan::new(),
+        time: Timer0::new(),
+        driver_enable: VirtualPin::driver_enable(),
+        led: VirtualPin::led(),
+    };
+    let mut app = App::new(SILENCE_US);
+    loop {
+        if !app.poll(&mut io) {
+            qemu::idle();
+        }
+    }
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    // Safe state first: nothing after this line may run before the power stage is off.
+    qemu::safe_state();
+    heprintln!("PANIC: {}", info);
+    debug::exit(debug::EXIT_FAILURE);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}

@@ -1,0 +1,69 @@
+//! The STM32G474RE image: the controller node on FDCAN1 (1 Mbit/s nominal, 5 Mbit/s data, BRS),
+//! logging with defmt over RTT. Flash and run: `probe-rs run --chip STM32G474RETx
+//! target/firmware/stm32g474.elf` (docs/firmware.md).
+#![no_std]
+#![no_main]
+#![deny(unsafe_code)]
+
+use cortex_m_rt::{entry, exception, ExceptionFrame};
+use defmt_rtt as _;
+use firmware::app::{App, Io, CYCLE_START_ID};
+use firmware::board::stm32g474 as board;
+use stm32g4::stm32g474 as pac;
+
+/// Time without a cycle-start frame before the driver is disabled: 5 control periods of 1 ms
+/// (placeholder until ctrl-node's configurable watchdog, SPEC §4).
+const SILENCE_US: u64 = 5_000;
+
+#[entry]
+fn main() -> ! {
+    // Safe state before anything else can go wrong.
+    board::safe_state();
+    let (Some(dp), Some(mut cp)) = (pac::Peripherals::take(), cortex_m::Peripherals::take()) else {
+        panic!("peripherals taken twice");
+    };
+    board::init_clocks(&dp.RCC, &dp.PWR, &dp.FLASH);
+    let (driver_enable, led) = board::init_gpio(&dp.RCC);
+    let time = board::Cycles::new(&mut cp.DCB, &mut cp.DWT);
+    let can = board::init_fdcan(&dp.RCC, CYCLE_START_ID);
+    defmt::info!(
+        "firmware stm32g474: up, SYSCLK {} Hz, FDCAN1 1M/5M BRS",
+        board::SYSCLK_HZ
+    );
+    let mut io = Io {
+        can,
+        time,
+        driver_enable,
+        led,
+    };
+    let mut app = App::new(SILENCE_US);
+    loop {
+        if !app.poll(&mut io) {
+            // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,
+            // and the DWT counter keeps counting in sleep.
+            cortex_m::asm::wfi();
+        }
+    }
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    // Torque off first: nothing below may delay it.
+    board::safe_state();
+    cortex_m::interrupt::disable();
+    defmt::error!("panic: {}", defmt::Display2Format(info));
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+// cortex-m-rt requires HardFault handlers to be declared `unsafe fn`; the body is safe code.
+#[allow(unsafe_code)]
+#[exception]
+unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+    board::safe_state();
+    defmt::error!("hard fault at pc {=u32:#x}", ef.pc());
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
