@@ -9,7 +9,7 @@
 //! and an exact inverse ([`Backlash::inverse`]). The same code runs in the plant (f64) and
 //! in the controller (f32).
 
-use nalgebra::RealField;
+use crate::real::Real;
 
 /// Parameters a, b, c of the backlash-like model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -29,7 +29,7 @@ pub struct Backlash<T> {
 /// only bounds the worst case.
 const MAX_ITER: usize = 24;
 
-impl<T: RealField + Copy> Backlash<T> {
+impl<T: Real> Backlash<T> {
     /// (c − b)/a: the asymptotic distance of the saturated branches from w = c·τ.
     pub fn delta_bound(&self) -> T {
         (self.c - self.b) / self.a
@@ -49,7 +49,7 @@ impl<T: RealField + Copy> Backlash<T> {
         let s = if d > T::zero() { T::one() } else { -T::one() };
         let delta = d.abs();
         let e = w0_nm - self.c * tau0_nm + s * self.delta_bound();
-        w0_nm + s * self.c * delta - e * (T::one() - (-self.a * delta).exp())
+        w0_nm + s * self.c * delta - e * (T::one() - (-self.a * delta).exp_l())
     }
 
     /// The τ reached by the smallest monotone move of τ from `tau0_nm` (model state `w0_nm`)
@@ -91,12 +91,12 @@ impl<T: RealField + Copy> Backlash<T> {
     fn first_root(&self, w0: T, tau0: T, s: T, dw: T) -> Option<T> {
         let (a, c) = (self.a, self.c);
         let e = w0 - c * tau0 + s * self.delta_bound();
-        let phi = |d: T| s * c * d - e * (T::one() - (-a * d).exp());
-        let dphi = |d: T| s * c - e * a * (-a * d).exp();
+        let phi = |d: T| s * c * d - e * (T::one() - (-a * d).exp_l());
+        let dphi = |d: T| s * c - e * a * (-a * d).exp_l();
         // Interior extremum where e^{−aΔ*} = s·c/(E·a), if that lies in (0, 1).
         let ratio = s * c / (e * a);
         let turn = if e != T::zero() && ratio > T::zero() && ratio < T::one() {
-            Some(-ratio.ln() / a)
+            Some(-ratio.ln_l() / a)
         } else {
             None
         };
@@ -121,7 +121,7 @@ impl<T: RealField + Copy> Backlash<T> {
 
 /// Root of a monotone `f(x) = y` on `[lo, hi]` (bracketing guaranteed by the caller) by Newton
 /// steps kept inside the bracket, falling back to bisection.
-fn solve_monotone<T: RealField + Copy>(
+fn solve_monotone<T: Real>(
     f: impl Fn(T) -> T,
     df: impl Fn(T) -> T,
     y: T,
@@ -215,7 +215,7 @@ mod tests {
         let n = 20_000;
         for i in 1..=3 * n {
             let t = i as f64 * core::f64::consts::TAU / n as f64;
-            let tau = 3.0 * t.sin();
+            let tau = 3.0 * t.sincos().0;
             w = P.advance(w, tau_prev, tau);
             tau_prev = tau;
             let delta = w - P.c * tau;
@@ -230,7 +230,7 @@ mod tests {
         let max_diff = first.iter().zip(&second).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         // The memory of the start state decays like e^{-a·|Δτ|}: after two more sweeps of
         // 2·3 N·m each, ≤ 2k·e^{-12} ≈ 3.5e-5 remains.
-        assert!(max_diff < 2.0 * k * (-12.0f64).exp(), "loop does not close: {max_diff}");
+        assert!(max_diff < 2.0 * k * (-12.0f64).exp_l(), "loop does not close: {max_diff}");
         // Loop width at τ = 0: the ascending and descending branches differ (a real loop).
         let w_up = first[0];
         let w_down = first[n / 2];

@@ -7,6 +7,7 @@
 pub mod api;
 pub mod hysteresis;
 pub mod model;
+pub mod real;
 pub mod trajectory;
 pub mod controller;
 pub use controller::{Controller, ControllerConfig};

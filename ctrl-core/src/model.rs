@@ -8,7 +8,8 @@
 //! The constraint is the straight line `x2 = Ω(x1)` of eq. (59) with unit normal `n`
 //! (so `J_c = nᵀ` and λ is a force in newtons; λ > 0 means the surface pushes the object).
 
-use nalgebra::{Matrix2, RealField, Vector2};
+use crate::real::Real;
+use nalgebra::{Matrix2, Vector2};
 
 /// Geometry and masses of one planar 2-link arm.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,7 +49,7 @@ pub struct ObjectParams<T> {
 
 /// Everything about one arm at one instant that the closed-chain equations need.
 #[derive(Clone, Copy, Debug)]
-pub struct ArmTerms<T: RealField + Copy> {
+pub struct ArmTerms<T: Real> {
     /// Jacobian J_e (wrist velocity = J q̇).
     pub j: Matrix2<T>,
     /// J_e⁻¹.
@@ -63,10 +64,10 @@ pub struct ArmTerms<T: RealField + Copy> {
     pub jd_qd: Vector2<T>,
 }
 
-impl<T: RealField + Copy> ArmParams<T> {
+impl<T: Real> ArmParams<T> {
     fn trig(q: &Vector2<T>) -> (T, T, T, T) {
-        let (s1, c1) = q[0].sin_cos();
-        let (s12, c12) = (q[0] + q[1]).sin_cos();
+        let (s1, c1) = q[0].sincos();
+        let (s12, c12) = (q[0] + q[1]).sincos();
         (s1, c1, s12, c12)
     }
 
@@ -81,7 +82,7 @@ impl<T: RealField + Copy> ArmParams<T> {
 
     /// Elbow position in the world frame.
     pub fn elbow(&self, q: &Vector2<T>) -> Vector2<T> {
-        let (s1, c1) = q[0].sin_cos();
+        let (s1, c1) = q[0].sincos();
         Vector2::new(self.base_m[0] + self.l1_m * c1, self.base_m[1] + self.l1_m * s1)
     }
 
@@ -110,7 +111,7 @@ impl<T: RealField + Copy> ArmParams<T> {
 
     /// Inertia matrix D(q) of eq. (57).
     pub fn inertia(&self, q: &Vector2<T>) -> Matrix2<T> {
-        let c2 = q[1].cos();
+        let c2 = q[1].cos_l();
         let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
         let two = T::one() + T::one();
         let d11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + two * m2 * l1 * l2 * c2;
@@ -121,14 +122,14 @@ impl<T: RealField + Copy> ArmParams<T> {
 
     /// Coriolis/centrifugal matrix C(q, q̇) of eq. (57) (Ḋ − 2C is skew-symmetric).
     pub fn coriolis(&self, q: &Vector2<T>, qd: &Vector2<T>) -> Matrix2<T> {
-        let h = -self.m2_kg * self.l1_m * self.l2_m * q[1].sin();
+        let h = -self.m2_kg * self.l1_m * self.l2_m * q[1].sincos().0;
         Matrix2::new(h * qd[1], h * (qd[0] + qd[1]), -h * qd[0], T::zero())
     }
 
     /// Gravity torque G(q) of eq. (57), gravity g along −y.
     pub fn gravity(&self, q: &Vector2<T>, g_m_s2: T) -> Vector2<T> {
-        let c1 = q[0].cos();
-        let c12 = (q[0] + q[1]).cos();
+        let c1 = q[0].cos_l();
+        let c12 = (q[0] + q[1]).cos_l();
         let g2 = self.m2_kg * g_m_s2 * self.l2_m * c12;
         Vector2::new((self.m1_kg + self.m2_kg) * g_m_s2 * self.l1_m * c1 + g2, g2)
     }
@@ -150,8 +151,8 @@ impl<T: RealField + Copy> ArmParams<T> {
         if c2 > T::one() || c2 < -T::one() {
             return None;
         }
-        let q2 = self.elbow_sign * c2.acos();
-        let q1 = dy.atan2(dx) - (self.l2_m * q2.sin()).atan2(self.l1_m + self.l2_m * q2.cos());
+        let q2 = self.elbow_sign * c2.acos_l();
+        let q1 = dy.atan2_l(dx) - (self.l2_m * q2.sincos().0).atan2_l(self.l1_m + self.l2_m * q2.cos_l());
         Some(Vector2::new(q1, q2))
     }
 
@@ -161,7 +162,7 @@ impl<T: RealField + Copy> ArmParams<T> {
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
         let (s1, c1, s12, c12) = Self::trig(q);
-        let (s2, c2) = q[1].sin_cos();
+        let (s2, c2) = q[1].sincos();
         let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
         let j = Matrix2::new(-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12);
         let j_inv = j.try_inverse()?;
@@ -186,11 +187,11 @@ impl<T: RealField + Copy> ArmParams<T> {
     }
 }
 
-impl<T: RealField + Copy> ObjectParams<T> {
+impl<T: Real> ObjectParams<T> {
     /// Ω(x1) of eq. (59): the height of the constraint line at `x1`.
     pub fn omega(&self, x1_m: T) -> T {
-        let (s, c) = self.alpha_rad.sin_cos();
-        self.r_m * c - self.alpha_rad.tan() * (self.l_m - (x1_m + self.r_m * s))
+        let (s, c) = self.alpha_rad.sincos();
+        self.r_m * c - self.alpha_rad.tan_l() * (self.l_m - (x1_m + self.r_m * s))
     }
 
     /// Object centre at `x1` on the constraint.
@@ -200,12 +201,12 @@ impl<T: RealField + Copy> ObjectParams<T> {
 
     /// h = H E₁ᵀ = (1, dΩ/dx1): ẋ = h ẋ1 and, the line being straight, ẍ = h ẍ1.
     pub fn h(&self) -> Vector2<T> {
-        Vector2::new(T::one(), self.alpha_rad.tan())
+        Vector2::new(T::one(), self.alpha_rad.tan_l())
     }
 
     /// Unit normal n of the constraint (J_c = nᵀ), pointing away from the surface (+y side).
     pub fn normal(&self) -> Vector2<T> {
-        let (s, c) = self.alpha_rad.sin_cos();
+        let (s, c) = self.alpha_rad.sincos();
         Vector2::new(-s, c)
     }
 
@@ -217,7 +218,7 @@ impl<T: RealField + Copy> ObjectParams<T> {
 
 /// The result of the closed-chain forward dynamics.
 #[derive(Clone, Copy, Debug)]
-pub struct ChainAccel<T: RealField + Copy> {
+pub struct ChainAccel<T: Real> {
     /// Object acceleration along x1.
     pub x1dd_m_s2: T,
     /// Contact force λ along the unit normal.
@@ -234,7 +235,7 @@ pub struct ChainAccel<T: RealField + Copy> {
 /// F_eᵢ = bᵢ − Mᵢ h ẍ1 with Mᵢ = Jᵢ⁻ᵀDᵢJᵢ⁻¹ and bᵢ = Jᵢ⁻ᵀ(wᵢ − fᵢ − Cᵢq̇ᵢ − Gᵢ) + MᵢJ̇ᵢq̇ᵢ;
 /// the object equation then reads (m0 I + M₁ + M₂) h ẍ1 − n λ = b₁ + b₂ − G_o, whose
 /// projections on h (hᵀn = 0) and on n give ẍ1 and λ.
-pub fn chain_forward<T: RealField + Copy>(
+pub fn chain_forward<T: Real>(
     obj: &ObjectParams<T>,
     arms: &[ArmTerms<T>; 2],
     w_nm: &[Vector2<T>; 2],
@@ -267,7 +268,7 @@ pub fn chain_forward<T: RealField + Copy>(
 /// Inverse dynamics of the closed chain (paper eqs. 1 and 11): the link torques `w` that give
 /// object acceleration `x1dd`, contact force `lambda` and internal force `[f_i; −f_i]`
 /// (`f_i` is arm 1's internal-force component), with no disturbance.
-pub fn chain_inverse<T: RealField + Copy>(
+pub fn chain_inverse<T: Real>(
     obj: &ObjectParams<T>,
     arms: &[ArmTerms<T>; 2],
     x1dd_m_s2: T,
@@ -289,6 +290,6 @@ pub fn chain_inverse<T: RealField + Copy>(
 }
 
 /// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], SPEC section 1).
-pub fn internal_force<T: RealField + Copy>(fe_n: &[Vector2<T>; 2]) -> Vector2<T> {
+pub fn internal_force<T: Real>(fe_n: &[Vector2<T>; 2]) -> Vector2<T> {
     (fe_n[0] - fe_n[1]) / (T::one() + T::one())
 }

@@ -2,7 +2,7 @@
 //! initial state into it (SPEC section 2: starting 0.1 m off the trajectory with K = Λ1 = 10
 //! saturates the motors).
 
-use nalgebra::RealField;
+use crate::real::Real;
 
 /// Position, velocity and acceleration of a reference at one instant.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -28,10 +28,10 @@ pub struct Sinusoid<T> {
     pub offset_m: T,
 }
 
-impl<T: RealField + Copy> Sinusoid<T> {
+impl<T: Real> Sinusoid<T> {
     /// The reference at time `t_s`.
     pub fn at(&self, t_s: T) -> RefSample<T> {
-        let (s, c) = (self.omega_rad_s * t_s).sin_cos();
+        let (s, c) = (self.omega_rad_s * t_s).sincos();
         let w = self.omega_rad_s;
         RefSample {
             x_m: self.offset_m + self.amp_m * s,
@@ -43,7 +43,7 @@ impl<T: RealField + Copy> Sinusoid<T> {
 
 /// Quintic blend σ(t) from 0 to 1 over `t_blend_s` with σ̇ = σ̈ = 0 at both ends;
 /// returns (σ, σ̇, σ̈).
-pub fn quintic_blend<T: RealField + Copy>(t_s: T, t_blend_s: T) -> (T, T, T) {
+pub fn quintic_blend<T: Real>(t_s: T, t_blend_s: T) -> (T, T, T) {
     if t_blend_s <= T::zero() || t_s >= t_blend_s {
         return (T::one(), T::zero(), T::zero());
     }
@@ -51,7 +51,7 @@ pub fn quintic_blend<T: RealField + Copy>(t_s: T, t_blend_s: T) -> (T, T, T) {
         return (T::zero(), T::zero(), T::zero());
     }
     let r = t_s / t_blend_s;
-    let c = |v: f64| T::from_f64(v).unwrap_or_else(T::zero);
+    let c = T::c;
     let r2 = r * r;
     let r3 = r2 * r;
     let s = r3 * (c(10.0) - c(15.0) * r + c(6.0) * r2);
@@ -62,7 +62,7 @@ pub fn quintic_blend<T: RealField + Copy>(t_s: T, t_blend_s: T) -> (T, T, T) {
 
 /// The reference the controller tracks: it starts at rest at the measured position `x0_m`
 /// and blends into `target` over `t_blend_s`, after which it is exactly `target`.
-pub fn blended<T: RealField + Copy>(target: RefSample<T>, x0_m: T, t_s: T, t_blend_s: T) -> RefSample<T> {
+pub fn blended<T: Real>(target: RefSample<T>, x0_m: T, t_s: T, t_blend_s: T) -> RefSample<T> {
     let (s, sd, sdd) = quintic_blend(t_s, t_blend_s);
     let d = target.x_m - x0_m;
     let two = T::one() + T::one();
