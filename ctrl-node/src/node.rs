@@ -298,6 +298,14 @@ impl<L: ControlLaw> Node<L> {
         }
     }
 
+    /// [`Node::on_frame`] for a frame received at `now_us` (transports that timestamp frames,
+    /// e.g. SocketCAN or an in-process bus): the sensor set is stamped with that time instead of
+    /// the last tick's. Time never goes back. The watchdog still runs in [`Node::tick`].
+    pub fn on_frame_at(&mut self, frame: &RawFrame, now_us: u64, out: &mut impl FrameSink) {
+        self.now_us = self.now_us.max(now_us);
+        self.on_frame(frame, out);
+    }
+
     /// Advance time to `now_us` (monotonic µs; call at least once per cycle): watchdog and the
     /// timed heartbeat/status while no sensor data flows.
     pub fn tick(&mut self, now_us: u64, out: &mut impl FrameSink) {

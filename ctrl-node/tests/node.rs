@@ -688,3 +688,32 @@ fn real_controller_runs_in_the_node() {
     assert!(node.torque_nm().iter().all(|u| u.is_finite()));
     assert_ne!(node.state(), NodeState::Init);
 }
+
+#[test]
+fn timestamped_frames_keep_the_watchdog_quiet_between_rare_ticks() {
+    // A transport that delivers frames with their receive time and ticks rarely.
+    let mut node = Node::new(NodeConfig::default(), probe());
+    let mut sink = |_: RawFrame| {};
+    node.tick(0, &mut sink);
+    for k in 0..20u32 {
+        for f in sensor_frames(k) {
+            node.on_frame_at(&f, k as u64 * 1000, &mut sink);
+        }
+    }
+    node.tick(19_500, &mut sink);
+    assert_eq!(
+        node.state(),
+        NodeState::Ready,
+        "sets were stamped with their own time"
+    );
+    // With plain on_frame and the same rare tick the sets carry the old time: early trip.
+    let mut node = Node::new(NodeConfig::default(), probe());
+    node.tick(0, &mut sink);
+    for k in 0..20u32 {
+        for f in sensor_frames(k) {
+            node.on_frame(&f, &mut sink);
+        }
+    }
+    node.tick(19_500, &mut sink);
+    assert_eq!(node.state(), NodeState::Fault);
+}
