@@ -1,21 +1,28 @@
-//! The main loop, shared by both boards: frames in, control step on the cycle-start frame, frames out.
+//! The main loop, shared by both boards: `ctrl_node::Node` (the same node the host SIL controller
+//! runs) between a frame port and a time base, plus the driver-enable line and step profiling.
 //!
-//! Until `ctrl-node` lands this is a thin local loop around `ctrl_core::Controller` and
-//! `can_protocol::RawFrame` with placeholder identifiers ([`CYCLE_START_ID`], [`TORQUE_ID`]); the
-//! node replaces the decode/encode, state machine and watchdog here, not the board interface.
+//! Frames in → [`ctrl_node::Node::on_frame`]; a complete sensor set runs the control step inside
+//! that call and queues `TorqueCmd` (and the frames due that cycle), which go out through the
+//! board's [`CanPort`]. [`ctrl_node::Node::tick`] runs on every loop pass for the watchdog and the
+//! timed heartbeat/status.
 
-use can_protocol::RawFrame;
-use ctrl_core::{Controller, ControllerConfig, Measurement};
+use can_protocol::{FrameKind, FrameView, Message, NodeState, RawFrame};
+use ctrl_core::ControllerConfig;
+use ctrl_node::{FrameBuf, Node, NodeConfig};
 use embedded_hal::digital::OutputPin;
 
 use crate::profile::StepStats;
 
-/// Placeholder id of the cycle-start frame (replaced by can-protocol's definition).
-pub const CYCLE_START_ID: u16 = 0x010;
-/// Placeholder id of the motor-torque frame: 4 × f32 little-endian, N·m.
-pub const TORQUE_ID: u16 = 0x100;
 /// Steps between two profiling reports (1 s at the 1 kHz control rate).
 pub const REPORT_EVERY: u32 = 1000;
+/// Frames one `on_frame`/`tick` call can emit (torque, telemetry, heartbeat, status, fault: 5);
+/// 8 leaves margin, and the node counts any that do not fit.
+const OUT_FRAMES: usize = 8;
+
+/// The identifier of the cycle-start frame, from can-protocol's frame table.
+pub fn cycle_start_id() -> u16 {
+    FrameKind::CycleStart.id()
+}
 
 /// Where frames come from and go to: FDCAN1 on the STM32G474, UART0 on QEMU.
 pub trait CanPort {
@@ -37,6 +44,20 @@ pub trait Timebase {
     fn ticks(&mut self) -> u32;
 }
 
+/// Where the node's notion of time comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NodeClock {
+    /// The board clock: real time, as on the STM32 on a real bus.
+    Wall,
+    /// Lockstep with a host that is not real time (QEMU): the simulation time of the last valid
+    /// `CycleStart`, plus board time beyond `grace_us` of silence, so a slow host cannot trip
+    /// the watchdog but a silent one still does (the host SIL node's `NodeClock::Virtual`).
+    Virtual {
+        /// Silence tolerated before board time is added.
+        grace_us: u64,
+    },
+}
+
 /// The board's I/O as the loop sees it.
 pub struct Io<C, T, EN, LED> {
     /// Frame transport.
@@ -45,38 +66,56 @@ pub struct Io<C, T, EN, LED> {
     pub time: T,
     /// Power-stage enable: high lets the motor drivers apply torque, low is the safe state.
     pub driver_enable: EN,
-    /// Status LED: on while the loop runs the controller.
+    /// Status LED: on while the node is `Running`.
     pub led: LED,
 }
 
 /// The loop's own state.
 pub struct App {
-    ctrl: Controller,
-    meas: Measurement,
-    running: bool,
-    silence_us: u64,
-    last_cycle_us: u64,
+    node: Node,
+    clock: NodeClock,
+    sim_us: u64,
+    last_rx_us: u64,
+    enabled: bool,
     stats: StepStats,
+    steps_seen: u32,
     dropped_tx: u32,
 }
 
 impl App {
-    /// Controller in its initial state, driver disabled; `silence_us` without a cycle-start frame
-    /// puts the driver in the safe state (a board constant: real time on the STM32, not on QEMU).
-    pub fn new(silence_us: u64) -> Self {
+    /// The node with the default configuration (watchdog 5 cycles) and controller.
+    pub fn new(clock: NodeClock) -> Self {
         Self {
-            ctrl: Controller::new(ControllerConfig::default()),
-            meas: Measurement::default(),
-            running: false,
-            silence_us,
-            last_cycle_us: 0,
+            node: Node::with_controller(NodeConfig::default(), ControllerConfig::default()),
+            clock,
+            sim_us: 0,
+            last_rx_us: 0,
+            enabled: false,
             stats: StepStats::default(),
+            steps_seen: 0,
             dropped_tx: 0,
         }
     }
 
-    /// One pass: drain received frames, run the watchdog. Call it in a loop; `false` when no frame
-    /// arrived (the board may then sleep until its next wake-up source).
+    /// The node (state, counters, last output).
+    pub fn node(&self) -> &Node {
+        &self.node
+    }
+
+    fn node_now(&self, board_us: u64) -> u64 {
+        match self.clock {
+            NodeClock::Wall => board_us,
+            NodeClock::Virtual { grace_us } => {
+                let silent = board_us
+                    .saturating_sub(self.last_rx_us)
+                    .saturating_sub(grace_us);
+                self.sim_us + silent
+            }
+        }
+    }
+
+    /// One pass: drain received frames, tick the node, follow its state with the driver enable.
+    /// Returns `false` when no frame arrived (the board may then sleep until its next wake-up).
     pub fn poll<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>) -> bool
     where
         C: CanPort,
@@ -84,66 +123,94 @@ impl App {
         EN: OutputPin,
         LED: OutputPin,
     {
-        let now = io.time.now_us();
         let mut any = false;
         while let Some(frame) = io.can.recv() {
             any = true;
-            if frame.id() == CYCLE_START_ID {
-                self.cycle(io, now);
+            let board_us = io.time.now_us();
+            self.last_rx_us = board_us;
+            if let NodeClock::Virtual { .. } = self.clock {
+                if let Some(t) = cycle_time_us(&frame) {
+                    self.sim_us = self.sim_us.max(t);
+                }
             }
+            let mut out = FrameBuf::<OUT_FRAMES>::default();
+            self.node.tick(self.node_now(board_us), &mut out);
+            let t0 = io.time.ticks();
+            self.node.on_frame(&frame, &mut out);
+            let t1 = io.time.ticks();
+            let steps = self.node.counters().control_steps;
+            if steps != self.steps_seen {
+                self.steps_seen = steps;
+                self.stats
+                    .add(t1.wrapping_sub(t0).saturating_mul(T::UNITS_PER_TICK));
+            }
+            self.flush(io, &out);
         }
-        if self.running && now.wrapping_sub(self.last_cycle_us) > self.silence_us {
-            self.running = false;
-            // Safe state first, then report.
-            let _ = io.driver_enable.set_low();
-            let _ = io.led.set_low();
-            info!(
-                "watchdog: no cycle-start for {} us, driver disabled",
-                self.silence_us as u32
-            );
-        }
+        let board_us = io.time.now_us();
+        let mut out = FrameBuf::<OUT_FRAMES>::default();
+        self.node.tick(self.node_now(board_us), &mut out);
+        self.flush(io, &out);
+        self.report::<T>();
         any
     }
 
-    fn cycle<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>, now: u64)
+    fn flush<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>, out: &FrameBuf<OUT_FRAMES>)
     where
         C: CanPort,
-        T: Timebase,
         EN: OutputPin,
         LED: OutputPin,
     {
-        let t0 = io.time.ticks();
-        let out = self.ctrl.step(&self.meas);
-        let t1 = io.time.ticks();
-        self.stats
-            .add(t1.wrapping_sub(t0).saturating_mul(T::UNITS_PER_TICK));
-
-        let mut data = [0u8; 16];
-        for (chunk, u) in data.chunks_exact_mut(4).zip(out.u_nm) {
-            chunk.copy_from_slice(&u.to_le_bytes());
+        // Follow the node's state before sending its frames: torque off is applied first.
+        let run = self.node.state() == NodeState::Running;
+        if run != self.enabled {
+            self.enabled = run;
+            if run {
+                let _ = io.driver_enable.set_high();
+                let _ = io.led.set_high();
+            } else {
+                let _ = io.driver_enable.set_low();
+                let _ = io.led.set_low();
+            }
+            info!(
+                "node state {}: driver {}",
+                self.node.state().code(),
+                if run { "on" } else { "off" }
+            );
         }
-        if let Ok(f) = RawFrame::new(TORQUE_ID, &data) {
-            if !io.can.send(&f) {
+        for f in &out.frames {
+            if !io.can.send(f) {
                 self.dropped_tx = self.dropped_tx.wrapping_add(1);
             }
         }
-        if !self.running {
-            self.running = true;
-            let _ = io.driver_enable.set_high();
-            let _ = io.led.set_high();
-            info!("cycle-start received, driver enabled");
-        }
-        self.last_cycle_us = now;
+        self.dropped_tx = self.dropped_tx.wrapping_add(out.dropped);
+    }
+
+    fn report<T: Timebase>(&mut self) {
         if self.stats.count >= REPORT_EVERY {
             let s = self.stats.take();
+            let c = self.node.counters();
             info!(
-                "step n={} mean={} max={} {} dropped_tx={}",
+                "step n={} mean={} max={} {} steps={} rejected={} dropped_tx={}",
                 s.count,
                 s.mean(),
                 s.max,
                 T::UNIT,
+                c.control_steps,
+                c.rejected_total(),
                 self.dropped_tx
             );
         }
+    }
+}
+
+/// The simulation time carried by a valid `CycleStart` frame.
+fn cycle_time_us(f: &RawFrame) -> Option<u64> {
+    let v = FrameView::new(f).ok()?;
+    if v.kind() != FrameKind::CycleStart || !v.crc_ok() {
+        return None;
+    }
+    match v.decode().ok()?.message {
+        Message::CycleStart(cs) => Some(u64::from(cs.sim_time_us)),
+        _ => None,
     }
 }

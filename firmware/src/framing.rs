@@ -13,8 +13,8 @@
 //! CRC-16/CCITT-FALSE: polynomial 0x1021, initial value 0xFFFF, no reflection, no final XOR
 //! (check value of `"123456789"` is 0x29B1). Every frame is a CAN FD frame with bit-rate switch,
 //! as on the real bus; the framing carries no FDF/BRS bits because there is nothing else.
-//! A receiver that sees an identifier above 0x7FF, an illegal length or a CRC mismatch drops what
-//! it has and hunts for the next sync byte; it counts each kind of error.
+//! A receiver that sees an identifier above 0x7FF, an illegal length or a CRC mismatch drops that
+//! sync byte and rescans the bytes after it for the next one; it counts each kind of error.
 //!
 //! The same format is implemented on the host in `host-hil/src/qemu.rs`.
 
@@ -67,20 +67,14 @@ pub struct DecodeStats {
     pub skipped_bytes: u32,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum State {
-    Hunt,
-    Header,
-    Body,
-}
-
 /// Streaming decoder: feed it bytes, it yields whole frames. No allocation, bounded state.
+///
+/// On a bad header or CRC it drops only the sync byte and rescans what it holds, so a frame that
+/// starts inside a damaged one is still found.
 #[derive(Clone, Debug)]
 pub struct Decoder {
-    state: State,
     buf: [u8; MAX_WIRE_LEN],
     have: usize,
-    need: usize,
     stats: DecodeStats,
 }
 
@@ -94,10 +88,8 @@ impl Decoder {
     /// A decoder hunting for the first sync byte.
     pub const fn new() -> Self {
         Self {
-            state: State::Hunt,
             buf: [0; MAX_WIRE_LEN],
             have: 0,
-            need: 0,
             stats: DecodeStats {
                 frames: 0,
                 crc_errors: 0,
@@ -112,61 +104,113 @@ impl Decoder {
         self.stats
     }
 
-    /// Takes one byte; returns a frame when this byte completed a valid one.
+    /// Takes one byte; returns a frame when one is complete. Call [`Decoder::next_frame`] until
+    /// it returns `None` before pushing more, since a rescan can complete a second frame.
     pub fn push(&mut self, b: u8) -> Option<RawFrame> {
-        match self.state {
-            State::Hunt => {
-                if b == SYNC {
-                    self.buf[0] = b;
-                    self.have = 1;
-                    self.state = State::Header;
-                } else {
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.wrapping_add(1);
-                }
-                None
+        if self.have == 0 && b != SYNC {
+            self.stats.skipped_bytes = self.stats.skipped_bytes.wrapping_add(1);
+            return None;
+        }
+        if self.have == MAX_WIRE_LEN {
+            // Unreachable: a full buffer is always decided by next_frame. Stay bounded anyway.
+            self.shift(1);
+        }
+        self.buf[self.have] = b;
+        self.have += 1;
+        self.next_frame()
+    }
+
+    /// A frame already complete in the buffer, if any.
+    pub fn next_frame(&mut self) -> Option<RawFrame> {
+        loop {
+            let start = self.buf[..self.have]
+                .iter()
+                .position(|&x| x == SYNC)
+                .unwrap_or(self.have);
+            if start > 0 {
+                self.stats.skipped_bytes = self.stats.skipped_bytes.wrapping_add(start as u32);
+                self.shift(start);
             }
-            State::Header => {
-                self.buf[self.have] = b;
-                self.have += 1;
-                if self.have == 4 {
-                    let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
-                    let len = usize::from(self.buf[3]);
-                    if id > 0x7FF || !is_fd_len(len) {
-                        self.stats.header_errors = self.stats.header_errors.wrapping_add(1);
-                        self.state = State::Hunt;
-                    } else {
-                        self.need = 4 + len + 2;
-                        self.state = State::Body;
-                    }
-                }
-                None
+            if self.have < 4 {
+                return None;
             }
-            State::Body => {
-                self.buf[self.have] = b;
-                self.have += 1;
-                if self.have < self.need {
-                    return None;
-                }
-                self.state = State::Hunt;
-                let n = self.need - 6;
-                let crc = u16::from_le_bytes([self.buf[4 + n], self.buf[5 + n]]);
-                if crc != crc16(&self.buf[1..4 + n]) {
-                    self.stats.crc_errors = self.stats.crc_errors.wrapping_add(1);
-                    return None;
-                }
-                let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
-                match RawFrame::new(id, &self.buf[4..4 + n]) {
-                    Ok(f) => {
-                        self.stats.frames = self.stats.frames.wrapping_add(1);
-                        Some(f)
-                    }
-                    Err(_) => {
-                        // Unreachable: id and length were checked in the header.
-                        self.stats.header_errors = self.stats.header_errors.wrapping_add(1);
-                        None
-                    }
-                }
+            let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
+            let len = usize::from(self.buf[3]);
+            if id > 0x7FF || !is_fd_len(len) {
+                self.stats.header_errors = self.stats.header_errors.wrapping_add(1);
+                self.shift(1);
+                continue;
+            }
+            let need = 4 + len + 2;
+            if self.have < need {
+                return None;
+            }
+            let crc = u16::from_le_bytes([self.buf[4 + len], self.buf[5 + len]]);
+            if crc != crc16(&self.buf[1..4 + len]) {
+                self.stats.crc_errors = self.stats.crc_errors.wrapping_add(1);
+                self.shift(1);
+                continue;
+            }
+            let frame = RawFrame::new(id, &self.buf[4..4 + len]);
+            self.shift(need);
+            if let Ok(f) = frame {
+                self.stats.frames = self.stats.frames.wrapping_add(1);
+                return Some(f);
             }
         }
+    }
+
+    fn shift(&mut self, n: usize) {
+        self.buf.copy_within(n..self.have, 0);
+        self.have -= n;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wire(f: &RawFrame) -> ([u8; MAX_WIRE_LEN], usize) {
+        let mut b = [0u8; MAX_WIRE_LEN];
+        let n = encode(f, &mut b);
+        (b, n)
+    }
+
+    #[test]
+    fn crc_check_value() {
+        assert_eq!(crc16(b"123456789"), 0x29B1);
+    }
+
+    #[test]
+    fn round_trip_and_resync() {
+        let a = RawFrame::new(0x123, &[7; 12]).unwrap();
+        let b = RawFrame::new(0x7FF, &[]).unwrap();
+        let mut bytes = std::vec![0x00, SYNC, 0xFF, 0xFF];
+        let (w, n) = wire(&a);
+        bytes.extend_from_slice(&w[..n]);
+        let (mut w, n) = wire(&b);
+        w[4] ^= 1;
+        bytes.extend_from_slice(&w[..n]);
+        let (w, n) = wire(&b);
+        bytes.extend_from_slice(&w[..n]);
+        let mut d = Decoder::new();
+        let mut got = std::vec::Vec::new();
+        for x in bytes {
+            if let Some(f) = d.push(x) {
+                got.push(f);
+            }
+            while let Some(f) = d.next_frame() {
+                got.push(f);
+            }
+        }
+        assert_eq!(got, std::vec![a, b]);
+        assert_eq!(
+            (
+                d.stats().header_errors,
+                d.stats().crc_errors,
+                d.stats().frames
+            ),
+            (1, 1, 2)
+        );
     }
 }

@@ -3,7 +3,7 @@
 //!
 //! Both boards share everything here and differ only in their board support module
 //! (`board::stm32g474`, `board::qemu`), selected by the crate feature of the same name.
-#![no_std]
+#![cfg_attr(not(test), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

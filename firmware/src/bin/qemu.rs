@@ -10,13 +10,13 @@
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, heprintln};
-use firmware::app::{App, Io};
+use firmware::app::{App, Io, NodeClock};
 use firmware::board::qemu::{self, Timer0, UartCan, VirtualPin};
 
-/// Time without a cycle-start frame before the (virtual) driver is disabled. The HIL drives QEMU
-/// as fast as the UART0 model allows (~8 ms per 1 ms cycle, see docs/firmware.md), not in real
-/// time, so the STM32's 5 ms would trip on every cycle; 1 s means "the host has gone".
-const SILENCE_US: u64 = 1_000_000;
+/// The HIL drives QEMU in lockstep, slower than real time (see docs/firmware.md), so the node
+/// keeps simulation time from the cycle-start frames; 500 ms of silence (the host SIL node's
+/// lockstep grace, host-hil `node_clock`) before board time counts toward the watchdog.
+const CLOCK: NodeClock = NodeClock::Virtual { grace_us: 500_000 };
 
 #[entry]
 fn main() -> ! {
@@ -36,7 +36,7 @@ fn main() -> ! {
         driver_enable: VirtualPin::driver_enable(),
         led: VirtualPin::led(),
     };
-    let mut app = App::new(SILENCE_US);
+    let mut app = App::new(CLOCK);
     loop {
         if !app.poll(&mut io) {
             qemu::idle();

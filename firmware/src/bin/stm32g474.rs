@@ -7,13 +7,9 @@
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use defmt_rtt as _;
-use firmware::app::{App, Io, CYCLE_START_ID};
+use firmware::app::{cycle_start_id, App, Io, NodeClock};
 use firmware::board::stm32g474 as board;
 use stm32g4::stm32g474 as pac;
-
-/// Time without a cycle-start frame before the driver is disabled: 5 control periods of 1 ms
-/// (placeholder until ctrl-node's configurable watchdog, SPEC §4).
-const SILENCE_US: u64 = 5_000;
 
 #[entry]
 fn main() -> ! {
@@ -25,7 +21,7 @@ fn main() -> ! {
     board::init_clocks(&dp.RCC, &dp.PWR, &dp.FLASH);
     let (driver_enable, led) = board::init_gpio(&dp.RCC);
     let time = board::Cycles::new(&mut cp.DCB, &mut cp.DWT);
-    let can = board::init_fdcan(&dp.RCC, CYCLE_START_ID);
+    let can = board::init_fdcan(&dp.RCC, cycle_start_id());
     defmt::info!(
         "firmware stm32g474: up, SYSCLK {} Hz, FDCAN1 1M/5M BRS",
         board::SYSCLK_HZ
@@ -36,7 +32,8 @@ fn main() -> ! {
         driver_enable,
         led,
     };
-    let mut app = App::new(SILENCE_US);
+    // A real bus runs in real time: the node's watchdog counts board time (DWT).
+    let mut app = App::new(NodeClock::Wall);
     loop {
         if !app.poll(&mut io) {
             // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,

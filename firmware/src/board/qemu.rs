@@ -155,6 +155,9 @@ impl Default for UartCan {
 
 impl CanPort for UartCan {
     fn recv(&mut self) -> Option<RawFrame> {
+        if let Some(f) = self.dec.next_frame() {
+            return Some(f);
+        }
         loop {
             let st = rd(UART0 + UART_STATE);
             if st & STATE_RXOVR != 0 {

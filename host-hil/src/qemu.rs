@@ -1,0 +1,645 @@
+//! The QEMU firmware in the loop: a [`Bus`] whose other end is `firmware`'s `qemu` image running
+//! in `qemu-system-arm -machine mps2-an386` (Cortex-M4F), the same node and control code as the
+//! STM32G474 image.
+//!
+//! Frames cross the emulated board's UART0 (QEMU's stdin/stdout) in the binary framing of
+//! `firmware/src/framing.rs` (docs/firmware.md):
+//! `0xA5, id u16 LE, len u8, data[len], CRC-16/CCITT-FALSE u16 LE over id..data`.
+//! The firmware's semihosting log arrives on QEMU's stderr; its `step n=.. mean=.. max=.. insn`
+//! lines (instructions per control step, counted with `-icount shift=0`) are parsed into
+//! [`StepReport`].
+//!
+//! A QEMU that cannot be started, exits, or stops answering is an error with the reason and the
+//! last log lines, never a hang; the child is killed when the bus is dropped.
+
+use crate::bus::{Bus, BusError};
+use can_protocol::RawFrame;
+use std::collections::VecDeque;
+use std::io::{self, BufRead, BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::thread;
+use std::time::{Duration, Instant};
+
+/// Sync byte of the UART framing.
+pub const SYNC: u8 = 0xA5;
+/// Log lines kept for error messages.
+const LOG_KEEP: usize = 40;
+/// Banner the firmware prints over semihosting once its UART is up.
+const BANNER: &str = "firmware qemu: up";
+
+/// How to start QEMU.
+#[derive(Clone, Debug)]
+pub struct QemuOptions {
+    /// The emulator binary.
+    pub qemu: PathBuf,
+    /// The firmware image (`target/firmware/qemu.elf`, built by `scripts/firmware-build`).
+    pub image: PathBuf,
+    /// `-icount shift=N`: `Some(0)` makes one instruction 1 ns of virtual time, so the firmware's
+    /// step reports are instruction counts; `None` runs faster (about 3×) with wall-clock timing.
+    pub icount_shift: Option<u8>,
+    /// Time allowed from spawn to the firmware's banner.
+    pub startup_timeout: Duration,
+    /// No frame from the firmware for this long while the host is sending is an error.
+    /// The node sends heartbeat/status at 10 Hz even when idle, so 3 s means it is gone.
+    pub silence_timeout: Duration,
+    /// Copy the firmware's log lines to this process's stderr, prefixed `qemu: `.
+    pub echo_log: bool,
+    /// Extra arguments appended to the QEMU command line.
+    pub extra_args: Vec<String>,
+}
+
+impl Default for QemuOptions {
+    fn default() -> Self {
+        Self {
+            qemu: PathBuf::from("qemu-system-arm"),
+            image: default_image(),
+            icount_shift: Some(0),
+            startup_timeout: Duration::from_secs(10),
+            silence_timeout: Duration::from_secs(3),
+            echo_log: false,
+            extra_args: Vec::new(),
+        }
+    }
+}
+
+/// `target/firmware/qemu.elf` under the workspace root (this crate's parent directory).
+pub fn default_image() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("target")
+        .join("firmware")
+        .join("qemu.elf")
+}
+
+/// The firmware's last profiling report of the control step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StepReport {
+    /// Steps in the report window (1000).
+    pub steps: u32,
+    /// Mean cost per step.
+    pub mean: u64,
+    /// Largest step in the window.
+    pub max: u64,
+    /// True when the unit is instructions (`-icount` on); false: 40 ns ticks of wall time.
+    pub instructions: bool,
+}
+
+#[derive(Default)]
+struct LogState {
+    lines: VecDeque<String>,
+    step: Option<StepReport>,
+}
+
+/// Counters of the host-side UART decoder.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecodeStats {
+    /// Frames decoded with a good CRC.
+    pub frames: u64,
+    /// Frames dropped for a CRC mismatch.
+    pub crc_errors: u64,
+    /// Headers dropped for an id above 0x7FF or an illegal length.
+    pub header_errors: u64,
+    /// Bytes skipped while hunting for a sync byte.
+    pub skipped_bytes: u64,
+}
+
+/// A [`Bus`] to the QEMU firmware.
+pub struct QemuBus {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    rx: Receiver<RawFrame>,
+    log: Arc<Mutex<LogState>>,
+    stats: Arc<Mutex<DecodeStats>>,
+    opts: QemuOptions,
+    last_rx: Instant,
+    sent_since_rx: bool,
+}
+
+impl QemuBus {
+    /// Starts QEMU with `opts.image` and waits for the firmware's banner.
+    pub fn spawn(opts: QemuOptions) -> Result<Self, BusError> {
+        if !opts.image.is_file() {
+            return Err(BusError::Open(format!(
+                "QEMU firmware image {} not found: build it with scripts/firmware-build",
+                opts.image.display()
+            )));
+        }
+        let mut cmd = Command::new(&opts.qemu);
+        cmd.args([
+            "-machine",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+        ])
+        .args([
+            "-chardev",
+            "stdio,id=uart0,signal=off",
+            "-serial",
+            "chardev:uart0",
+        ])
+        .args(["-semihosting-config", "enable=on,target=native"]);
+        if let Some(s) = opts.icount_shift {
+            cmd.arg("-icount").arg(format!("shift={s}"));
+        }
+        cmd.arg("-kernel").arg(&opts.image).args(&opts.extra_args);
+        cmd.stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        let mut child = cmd.spawn().map_err(|e| {
+            BusError::Open(format!(
+                "cannot start {}: {e} (Debian: apt-get install qemu-system-arm; \
+                 scripts/firmware-build installs it)",
+                opts.qemu.display()
+            ))
+        })?;
+        let (Some(stdin), Some(stdout), Some(stderr)) =
+            (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(BusError::Open("QEMU started without stdio pipes".into()));
+        };
+
+        let log = Arc::new(Mutex::new(LogState::default()));
+        let (up_tx, up_rx) = mpsc::channel::<()>();
+        {
+            let log = Arc::clone(&log);
+            let echo = opts.echo_log;
+            thread::Builder::new()
+                .name("qemu-log".into())
+                .spawn(move || {
+                    let mut up = Some(up_tx);
+                    for line in BufReader::new(stderr).lines() {
+                        let Ok(line) = line else { break };
+                        if echo {
+                            eprintln!("qemu: {line}");
+                        }
+                        if line.contains(BANNER) {
+                            if let Some(tx) = up.take() {
+                                let _ = tx.send(());
+                            }
+                        }
+                        let mut st = log.lock().unwrap_or_else(|p| p.into_inner());
+                        if let Some(r) = parse_step_line(&line) {
+                            st.step = Some(r);
+                        }
+                        if st.lines.len() == LOG_KEEP {
+                            st.lines.pop_front();
+                        }
+                        st.lines.push_back(line);
+                    }
+                })
+                .map_err(|e| BusError::Open(format!("cannot start the QEMU log thread: {e}")))?;
+        }
+
+        let stats = Arc::new(Mutex::new(DecodeStats::default()));
+        let (frame_tx, rx) = mpsc::channel::<RawFrame>();
+        {
+            let stats = Arc::clone(&stats);
+            thread::Builder::new()
+                .name("qemu-uart".into())
+                .spawn(move || {
+                    let mut dec = Decoder::default();
+                    let mut out = stdout;
+                    let mut buf = [0u8; 4096];
+                    loop {
+                        let n = match out.read(&mut buf) {
+                            Ok(0) | Err(_) => break,
+                            Ok(n) => n,
+                        };
+                        for f in dec.feed(&buf[..n]) {
+                            if frame_tx.send(f).is_err() {
+                                return;
+                            }
+                        }
+                        *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats;
+                    }
+                })
+                .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
+        }
+
+        let mut bus = Self {
+            child,
+            stdin: Some(stdin),
+            rx,
+            log,
+            stats,
+            opts,
+            last_rx: Instant::now(),
+            sent_since_rx: false,
+        };
+        let deadline = Instant::now() + bus.opts.startup_timeout;
+        loop {
+            match up_rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(()) => break,
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    // stderr closed before the banner: QEMU is exiting; wait for its status.
+                    let deadline = Instant::now() + Duration::from_secs(2);
+                    while Instant::now() < deadline {
+                        if let Ok(Some(_)) = bus.child.try_wait() {
+                            break;
+                        }
+                        thread::sleep(Duration::from_millis(10));
+                    }
+                }
+            }
+            if let Ok(Some(st)) = bus.child.try_wait() {
+                return Err(BusError::Open(format!(
+                    "QEMU exited ({st}) before the firmware came up{}",
+                    bus.log_tail()
+                )));
+            }
+            if Instant::now() > deadline {
+                return Err(BusError::Open(format!(
+                    "the firmware in QEMU did not come up within {:?}{}",
+                    bus.opts.startup_timeout,
+                    bus.log_tail()
+                )));
+            }
+        }
+        bus.last_rx = Instant::now();
+        Ok(bus)
+    }
+
+    /// Starts QEMU with [`QemuOptions::default`] (the image at [`default_image`], `-icount
+    /// shift=0`).
+    pub fn spawn_default() -> Result<Self, BusError> {
+        Self::spawn(QemuOptions::default())
+    }
+
+    /// The firmware's last step report (every 1000 control steps).
+    pub fn step_report(&self) -> Option<StepReport> {
+        self.log.lock().unwrap_or_else(|p| p.into_inner()).step
+    }
+
+    /// The last firmware log lines (semihosting), oldest first.
+    pub fn log_lines(&self) -> Vec<String> {
+        let st = self.log.lock().unwrap_or_else(|p| p.into_inner());
+        st.lines.iter().cloned().collect()
+    }
+
+    /// Counters of the host-side UART decoder.
+    pub fn decode_stats(&self) -> DecodeStats {
+        *self.stats.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The options QEMU was started with.
+    pub fn options(&self) -> &QemuOptions {
+        &self.opts
+    }
+
+    fn log_tail(&self) -> String {
+        // Give the log thread a moment to collect QEMU's last words.
+        thread::sleep(Duration::from_millis(50));
+        let lines = self.log_lines();
+        if lines.is_empty() {
+            String::new()
+        } else {
+            let from = lines.len().saturating_sub(8);
+            format!("; last QEMU output:\n  {}", lines[from..].join("\n  "))
+        }
+    }
+
+    fn gone(&mut self, what: &str) -> BusError {
+        let status = match self.child.try_wait() {
+            Ok(Some(st)) => format!("exited ({st})"),
+            _ => "still running".to_string(),
+        };
+        BusError::Io(io::Error::other(format!(
+            "QEMU firmware {what}; QEMU {status}{}",
+            self.log_tail()
+        )))
+    }
+}
+
+impl Bus for QemuBus {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        let mut wire = Vec::with_capacity(6 + frame.data().len());
+        encode(frame, &mut wire);
+        let res = match self.stdin.as_mut() {
+            Some(w) => w.write_all(&wire).and_then(|_| w.flush()),
+            None => Err(io::Error::from(io::ErrorKind::BrokenPipe)),
+        };
+        if let Err(e) = res {
+            return Err(self.gone(&format!("input closed ({e})")));
+        }
+        if !self.sent_since_rx {
+            self.sent_since_rx = true;
+            self.last_rx = Instant::now();
+        }
+        Ok(())
+    }
+
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<RawFrame>, BusError> {
+        match self.rx.recv_timeout(timeout) {
+            Ok(f) => {
+                self.last_rx = Instant::now();
+                self.sent_since_rx = false;
+                Ok(Some(f))
+            }
+            Err(RecvTimeoutError::Disconnected) => Err(self.gone("output closed")),
+            Err(RecvTimeoutError::Timeout) => {
+                if let Ok(Some(_)) = self.child.try_wait() {
+                    return Err(self.gone("stopped"));
+                }
+                if self.sent_since_rx && self.last_rx.elapsed() > self.opts.silence_timeout {
+                    let msg = format!(
+                        "silent for {:?} while frames were sent to it",
+                        self.opts.silence_timeout
+                    );
+                    return Err(self.gone(&msg));
+                }
+                Ok(None)
+            }
+        }
+    }
+}
+
+impl Drop for QemuBus {
+    fn drop(&mut self) {
+        self.stdin.take();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Parses `step n=1000 mean=34554 max=39040 insn ...` from the firmware log.
+pub fn parse_step_line(line: &str) -> Option<StepReport> {
+    let rest = line.strip_prefix("step ")?;
+    let mut r = StepReport::default();
+    let mut words = rest.split_ascii_whitespace();
+    for w in words.by_ref().take(3) {
+        let (k, v) = w.split_once('=')?;
+        match k {
+            "n" => r.steps = v.parse().ok()?,
+            "mean" => r.mean = v.parse().ok()?,
+            "max" => r.max = v.parse().ok()?,
+            _ => return None,
+        }
+    }
+    r.instructions = words.next()? == "insn";
+    Some(r)
+}
+
+/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR). Written out
+/// because the firmware and host must agree bit for bit and no shared crate carries it yet.
+pub fn crc16(bytes: &[u8]) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    for &b in bytes {
+        crc ^= u16::from(b) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+/// Appends the wire form of `frame` to `out`.
+pub fn encode(frame: &RawFrame, out: &mut Vec<u8>) {
+    let start = out.len();
+    out.push(SYNC);
+    out.extend_from_slice(&frame.id().to_le_bytes());
+    out.push(frame.data().len() as u8);
+    out.extend_from_slice(frame.data());
+    let crc = crc16(&out[start + 1..]);
+    out.extend_from_slice(&crc.to_le_bytes());
+}
+
+/// Streaming decoder of the UART framing. On a bad header or CRC it drops only that sync byte
+/// and rescans the rest, so a frame that starts inside a damaged one is still found.
+#[derive(Clone, Debug, Default)]
+pub struct Decoder {
+    buf: Vec<u8>,
+    /// Counters so far.
+    pub stats: DecodeStats,
+}
+
+impl Decoder {
+    /// Takes bytes; returns the frames they completed, in order.
+    pub fn feed(&mut self, bytes: &[u8]) -> Vec<RawFrame> {
+        self.buf.extend_from_slice(bytes);
+        let mut out = Vec::new();
+        loop {
+            let start = self
+                .buf
+                .iter()
+                .position(|&x| x == SYNC)
+                .unwrap_or(self.buf.len());
+            if start > 0 {
+                self.stats.skipped_bytes += start as u64;
+                self.buf.drain(..start);
+            }
+            if self.buf.len() < 4 {
+                return out;
+            }
+            let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
+            let len = usize::from(self.buf[3]);
+            if id > 0x7FF || !can_protocol::raw::is_fd_len(len) {
+                self.stats.header_errors += 1;
+                self.buf.drain(..1);
+                continue;
+            }
+            let need = 4 + len + 2;
+            if self.buf.len() < need {
+                return out;
+            }
+            let crc = u16::from_le_bytes([self.buf[4 + len], self.buf[5 + len]]);
+            if crc != crc16(&self.buf[1..4 + len]) {
+                self.stats.crc_errors += 1;
+                self.buf.drain(..1);
+                continue;
+            }
+            if let Ok(f) = RawFrame::new(id, &self.buf[4..4 + len]) {
+                self.stats.frames += 1;
+                out.push(f);
+            }
+            self.buf.drain(..need);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_protocol::{
+        encode_sensor_set, Arm, Command as CommandMsg, CommandKind, Forces, FrameKind, FrameView,
+        JointState, Message,
+    };
+
+    #[test]
+    fn framing_round_trip_and_resync() {
+        assert_eq!(crc16(b"123456789"), 0x29B1);
+        let a = RawFrame::new(0x123, &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]).unwrap();
+        let b = RawFrame::new(0x7FF, &[]).unwrap();
+        let mut wire = vec![0x00, 0xA5, 0xFF, 0xFF]; // garbage, then a bad header
+        encode(&a, &mut wire);
+        let mut bad = Vec::new();
+        encode(&b, &mut bad);
+        bad[4] ^= 1; // corrupt the CRC
+        wire.extend_from_slice(&bad);
+        encode(&b, &mut wire);
+        // Byte by byte and all at once give the same frames.
+        let mut d = Decoder::default();
+        let got: Vec<RawFrame> = wire.iter().flat_map(|&x| d.feed(&[x])).collect();
+        assert_eq!(got, vec![a, b]);
+        let mut d2 = Decoder::default();
+        assert_eq!(d2.feed(&wire), vec![a, b]);
+        assert_eq!(d.stats.header_errors, 1);
+        assert_eq!(d.stats.crc_errors, 1);
+    }
+
+    #[test]
+    fn parses_step_lines() {
+        let r =
+            parse_step_line("step n=1000 mean=34554 max=39040 insn steps=5 rejected=0").unwrap();
+        assert_eq!(
+            r,
+            StepReport {
+                steps: 1000,
+                mean: 34554,
+                max: 39040,
+                instructions: true
+            }
+        );
+        assert!(parse_step_line("node state 2: driver on").is_none());
+    }
+
+    #[test]
+    fn missing_image_is_a_clear_error() {
+        let opts = QemuOptions {
+            image: "/nonexistent/qemu.elf".into(),
+            ..QemuOptions::default()
+        };
+        match QemuBus::spawn(opts) {
+            Err(BusError::Open(m)) => assert!(m.contains("firmware-build"), "{m}"),
+            Err(e) => panic!("unexpected error {e}"),
+            Ok(_) => panic!("spawned without an image"),
+        }
+    }
+
+    fn qemu_available() -> bool {
+        Command::new("qemu-system-arm")
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }
+
+    #[test]
+    fn qemu_that_cannot_start_or_never_comes_up_is_an_error_not_a_hang() {
+        let image = default_image();
+        if !image.is_file() || !qemu_available() {
+            eprintln!("skipped: needs {} and qemu-system-arm", image.display());
+            return;
+        }
+        let bad = QemuOptions {
+            qemu: "/nonexistent/qemu-system-arm".into(),
+            ..QemuOptions::default()
+        };
+        assert!(
+            matches!(QemuBus::spawn(bad), Err(BusError::Open(m)) if m.contains("cannot start"))
+        );
+        // -S: QEMU starts with the CPU stopped, so the firmware never prints its banner.
+        let frozen = QemuOptions {
+            extra_args: vec!["-S".into()],
+            startup_timeout: Duration::from_millis(800),
+            ..QemuOptions::default()
+        };
+        let t0 = Instant::now();
+        assert!(
+            matches!(QemuBus::spawn(frozen), Err(BusError::Open(m)) if m.contains("did not come up"))
+        );
+        assert!(t0.elapsed() < Duration::from_secs(5));
+        // Bad QEMU arguments: QEMU exits at once.
+        let broken = QemuOptions {
+            extra_args: vec!["-no-such-option".into()],
+            ..QemuOptions::default()
+        };
+        assert!(matches!(QemuBus::spawn(broken), Err(BusError::Open(m)) if m.contains("exited")));
+    }
+
+    /// Sends sensor sets and a Start command to the QEMU firmware and expects torque commands
+    /// back. Skipped (passes with a note) when the image or qemu-system-arm is missing.
+    #[test]
+    fn qemu_firmware_answers_with_torque() {
+        let opts = QemuOptions::default();
+        if !opts.image.is_file() {
+            eprintln!(
+                "skipped: {} missing (scripts/firmware-build)",
+                opts.image.display()
+            );
+            return;
+        }
+        let mut bus = match QemuBus::spawn(opts) {
+            Ok(b) => b,
+            Err(BusError::Open(m)) if m.contains("cannot start") => {
+                eprintln!("skipped: {m}");
+                return;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        let joint = |arm| JointState {
+            arm,
+            q_rad: [0.3, 1.2],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.3, 1.2],
+            qmd_rad_s: [0.0; 2],
+        };
+        let forces = Forces {
+            fe_n: [10.0, 5.0, -10.0, 5.0],
+            lambda_n: 10.0,
+        };
+        let mut torque = 0;
+        let mut other = 0;
+        for cycle in 0..40u32 {
+            if cycle == 5 {
+                let c = Message::Command(CommandMsg {
+                    command: CommandKind::Start,
+                })
+                .encode(0);
+                bus.send(&c.frame).unwrap();
+            }
+            let set = encode_sensor_set(
+                cycle,
+                cycle * 1000,
+                &[joint(Arm::Arm1), joint(Arm::Arm2)],
+                &forces,
+            );
+            for e in &set {
+                bus.send(&e.frame).unwrap();
+            }
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_millis(if cycle > 5 { 2000 } else { 20 }) {
+                let Some(f) = bus.recv_timeout(Duration::from_millis(5)).unwrap() else {
+                    continue;
+                };
+                let v = FrameView::new(&f).expect("the firmware sent a valid frame");
+                assert!(v.crc_ok(), "bad E2E CRC from the firmware: {f:?}");
+                if v.kind() == FrameKind::TorqueCmd {
+                    torque += 1;
+                    break;
+                }
+                other += 1;
+            }
+        }
+        eprintln!(
+            "firmware answered {torque} torque commands and {other} other frames; log: {:?}",
+            bus.log_lines()
+        );
+        assert!(
+            torque >= 30,
+            "expected a torque command per running cycle, got {torque}"
+        );
+        assert_eq!(bus.decode_stats().crc_errors, 0);
+    }
+}
