@@ -48,7 +48,7 @@ def main() -> int:
     # A deep receive queue: this observer may lag behind the session for a while.
     for opt in (getattr(socket, "SO_RCVBUFFORCE", 33), socket.SO_RCVBUF):
         try:
-            bus.socket.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
+            bus.socket.setsockopt(socket.SOL_SOCKET, opt, 256 << 20)
             break
         except OSError:
             continue

@@ -104,6 +104,20 @@ def capture_ids(lines):
     return ids
 
 
+def capture_counter_gaps(lines):
+    """Alive-counter steps other than +1 per identifier in the capture (second opinion)."""
+    last, bad = {}, Counter()
+    for line in lines:
+        m = re.match(r"^\(\S+\)\s+\S+\s+([0-9A-Fa-f]+)##?[0-9A-Fa-f]?([0-9A-Fa-f]*)", line)
+        if not m or len(m.group(2)) < 4:
+            continue
+        fid, c = int(m.group(1), 16), int(m.group(2)[2:4], 16)
+        if fid in last and (c - last[fid]) & 0xFF != 1:
+            bad[fid] += 1
+        last[fid] = c
+    return bad
+
+
 def cmd_check(a):
     run, inproc = Path(a.run), Path(a.inproc)
     results = []  # (name, ok, detail)
@@ -146,11 +160,19 @@ def cmd_check(a):
         crit("capture frame count = metrics.json", len(frames) == n_metrics, detail)
 
     alive = load_json(run / "alive.json")
+    seen = alive.get("frames", 0) + sum(alive.get("unknown_ids", {}).values())
+    if frames and not drops and seen < len(frames):
+        alive["ok"] = False
+        alive.setdefault("problems", []).insert(
+            0, f"the listener saw only {seen} of the {len(frames)} frames candump captured: it fell behind "
+               "and its socket queue overflowed (an observer overload, not frames lost on the bus)")
     crit("python-can: alive counters of cyclic frames without gaps", alive.get("ok") is True,
          f"{alive.get('cyclic_frames', '?')} cyclic frames, {alive.get('cyclic_gaps_or_repeats', '?')} gaps/repeats"
          + (f", unknown ids {alive['unknown_ids']}" if alive.get("unknown_ids") else "")
          + (f"; {alive['problems'][:3]}" if alive.get("problems") else "")
          + (f"; {alive['__error__']}" if "__error__" in alive else ""))
+
+    cap_gaps = capture_counter_gaps(frames)
 
     # Closed loop.
     fails, shown = [], []
@@ -193,6 +215,11 @@ def cmd_check(a):
     rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; "
                f"deadline misses {misses} ({mk}), latency p50 {p50} ({pk50}), p99 {p99} ({pk99})"
                if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
+    if session.get("realtime_rc") not in (0, None):
+        log = run / "realtime.log"
+        tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
+        if tail:
+            rt_line += f"; {tail[0][:160]}"
 
     width = max(len(r[0]) for r in results)
     print()
@@ -202,6 +229,9 @@ def cmd_check(a):
         print(f"  {'PASS' if good else 'FAIL'}  {name:<{width}}  {detail}")
     rt_name = f"real-time run ({session.get('realtime_s', '?')} s, 1 kHz)"
     print(f"  info  {rt_name:<{width}}  {rt_line}")
+    print(f"  info  {'alive counters in the capture':<{width}}  "
+          + ("no gaps or repeats" if not cap_gaps else
+             "gaps/repeats: " + ", ".join(f"0x{i:03X}: {n}" for i, n in sorted(cap_gaps.items()))))
     if host_line:
         print(f"  info  {'in-process trace.csv, host vs VM':<{width}}  {host_line}")
     print(f"  info  {'wall time':<{width}}  lockstep {session.get('lockstep_wall_s')} s, "

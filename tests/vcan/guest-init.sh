@@ -37,10 +37,11 @@ while read -r m; do
 done </modules/order
 
 ip link set lo up
-# Room for 8 MiB of frames in each socket's queue, so observers (candump, python-can) that fall
-# behind for a while under TCG do not drop frames.
+# Deep socket receive queues, so observers (candump, python-can) that fall behind under TCG do not
+# drop frames: 8 MiB for every socket, up to 512 MiB for those that ask (a CAN FD frame takes about
+# 1 KiB of queue; a 20 s session is about 110 000 frames).
 echo 8388608 >/proc/sys/net/core/rmem_default
-echo 8388608 >/proc/sys/net/core/rmem_max
+echo 536870912 >/proc/sys/net/core/rmem_max
 ip link add dev vcan0 type vcan || fail "ip link add vcan0 failed"
 ip link set vcan0 mtu 72 || fail "vcan0: cannot set the CAN FD MTU 72"
 ip link set vcan0 up || fail "vcan0: cannot bring it up"

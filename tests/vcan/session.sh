@@ -67,7 +67,7 @@ say "in-process run: exit $ip_rc after ${ip_wall}s"
 [ "$ip_rc" -eq 0 ] || tail -n 20 "$out/inproc.log" >&2
 
 t=$(now)
-stdbuf -oL candump -L -d -r 8388608 "$iface" >"$tmp/capture.raw" 2>"$out/candump.log" &
+stdbuf -oL candump -L -d -r 268435456 "$iface" >"$tmp/capture.raw" 2>"$out/candump.log" &
 cd_pid=$!
 pids+=("$cd_pid")
 touch "$tmp/alive.go"
