@@ -13,6 +13,10 @@
 //!    `u = J̄_m·v̇_τ + ĥ_m − K_τ·s_τ − P_τ·sat(s_τ/φ_τ)` with `s_τ = ė_τ + Λ_τ·e_τ`,
 //!    `v̇_τ = τ̈_d − Λ_τ·ė_τ`, `J̄_m = J_m/K_m`, `ĥ_m = J_m·q̈̂ + τ`; saturated to `±u_max`.
 
+// Joint loops index several per-joint arrays at once (j = 2k + i mirrors the math's arm k,
+// joint i); iterator zips over four arrays would hide that.
+#![allow(clippy::needless_range_loop)]
+
 use crate::api::{ControlOutput, Measurement, Telemetry};
 use crate::hysteresis::Backlash;
 use crate::model::{chain_inverse, internal_force, ArmParams, ArmTerms, ObjectParams};
@@ -123,7 +127,14 @@ impl Default for Gains {
 
 /// The nominal arm of the default scenario: the paper's 1 m links with masses 15 % low.
 pub const fn nominal_arm(base_x_m: f32, elbow_sign: f32) -> ArmParams<f32> {
-    ArmParams { l1_m: 1.0, l2_m: 1.0, m1_kg: 0.85, m2_kg: 0.85, base_m: [base_x_m, 0.3], elbow_sign }
+    ArmParams {
+        l1_m: 1.0,
+        l2_m: 1.0,
+        m1_kg: 0.85,
+        m2_kg: 0.85,
+        base_m: [base_x_m, 0.3],
+        elbow_sign,
+    }
 }
 
 impl Default for ControllerConfig {
@@ -142,8 +153,16 @@ impl Default for ControllerConfig {
             // J_m nominal 5.5 (true 5, +10 %); K_m as the paper.
             jm_kg_m2: 5.5,
             km_nm_rad: 100.0,
-            hysteresis: Backlash { a: 1.0, b: 0.345, c: 3.1635 },
-            trajectory: Sinusoid { amp_m: -0.1, omega_rad_s: 1.0, offset_m: 0.0 },
+            hysteresis: Backlash {
+                a: 1.0,
+                b: 0.345,
+                c: 3.1635,
+            },
+            trajectory: Sinusoid {
+                amp_m: -0.1,
+                omega_rad_s: 1.0,
+                offset_m: 0.0,
+            },
             lambda_d_n: 10.0,
             f_internal_d_n: [10.0, 10.0],
             t_blend_s: 1.5,
@@ -282,15 +301,24 @@ impl Controller {
         let g = cfg.gains;
         let dt = cfg.dt_s;
         let obj = &cfg.object;
-        let q = [Vector2::new(m.q_rad[0], m.q_rad[1]), Vector2::new(m.q_rad[2], m.q_rad[3])];
-        let qd = [Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]), Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3])];
+        let q = [
+            Vector2::new(m.q_rad[0], m.q_rad[1]),
+            Vector2::new(m.q_rad[2], m.q_rad[3]),
+        ];
+        let qd = [
+            Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]),
+            Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
+        ];
         let mut tau = [0.0f32; 4];
         let mut tau_dot = [0.0f32; 4];
         for j in 0..4 {
             tau[j] = cfg.km_nm_rad * (m.qm_rad[j] - m.q_rad[j]);
             tau_dot[j] = cfg.km_nm_rad * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
         }
-        let arms = match (cfg.arms[0].terms(&q[0], &qd[0], obj.g_m_s2), cfg.arms[1].terms(&q[1], &qd[1], obj.g_m_s2)) {
+        let arms = match (
+            cfg.arms[0].terms(&q[0], &qd[0], obj.g_m_s2),
+            cfg.arms[1].terms(&q[1], &qd[1], obj.g_m_s2),
+        ) {
             (Some(a), Some(b)) => [a, b],
             // A singular Jacobian cannot be controlled through the task space: safe torque.
             _ => return ControlOutput::default(),
@@ -301,7 +329,9 @@ impl Controller {
 
         // Hysteresis observer: advance the model along the measured τ.
         for j in 0..4 {
-            self.w_hat_nm[j] = cfg.hysteresis.advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
+            self.w_hat_nm[j] = cfg
+                .hysteresis
+                .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
             self.tau_obs_nm[j] = tau[j];
         }
 
@@ -318,16 +348,21 @@ impl Controller {
 
         // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone inside the boundary layer.
         let reg = [1.0, x.norm(), xd.norm_squared()];
-        let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2]) * sat(s / g.phi_m_s);
+        let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2])
+            * sat(s / g.phi_m_s);
         if s.abs() > g.phi_m_s {
             for k in 0..3 {
-                self.a_hat[k] = (self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt).clamp(0.0, g.a_max[k]);
+                self.a_hat[k] = (self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt)
+                    .clamp(0.0, g.a_max[k]);
             }
         }
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
 
         // Force loops (integral form).
-        let fe = [Vector2::new(m.fe_n[0], m.fe_n[1]), Vector2::new(m.fe_n[2], m.fe_n[3])];
+        let fe = [
+            Vector2::new(m.fe_n[0], m.fe_n[1]),
+            Vector2::new(m.fe_n[2], m.fe_n[3]),
+        ];
         let f_meas = internal_force(&fe);
         let f_d = Vector2::new(cfg.f_internal_d_n[0], cfg.f_internal_d_n[1]);
         let e_f = f_meas - f_d;
@@ -341,7 +376,11 @@ impl Controller {
 
         // ---- Step 2: desired transmission torque τ_d ----
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
-        let ramp = if cfg.comp_ramp_s > 0.0 { dt / cfg.comp_ramp_s } else { 1.0 };
+        let ramp = if cfg.comp_ramp_s > 0.0 {
+            dt / cfg.comp_ramp_s
+        } else {
+            1.0
+        };
         self.comp_level += (target_rate - self.comp_level).clamp(-ramp, ramp);
         let h = obj.h();
         let mut tau_d = [0.0f32; 4];
@@ -365,7 +404,8 @@ impl Controller {
             for i in 0..2 {
                 let j = 2 * k + i;
                 // Critically damped command filter (semi-implicit Euler; ω·dt = 0.15 here).
-                let tau_c_dd = wf * wf * (tau_d[j] - self.tau_c_nm[j]) - 2.0 * wf * self.tau_c_dot_nm_s[j];
+                let tau_c_dd =
+                    wf * wf * (tau_d[j] - self.tau_c_nm[j]) - 2.0 * wf * self.tau_c_dot_nm_s[j];
                 self.tau_c_dot_nm_s[j] += tau_c_dd * dt;
                 self.tau_c_nm[j] += self.tau_c_dot_nm_s[j] * dt;
                 let e_tau = tau[j] - self.tau_c_nm[j];
@@ -374,7 +414,9 @@ impl Controller {
                 let v_tau_dot = tau_c_dd - g.lambda_tau_per_s * e_tau_dot;
                 let jm_bar = cfg.jm_kg_m2 / cfg.km_nm_rad;
                 let h_m = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
-                let raw = jm_bar * v_tau_dot + h_m - g.k_tau * s_tau - g.p_tau_nm * sat(s_tau / g.p_tau_phi_nm_s);
+                let raw = jm_bar * v_tau_dot + h_m
+                    - g.k_tau * s_tau
+                    - g.p_tau_nm * sat(s_tau / g.p_tau_phi_nm_s);
                 let clamped = raw.clamp(-cfg.u_max_nm, cfg.u_max_nm);
                 limited |= clamped != raw;
                 u[j] = clamped;

@@ -83,7 +83,8 @@ impl<T: Real> Backlash<T> {
         if dw == T::zero() {
             return Some(tau0_nm);
         }
-        self.first_root(w0_nm, tau0_nm, dir, dw).map(|d| tau0_nm + dir * d)
+        self.first_root(w0_nm, tau0_nm, dir, dw)
+            .map(|d| tau0_nm + dir * d)
     }
 
     /// Smallest Δ ≥ 0 with φ(Δ) = dw on the branch of direction `s`, where
@@ -143,7 +144,11 @@ fn solve_monotone<T: Real>(
             lo = x;
         }
         let slope = df(x);
-        let mut next = if slope != T::zero() { x - g / slope } else { lo };
+        let mut next = if slope != T::zero() {
+            x - g / slope
+        } else {
+            lo
+        };
         if !(next > lo && next < hi) {
             next = (lo + hi) / two;
         }
@@ -159,7 +164,11 @@ fn solve_monotone<T: Real>(
 mod tests {
     use super::*;
 
-    const P: Backlash<f64> = Backlash { a: 1.0, b: 0.345, c: 3.1635 };
+    const P: Backlash<f64> = Backlash {
+        a: 1.0,
+        b: 0.345,
+        c: 3.1635,
+    };
 
     /// Integrates the differential model with small Euler steps along a monotone ramp.
     fn integrate(w0: f64, tau0: f64, tau1: f64) -> f64 {
@@ -176,10 +185,18 @@ mod tests {
 
     #[test]
     fn closed_form_matches_the_differential_model() {
-        for &(w0, t0, t1) in &[(0.0, 0.0, 2.0), (1.0, 0.5, -1.5), (-3.0, -1.0, 0.2), (5.0, 1.0, 1.3)] {
+        for &(w0, t0, t1) in &[
+            (0.0, 0.0, 2.0),
+            (1.0, 0.5, -1.5),
+            (-3.0, -1.0, 0.2),
+            (5.0, 1.0, 1.3),
+        ] {
             let exact = P.advance(w0, t0, t1);
             let num = integrate(w0, t0, t1);
-            assert!((exact - num).abs() < 1e-5, "{w0} {t0} {t1}: {exact} vs {num}");
+            assert!(
+                (exact - num).abs() < 1e-5,
+                "{w0} {t0} {t1}: {exact} vs {num}"
+            );
         }
     }
 
@@ -199,7 +216,10 @@ mod tests {
                     let dd = d * i as f64 / 200.0;
                     let wi = P.advance(w0, t0, t0 + s * dd);
                     let crossed = (wi - target).signum() != (w0 - target).signum();
-                    assert!(!crossed || (wi - target).abs() < 1e-6, "smaller move crosses at {dd}");
+                    assert!(
+                        !crossed || (wi - target).abs() < 1e-6,
+                        "smaller move crosses at {dd}"
+                    );
                 }
             }
         }
@@ -227,10 +247,17 @@ mod tests {
                 second.push(w);
             }
         }
-        let max_diff = first.iter().zip(&second).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let max_diff = first
+            .iter()
+            .zip(&second)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         // The memory of the start state decays like e^{-a·|Δτ|}: after two more sweeps of
         // 2·3 N·m each, ≤ 2k·e^{-12} ≈ 3.5e-5 remains.
-        assert!(max_diff < 2.0 * k * (-12.0f64).exp_l(), "loop does not close: {max_diff}");
+        assert!(
+            max_diff < 2.0 * k * (-12.0f64).exp_l(),
+            "loop does not close: {max_diff}"
+        );
         // Loop width at τ = 0: the ascending and descending branches differ (a real loop).
         let w_up = first[0];
         let w_down = first[n / 2];
@@ -252,7 +279,11 @@ mod tests {
 
     #[test]
     fn f32_inverse_agrees_with_f64() {
-        let p32 = Backlash { a: 1.0f32, b: 0.345, c: 3.1635 };
+        let p32 = Backlash {
+            a: 1.0f32,
+            b: 0.345,
+            c: 3.1635,
+        };
         for &(w0, t0, target) in &[(0.0, 0.0, 5.0), (3.0, 2.0, 2.5), (-2.0, -1.0, -2.5)] {
             let t64 = P.inverse(w0, t0, target);
             let t32 = p32.inverse(w0 as f32, t0 as f32, target as f32);

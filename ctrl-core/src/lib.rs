@@ -5,10 +5,10 @@
 #![warn(missing_docs)]
 
 pub mod api;
+pub mod controller;
 pub mod hysteresis;
 pub mod model;
 pub mod real;
 pub mod trajectory;
-pub mod controller;
-pub use controller::{Controller, ControllerConfig};
 pub use api::*;
+pub use controller::{Controller, ControllerConfig};

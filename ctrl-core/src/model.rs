@@ -83,7 +83,10 @@ impl<T: Real> ArmParams<T> {
     /// Elbow position in the world frame.
     pub fn elbow(&self, q: &Vector2<T>) -> Vector2<T> {
         let (s1, c1) = q[0].sincos();
-        Vector2::new(self.base_m[0] + self.l1_m * c1, self.base_m[1] + self.l1_m * s1)
+        Vector2::new(
+            self.base_m[0] + self.l1_m * c1,
+            self.base_m[1] + self.l1_m * s1,
+        )
     }
 
     /// Jacobian J_e(q) of eq. (57).
@@ -152,7 +155,8 @@ impl<T: Real> ArmParams<T> {
             return None;
         }
         let q2 = self.elbow_sign * c2.acos_l();
-        let q1 = dy.atan2_l(dx) - (self.l2_m * q2.sincos().0).atan2_l(self.l1_m + self.l2_m * q2.cos_l());
+        let q1 = dy.atan2_l(dx)
+            - (self.l2_m * q2.sincos().0).atan2_l(self.l1_m + self.l2_m * q2.cos_l());
         Some(Vector2::new(q1, q2))
     }
 
@@ -183,7 +187,14 @@ impl<T: Real> ArmParams<T> {
         let c_qd = Vector2::new(h * qd[1] * qd[0] + h * w12 * qd[1], -h * qd[0] * qd[0]);
         let g2 = m2 * g_m_s2 * l2 * c12;
         let g = Vector2::new((m1 + m2) * g_m_s2 * l1 * c1 + g2, g2);
-        Some(ArmTerms { j, j_inv, d, c_qd, g, jd_qd })
+        Some(ArmTerms {
+            j,
+            j_inv,
+            d,
+            c_qd,
+            g,
+            jd_qd,
+        })
     }
 }
 

@@ -79,7 +79,11 @@ mod tests {
 
     #[test]
     fn blend_starts_at_rest_and_ends_on_target() {
-        let tr = Sinusoid { amp_m: -0.1f64, omega_rad_s: 1.0, offset_m: 0.0 };
+        let tr = Sinusoid {
+            amp_m: -0.1f64,
+            omega_rad_s: 1.0,
+            offset_m: 0.0,
+        };
         let r0 = blended(tr.at(0.0), 0.1, 0.0, 1.5);
         assert_eq!((r0.x_m, r0.xd_m_s), (0.1, 0.0));
         let t = 1.6;
@@ -89,7 +93,11 @@ mod tests {
 
     #[test]
     fn blend_derivatives_match_finite_differences() {
-        let tr = Sinusoid { amp_m: -0.1f64, omega_rad_s: 1.0, offset_m: 0.0 };
+        let tr = Sinusoid {
+            amp_m: -0.1f64,
+            omega_rad_s: 1.0,
+            offset_m: 0.0,
+        };
         let f = |t: f64| blended(tr.at(t), 0.1, t, 1.5);
         let h = 1e-6;
         for &t in &[0.2, 0.7, 1.1, 1.45] {

@@ -4,9 +4,29 @@
 use ctrl_core::model::{chain_forward, chain_inverse, internal_force, ArmParams, ObjectParams};
 use nalgebra::{Matrix2, Matrix6, Vector2, Vector6};
 
-const ARM: ArmParams<f64> = ArmParams { l1_m: 1.0, l2_m: 1.0, m1_kg: 1.0, m2_kg: 1.0, base_m: [-1.0, 0.3], elbow_sign: -1.0 };
-const ARM2: ArmParams<f64> = ArmParams { l1_m: 1.0, l2_m: 1.0, m1_kg: 1.0, m2_kg: 1.0, base_m: [1.0, 0.3], elbow_sign: 1.0 };
-const OBJ: ObjectParams<f64> = ObjectParams { m0_kg: 2.0, g_m_s2: 9.8, alpha_rad: core::f64::consts::FRAC_PI_6, r_m: 0.2, l_m: 1.0 };
+const ARM: ArmParams<f64> = ArmParams {
+    l1_m: 1.0,
+    l2_m: 1.0,
+    m1_kg: 1.0,
+    m2_kg: 1.0,
+    base_m: [-1.0, 0.3],
+    elbow_sign: -1.0,
+};
+const ARM2: ArmParams<f64> = ArmParams {
+    l1_m: 1.0,
+    l2_m: 1.0,
+    m1_kg: 1.0,
+    m2_kg: 1.0,
+    base_m: [1.0, 0.3],
+    elbow_sign: 1.0,
+};
+const OBJ: ObjectParams<f64> = ObjectParams {
+    m0_kg: 2.0,
+    g_m_s2: 9.8,
+    alpha_rad: core::f64::consts::FRAC_PI_6,
+    r_m: 0.2,
+    l_m: 1.0,
+};
 
 fn samples() -> Vec<(Vector2<f64>, Vector2<f64>)> {
     vec![
@@ -33,7 +53,9 @@ fn jacobian_and_its_derivative_match_finite_differences() {
         for c in 0..2 {
             let mut dq = Vector2::zeros();
             dq[c] = h;
-            let fd = (ARM.potential_energy_j(&(q + dq), 9.8) - ARM.potential_energy_j(&(q - dq), 9.8)) / (2.0 * h);
+            let fd = (ARM.potential_energy_j(&(q + dq), 9.8)
+                - ARM.potential_energy_j(&(q - dq), 9.8))
+                / (2.0 * h);
             assert!((fd - ARM.gravity(&q, 9.8)[c]).abs() < 1e-6);
         }
     }
@@ -113,8 +135,8 @@ fn reduced_chain_solution_equals_direct_six_by_six_solve() {
     assert!((z[0] - red.x1dd_m_s2).abs() < 1e-10);
     assert!((z[1] - red.lambda_n).abs() < 1e-9);
     let fe_direct = [Vector2::new(z[2], z[3]), Vector2::new(z[4], z[5])];
-    for k in 0..2 {
-        assert!((fe_direct[k] - red.fe_n[k]).norm() < 1e-9);
+    for (direct, reduced) in fe_direct.iter().zip(&red.fe_n) {
+        assert!((direct - reduced).norm() < 1e-9);
     }
     assert!((internal_force(&fe_direct) - internal_force(&red.fe_n)).norm() < 1e-9);
 }

@@ -20,11 +20,19 @@ fn benches(c: &mut Criterion) {
     }
     let m = measurement(&plant.outputs().unwrap());
     c.bench_function("controller_step_f32", |b| {
-        b.iter_batched_ref(|| ctrl.clone(), |c| black_box(c.step(black_box(&m))), criterion::BatchSize::SmallInput)
+        b.iter_batched_ref(
+            || ctrl.clone(),
+            |c| black_box(c.step(black_box(&m))),
+            criterion::BatchSize::SmallInput,
+        )
     });
     let u = ctrl.clone().step(&m).u_nm.map(f64::from);
     c.bench_function("plant_step_1ms", |b| {
-        b.iter_batched_ref(|| plant.clone(), |p| p.step(black_box(&u)).unwrap(), criterion::BatchSize::SmallInput)
+        b.iter_batched_ref(
+            || plant.clone(),
+            |p| p.step(black_box(&u)).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
     });
     let mut g = c.benchmark_group("scenario");
     g.sample_size(10);

@@ -1,10 +1,11 @@
 //! `host-hil`: the plant simulator and the HIL session.
 pub mod bus;
-pub mod plant;
-pub mod session;
-pub mod plots;
-pub mod output;
+pub mod inject;
 pub mod link;
-pub mod sil;
+pub mod output;
+pub mod plant;
+pub mod plots;
 pub mod report;
+pub mod session;
+pub mod sil;
 pub mod transport;

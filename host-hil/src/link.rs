@@ -7,8 +7,8 @@ use crate::bus::Bus;
 use crate::plant::PlantOutputs;
 use crate::session::{Endpoint, Reply, SessionError};
 use can_protocol::{
-    Arm, Command, CommandKind, CycleStart, E2eChecker, E2eStatus, FaultCode, Forces, FrameKind, FrameView, Heartbeat,
-    JointState, Message, NodeState, RawFrame, Sender, TxCounter,
+    Arm, Command, CommandKind, CycleStart, E2eChecker, E2eStatus, FaultCode, Forces, FrameKind,
+    FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, Sender, TxCounter,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -43,7 +43,10 @@ impl Default for MissPolicy {
     fn default() -> Self {
         // 3 cycles = 3 ms of hold: shorter than the flexible joints' time constants (the
         // slowest τ-loop pole is at Λ_τ = 50 /s, 20 ms); 500 ms of silence ends the run.
-        Self { hold_cycles: 3, abort_after: 500 }
+        Self {
+            hold_cycles: 3,
+            abort_after: 500,
+        }
     }
 }
 
@@ -60,7 +63,10 @@ impl FrameLog {
             Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
             None => None,
         };
-        Ok(Self { out, iface: iface.to_string() })
+        Ok(Self {
+            out,
+            iface: iface.to_string(),
+        })
     }
 
     /// Record one frame at time `t_s` (sim time in lockstep, wall time in real time).
@@ -100,6 +106,8 @@ pub struct LinkStats {
     pub faults: Vec<(u32, String)>,
     /// The controller's last reported state.
     pub controller_state: Option<NodeState>,
+    /// The controller's own counters from its last status: rejected frames, lost frames, last reason.
+    pub controller_rejects: (u16, u16, Option<String>),
     /// Status frames that reported an active torque limit.
     pub status_torque_limited: u64,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
@@ -137,7 +145,13 @@ pub struct CanLink {
 
 impl CanLink {
     /// A link over `bus`; `compensation` is commanded at the start.
-    pub fn new(bus: Box<dyn Bus>, timing: Timing, policy: MissPolicy, compensation: bool, log: FrameLog) -> Self {
+    pub fn new(
+        bus: Box<dyn Bus>,
+        timing: Timing,
+        policy: MissPolicy,
+        compensation: bool,
+        log: FrameLog,
+    ) -> Self {
         let rx_kinds = [
             FrameKind::TorqueCmd,
             FrameKind::Telemetry,
@@ -153,7 +167,10 @@ impl CanLink {
             log,
             tx_hb: TxCounter::new(),
             tx_cmd: TxCounter::new(),
-            rx_check: rx_kinds.iter().map(|k| (k.id(), E2eChecker::new(*k))).collect(),
+            rx_check: rx_kinds
+                .iter()
+                .map(|k| (k.id(), E2eChecker::new(*k)))
+                .collect(),
             stats: LinkStats::default(),
             last: Reply::default(),
             consecutive_misses: 0,
@@ -176,7 +193,9 @@ impl CanLink {
 
     fn send(&mut self, msg: Message, counter: u8, sim_t_s: f64) -> Result<(), SessionError> {
         let enc = msg.encode(counter);
-        self.bus.send(&enc.frame).map_err(|e| SessionError::Endpoint(e.to_string()))?;
+        self.bus
+            .send(&enc.frame)
+            .map_err(|e| SessionError::Endpoint(e.to_string()))?;
         let t = self.stamp(sim_t_s);
         self.log.record(t, &enc.frame);
         bump(&mut self.stats.tx, msg.kind().def().name);
@@ -239,13 +258,18 @@ impl CanLink {
                 self.last.output.gains = s.gains;
                 self.last.output.torque_limited = s.torque_limited;
                 self.stats.status_torque_limited += u64::from(s.torque_limited);
+                self.stats.controller_rejects = (
+                    s.reject_count,
+                    s.lost_count,
+                    s.last_reject.map(|r| format!("{r:?}")),
+                );
                 self.stats.controller_state = Some(s.state);
             }
             Message::Heartbeat(h) => self.stats.controller_state = Some(h.state),
-            Message::Fault(fault) => {
-                if fault.code != FaultCode::None {
-                    self.stats.faults.push((fault.cycle, format!("{:?}", fault.code)));
-                }
+            Message::Fault(fault) if fault.code != FaultCode::None => {
+                self.stats
+                    .faults
+                    .push((fault.cycle, format!("{:?}", fault.code)));
             }
             _ => {}
         }
@@ -253,7 +277,12 @@ impl CanLink {
     }
 
     /// Receive until the torque command for `cycle` arrives or `deadline` passes.
-    fn await_command(&mut self, cycle: u32, deadline: Instant, sim_t_s: f64) -> Result<bool, SessionError> {
+    fn await_command(
+        &mut self,
+        cycle: u32,
+        deadline: Instant,
+        sim_t_s: f64,
+    ) -> Result<bool, SessionError> {
         loop {
             let now = Instant::now();
             if now >= deadline {
@@ -279,7 +308,14 @@ impl CanLink {
         // Sensor frames carry the cycle counter mod 256 as their alive counter (docs/protocol.md).
         let c = (cycle % 256) as u8;
         let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
-        self.send(Message::CycleStart(CycleStart { cycle, sim_time_us: (t * 1e6).round() as u32 }), c, t)?;
+        self.send(
+            Message::CycleStart(CycleStart {
+                cycle,
+                sim_time_us: (t * 1e6).round() as u32,
+            }),
+            c,
+            t,
+        )?;
         for (i, arm) in [Arm::Arm1, Arm::Arm2].into_iter().enumerate() {
             let js = JointState {
                 arm,
@@ -290,10 +326,17 @@ impl CanLink {
             };
             self.send(Message::JointState(js), c, t)?;
         }
-        let forces = Forces { fe_n: o.fe_n.map(|v| v as f32), lambda_n: o.lambda_n as f32 };
+        let forces = Forces {
+            fe_n: o.fe_n.map(|v| v as f32),
+            lambda_n: o.lambda_n as f32,
+        };
         self.send(Message::Forces(forces), c, t)?;
         if FrameKind::HeartbeatHil.def().schedule.due(cycle) {
-            let hb = Heartbeat { sender: Sender::Hil, state: NodeState::Running, count: self.hb_count };
+            let hb = Heartbeat {
+                sender: Sender::Hil,
+                state: NodeState::Running,
+                count: self.hb_count,
+            };
             self.hb_count = self.hb_count.wrapping_add(1);
             let hc = self.tx_hb.next_counter();
             self.send(Message::Heartbeat(hb), hc, t)?;
@@ -317,7 +360,11 @@ impl CanLink {
                 wait.as_secs_f64()
             )));
         }
-        let comp = if self.compensation { CommandKind::CompensationOn } else { CommandKind::CompensationOff };
+        let comp = if self.compensation {
+            CommandKind::CompensationOn
+        } else {
+            CommandKind::CompensationOff
+        };
         self.command(comp, o.t_s)?;
         self.command(CommandKind::Start, o.t_s)?;
         self.t0 = Instant::now();
@@ -330,15 +377,25 @@ impl CanLink {
         if !self.stats.faults.is_empty() {
             return Ok(());
         }
-        let due: Vec<&'static str> = [FrameKind::Telemetry, FrameKind::HeartbeatCtrl, FrameKind::Status]
-            .into_iter()
-            .filter(|k| k.def().schedule.due(cycle))
-            .map(|k| k.def().name)
+        let due: Vec<&'static str> = [
+            FrameKind::Telemetry,
+            FrameKind::HeartbeatCtrl,
+            FrameKind::Status,
+        ]
+        .into_iter()
+        .filter(|k| k.def().schedule.due(cycle))
+        .map(|k| k.def().name)
+        .collect();
+        let before: Vec<u64> = due
+            .iter()
+            .map(|n| self.stats.rx.get(*n).copied().unwrap_or(0))
             .collect();
-        let before: Vec<u64> = due.iter().map(|n| self.stats.rx.get(*n).copied().unwrap_or(0)).collect();
         let deadline = Instant::now() + Duration::from_millis(200);
         loop {
-            let missing = due.iter().zip(&before).any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
+            let missing = due
+                .iter()
+                .zip(&before)
+                .any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
             if !missing {
                 return Ok(());
             }
@@ -360,7 +417,9 @@ impl CanLink {
     /// End of session: command Stop (torque off) and flush the frame log.
     pub fn stop(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
         self.command(CommandKind::Stop, sim_t_s)?;
-        self.log.flush().map_err(|e| SessionError::Endpoint(format!("writing frames.log: {e}")))
+        self.log
+            .flush()
+            .map_err(|e| SessionError::Endpoint(format!("writing frames.log: {e}")))
     }
 }
 
@@ -387,11 +446,15 @@ impl Endpoint for CanLink {
         let sent = Instant::now();
         let deadline = match self.timing {
             Timing::Lockstep { timeout } => sent + timeout,
-            Timing::Realtime => cycle_start + Duration::from_micros(u64::from(can_protocol::CYCLE_US)),
+            Timing::Realtime => {
+                cycle_start + Duration::from_micros(u64::from(can_protocol::CYCLE_US))
+            }
         };
         let got = self.await_command(cycle, deadline, t)?;
         if got {
-            self.stats.latency_us.push(sent.elapsed().as_secs_f64() * 1e6);
+            self.stats
+                .latency_us
+                .push(sent.elapsed().as_secs_f64() * 1e6);
             self.consecutive_misses = 0;
             if matches!(self.timing, Timing::Lockstep { .. }) {
                 self.await_due(cycle, t)?;
@@ -424,16 +487,37 @@ impl Endpoint for CanLink {
         let mut m = serde_json::Map::new();
         m.insert("frames_tx".into(), json!(s.tx));
         m.insert("frames_rx".into(), json!(s.rx));
-        m.insert("frames_total".into(), json!(total_tx + total_rx + total_rej));
+        m.insert(
+            "frames_total".into(),
+            json!(total_tx + total_rx + total_rej),
+        );
         m.insert("frames_rejected".into(), json!(s.rejected));
         m.insert("frames_rejected_total".into(), json!(total_rej));
         m.insert("deadline_misses".into(), json!(s.deadline_misses));
         m.insert("due_frames_missing".into(), json!(s.due_frames_missing));
-        m.insert("status_torque_limited".into(), json!(s.status_torque_limited));
+        m.insert(
+            "status_torque_limited".into(),
+            json!(s.status_torque_limited),
+        );
+        m.insert(
+            "controller_rejected".into(),
+            json!({"total": s.controller_rejects.0, "lost": s.controller_rejects.1, "last_reason": s.controller_rejects.2}),
+        );
         m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
         m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));
-        m.insert("latency_max_us".into(), json!(lat.last().copied().unwrap_or(f64::NAN)));
-        m.insert("controller_faults".into(), Value::Array(s.faults.iter().map(|(c, f)| json!({"cycle": c, "code": f})).collect()));
+        m.insert(
+            "latency_max_us".into(),
+            json!(lat.last().copied().unwrap_or(f64::NAN)),
+        );
+        m.insert(
+            "controller_faults".into(),
+            Value::Array(
+                s.faults
+                    .iter()
+                    .map(|(c, f)| json!({"cycle": c, "code": f}))
+                    .collect(),
+            ),
+        );
         m.insert(
             "timing".into(),
             json!(match self.timing {

@@ -8,12 +8,16 @@ use host_hil::output;
 use host_hil::session::{self, RunResult, Scenario};
 use host_hil::sil::{run_node, StopWhen};
 use host_hil::transport::{node_clock, run_session, ControllerKind, TimingKind, Transport};
-use std::time::Duration;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 #[derive(Parser)]
-#[command(name = "hil", version, about = "HIL harness for coordinated flexible-joint arms with hysteresis")]
+#[command(
+    name = "hil",
+    version,
+    about = "HIL harness for coordinated flexible-joint arms with hysteresis"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -24,8 +28,6 @@ enum OnOff {
     On,
     Off,
 }
-
-
 
 #[derive(Subcommand)]
 enum Cmd {
@@ -82,6 +84,11 @@ struct RunArgs {
     /// Lockstep: seconds to wait for a cycle's command before counting a deadline miss.
     #[arg(long, default_value_t = 2.0)]
     lockstep_timeout_s: f64,
+    /// Inject faults: comma-separated key=value among seed, drop, duplicate, corrupt, delay
+    /// (probabilities per sensor frame), noise_rad, noise_n (std devs), sensors_stop_s,
+    /// controller_silent_s (sim times), e.g. `drop=0.001,corrupt=0.001,seed=7`.
+    #[arg(long, value_parser = host_hil::inject::Injection::parse)]
+    inject: Option<host_hil::inject::Injection>,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -100,7 +107,11 @@ fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
 
 fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
     output::prepare_dir(dir)?;
-    let label = if scn.compensation { "compensation on" } else { "compensation off" };
+    let label = if scn.compensation {
+        "compensation on"
+    } else {
+        "compensation off"
+    };
     let pb = progress_bar(quiet, scn.steps(), label);
     let dt = scn.plant.dt_s;
     let res = run_session(scn, tr, Some(dir), |k, _| {
@@ -111,7 +122,11 @@ fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<Ru
     let res = res?;
     output::write_run(dir, scn, &res)?;
     if let Some(e) = &res.error {
-        bail!("run stopped at t = {:.3} s: {e} (partial results in {})", res.metrics.sim_time_s, dir.display());
+        bail!(
+            "run stopped at t = {:.3} s: {e} (partial results in {})",
+            res.metrics.sim_time_s,
+            dir.display()
+        );
     }
     Ok(res)
 }
@@ -123,7 +138,8 @@ fn print_table(rows: &[(&str, &RunResult)]) {
         print!("{name:>16}");
     }
     println!();
-    let lines: [(&str, fn(&session::Metrics) -> f64); 8] = [
+    type Getter = fn(&session::Metrics) -> f64;
+    let lines: [(&str, Getter); 8] = [
         ("pos_err_max_m", |m| m.pos_err_max_m),
         ("pos_err_rms_m", |m| m.pos_err_rms_m),
         ("contact_force_err_max_n", |m| m.contact_force_err_max_n),
@@ -144,9 +160,19 @@ fn print_table(rows: &[(&str, &RunResult)]) {
 
 fn cmd_run(a: RunArgs) -> Result<()> {
     if !(a.lockstep_timeout_s.is_finite() && a.lockstep_timeout_s > 0.0) {
-        bail!("--lockstep-timeout-s must be positive, got {}", a.lockstep_timeout_s);
+        bail!(
+            "--lockstep-timeout-s must be positive, got {}",
+            a.lockstep_timeout_s
+        );
     }
-    let tr = Transport { iface: a.iface.clone(), controller: a.controller, timing: a.timing, lockstep_timeout_s: a.lockstep_timeout_s };
+    let tr = Transport {
+        iface: a.iface.clone(),
+        controller: a.controller,
+        timing: a.timing,
+        lockstep_timeout_s: a.lockstep_timeout_s,
+        inject: a.inject.unwrap_or_default(),
+        ..Transport::default()
+    };
     let mut scn = match &a.config {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
@@ -165,14 +191,27 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             println!("\nwrote {}", a.out.display());
         }
         None => {
-            let on = Scenario { compensation: true, ..scn };
-            let off = Scenario { compensation: false, ..scn };
+            let on = Scenario {
+                compensation: true,
+                ..scn
+            };
+            let off = Scenario {
+                compensation: false,
+                ..scn
+            };
             let r_on = run_one(&on, &a.out.join("compensation_on"), a.quiet, &tr)?;
             let r_off = run_one(&off, &a.out.join("compensation_off"), a.quiet, &tr)?;
-            host_hil::plots::write_comparison(&a.out.join("comparison.svg"), &r_on.trace, &r_off.trace, f64::from(scn.controller.lambda_d_n), scn.settle_s)
-                .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
+            host_hil::plots::write_comparison(
+                &a.out.join("comparison.svg"),
+                &r_on.trace,
+                &r_off.trace,
+                f64::from(scn.controller.lambda_d_n),
+                scn.settle_s,
+            )
+            .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
             print_table(&[("on", &r_on), ("off", &r_off)]);
-            let ratio = |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
+            let ratio =
+                |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
             println!(
                 "\noff/on ratio: pos_err_rms {:.1}×, contact_force_err_rms {:.1}×",
                 ratio(|m| m.pos_err_rms_m),
@@ -190,10 +229,19 @@ fn cmd_controller(a: ControllerArgs) -> Result<()> {
         None => Scenario::default(),
     };
     let mut bus = SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let stop = StopWhen { idle: (a.idle_exit_s > 0.0).then(|| Duration::from_secs_f64(a.idle_exit_s)), ..Default::default() };
+    let stop = StopWhen {
+        idle: (a.idle_exit_s > 0.0).then(|| Duration::from_secs_f64(a.idle_exit_s)),
+        ..Default::default()
+    };
     eprintln!("hil controller: node on {} ({:?} clock)", a.iface, a.timing);
-    let rep = run_node(&mut bus, scn.controller, ctrl_node::NodeConfig::default(), node_clock(a.timing), &stop)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rep = run_node(
+        &mut bus,
+        scn.controller,
+        ctrl_node::NodeConfig::default(),
+        node_clock(a.timing),
+        &stop,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     eprintln!(
         "hil controller: {} frames in, {} out, {} control steps, {} rejected",
         rep.frames_in,

@@ -7,16 +7,19 @@ use std::path::Path;
 
 /// Create `dir` (and parents) and check it is writable, with an error that names it.
 pub fn prepare_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
     let probe = dir.join(".write-test");
-    std::fs::write(&probe, b"").with_context(|| format!("output directory {} is not writable", dir.display()))?;
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output directory {} is not writable", dir.display()))?;
     let _ = std::fs::remove_file(probe);
     Ok(())
 }
 
 /// Read a scenario file; unknown or missing keys are errors that name the key.
 pub fn read_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read config {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("invalid config {}", path.display()))
 }
 
@@ -48,8 +51,18 @@ pub fn write_run(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
     }
     w.flush().context("writing trace.csv")?;
     let fd = scn.controller.f_internal_d_n.map(f64::from);
-    let tag = if scn.compensation { "with compensation" } else { "no compensation" };
-    crate::plots::write_run_figures(dir, &res.trace, f64::from(scn.controller.lambda_d_n), [fd[0], fd[1], -fd[0], -fd[1]], tag)
-        .map_err(|e| anyhow::anyhow!("writing figures: {e}"))?;
+    let tag = if scn.compensation {
+        "with compensation"
+    } else {
+        "no compensation"
+    };
+    crate::plots::write_run_figures(
+        dir,
+        &res.trace,
+        f64::from(scn.controller.lambda_d_n),
+        [fd[0], fd[1], -fd[0], -fd[1]],
+        tag,
+    )
+    .map_err(|e| anyhow::anyhow!("writing figures: {e}"))?;
     Ok(())
 }

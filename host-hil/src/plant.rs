@@ -7,7 +7,9 @@
 //! period (zero-order hold) and integrated with RK4 sub-steps.
 
 use ctrl_core::hysteresis::Backlash;
-use ctrl_core::model::{chain_forward, chain_inverse, ArmParams, ArmTerms, ChainAccel, ObjectParams};
+use ctrl_core::model::{
+    chain_forward, chain_inverse, ArmParams, ArmTerms, ChainAccel, ObjectParams,
+};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -60,7 +62,14 @@ pub struct PlantConfig {
 
 /// The true arm of the default scenario (paper Section 4).
 pub const fn paper_arm(base_x_m: f64, elbow_sign: f64) -> ArmParams<f64> {
-    ArmParams { l1_m: 1.0, l2_m: 1.0, m1_kg: 1.0, m2_kg: 1.0, base_m: [base_x_m, 0.3], elbow_sign }
+    ArmParams {
+        l1_m: 1.0,
+        l2_m: 1.0,
+        m1_kg: 1.0,
+        m2_kg: 1.0,
+        base_m: [base_x_m, 0.3],
+        elbow_sign,
+    }
 }
 
 impl Default for PlantConfig {
@@ -76,9 +85,16 @@ impl Default for PlantConfig {
             },
             jm_kg_m2: 5.0,
             km_nm_rad: 100.0,
-            hysteresis: Some(Backlash { a: 1.0, b: 0.345, c: 3.1635 }),
+            hysteresis: Some(Backlash {
+                a: 1.0,
+                b: 0.345,
+                c: 3.1635,
+            }),
             // 0.5 N·m on every joint at incommensurate frequencies: bounded, unknown to the controller.
-            disturbance: Disturbance { amp_nm: [0.5, 0.3, 0.5, 0.3], omega_rad_s: [2.0, 3.1, 2.3, 2.9] },
+            disturbance: Disturbance {
+                amp_nm: [0.5, 0.3, 0.5, 0.3],
+                omega_rad_s: [2.0, 3.1, 2.3, 2.9],
+            },
             x1_0_m: 0.1,
             lambda_0_n: 10.0,
             f_internal_0_n: [10.0, 10.0],
@@ -151,7 +167,9 @@ pub enum PlantError {
 impl std::fmt::Display for PlantError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            PlantError::OutOfReach(x) => write!(f, "object at x1 = {x:.4} m is out of the arms' reach"),
+            PlantError::OutOfReach(x) => {
+                write!(f, "object at x1 = {x:.4} m is out of the arms' reach")
+            }
             PlantError::Singular(x) => write!(f, "arm Jacobian singular at x1 = {x:.4} m"),
             PlantError::NotFinite => write!(f, "plant state is not finite"),
         }
@@ -165,6 +183,18 @@ struct LinkSide {
     q: [Vector2<f64>; 2],
     qd: [Vector2<f64>; 2],
     terms: [ArmTerms<f64>; 2],
+}
+
+/// One arm's inverse kinematics and terms at a state.
+type ArmState = (Vector2<f64>, Vector2<f64>, ArmTerms<f64>);
+
+/// Everything derived from one state: link side, τ, τ̇, w and the chain solution.
+struct Solved {
+    link: LinkSide,
+    tau: [f64; 4],
+    tau_dot: [f64; 4],
+    w: [f64; 4],
+    acc: ChainAccel<f64>,
 }
 
 /// The simulated plant.
@@ -183,7 +213,14 @@ impl Plant {
     /// The plant at rest at `x1_0_m`, with link torques that hold λ_0 and F_I0 statically and
     /// motor states consistent with them through the hysteresis (δ(0) as configured).
     pub fn new(cfg: PlantConfig) -> Result<Self, PlantError> {
-        let mut plant = Self { cfg, state: PlantState { x1_m: cfg.x1_0_m, ..Default::default() }, t_s: 0.0 };
+        let mut plant = Self {
+            cfg,
+            state: PlantState {
+                x1_m: cfg.x1_0_m,
+                ..Default::default()
+            },
+            t_s: 0.0,
+        };
         let link = plant.link_side(cfg.x1_0_m, 0.0)?;
         let f0 = Vector2::new(cfg.f_internal_0_n[0], cfg.f_internal_0_n[1]);
         let w = chain_inverse(&cfg.object, &link.terms, 0.0, cfg.lambda_0_n, f0);
@@ -218,17 +255,26 @@ impl Plant {
         let obj = &self.cfg.object;
         let x = obj.position(x1);
         let xd = obj.h() * x1d;
-        let arm = |k: usize| -> Result<(Vector2<f64>, Vector2<f64>, ArmTerms<f64>), PlantError> {
+        let arm = |k: usize| -> Result<ArmState, PlantError> {
             let arm = &self.cfg.arms[k];
             let q = arm.ik(&x).ok_or(PlantError::OutOfReach(x1))?;
-            let j_inv = arm.jacobian(&q).try_inverse().ok_or(PlantError::Singular(x1))?;
+            let j_inv = arm
+                .jacobian(&q)
+                .try_inverse()
+                .ok_or(PlantError::Singular(x1))?;
             let qd = j_inv * xd;
-            let terms = arm.terms(&q, &qd, obj.g_m_s2).ok_or(PlantError::Singular(x1))?;
+            let terms = arm
+                .terms(&q, &qd, obj.g_m_s2)
+                .ok_or(PlantError::Singular(x1))?;
             Ok((q, qd, terms))
         };
         let (q0, qd0, t0) = arm(0)?;
         let (q1, qd1, t1) = arm(1)?;
-        Ok(LinkSide { q: [q0, q1], qd: [qd0, qd1], terms: [t0, t1] })
+        Ok(LinkSide {
+            q: [q0, q1],
+            qd: [qd0, qd1],
+            terms: [t0, t1],
+        })
     }
 
     /// Link torques and transmission torques at a state.
@@ -240,21 +286,46 @@ impl Plant {
             tau[j] = km * (s.qm_rad[j] - link.q[j / 2][j % 2]);
             tau_dot[j] = km * (s.qmd_rad_s[j] - link.qd[j / 2][j % 2]);
         }
-        let w = if self.cfg.hysteresis.is_some() { s.w_nm } else { tau };
+        let w = if self.cfg.hysteresis.is_some() {
+            s.w_nm
+        } else {
+            tau
+        };
         (tau, tau_dot, w)
     }
 
-    fn solve(&self, s: &PlantState, t_s: f64) -> Result<(LinkSide, [f64; 4], [f64; 4], [f64; 4], ChainAccel<f64>), PlantError> {
+    fn solve(&self, s: &PlantState, t_s: f64) -> Result<Solved, PlantError> {
         let link = self.link_side(s.x1_m, s.x1d_m_s)?;
         let (tau, tau_dot, w) = self.torques(s, &link);
         let f = self.cfg.disturbance.at(t_s);
-        let acc = chain_forward(&self.cfg.object, &link.terms, &[v2(&w, 0), v2(&w, 1)], &[v2(&f, 0), v2(&f, 1)]);
-        Ok((link, tau, tau_dot, w, acc))
+        let acc = chain_forward(
+            &self.cfg.object,
+            &link.terms,
+            &[v2(&w, 0), v2(&w, 1)],
+            &[v2(&f, 0), v2(&f, 1)],
+        );
+        Ok(Solved {
+            link,
+            tau,
+            tau_dot,
+            w,
+            acc,
+        })
     }
 
     fn derivative(&self, s: &PlantState, t_s: f64, u: &[f64; 4]) -> Result<PlantState, PlantError> {
-        let (_, tau, tau_dot, w, acc) = self.solve(s, t_s)?;
-        let mut d = PlantState { x1_m: s.x1d_m_s, x1d_m_s: acc.x1dd_m_s2, ..Default::default() };
+        let Solved {
+            tau,
+            tau_dot,
+            w,
+            acc,
+            ..
+        } = self.solve(s, t_s)?;
+        let mut d = PlantState {
+            x1_m: s.x1d_m_s,
+            x1d_m_s: acc.x1dd_m_s2,
+            ..Default::default()
+        };
         for j in 0..4 {
             d.qm_rad[j] = s.qmd_rad_s[j];
             d.qmd_rad_s[j] = (u[j] - tau[j]) / self.cfg.jm_kg_m2;
@@ -281,10 +352,15 @@ impl Plant {
             s.x1_m += h / 6.0 * (k1.x1_m + 2.0 * k2.x1_m + 2.0 * k3.x1_m + k4.x1_m);
             s.x1d_m_s += h / 6.0 * (k1.x1d_m_s + 2.0 * k2.x1d_m_s + 2.0 * k3.x1d_m_s + k4.x1d_m_s);
             for j in 0..4 {
-                s.qm_rad[j] += h / 6.0 * (k1.qm_rad[j] + 2.0 * k2.qm_rad[j] + 2.0 * k3.qm_rad[j] + k4.qm_rad[j]);
-                s.qmd_rad_s[j] +=
-                    h / 6.0 * (k1.qmd_rad_s[j] + 2.0 * k2.qmd_rad_s[j] + 2.0 * k3.qmd_rad_s[j] + k4.qmd_rad_s[j]);
-                s.w_nm[j] += h / 6.0 * (k1.w_nm[j] + 2.0 * k2.w_nm[j] + 2.0 * k3.w_nm[j] + k4.w_nm[j]);
+                s.qm_rad[j] += h / 6.0
+                    * (k1.qm_rad[j] + 2.0 * k2.qm_rad[j] + 2.0 * k3.qm_rad[j] + k4.qm_rad[j]);
+                s.qmd_rad_s[j] += h / 6.0
+                    * (k1.qmd_rad_s[j]
+                        + 2.0 * k2.qmd_rad_s[j]
+                        + 2.0 * k3.qmd_rad_s[j]
+                        + k4.qmd_rad_s[j]);
+                s.w_nm[j] +=
+                    h / 6.0 * (k1.w_nm[j] + 2.0 * k2.w_nm[j] + 2.0 * k3.w_nm[j] + k4.w_nm[j]);
             }
             if !(s.x1_m.is_finite() && s.x1d_m_s.is_finite()) {
                 return Err(PlantError::NotFinite);
@@ -298,7 +374,9 @@ impl Plant {
     /// Sensors and internal quantities at the current state.
     pub fn outputs(&self) -> Result<PlantOutputs, PlantError> {
         let s = &self.state;
-        let (link, tau, _, w, acc) = self.solve(s, self.t_s)?;
+        let Solved {
+            link, tau, w, acc, ..
+        } = self.solve(s, self.t_s)?;
         let x = self.cfg.object.position(s.x1_m);
         let mut o = PlantOutputs {
             t_s: self.t_s,
@@ -323,7 +401,8 @@ impl Plant {
         }
         o.grasp_residual_m = grasp;
         // Residual of Φ(x) = x2 − Ω(x1) = 0, measured perpendicular to the line.
-        o.constraint_residual_m = ((x[1] - self.cfg.object.omega(x[0])) * self.cfg.object.alpha_rad.cos()).abs();
+        o.constraint_residual_m =
+            ((x[1] - self.cfg.object.omega(x[0])) * self.cfg.object.alpha_rad.cos()).abs();
         Ok(o)
     }
 
@@ -343,7 +422,8 @@ impl Plant {
         }
         for j in 0..4 {
             let stretch = s.qm_rad[j] - link.q[j / 2][j % 2];
-            e += 0.5 * cfg.jm_kg_m2 * s.qmd_rad_s[j].powi(2) + 0.5 * cfg.km_nm_rad * stretch * stretch;
+            e += 0.5 * cfg.jm_kg_m2 * s.qmd_rad_s[j].powi(2)
+                + 0.5 * cfg.km_nm_rad * stretch * stretch;
         }
         Ok(e)
     }

@@ -32,7 +32,12 @@ fn panel(
         .x_label_area_size(32)
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
-    chart.configure_mesh().x_desc("t [s]").y_desc(y_label).light_line_style(WHITE.mix(0.0)).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc(y_label)
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     for (label, color, pts) in series {
         let c = *color;
         chart
@@ -52,18 +57,40 @@ fn panel(
 /// Every `stride`-th row, to keep the SVGs small (20 000 rows → 2 000 points).
 fn pts(trace: &[TraceRow], f: impl Fn(&TraceRow) -> f64) -> Vec<(f64, f64)> {
     let stride = (trace.len() / 2000).max(1);
-    trace.iter().step_by(stride).map(|r| (r.o.t_s, f(r))).collect()
+    trace
+        .iter()
+        .step_by(stride)
+        .map(|r| (r.o.t_s, f(r)))
+        .collect()
 }
 
 const C1: RGBColor = RGBColor(31, 119, 180);
 const C2: RGBColor = RGBColor(214, 39, 40);
 
 /// Write the four figures of one run into `dir`.
-pub fn write_run_figures(dir: &Path, trace: &[TraceRow], lambda_d_n: f64, fid_n: [f64; 4], tag: &str) -> Result<(), Box<dyn std::error::Error>> {
+pub fn write_run_figures(
+    dir: &Path,
+    trace: &[TraceRow],
+    lambda_d_n: f64,
+    fid_n: [f64; 4],
+    tag: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
     let figs: [(&str, &str, usize); 4] = [
-        ("fig_tracking.svg", "Object position and velocity tracking", 2),
-        ("fig_tracking_error.svg", "Position and velocity tracking errors", 2),
-        ("fig_contact_force_error.svg", "Contact force tracking error", 1),
+        (
+            "fig_tracking.svg",
+            "Object position and velocity tracking",
+            2,
+        ),
+        (
+            "fig_tracking_error.svg",
+            "Position and velocity tracking errors",
+            2,
+        ),
+        (
+            "fig_contact_force_error.svg",
+            "Contact force tracking error",
+            1,
+        ),
         ("fig_internal_force_error.svg", "Internal force errors", 2),
     ];
     for (i, (file, title, rows)) in figs.iter().enumerate() {
@@ -74,21 +101,52 @@ pub fn write_run_figures(dir: &Path, trace: &[TraceRow], lambda_d_n: f64, fid_n:
         let t = |s: &str| format!("{title} ({tag}): {s}");
         match i {
             0 => {
-                panel(&areas[0], &t("x1"), "x1 [m]", &[("x1", C1, pts(trace, |r| r.o.x_m[0])), ("x1d", C2, pts(trace, |r| r.x1d_m))])?;
-                panel(&areas[1], &t("ẋ1"), "ẋ1 [m/s]", &[("ẋ1", C1, pts(trace, |r| r.o.x1d_m_s)), ("ẋ1d", C2, pts(trace, |r| r.x1d_dot_m_s))])?;
+                panel(
+                    &areas[0],
+                    &t("x1"),
+                    "x1 [m]",
+                    &[
+                        ("x1", C1, pts(trace, |r| r.o.x_m[0])),
+                        ("x1d", C2, pts(trace, |r| r.x1d_m)),
+                    ],
+                )?;
+                panel(
+                    &areas[1],
+                    &t("ẋ1"),
+                    "ẋ1 [m/s]",
+                    &[
+                        ("ẋ1", C1, pts(trace, |r| r.o.x1d_m_s)),
+                        ("ẋ1d", C2, pts(trace, |r| r.x1d_dot_m_s)),
+                    ],
+                )?;
             }
             1 => {
-                panel(&areas[0], &t("e = x1 − x1d"), "e [m]", &[("e", C1, pts(trace, |r| r.o.x_m[0] - r.x1d_m))])?;
-                panel(&areas[1], &t("ė"), "ė [m/s]", &[("ė", C1, pts(trace, |r| r.o.x1d_m_s - r.x1d_dot_m_s))])?;
+                panel(
+                    &areas[0],
+                    &t("e = x1 − x1d"),
+                    "e [m]",
+                    &[("e", C1, pts(trace, |r| r.o.x_m[0] - r.x1d_m))],
+                )?;
+                panel(
+                    &areas[1],
+                    &t("ė"),
+                    "ė [m/s]",
+                    &[("ė", C1, pts(trace, |r| r.o.x1d_m_s - r.x1d_dot_m_s))],
+                )?;
             }
             2 => {
-                panel(&areas[0], &t("λ − λd"), "e_λ [N]", &[("e_λ", C1, pts(trace, |r| r.o.lambda_n - lambda_d_n))])?;
+                panel(
+                    &areas[0],
+                    &t("λ − λd"),
+                    "e_λ [N]",
+                    &[("e_λ", C1, pts(trace, |r| r.o.lambda_n - lambda_d_n))],
+                )?;
             }
             _ => {
-                for arm in 0..2 {
+                for (arm, area) in areas.iter().enumerate().take(2) {
                     let (jx, jy) = (2 * arm, 2 * arm + 1);
                     panel(
-                        &areas[arm],
+                        area,
                         &t(&format!("arm {}", arm + 1)),
                         "e_FI [N]",
                         &[
@@ -106,7 +164,13 @@ pub fn write_run_figures(dir: &Path, trace: &[TraceRow], lambda_d_n: f64, fid_n:
 
 /// Overlay of the compensated and uncompensated runs' errors (`comparison.svg`).
 /// Only rows with t ≥ `from_s` are drawn (the settled window, where the difference shows).
-pub fn write_comparison(path: &Path, on: &[TraceRow], off: &[TraceRow], lambda_d_n: f64, from_s: f64) -> Result<(), Box<dyn std::error::Error>> {
+pub fn write_comparison(
+    path: &Path,
+    on: &[TraceRow],
+    off: &[TraceRow],
+    lambda_d_n: f64,
+    from_s: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
     let cut = |t: &[TraceRow]| t.iter().position(|r| r.o.t_s >= from_s).unwrap_or(0);
     let (on, off) = (&on[cut(on)..], &off[cut(off)..]);
     let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
@@ -116,13 +180,19 @@ pub fn write_comparison(path: &Path, on: &[TraceRow], off: &[TraceRow], lambda_d
         &areas[0],
         "Position error, with and without hysteresis compensation (settled window)",
         "e [m]",
-        &[("off", C2, pts(off, |r| r.o.x_m[0] - r.x1d_m)), ("on", C1, pts(on, |r| r.o.x_m[0] - r.x1d_m))],
+        &[
+            ("off", C2, pts(off, |r| r.o.x_m[0] - r.x1d_m)),
+            ("on", C1, pts(on, |r| r.o.x_m[0] - r.x1d_m)),
+        ],
     )?;
     panel(
         &areas[1],
         "Contact force error, with and without hysteresis compensation (settled window)",
         "e_λ [N]",
-        &[("off", C2, pts(off, |r| r.o.lambda_n - lambda_d_n)), ("on", C1, pts(on, |r| r.o.lambda_n - lambda_d_n))],
+        &[
+            ("off", C2, pts(off, |r| r.o.lambda_n - lambda_d_n)),
+            ("on", C1, pts(on, |r| r.o.lambda_n - lambda_d_n)),
+        ],
     )?;
     root.present()?;
     Ok(())

@@ -10,7 +10,10 @@ pub fn print_bus_load() {
         NOMINAL_BPS / 1000,
         DATA_BPS / 1_000_000
     );
-    println!("{:<16} {:>5} {:>4} {:>12} {:>9} {:>9} {:>9}", "frame", "id", "len", "schedule", "nom bits", "data bits", "time µs");
+    println!(
+        "{:<16} {:>5} {:>4} {:>12} {:>9} {:>9} {:>9}",
+        "frame", "id", "len", "schedule", "nom bits", "data bits", "time µs"
+    );
     for f in budget() {
         let sched = match f.schedule {
             Schedule::EveryCycle => "1 ms".to_string(),
@@ -30,7 +33,10 @@ pub fn print_bus_load() {
         100.0 * w.load(),
         100.0 * MAX_LOAD
     );
-    let events: f64 = budget().filter(|f| f.schedule == Schedule::Event).map(|f| f.time_us).sum();
+    let events: f64 = budget()
+        .filter(|f| f.schedule == Schedule::Event)
+        .map(|f| f.time_us)
+        .sum();
     println!(
         "with every event frame in the same cycle too: {:.1} µs = {:.1} %",
         w.busy_us + events,

@@ -114,7 +114,10 @@ impl Direct {
 impl Endpoint for Direct {
     fn cycle(&mut self, _k: u64, sensors: &PlantOutputs) -> Result<Reply, SessionError> {
         let out = self.0.step(&measurement(sensors));
-        Ok(Reply { u_nm: out.u_nm.map(f64::from), output: out })
+        Ok(Reply {
+            u_nm: out.u_nm.map(f64::from),
+            output: out,
+        })
     }
 }
 
@@ -134,7 +137,8 @@ pub struct TraceRow {
 }
 
 /// The columns of `trace.csv`, in order.
-pub const TRACE_HEADER: &str = "t_s,x1_m,x1d_m,x1dot_m_s,x1dot_d_m_s,lambda_n,fi1x_n,fi1y_n,fi2x_n,fi2y_n,\
+pub const TRACE_HEADER: &str =
+    "t_s,x1_m,x1d_m,x1dot_m_s,x1dot_d_m_s,lambda_n,fi1x_n,fi1y_n,fi2x_n,fi2y_n,\
 w1_nm,w2_nm,w3_nm,w4_nm,tau1_nm,tau2_nm,tau3_nm,tau4_nm,u1_nm,u2_nm,u3_nm,u4_nm,\
 a0_hat,a1_hat,a2_hat,e_ctrl_m,e_lambda_ctrl_n,constraint_residual_m";
 
@@ -144,15 +148,29 @@ impl TraceRow {
         use std::fmt::Write;
         let o = &self.o;
         let mut s = String::with_capacity(400);
-        let _ = write!(s, "{:.3},{:.9},{:.9},{:.9},{:.9},{:.6}", o.t_s, o.x_m[0], self.x1d_m, o.x1d_m_s, self.x1d_dot_m_s, o.lambda_n);
-        for v in self.fi_n.iter().chain(&o.w_nm).chain(&o.tau_nm).chain(&self.reply.u_nm) {
+        let _ = write!(
+            s,
+            "{:.3},{:.9},{:.9},{:.9},{:.9},{:.6}",
+            o.t_s, o.x_m[0], self.x1d_m, o.x1d_m_s, self.x1d_dot_m_s, o.lambda_n
+        );
+        for v in self
+            .fi_n
+            .iter()
+            .chain(&o.w_nm)
+            .chain(&o.tau_nm)
+            .chain(&self.reply.u_nm)
+        {
             let _ = write!(s, ",{v:.6}");
         }
         let out = &self.reply.output;
         for g in out.gains {
             let _ = write!(s, ",{g:.6}");
         }
-        let _ = write!(s, ",{:.9},{:.6},{:.3e}", out.telemetry.e_m, out.telemetry.e_lambda_n, o.constraint_residual_m);
+        let _ = write!(
+            s,
+            ",{:.9},{:.6},{:.3e}",
+            out.telemetry.e_m, out.telemetry.e_lambda_n, o.constraint_residual_m
+        );
         s
     }
 }
@@ -200,7 +218,14 @@ struct Acc {
 
 impl Acc {
     fn new(compensation: bool) -> Self {
-        Self { m: Metrics { lambda_min_n: f64::INFINITY, compensation, ..Default::default() }, ..Default::default() }
+        Self {
+            m: Metrics {
+                lambda_min_n: f64::INFINITY,
+                compensation,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
     }
 
     fn add(&mut self, scn: &Scenario, row: &TraceRow) {
@@ -218,8 +243,8 @@ impl Acc {
             m.contact_force_err_max_n = m.contact_force_err_max_n.max(el.abs());
             self.pos_sq += e * e;
             self.lam_sq += el * el;
-            for j in 0..4 {
-                let ef = row.fi_n[j] - fid[j];
+            for (fi, fid) in row.fi_n.iter().zip(fid) {
+                let ef = fi - fid;
                 m.internal_force_err_max_n = m.internal_force_err_max_n.max(ef.abs());
                 self.fi_sq += ef * ef / 4.0;
             }
@@ -252,7 +277,11 @@ pub struct RunResult {
 }
 
 /// Run a scenario against an endpoint; `progress(k, n)` is called every 100 periods.
-pub fn run(scn: &Scenario, endpoint: &mut dyn Endpoint, mut progress: impl FnMut(u64, u64)) -> Result<RunResult, SessionError> {
+pub fn run(
+    scn: &Scenario,
+    endpoint: &mut dyn Endpoint,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<RunResult, SessionError> {
     let start = std::time::Instant::now();
     let mut plant = Plant::new(scn.plant)?;
     let n = scn.steps();
@@ -279,7 +308,13 @@ pub fn run(scn: &Scenario, endpoint: &mut dyn Endpoint, mut progress: impl FnMut
             nalgebra::Vector2::new(o.fe_n[0], o.fe_n[1]),
             nalgebra::Vector2::new(o.fe_n[2], o.fe_n[3]),
         ]);
-        let row = TraceRow { o, x1d_m: d.x_m, x1d_dot_m_s: d.xd_m_s, fi_n: [f[0], f[1], -f[0], -f[1]], reply };
+        let row = TraceRow {
+            o,
+            x1d_m: d.x_m,
+            x1d_dot_m_s: d.xd_m_s,
+            fi_n: [f[0], f[1], -f[0], -f[1]],
+            reply,
+        };
         acc.add(scn, &row);
         trace.push(row);
         if let Err(e) = plant.step(&reply.u_nm) {
@@ -292,6 +327,15 @@ pub fn run(scn: &Scenario, endpoint: &mut dyn Endpoint, mut progress: impl FnMut
     }
     progress(n, n);
     let steps = trace.len() as u64;
-    let metrics = acc.finish(steps, steps as f64 * scn.plant.dt_s, start.elapsed().as_secs_f64());
-    Ok(RunResult { trace, metrics, extra: endpoint.extra_metrics(), error })
+    let metrics = acc.finish(
+        steps,
+        steps as f64 * scn.plant.dt_s,
+        start.elapsed().as_secs_f64(),
+    );
+    Ok(RunResult {
+        trace,
+        metrics,
+        extra: endpoint.extra_metrics(),
+        error,
+    })
 }

@@ -38,18 +38,31 @@ pub struct Transport {
     pub timing: TimingKind,
     /// Lockstep: wait for a command this long before counting a deadline miss.
     pub lockstep_timeout_s: f64,
+    /// Faults injected on the plant's side of the bus.
+    pub inject: crate::inject::Injection,
+    /// What the plant does when commands are late.
+    pub miss_policy: MissPolicy,
 }
 
 impl Default for Transport {
     fn default() -> Self {
-        Self { iface: None, controller: ControllerKind::Inproc, timing: TimingKind::Lockstep, lockstep_timeout_s: 2.0 }
+        Self {
+            iface: None,
+            controller: ControllerKind::Inproc,
+            timing: TimingKind::Lockstep,
+            lockstep_timeout_s: 2.0,
+            inject: Default::default(),
+            miss_policy: MissPolicy::default(),
+        }
     }
 }
 
 /// Open a SocketCAN interface as a bus.
 pub fn open_bus(iface: &Option<String>) -> Result<Box<dyn Bus>> {
     match iface {
-        Some(i) => Ok(Box::new(SocketCanBus::open(i).map_err(|e| anyhow::anyhow!("{e}"))?)),
+        Some(i) => Ok(Box::new(
+            SocketCanBus::open(i).map_err(|e| anyhow::anyhow!("{e}"))?,
+        )),
         None => bail!("internal: no interface"),
     }
 }
@@ -85,7 +98,9 @@ impl Drop for Peer {
 /// The node clock that goes with a timing mode.
 pub fn node_clock(t: TimingKind) -> NodeClock {
     match t {
-        TimingKind::Lockstep => NodeClock::Virtual { grace: Duration::from_millis(500) },
+        TimingKind::Lockstep => NodeClock::Virtual {
+            grace: Duration::from_millis(500),
+        },
         TimingKind::Realtime => NodeClock::Wall,
     }
 }
@@ -98,7 +113,13 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
         let cfg = scn.controller;
         let clock = node_clock(tr.timing);
         let h = std::thread::spawn(move || {
-            if let Err(e) = run_node(bus.as_mut(), cfg, ctrl_node::NodeConfig::default(), clock, &s2) {
+            if let Err(e) = run_node(
+                bus.as_mut(),
+                cfg,
+                ctrl_node::NodeConfig::default(),
+                clock,
+                &s2,
+            ) {
                 eprintln!("controller node stopped: {e}");
             }
         });
@@ -115,7 +136,10 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
             Ok((plant, spawn_thread(node)))
         }
         (ControllerKind::Sil | ControllerKind::External, None) => {
-            bail!("--controller {:?} needs a CAN interface: add --iface vcan0 (or can0)", tr.controller)
+            bail!(
+                "--controller {:?} needs a CAN interface: add --iface vcan0 (or can0)",
+                tr.controller
+            )
         }
         (ControllerKind::Sil, Some(iface)) => {
             let plant = open_bus(&tr.iface)?;
@@ -127,7 +151,16 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
                 TimingKind::Realtime => "realtime",
             };
             let child = std::process::Command::new(exe)
-                .args(["controller", "--iface", iface, "--timing", timing, "--idle-exit-s", "10", "--config"])
+                .args([
+                    "controller",
+                    "--iface",
+                    iface,
+                    "--timing",
+                    timing,
+                    "--idle-exit-s",
+                    "10",
+                    "--config",
+                ])
                 .arg(&cfg_path)
                 .stdin(std::process::Stdio::null())
                 .spawn()
@@ -140,11 +173,14 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
     }
 }
 
-
-
 /// Run a scenario through frames over the transport; writes `frames.log` (and the SIL
 /// controller's config) into `dir` when given.
-pub fn run_session(scn: &Scenario, tr: &Transport, dir: Option<&Path>, progress: impl FnMut(u64, u64)) -> Result<RunResult> {
+pub fn run_session(
+    scn: &Scenario,
+    tr: &Transport,
+    dir: Option<&Path>,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
     let tmp;
     let dir = match dir {
         Some(d) => d,
@@ -154,18 +190,38 @@ pub fn run_session(scn: &Scenario, tr: &Transport, dir: Option<&Path>, progress:
         }
     };
     let (bus, peer) = start_peer(tr, scn, dir)?;
+    let injected = std::sync::Arc::new(std::sync::Mutex::new(crate::inject::Injected::default()));
+    let bus: Box<dyn Bus> = if tr.inject.is_active() {
+        Box::new(crate::inject::FaultyBus::new(bus, tr.inject).reporting_to(injected.clone()))
+    } else {
+        bus
+    };
     let timing = match tr.timing {
-        TimingKind::Lockstep => Timing::Lockstep { timeout: Duration::from_secs_f64(tr.lockstep_timeout_s) },
+        TimingKind::Lockstep => Timing::Lockstep {
+            timeout: Duration::from_secs_f64(tr.lockstep_timeout_s),
+        },
         TimingKind::Realtime => Timing::Realtime,
     };
     let log_path = dir.join("frames.log");
     let log = FrameLog::create(Some(&log_path), tr.iface.as_deref().unwrap_or("inproc"))
         .with_context(|| format!("creating {}", log_path.display()))?;
-    let mut link = CanLink::new(bus, timing, MissPolicy::default(), scn.compensation, log);
+    let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     let res = session::run(scn, &mut link, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
-    link.stop(res.metrics.sim_time_s).map_err(|e| anyhow::anyhow!("{e}"))?;
+    link.stop(res.metrics.sim_time_s)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     drop(peer);
     res.extra = session::Endpoint::extra_metrics(&link);
+    if tr.inject.is_active() {
+        let i = *injected.lock().expect("injection counters");
+        res.extra.insert(
+            "injected".into(),
+            serde_json::json!({
+                "config": tr.inject,
+                "dropped": i.dropped, "duplicated": i.duplicated, "corrupted": i.corrupted,
+                "delayed": i.delayed, "silenced": i.silenced,
+            }),
+        );
+    }
     Ok(res)
 }

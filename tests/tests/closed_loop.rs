@@ -6,9 +6,13 @@ use host_hil::session::{run, Direct, Metrics, RunResult, Scenario};
 use host_hil::transport::{run_session, Transport};
 
 fn via_frames(compensation: bool) -> (RunResult, tempdir::Dir) {
-    let scn = Scenario { compensation, ..Scenario::default() };
+    let scn = Scenario {
+        compensation,
+        ..Scenario::default()
+    };
     let dir = tempdir::Dir::new(if compensation { "on" } else { "off" });
-    let res = run_session(&scn, &Transport::default(), Some(dir.path()), |_, _| {}).expect("session runs");
+    let res = run_session(&scn, &Transport::default(), Some(dir.path()), |_, _| {})
+        .expect("session runs");
     assert!(res.error.is_none(), "stopped early: {:?}", res.error);
     (res, dir)
 }
@@ -16,12 +20,32 @@ fn via_frames(compensation: bool) -> (RunResult, tempdir::Dir) {
 fn assert_thresholds(m: &Metrics) {
     assert_eq!(m.steps, 20_000);
     assert!(m.pos_err_max_m <= 1e-3, "pos_err_max_m {}", m.pos_err_max_m);
-    assert!(m.contact_force_err_rms_n <= 0.1, "contact_force_err_rms_n {}", m.contact_force_err_rms_n);
-    assert!(m.contact_force_err_max_n <= 1.0, "contact_force_err_max_n {}", m.contact_force_err_max_n);
-    assert!(m.internal_force_err_max_n <= 1.0, "internal_force_err_max_n {}", m.internal_force_err_max_n);
+    assert!(
+        m.contact_force_err_rms_n <= 0.1,
+        "contact_force_err_rms_n {}",
+        m.contact_force_err_rms_n
+    );
+    assert!(
+        m.contact_force_err_max_n <= 1.0,
+        "contact_force_err_max_n {}",
+        m.contact_force_err_max_n
+    );
+    assert!(
+        m.internal_force_err_max_n <= 1.0,
+        "internal_force_err_max_n {}",
+        m.internal_force_err_max_n
+    );
     assert!(m.lambda_min_n > 0.0, "lambda_min_n {}", m.lambda_min_n);
-    assert!(m.constraint_residual_max_m <= 1e-9, "constraint_residual_max_m {}", m.constraint_residual_max_m);
-    assert!(m.grasp_residual_max_m <= 1e-9, "grasp_residual_max_m {}", m.grasp_residual_max_m);
+    assert!(
+        m.constraint_residual_max_m <= 1e-9,
+        "constraint_residual_max_m {}",
+        m.constraint_residual_max_m
+    );
+    assert!(
+        m.grasp_residual_max_m <= 1e-9,
+        "grasp_residual_max_m {}",
+        m.grasp_residual_max_m
+    );
 }
 
 #[test]
@@ -34,8 +58,15 @@ fn compensated_loop_through_frames_meets_the_thresholds_and_counts_every_frame()
     assert_eq!(x["due_frames_missing"], 0);
     // One torque command per plant period plus the start-up cycle.
     assert_eq!(x["frames_rx"]["TorqueCmd"], 20_001);
-    let logged = std::fs::read_to_string(dir.path().join("frames.log")).unwrap().lines().count();
-    assert_eq!(serde_json::json!(logged), x["frames_total"], "frames.log and metrics disagree");
+    let logged = std::fs::read_to_string(dir.path().join("frames.log"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(
+        serde_json::json!(logged),
+        x["frames_total"],
+        "frames.log and metrics disagree"
+    );
 }
 
 #[test]
@@ -47,7 +78,11 @@ fn quantisation_through_frames_changes_the_result_only_slightly() {
     let (framed, _d) = via_frames(true);
     // 1 µrad / 10 µrad/s / 1 mN quantisation: the position metric moves by far less than 10 %.
     let rel = (framed.metrics.pos_err_max_m - direct.pos_err_max_m).abs() / direct.pos_err_max_m;
-    assert!(rel < 0.1, "quantisation changed pos_err_max_m by {:.1} %", rel * 100.0);
+    assert!(
+        rel < 0.1,
+        "quantisation changed pos_err_max_m by {:.1} %",
+        rel * 100.0
+    );
 }
 
 #[test]
@@ -68,7 +103,11 @@ fn two_in_process_runs_give_byte_identical_traces() {
 fn uncompensated_loop_is_measurably_worse() {
     let (on, _d1) = via_frames(true);
     let (off, _d2) = via_frames(false);
-    assert!(off.metrics.lambda_min_n > 0.0, "object lifted off without compensation: {}", off.metrics.lambda_min_n);
+    assert!(
+        off.metrics.lambda_min_n > 0.0,
+        "object lifted off without compensation: {}",
+        off.metrics.lambda_min_n
+    );
     let pos = off.metrics.pos_err_rms_m / on.metrics.pos_err_rms_m;
     let lam = off.metrics.contact_force_err_rms_n / on.metrics.contact_force_err_rms_n;
     assert!(pos >= 3.0, "position RMS ratio off/on {pos}");

@@ -5,7 +5,10 @@ use host_hil::plant::{Disturbance, Plant, PlantConfig};
 fn ideal_transmission() -> PlantConfig {
     PlantConfig {
         hysteresis: None,
-        disturbance: Disturbance { amp_nm: [0.0; 4], omega_rad_s: [0.0; 4] },
+        disturbance: Disturbance {
+            amp_nm: [0.0; 4],
+            omega_rad_s: [0.0; 4],
+        },
         ..PlantConfig::default()
     }
 }
@@ -27,8 +30,14 @@ fn unforced_plant_conserves_energy() {
         let ke: f64 = p.state().qmd_rad_s.iter().map(|v| 0.5 * 5.0 * v * v).sum();
         swing = swing.max(ke);
     }
-    assert!(swing > 1.0, "the test must move the plant (motor KE {swing} J)");
-    assert!(max_drift < 1e-7 * swing.max(1.0), "energy drift {max_drift} J for swing {swing} J");
+    assert!(
+        swing > 1.0,
+        "the test must move the plant (motor KE {swing} J)"
+    );
+    assert!(
+        max_drift < 1e-7 * swing.max(1.0),
+        "energy drift {max_drift} J for swing {swing} J"
+    );
 }
 
 /// With constant motor torques the energy balance is exact: E(t) − E(0) = Σ u_j·(q_mj(t) − q_mj(0)).
@@ -48,7 +57,10 @@ fn constant_torque_work_balances_energy() {
         worst = worst.max((e - e0 - w_in).abs());
         moved = moved.max(w_in.abs());
     }
-    assert!(moved > 0.1, "input work {moved} J too small to test anything");
+    assert!(
+        moved > 0.1,
+        "input work {moved} J too small to test anything"
+    );
     assert!(worst < 1e-6, "energy balance residual {worst} J");
 }
 

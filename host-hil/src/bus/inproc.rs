@@ -25,7 +25,13 @@ impl InProcBus {
     pub fn pair() -> (InProcBus, InProcBus) {
         let a = Arc::new(Queue::default());
         let b = Arc::new(Queue::default());
-        (InProcBus { rx: a.clone(), tx: b.clone() }, InProcBus { rx: b, tx: a })
+        (
+            InProcBus {
+                rx: a.clone(),
+                tx: b.clone(),
+            },
+            InProcBus { rx: b, tx: a },
+        )
     }
 }
 
@@ -69,7 +75,12 @@ impl Bus for InProcBus {
             if now >= deadline {
                 return Ok(None);
             }
-            g = self.rx.ready.wait_timeout(g, deadline - now).map_err(|_| BusError::Disconnected)?.0;
+            g = self
+                .rx
+                .ready
+                .wait_timeout(g, deadline - now)
+                .map_err(|_| BusError::Disconnected)?
+                .0;
         }
     }
 }
@@ -82,13 +93,23 @@ mod tests {
     fn frames_cross_in_order_and_time_out_when_idle() {
         let (mut a, mut b) = InProcBus::pair();
         for i in 0..3u8 {
-            a.send(&RawFrame::new(0x100 + i as u16, &[i]).unwrap()).unwrap();
+            a.send(&RawFrame::new(0x100 + i as u16, &[i]).unwrap())
+                .unwrap();
         }
         for i in 0..3u8 {
-            assert_eq!(b.recv_timeout(Duration::from_millis(10)).unwrap().unwrap().data(), &[i]);
+            assert_eq!(
+                b.recv_timeout(Duration::from_millis(10))
+                    .unwrap()
+                    .unwrap()
+                    .data(),
+                &[i]
+            );
         }
         assert_eq!(b.recv_timeout(Duration::from_millis(5)).unwrap(), None);
         drop(a);
-        assert!(matches!(b.recv_timeout(Duration::from_millis(5)), Err(BusError::Disconnected)));
+        assert!(matches!(
+            b.recv_timeout(Duration::from_millis(5)),
+            Err(BusError::Disconnected)
+        ));
     }
 }
