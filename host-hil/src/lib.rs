@@ -5,6 +5,7 @@ pub mod link;
 pub mod output;
 pub mod plant;
 pub mod plots;
+pub mod qemu;
 pub mod report;
 pub mod session;
 pub mod sil;

@@ -348,17 +348,24 @@ impl CanLink {
     /// Init to Ready, then the compensation command and Start take it to Running. The plant is
     /// held (not stepped) meanwhile, as a brake would hold a real arm.
     fn preamble(&mut self, o: &PlantOutputs) -> Result<(), SessionError> {
+        // A controller process (or QEMU) may still be opening its socket when the first set
+        // goes out: resend the same frames with the same counters (a node that did get them
+        // rejects the copy as Repeated) until one is answered, for up to STARTUP_WAIT.
+        const STARTUP_WAIT: Duration = Duration::from_secs(20);
+        const RESEND: Duration = Duration::from_millis(250);
         self.t0 = Instant::now();
-        self.send_sensors(0, o)?;
-        let wait = match self.timing {
-            Timing::Lockstep { timeout } => timeout,
-            Timing::Realtime => Duration::from_secs(2),
-        };
-        if !self.await_command(0, Instant::now() + wait, o.t_s)? {
-            return Err(SessionError::Endpoint(format!(
-                "no controller answered the first sensor set within {:.1} s: is a controller node on the bus?",
-                wait.as_secs_f64()
-            )));
+        let give_up = Instant::now() + STARTUP_WAIT;
+        loop {
+            self.send_sensors(0, o)?;
+            if self.await_command(0, (Instant::now() + RESEND).min(give_up), o.t_s)? {
+                break;
+            }
+            if Instant::now() >= give_up {
+                return Err(SessionError::Endpoint(format!(
+                    "no controller answered the first sensor set within {} s: is a controller node on the bus?",
+                    STARTUP_WAIT.as_secs()
+                )));
+            }
         }
         let comp = if self.compensation {
             CommandKind::CompensationOn
@@ -518,6 +525,9 @@ impl Endpoint for CanLink {
                     .collect(),
             ),
         );
+        for (k, v) in self.bus.report() {
+            m.insert(k, v);
+        }
         m.insert(
             "timing".into(),
             json!(match self.timing {

@@ -89,6 +89,10 @@ struct RunArgs {
     /// controller_silent_s (sim times), e.g. `drop=0.001,corrupt=0.001,seed=7`.
     #[arg(long, value_parser = host_hil::inject::Injection::parse)]
     inject: Option<host_hil::inject::Injection>,
+    /// Firmware image for --controller qemu (default: target/firmware/qemu.elf, built by
+    /// scripts/firmware-build).
+    #[arg(long)]
+    firmware: Option<PathBuf>,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -171,6 +175,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         timing: a.timing,
         lockstep_timeout_s: a.lockstep_timeout_s,
         inject: a.inject.unwrap_or_default(),
+        firmware: a.firmware.clone(),
         ..Transport::default()
     };
     let mut scn = match &a.config {

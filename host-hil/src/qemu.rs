@@ -360,6 +360,28 @@ impl Bus for QemuBus {
             }
         }
     }
+
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = serde_json::Map::new();
+        if let Some(r) = self.step_report() {
+            let unit = if r.instructions {
+                "instructions"
+            } else {
+                "ticks_40ns"
+            };
+            m.insert(
+                "firmware_step".into(),
+                serde_json::json!({"steps": r.steps, "mean": r.mean, "max": r.max, "unit": unit,
+                    "mean_us_at_170mhz_cpi1": if r.instructions { r.mean as f64 / 170.0 } else { f64::NAN }}),
+            );
+        }
+        let d = self.decode_stats();
+        m.insert(
+            "uart_decoder".into(),
+            serde_json::json!({"frames": d.frames, "crc_errors": d.crc_errors, "header_errors": d.header_errors, "skipped_bytes": d.skipped_bytes}),
+        );
+        m
+    }
 }
 
 impl Drop for QemuBus {

@@ -2,6 +2,7 @@
 
 use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
 use crate::link::{CanLink, FrameLog, MissPolicy, Timing};
+use crate::qemu::{QemuBus, QemuOptions};
 use crate::session::{self, RunResult, Scenario};
 use crate::sil::{run_node, NodeClock, StopWhen};
 use anyhow::{bail, Context, Result};
@@ -25,6 +26,9 @@ pub enum ControllerKind {
     Sil,
     /// A controller already on the bus, e.g. a real board (needs --iface).
     External,
+    /// The firmware's QEMU image (target/firmware/qemu.elf) in qemu-system-arm; with --iface,
+    /// bridged onto that interface.
+    Qemu,
 }
 
 /// How the session reaches the controller.
@@ -42,6 +46,8 @@ pub struct Transport {
     pub inject: crate::inject::Injection,
     /// What the plant does when commands are late.
     pub miss_policy: MissPolicy,
+    /// The QEMU firmware image (`--controller qemu`); default target/firmware/qemu.elf.
+    pub firmware: Option<std::path::PathBuf>,
 }
 
 impl Default for Transport {
@@ -53,6 +59,7 @@ impl Default for Transport {
             lockstep_timeout_s: 2.0,
             inject: Default::default(),
             miss_policy: MissPolicy::default(),
+            firmware: None,
         }
     }
 }
@@ -93,6 +100,59 @@ impl Drop for Peer {
             }
         }
     }
+}
+
+fn qemu_options(tr: &Transport) -> QemuOptions {
+    let mut o = QemuOptions::default();
+    if let Some(img) = &tr.firmware {
+        o.image = img.clone();
+    }
+    o
+}
+
+/// Forward frames both ways between the QEMU firmware and a CAN interface, in a thread.
+fn bridge(mut qemu: Box<dyn Bus>, mut can: Box<dyn Bus>) -> Peer {
+    let stop = StopWhen::default();
+    let s2 = stop.clone();
+    let h = std::thread::spawn(move || {
+        while !s2.flag.load(Ordering::Relaxed) {
+            let mut idle = true;
+            match can.recv_timeout(Duration::from_micros(200)) {
+                Ok(Some(f)) => {
+                    idle = false;
+                    if let Err(e) = qemu.send(&f) {
+                        eprintln!("qemu bridge: {e}");
+                        return;
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    eprintln!("qemu bridge: {e}");
+                    return;
+                }
+            }
+            loop {
+                match qemu.recv_timeout(if idle {
+                    Duration::from_micros(200)
+                } else {
+                    Duration::ZERO
+                }) {
+                    Ok(Some(f)) => {
+                        if let Err(e) = can.send(&f) {
+                            eprintln!("qemu bridge: {e}");
+                            return;
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        eprintln!("qemu bridge: {e}");
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    Peer::Thread(stop, Some(h))
 }
 
 /// The node clock that goes with a timing mode.
@@ -170,6 +230,22 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
             Ok((plant, Peer::Process(child)))
         }
         (ControllerKind::External, Some(_)) => Ok((open_bus(&tr.iface)?, Peer::None)),
+        (ControllerKind::Qemu, None) => {
+            if tr.timing == TimingKind::Realtime {
+                bail!("--controller qemu runs in lockstep only: QEMU emulates the M4F slower than real time");
+            }
+            let q = QemuBus::spawn(qemu_options(tr)).map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok((Box::new(q), Peer::None))
+        }
+        (ControllerKind::Qemu, Some(_)) => {
+            if tr.timing == TimingKind::Realtime {
+                bail!("--controller qemu runs in lockstep only: QEMU emulates the M4F slower than real time");
+            }
+            let q = QemuBus::spawn(qemu_options(tr)).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let can = open_bus(&tr.iface)?;
+            let plant = open_bus(&tr.iface)?;
+            Ok((plant, bridge(Box::new(q), can)))
+        }
     }
 }
 

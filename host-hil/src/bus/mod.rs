@@ -36,4 +36,8 @@ pub trait Bus: Send {
     /// Receive the next frame from the other nodes, waiting at most `timeout`;
     /// `Ok(None)` on timeout.
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<RawFrame>, BusError>;
+    /// What the transport itself wants in `metrics.json` (e.g. the QEMU firmware's step cost).
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        serde_json::Map::new()
+    }
 }
