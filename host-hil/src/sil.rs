@@ -115,3 +115,46 @@ fn cycle_time_us(f: &RawFrame) -> Option<u64> {
         _ => None,
     }
 }
+
+/// The node called inline on every frame the plant sends: the default in-process session.
+/// Same node code and frames as every other transport, without a thread hand-off per frame
+/// (which costs more than the control step itself); its clock is the simulation time carried
+/// by `CycleStart`, so it suits lockstep timing only.
+pub struct InlineNode {
+    node: Node,
+    out: std::collections::VecDeque<RawFrame>,
+    sim_us: u64,
+}
+
+impl InlineNode {
+    /// A node running `controller`.
+    pub fn new(controller: ControllerConfig, cfg: NodeConfig) -> Self {
+        Self {
+            node: Node::with_controller(cfg, controller),
+            out: Default::default(),
+            sim_us: 0,
+        }
+    }
+
+    /// The node's counters.
+    pub fn counters(&self) -> Counters {
+        self.node.counters()
+    }
+}
+
+impl Bus for InlineNode {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        if let Some(t) = cycle_time_us(frame) {
+            self.sim_us = self.sim_us.max(t);
+        }
+        let out = &mut self.out;
+        self.node.tick(self.sim_us, &mut |f| out.push_back(f));
+        self.node.on_frame(frame, &mut |f| out.push_back(f));
+        Ok(())
+    }
+
+    fn recv_timeout(&mut self, _timeout: Duration) -> Result<Option<RawFrame>, BusError> {
+        // The node answered synchronously: whatever it sent is here now, or never.
+        Ok(self.out.pop_front())
+    }
+}

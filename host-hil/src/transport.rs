@@ -186,7 +186,14 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
         Peer::Thread(stop, Some(h))
     };
     match (tr.controller, &tr.iface) {
+        (ControllerKind::Inproc, None) if tr.timing == TimingKind::Lockstep => {
+            // Lockstep: the node runs inline, on the plant's thread (deterministic and fast).
+            let node =
+                crate::sil::InlineNode::new(scn.controller, ctrl_node::NodeConfig::default());
+            Ok((Box::new(node), Peer::None))
+        }
         (ControllerKind::Inproc, None) => {
+            // Real time: the node in its own thread with the wall clock, as on a separate MCU.
             let (a, b) = InProcBus::pair();
             Ok((Box::new(a), spawn_thread(Box::new(b))))
         }
