@@ -415,7 +415,10 @@ impl CanLink {
                 Ok(Some(f)) => {
                     self.accept(&f, sim_t_s);
                 }
-                Ok(None) => {}
+                Ok(None) => {
+                    self.stats.due_frames_missing += 1;
+                    return Ok(());
+                }
                 Err(e) => return Err(SessionError::Endpoint(e.to_string())),
             }
         }

@@ -119,11 +119,14 @@ fn cycle_time_us(f: &RawFrame) -> Option<u64> {
 /// The node called inline on every frame the plant sends: the default in-process session.
 /// Same node code and frames as every other transport, without a thread hand-off per frame
 /// (which costs more than the control step itself); its clock is the simulation time carried
-/// by `CycleStart`, so it suits lockstep timing only.
+/// by `CycleStart`, so it suits lockstep timing only. Each time the plant finds no answer, one
+/// cycle of time passes for the node: a plant that stopped sending is then seen by the node's
+/// watchdog after exactly its configured number of cycles.
 pub struct InlineNode {
     node: Node,
     out: std::collections::VecDeque<RawFrame>,
     sim_us: u64,
+    waited_us: u64,
 }
 
 impl InlineNode {
@@ -133,6 +136,7 @@ impl InlineNode {
             node: Node::with_controller(cfg, controller),
             out: Default::default(),
             sim_us: 0,
+            waited_us: 0,
         }
     }
 
@@ -146,15 +150,26 @@ impl Bus for InlineNode {
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
         if let Some(t) = cycle_time_us(frame) {
             self.sim_us = self.sim_us.max(t);
+            self.waited_us = 0;
         }
         let out = &mut self.out;
-        self.node.tick(self.sim_us, &mut |f| out.push_back(f));
+        self.node
+            .tick(self.sim_us + self.waited_us, &mut |f| out.push_back(f));
         self.node.on_frame(frame, &mut |f| out.push_back(f));
         Ok(())
     }
 
     fn recv_timeout(&mut self, _timeout: Duration) -> Result<Option<RawFrame>, BusError> {
-        // The node answered synchronously: whatever it sent is here now, or never.
+        // The node answered synchronously: whatever it sent is here now. If nothing is, the
+        // plant gives up on this cycle: one cycle passes for the node.
+        if self.out.is_empty() {
+            self.waited_us = self
+                .waited_us
+                .saturating_add(u64::from(can_protocol::CYCLE_US));
+            let out = &mut self.out;
+            self.node
+                .tick(self.sim_us + self.waited_us, &mut |f| out.push_back(f));
+        }
         Ok(self.out.pop_front())
     }
 }
