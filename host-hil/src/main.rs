@@ -61,7 +61,7 @@ struct RunArgs {
     #[arg(long, value_enum)]
     compensation: Option<OnOff>,
     /// Length of the run in seconds (default: the scenario's, 20 s).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     duration: Option<f64>,
     /// Output directory.
     #[arg(long, default_value = "results")]

@@ -1,0 +1,180 @@
+//! The `hil` command line: bad arguments give a clear error and a non-zero exit; a config file
+//! written by a run reproduces it; unknown or missing keys are errors that name the key.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn hil(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .output()
+        .expect("hil runs")
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("hil-cli-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn unknown_flag_is_rejected() {
+    let o = hil(&["run", "--no-such-flag"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--no-such-flag"), "{}", stderr(&o));
+}
+
+#[test]
+fn non_positive_duration_is_rejected() {
+    for d in ["-1", "0", "nan"] {
+        let o = hil(&[
+            "run",
+            "--compensation",
+            "on",
+            "--duration",
+            d,
+            "--quiet",
+            "--out",
+            tmp("dur").to_str().unwrap(),
+        ]);
+        assert!(!o.status.success(), "duration {d} accepted");
+        assert!(stderr(&o).contains("duration"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+fn unwritable_output_directory_is_rejected() {
+    let o = hil(&[
+        "run",
+        "--compensation",
+        "on",
+        "--duration",
+        "0.1",
+        "--quiet",
+        "--out",
+        "/proc/hil-cannot-write-here",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("/proc/hil-cannot-write-here"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn controller_kinds_that_need_an_interface_say_so() {
+    let o = hil(&[
+        "run",
+        "--controller",
+        "sil",
+        "--duration",
+        "0.1",
+        "--quiet",
+        "--out",
+        tmp("sil").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--iface"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
+    let a = tmp("cfg-a");
+    let o = hil(&[
+        "run",
+        "--compensation",
+        "on",
+        "--duration",
+        "0.5",
+        "--quiet",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "config.json",
+        "metrics.json",
+        "trace.csv",
+        "frames.log",
+        "fig_tracking.svg",
+    ] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    let cfg = a.join("config.json");
+    let b = tmp("cfg-b");
+    let o = hil(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--compensation",
+        "on",
+        "--quiet",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ta = std::fs::read_to_string(a.join("trace.csv")).unwrap();
+    let tb = std::fs::read_to_string(b.join("trace.csv")).unwrap();
+    assert_eq!(ta.lines().count(), 501);
+    assert!(ta == tb, "the config file did not reproduce the run");
+
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let unknown = text.replacen("\"duration_s\"", "\"duration_s\": 1.0, \"durashun_s\"", 1);
+    let bad = a.join("unknown.json");
+    std::fs::write(&bad, unknown).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        bad.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        tmp("cfg-c").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("durashun_s"), "{}", stderr(&o));
+
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["controller"]["gains"]
+        .as_object_mut()
+        .unwrap()
+        .remove("k_tau");
+    let missing = a.join("missing.json");
+    std::fs::write(&missing, v.to_string()).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        missing.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        tmp("cfg-d").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("k_tau"), "{}", stderr(&o));
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn bus_load_prints_every_frame_and_the_worst_cycle() {
+    let o = hil(&["bus-load"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for name in [
+        "CycleStart",
+        "JointStateArm1",
+        "Forces",
+        "TorqueCmd",
+        "Telemetry",
+        "Status",
+        "Fault",
+    ] {
+        assert!(out.contains(name), "{name} missing:\n{out}");
+    }
+    assert!(out.contains("worst cycle"), "{out}");
+}
