@@ -106,7 +106,6 @@ pub struct FaultyBus {
     held: Vec<RawFrame>,
     /// What was injected so far.
     pub injected: Injected,
-    report: Option<std::sync::Arc<std::sync::Mutex<Injected>>>,
 }
 
 impl FaultyBus {
@@ -119,21 +118,6 @@ impl FaultyBus {
             t_s: 0.0,
             held: Vec::new(),
             injected: Injected::default(),
-            report: None,
-        }
-    }
-
-    /// Also publish the counters to `to` after every frame (the bus itself is moved into the link).
-    pub fn reporting_to(mut self, to: std::sync::Arc<std::sync::Mutex<Injected>>) -> Self {
-        self.report = Some(to);
-        self
-    }
-
-    fn publish(&self) {
-        if let Some(r) = &self.report {
-            if let Ok(mut g) = r.lock() {
-                *g = self.injected;
-            }
         }
     }
 
@@ -200,19 +184,30 @@ fn is_sensor(id: u16) -> bool {
 
 impl Bus for FaultyBus {
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
-        let r = self.send_inner(frame);
-        self.publish();
-        r
+        self.send_inner(frame)
     }
 
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<RawFrame>, BusError> {
         let f = self.inner.recv_timeout(timeout)?;
         if f.is_some() && self.inj.controller_silent_s.is_some_and(|t| self.t_s >= t) {
             self.injected.silenced += 1;
-            self.publish();
             return Ok(None);
         }
         Ok(f)
+    }
+
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = self.inner.report();
+        let i = &self.injected;
+        m.insert(
+            "injected".into(),
+            serde_json::json!({
+                "config": self.inj,
+                "dropped": i.dropped, "duplicated": i.duplicated, "corrupted": i.corrupted,
+                "delayed": i.delayed, "silenced": i.silenced,
+            }),
+        );
+        m
     }
 }
 

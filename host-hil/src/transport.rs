@@ -166,7 +166,11 @@ pub fn node_clock(t: TimingKind) -> NodeClock {
 }
 
 /// Open the plant's bus and start the controller peer the transport asks for.
-pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn Bus>, Peer)> {
+pub fn start_peer(
+    tr: &Transport,
+    scn: &Scenario,
+    dir: Option<&Path>,
+) -> Result<(Box<dyn Bus>, Peer)> {
     let spawn_thread = |mut bus: Box<dyn Bus>| {
         let stop = StopWhen::default();
         let s2 = stop.clone();
@@ -210,6 +214,7 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
         }
         (ControllerKind::Sil, Some(iface)) => {
             let plant = open_bus(&tr.iface)?;
+            let dir = dir.context("--controller sil needs an output directory for its config")?;
             let cfg_path = dir.join("controller-config.json");
             std::fs::write(&cfg_path, serde_json::to_string_pretty(scn)?)?;
             let exe = std::env::current_exe().context("locating the hil binary")?;
@@ -257,25 +262,16 @@ pub fn start_peer(tr: &Transport, scn: &Scenario, dir: &Path) -> Result<(Box<dyn
 }
 
 /// Run a scenario through frames over the transport; writes `frames.log` (and the SIL
-/// controller's config) into `dir` when given.
+/// controller's config) into `dir` when given. `--controller sil` needs a `dir`.
 pub fn run_session(
     scn: &Scenario,
     tr: &Transport,
     dir: Option<&Path>,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
-    let tmp;
-    let dir = match dir {
-        Some(d) => d,
-        None => {
-            tmp = std::env::temp_dir();
-            tmp.as_path()
-        }
-    };
     let (bus, peer) = start_peer(tr, scn, dir)?;
-    let injected = std::sync::Arc::new(std::sync::Mutex::new(crate::inject::Injected::default()));
     let bus: Box<dyn Bus> = if tr.inject.is_active() {
-        Box::new(crate::inject::FaultyBus::new(bus, tr.inject).reporting_to(injected.clone()))
+        Box::new(crate::inject::FaultyBus::new(bus, tr.inject))
     } else {
         bus
     };
@@ -285,9 +281,9 @@ pub fn run_session(
         },
         TimingKind::Realtime => Timing::Realtime,
     };
-    let log_path = dir.join("frames.log");
-    let log = FrameLog::create(Some(&log_path), tr.iface.as_deref().unwrap_or("inproc"))
-        .with_context(|| format!("creating {}", log_path.display()))?;
+    let log_path = dir.map(|d| d.join("frames.log"));
+    let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
+        .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     let res = session::run(scn, &mut link, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -295,16 +291,5 @@ pub fn run_session(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     drop(peer);
     res.extra = session::Endpoint::extra_metrics(&link);
-    if tr.inject.is_active() {
-        let i = *injected.lock().expect("injection counters");
-        res.extra.insert(
-            "injected".into(),
-            serde_json::json!({
-                "config": tr.inject,
-                "dropped": i.dropped, "duplicated": i.duplicated, "corrupted": i.corrupted,
-                "delayed": i.delayed, "silenced": i.silenced,
-            }),
-        );
-    }
     Ok(res)
 }
