@@ -56,9 +56,23 @@ mount -t devtmpfs devtmpfs "$R/dev"
 mkdir -p "$R/dev/pts" "$R/dev/shm" 2>/dev/null
 mount -t devpts devpts "$R/dev/pts"
 mount -t tmpfs tmpfs "$R/dev/shm"
-mount -t tmpfs tmpfs "$R/tmp"
+# /tmp and /var/tmp: a private, writable tmpfs in the VM, but with the host's entries bound back
+# in (read-only, from the host root): the project checkout may itself live under /tmp (a CI clone),
+# and the command must still see it.
+private_tmp() {
+    local d=$1 keep=/hostkeep$1 e
+    mkdir -p "$keep"
+    mount -o bind "$R$d" "$keep" || fail "bind of the host's $d failed"
+    mount -t tmpfs tmpfs "$R$d"
+    for e in "$keep"/* "$keep"/.[!.]*; do
+        [ -e "$e" ] || continue
+        if [ -d "$e" ]; then mkdir -p "$R$d/${e##*/}"; else : >"$R$d/${e##*/}"; fi
+        mount -o bind "$e" "$R$d/${e##*/}" 2>/dev/null || true
+    done
+}
+private_tmp /tmp
+private_tmp /var/tmp
 mount -t tmpfs tmpfs "$R/run"
-mount -t tmpfs tmpfs "$R/var/tmp"
 [ -n "$out" ] || fail "no hilout= on the kernel command line"
 mkdir -p "$R$out" 2>/dev/null
 # The output directory: no caching, so what the guest writes is on the host at once.
