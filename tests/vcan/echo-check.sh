@@ -24,16 +24,33 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# -T: candump ends by itself 2 s after the last frame; -r: a big receive queue.
-candump -L -T 2000 -r 8388608 "$iface" >"$cap" &
+# candump, line-buffered, with a big receive queue. It must be listening before the first ping
+# (under TCG it can take seconds to start): probe frames (0x7FC) until one shows in the capture.
+# After the exchange a marker frame (0x7FD) shows that everything before it is through. Neither id
+# is part of the protocol; 0x7FF is the session's own stop frame, so it is not used here.
+stdbuf -oL candump -L -r 8388608 "$iface" >"$cap" &
 cd_pid=$!
 pids+=("$cd_pid")
+await_in_capture() {
+    local id=$1 what=$2 probe=$3 t0
+    t0=$(date +%s)
+    until grep -q " $id#" "$cap"; do
+        kill -0 "$cd_pid" 2>/dev/null || die "candump exited before $what"
+        [ $(($(date +%s) - t0)) -lt 60 ] || die "candump did not see $what within 60 s"
+        [ "$probe" = yes ] && cansend "$iface" "$id#00"
+        sleep 0.2
+    done
+}
+await_in_capture 7FC "a probe frame (not listening?)" yes
 "$echo_bin" serve "$iface" "$n" &
 pids+=("$!")
 srv=$!
 "$echo_bin" ping "$iface" "$n" || die "can_echo ping failed"
 wait "$srv" || die "can_echo serve failed"
-wait "$cd_pid" || true
+cansend "$iface" 7FD#00
+await_in_capture 7FD "the end marker" no
+kill "$cd_pid" 2>/dev/null || true
+wait "$cd_pid" 2>/dev/null || true
 cp "$cap" "$out/echo-candump.log"
 
 frames=$(wc -l <"$cap")
