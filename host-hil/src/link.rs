@@ -348,24 +348,39 @@ impl CanLink {
     /// Init to Ready, then the compensation command and Start take it to Running. The plant is
     /// held (not stepped) meanwhile, as a brake would hold a real arm.
     fn preamble(&mut self, o: &PlantOutputs) -> Result<(), SessionError> {
-        // A controller process (or QEMU) may still be opening its socket when the first set
-        // goes out: resend the same frames with the same counters (a node that did get them
-        // rejects the copy as Repeated) until one is answered, for up to STARTUP_WAIT.
+        // First wait until the controller is on the bus: a node without sensor data sends its
+        // heartbeat and status every 100 ms. A controller process or QEMU may take seconds to
+        // open its socket, and a sensor set sent before that would be lost (resending it would
+        // repeat alive counters, which observers rightly flag).
         const STARTUP_WAIT: Duration = Duration::from_secs(20);
-        const RESEND: Duration = Duration::from_millis(250);
-        self.t0 = Instant::now();
         let give_up = Instant::now() + STARTUP_WAIT;
         loop {
-            self.send_sensors(0, o)?;
-            if self.await_command(0, (Instant::now() + RESEND).min(give_up), o.t_s)? {
-                break;
+            match self.bus.recv_timeout(Duration::from_millis(100)) {
+                Ok(Some(f)) => {
+                    self.accept(&f, o.t_s);
+                    break;
+                }
+                Ok(None) if Instant::now() >= give_up => {
+                    return Err(SessionError::Endpoint(format!(
+                        "no controller on the bus: nothing heard from it within {} s",
+                        STARTUP_WAIT.as_secs()
+                    )))
+                }
+                Ok(None) => {}
+                Err(e) => return Err(SessionError::Endpoint(e.to_string())),
             }
-            if Instant::now() >= give_up {
-                return Err(SessionError::Endpoint(format!(
-                    "no controller answered the first sensor set within {} s: is a controller node on the bus?",
-                    STARTUP_WAIT.as_secs()
-                )));
-            }
+        }
+        self.t0 = Instant::now();
+        self.send_sensors(0, o)?;
+        let wait = match self.timing {
+            Timing::Lockstep { timeout } => timeout.max(Duration::from_secs(2)),
+            Timing::Realtime => Duration::from_secs(2),
+        };
+        if !self.await_command(0, Instant::now() + wait, o.t_s)? {
+            return Err(SessionError::Endpoint(format!(
+                "the controller did not answer the first sensor set within {:.1} s",
+                wait.as_secs_f64()
+            )));
         }
         let comp = if self.compensation {
             CommandKind::CompensationOn

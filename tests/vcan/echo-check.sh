@@ -34,10 +34,10 @@ pids+=("$cd_pid")
 await_in_capture() {
     local id=$1 what=$2 probe=$3 t0
     t0=$(date +%s)
-    until grep -q " $id#" "$cap"; do
+    until grep -q " $id##" "$cap"; do
         kill -0 "$cd_pid" 2>/dev/null || die "candump exited before $what"
         [ $(($(date +%s) - t0)) -lt 60 ] || die "candump did not see $what within 60 s"
-        [ "$probe" = yes ] && cansend "$iface" "$id#00"
+        [ "$probe" = yes ] && cansend "$iface" "$id##100"
         sleep 0.2
     done
 }
@@ -47,7 +47,7 @@ pids+=("$!")
 srv=$!
 "$echo_bin" ping "$iface" "$n" || die "can_echo ping failed"
 wait "$srv" || die "can_echo serve failed"
-cansend "$iface" 7FD#00
+cansend "$iface" 7FD##100
 await_in_capture 7FD "the end marker" no
 kill "$cd_pid" 2>/dev/null || true
 wait "$cd_pid" 2>/dev/null || true
