@@ -6,6 +6,7 @@
 
 pub mod api;
 pub mod controller;
+pub mod fmath;
 pub mod hysteresis;
 pub mod model;
 pub mod real;
