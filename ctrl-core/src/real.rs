@@ -1,12 +1,17 @@
-//! The scalar of the models: `nalgebra::RealField` plus the transcendental functions taken
-//! from the `libm` crate on every target.
+//! The scalar of the models: `nalgebra::RealField` plus the transcendental functions, each
+//! taken from one place per scalar type on every target.
 //!
 //! Why not `RealField`'s own `sin`/`exp`: with `std`, those call the platform's libm (glibc on
 //! the host), without it the `libm` crate (the MCU). Their last bits differ, so the same f32
 //! controller would command slightly different torques on the host (SIL) and in the firmware.
-//! Taking every transcendental from `libm` makes the controller bit-identical on both
-//! (`+ − × ÷ √` are IEEE-exact everywhere), which is what lets the QEMU firmware's torque
+//! Taking every transcendental from one implementation makes the controller bit-identical on
+//! both (`+ − × ÷ √` are IEEE-exact everywhere), which is what lets the QEMU firmware's torque
 //! frames be compared with the SIL controller's byte for byte.
+//!
+//! - f32 (the controller): [`crate::fmath`], pure f32 and integer arithmetic. The `libm` crate's
+//!   f32 functions compute in f64, which the Cortex-M4F does in software (≈ 1 250 instructions
+//!   per `sinf`; docs/firmware.md).
+//! - f64 (the host plant only): the `libm` crate.
 
 use nalgebra::RealField;
 
@@ -31,26 +36,31 @@ pub trait Real: RealField + Copy {
 }
 
 impl Real for f32 {
+    #[inline]
     fn sincos(self) -> (f32, f32) {
-        libm::sincosf(self)
+        crate::fmath::sincos(self)
     }
+    #[inline]
     fn cos_l(self) -> f32 {
-        libm::cosf(self)
+        crate::fmath::cos(self)
     }
     fn acos_l(self) -> f32 {
-        libm::acosf(self)
+        crate::fmath::acos(self)
     }
     fn atan2_l(self, x: f32) -> f32 {
-        libm::atan2f(self, x)
+        crate::fmath::atan2(self, x)
     }
+    #[inline]
     fn tan_l(self) -> f32 {
-        libm::tanf(self)
+        crate::fmath::tan(self)
     }
+    #[inline]
     fn exp_l(self) -> f32 {
-        libm::expf(self)
+        crate::fmath::exp(self)
     }
+    #[inline]
     fn ln_l(self) -> f32 {
-        libm::logf(self)
+        crate::fmath::ln(self)
     }
     fn c(v: f64) -> f32 {
         v as f32
