@@ -108,6 +108,8 @@ pub struct LinkStats {
     pub controller_state: Option<NodeState>,
     /// The controller's own counters from its last status: rejected frames, lost frames, last reason.
     pub controller_rejects: (u16, u16, Option<String>),
+    /// Real time: cycles the plant itself started more than half a cycle late.
+    pub plant_overruns: u64,
     /// Status frames that reported an active torque limit.
     pub status_torque_limited: u64,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
@@ -472,7 +474,14 @@ impl Endpoint for CanLink {
         let deadline = match self.timing {
             Timing::Lockstep { timeout } => sent + timeout,
             Timing::Realtime => {
-                cycle_start + Duration::from_micros(u64::from(can_protocol::CYCLE_US))
+                // The end of the cycle; but a plant that itself started the cycle late (the host
+                // stalled) gives the controller most of a cycle still, and counts an overrun of
+                // its own instead of blaming the controller.
+                let cycle = Duration::from_micros(u64::from(can_protocol::CYCLE_US));
+                if sent > cycle_start + cycle / 2 {
+                    self.stats.plant_overruns += 1;
+                }
+                (cycle_start + cycle).max(sent + cycle * 9 / 10)
             }
         };
         let got = self.await_command(cycle, deadline, t)?;
@@ -519,6 +528,7 @@ impl Endpoint for CanLink {
         m.insert("frames_rejected".into(), json!(s.rejected));
         m.insert("frames_rejected_total".into(), json!(total_rej));
         m.insert("deadline_misses".into(), json!(s.deadline_misses));
+        m.insert("plant_overruns".into(), json!(s.plant_overruns));
         m.insert("due_frames_missing".into(), json!(s.due_frames_missing));
         m.insert(
             "status_torque_limited".into(),

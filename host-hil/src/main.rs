@@ -53,6 +53,9 @@ struct ControllerArgs {
     /// A scenario file whose controller section configures the node.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Watchdog: cycles without a valid sensor set before SensorTimeout.
+    #[arg(long, default_value_t = ctrl_node::DEFAULT_WATCHDOG_CYCLES)]
+    watchdog_cycles: u32,
 }
 
 #[derive(clap::Args)]
@@ -89,6 +92,11 @@ struct RunArgs {
     /// controller_silent_s (sim times), e.g. `drop=0.001,corrupt=0.001,seed=7`.
     #[arg(long, value_parser = host_hil::inject::Injection::parse)]
     inject: Option<host_hil::inject::Injection>,
+    /// Watchdog of the host controller node: cycles without a valid sensor set before it
+    /// latches SensorTimeout (the firmware's default is 5; a loaded non-real-time host running
+    /// `--timing realtime` may need more).
+    #[arg(long, default_value_t = ctrl_node::DEFAULT_WATCHDOG_CYCLES)]
+    watchdog_cycles: u32,
     /// Firmware image for --controller qemu (default: target/firmware/qemu.elf, built by
     /// scripts/firmware-build).
     #[arg(long)]
@@ -176,6 +184,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         lockstep_timeout_s: a.lockstep_timeout_s,
         inject: a.inject.unwrap_or_default(),
         firmware: a.firmware.clone(),
+        watchdog_cycles: a.watchdog_cycles,
         ..Transport::default()
     };
     let mut scn = match &a.config {
@@ -242,7 +251,10 @@ fn cmd_controller(a: ControllerArgs) -> Result<()> {
     let rep = run_node(
         &mut bus,
         scn.controller,
-        ctrl_node::NodeConfig::default(),
+        ctrl_node::NodeConfig {
+            watchdog_cycles: a.watchdog_cycles,
+            ..Default::default()
+        },
         node_clock(a.timing),
         &stop,
     )

@@ -48,6 +48,18 @@ pub struct Transport {
     pub miss_policy: MissPolicy,
     /// The QEMU firmware image (`--controller qemu`); default target/firmware/qemu.elf.
     pub firmware: Option<std::path::PathBuf>,
+    /// Watchdog of the host node (in-process or SIL), in cycles without a valid sensor set.
+    pub watchdog_cycles: u32,
+}
+
+impl Transport {
+    /// The node configuration of a host node.
+    pub fn node_config(&self) -> ctrl_node::NodeConfig {
+        ctrl_node::NodeConfig {
+            watchdog_cycles: self.watchdog_cycles,
+            ..Default::default()
+        }
+    }
 }
 
 impl Default for Transport {
@@ -60,6 +72,7 @@ impl Default for Transport {
             inject: Default::default(),
             miss_policy: MissPolicy::default(),
             firmware: None,
+            watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
         }
     }
 }
@@ -176,14 +189,9 @@ pub fn start_peer(
         let s2 = stop.clone();
         let cfg = scn.controller;
         let clock = node_clock(tr.timing);
+        let node_cfg = tr.node_config();
         let h = std::thread::spawn(move || {
-            if let Err(e) = run_node(
-                bus.as_mut(),
-                cfg,
-                ctrl_node::NodeConfig::default(),
-                clock,
-                &s2,
-            ) {
+            if let Err(e) = run_node(bus.as_mut(), cfg, node_cfg, clock, &s2) {
                 eprintln!("controller node stopped: {e}");
             }
         });
@@ -192,8 +200,7 @@ pub fn start_peer(
     match (tr.controller, &tr.iface) {
         (ControllerKind::Inproc, None) if tr.timing == TimingKind::Lockstep => {
             // Lockstep: the node runs inline, on the plant's thread (deterministic and fast).
-            let node =
-                crate::sil::InlineNode::new(scn.controller, ctrl_node::NodeConfig::default());
+            let node = crate::sil::InlineNode::new(scn.controller, tr.node_config());
             Ok((Box::new(node), Peer::None))
         }
         (ControllerKind::Inproc, None) => {
@@ -231,6 +238,8 @@ pub fn start_peer(
                     timing,
                     "--idle-exit-s",
                     "10",
+                    "--watchdog-cycles",
+                    &tr.watchdog_cycles.to_string(),
                     "--config",
                 ])
                 .arg(&cfg_path)
