@@ -179,10 +179,48 @@ fn sat(x: f32) -> f32 {
     x.clamp(-1.0, 1.0)
 }
 
+/// Constants of the step derived from the configuration once, in [`Controller::new`]: the
+/// reciprocals of the boundary layers (a multiplication per joint instead of a division, 14
+/// cycles each on the M4F), J̄_m, the ramp rate and the constraint tangent h (a `tan`).
+#[derive(Clone, Copy, Debug)]
+struct Derived {
+    inv_phi: f32,
+    inv_gamma_phi: f32,
+    inv_p_tau_phi: f32,
+    jm_bar: f32,
+    ramp: f32,
+    h: Vector2<f32>,
+}
+
+impl Derived {
+    fn new(cfg: &ControllerConfig) -> Self {
+        let g = &cfg.gains;
+        Self {
+            inv_phi: 1.0 / g.phi_m_s,
+            inv_gamma_phi: 1.0 / g.gamma_phi_rad_s,
+            inv_p_tau_phi: 1.0 / g.p_tau_phi_nm_s,
+            jm_bar: cfg.jm_kg_m2 / cfg.km_nm_rad,
+            ramp: if cfg.comp_ramp_s > 0.0 {
+                cfg.dt_s / cfg.comp_ramp_s
+            } else {
+                1.0
+            },
+            h: cfg.object.h(),
+        }
+    }
+}
+
+/// Wrist position from the arm's terms: the first column of J_e is (−(y − y_b), x − x_b), so
+/// forward kinematics needs no trigonometry of its own.
+fn wrist(arm: &ArmParams<f32>, t: &ArmTerms<f32>) -> Vector2<f32> {
+    Vector2::new(arm.base_m[0] + t.j[(1, 0)], arm.base_m[1] - t.j[(0, 0)])
+}
+
 /// The controller: all its state lives here, owned by the caller.
 #[derive(Clone, Debug)]
 pub struct Controller {
     cfg: ControllerConfig,
+    k: Derived,
     /// Compensation requested by the last command.
     compensation: bool,
     /// Blend from compensated (1) to uncompensated (0) τ_d, ramped over `comp_ramp_s`.
@@ -209,6 +247,7 @@ impl Controller {
     pub fn new(cfg: ControllerConfig) -> Self {
         Self {
             cfg,
+            k: Derived::new(&cfg),
             compensation: true,
             comp_level: 1.0,
             started: false,
@@ -261,7 +300,7 @@ impl Controller {
     fn start(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2], tau: &[f32; 4]) {
         self.started = true;
         self.t0_s = m.t_s;
-        self.x1_0_m = self.cfg.arms[0].fk(&Vector2::new(m.q_rad[0], m.q_rad[1]))[0];
+        self.x1_0_m = wrist(&self.cfg.arms[0], &arms[0])[0];
         // At rest, w = G(q) + Jᵀ F_e (eq. 1 with q̇ = q̈ = 0), from the nominal model.
         for k in 0..2 {
             let fe = Vector2::new(m.fe_n[2 * k], m.fe_n[2 * k + 1]);
@@ -337,7 +376,7 @@ impl Controller {
 
         // ---- Step 1: desired link torque w_d ----
         let t = m.t_s - self.t0_s;
-        let x = cfg.arms[0].fk(&q[0]);
+        let x = wrist(&cfg.arms[0], &arms[0]);
         let xd = arms[0].j * qd[0];
         let target = cfg.trajectory.at(m.t_s);
         let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
@@ -349,7 +388,7 @@ impl Controller {
         // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone inside the boundary layer.
         let reg = [1.0, x.norm(), xd.norm_squared()];
         let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2])
-            * sat(s / g.phi_m_s);
+            * sat(s * self.k.inv_phi);
         if s.abs() > g.phi_m_s {
             for k in 0..3 {
                 self.a_hat[k] = (self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt)
@@ -376,13 +415,9 @@ impl Controller {
 
         // ---- Step 2: desired transmission torque τ_d ----
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
-        let ramp = if cfg.comp_ramp_s > 0.0 {
-            dt / cfg.comp_ramp_s
-        } else {
-            1.0
-        };
+        let ramp = self.k.ramp;
         self.comp_level += (target_rate - self.comp_level).clamp(-ramp, ramp);
-        let h = obj.h();
+        let h = self.k.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
             let sigma = arms[k].j_inv * h * s;
@@ -390,7 +425,7 @@ impl Controller {
                 let j = 2 * k + i;
                 let wd = w_d[k][i];
                 let comp = self.invert_hysteresis(j, tau[j], wd, g.reversal_band_nm)
-                    - g.gamma_nm * sat(sigma[i] / g.gamma_phi_rad_s);
+                    - g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
                 tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
             }
         }
@@ -412,11 +447,11 @@ impl Controller {
                 let e_tau_dot = tau_dot[j] - self.tau_c_dot_nm_s[j];
                 let s_tau = e_tau_dot + g.lambda_tau_per_s * e_tau;
                 let v_tau_dot = tau_c_dd - g.lambda_tau_per_s * e_tau_dot;
-                let jm_bar = cfg.jm_kg_m2 / cfg.km_nm_rad;
+                let jm_bar = self.k.jm_bar;
                 let h_m = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
                 let raw = jm_bar * v_tau_dot + h_m
                     - g.k_tau * s_tau
-                    - g.p_tau_nm * sat(s_tau / g.p_tau_phi_nm_s);
+                    - g.p_tau_nm * sat(s_tau * self.k.inv_p_tau_phi);
                 let clamped = raw.clamp(-cfg.u_max_nm, cfg.u_max_nm);
                 limited |= clamped != raw;
                 u[j] = clamped;
