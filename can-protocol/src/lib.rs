@@ -8,6 +8,7 @@
 //! - [`crc`]: CRC-8/SAE-J1850 over data ID and payload.
 //! - [`bus_load`]: worst-case bus load computed from the table.
 //! - [`codes`]: wire enums and error codes.
+//! - [`uart`]: framing of CAN FD frames over a byte stream (the QEMU board's UART).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -20,6 +21,7 @@ pub mod e2e;
 pub mod frames;
 pub mod raw;
 pub mod signal;
+pub mod uart;
 
 pub use codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
 pub use e2e::{E2eChecker, E2eStatus, TxCounter};

@@ -5,18 +5,21 @@
 //! - [`state`]: the CiA 402-style state machine (Init → Ready → Running → Fault).
 //! - [`assembler`]: pairing of the four sensor frames of one cycle.
 //! - [`node`]: E2E checks, reject counting, watchdog, scheduling of the output frames.
+//! - [`clock`]: the node's time (wall clock, or the plant's time in lockstep sessions).
 //! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod assembler;
+pub mod clock;
 pub mod law;
 pub mod node;
 pub mod sink;
 pub mod state;
 
 pub use assembler::SensorSet;
+pub use clock::{ClockMode, NodeClock};
 pub use law::ControlLaw;
 pub use node::{Counters, Node, NodeConfig, DEFAULT_WATCHDOG_CYCLES};
 pub use sink::{FrameBuf, FrameSink};

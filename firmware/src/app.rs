@@ -6,9 +6,9 @@
 //! board's [`CanPort`]. [`ctrl_node::Node::tick`] runs on every loop pass for the watchdog and the
 //! timed heartbeat/status.
 
-use can_protocol::{FrameKind, FrameView, Message, NodeState, RawFrame};
+use can_protocol::{FrameKind, NodeState, RawFrame};
 use ctrl_core::ControllerConfig;
-use ctrl_node::{FrameBuf, Node, NodeConfig};
+use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
 
 use crate::profile::StepStats;
@@ -44,20 +44,6 @@ pub trait Timebase {
     fn ticks(&mut self) -> u32;
 }
 
-/// Where the node's notion of time comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum NodeClock {
-    /// The board clock: real time, as on the STM32 on a real bus.
-    Wall,
-    /// Lockstep with a host that is not real time (QEMU): the simulation time of the last valid
-    /// `CycleStart`, plus board time beyond `grace_us` of silence, so a slow host cannot trip
-    /// the watchdog but a silent one still does (the host SIL node's `NodeClock::Virtual`).
-    Virtual {
-        /// Silence tolerated before board time is added.
-        grace_us: u64,
-    },
-}
-
 /// The board's I/O as the loop sees it.
 pub struct Io<C, T, EN, LED> {
     /// Frame transport.
@@ -74,8 +60,6 @@ pub struct Io<C, T, EN, LED> {
 pub struct App {
     node: Node,
     clock: NodeClock,
-    sim_us: u64,
-    last_rx_us: u64,
     enabled: bool,
     stats: StepStats,
     steps_seen: u32,
@@ -83,13 +67,12 @@ pub struct App {
 }
 
 impl App {
-    /// The node with the default configuration (watchdog 5 cycles) and controller.
-    pub fn new(clock: NodeClock) -> Self {
+    /// The node with the default configuration (watchdog 5 cycles) and controller, on a clock
+    /// in `mode` (the wall clock on a real bus, lockstep with a host that is not real time).
+    pub fn new(mode: ClockMode) -> Self {
         Self {
             node: Node::with_controller(NodeConfig::default(), ControllerConfig::default()),
-            clock,
-            sim_us: 0,
-            last_rx_us: 0,
+            clock: NodeClock::new(mode),
             enabled: false,
             stats: StepStats::default(),
             steps_seen: 0,
@@ -100,18 +83,6 @@ impl App {
     /// The node (state, counters, last output).
     pub fn node(&self) -> &Node {
         &self.node
-    }
-
-    fn node_now(&self, board_us: u64) -> u64 {
-        match self.clock {
-            NodeClock::Wall => board_us,
-            NodeClock::Virtual { grace_us } => {
-                let silent = board_us
-                    .saturating_sub(self.last_rx_us)
-                    .saturating_sub(grace_us);
-                self.sim_us + silent
-            }
-        }
     }
 
     /// One pass: drain received frames, tick the node, follow its state with the driver enable.
@@ -127,14 +98,9 @@ impl App {
         while let Some(frame) = io.can.recv() {
             any = true;
             let board_us = io.time.now_us();
-            self.last_rx_us = board_us;
-            if let NodeClock::Virtual { .. } = self.clock {
-                if let Some(t) = cycle_time_us(&frame) {
-                    self.sim_us = self.sim_us.max(t);
-                }
-            }
+            self.clock.on_frame(&frame, board_us);
             let mut out = FrameBuf::<OUT_FRAMES>::default();
-            self.node.tick(self.node_now(board_us), &mut out);
+            self.node.tick(self.clock.now_us(board_us), &mut out);
             let t0 = io.time.ticks();
             self.node.on_frame(&frame, &mut out);
             let t1 = io.time.ticks();
@@ -148,7 +114,7 @@ impl App {
         }
         let board_us = io.time.now_us();
         let mut out = FrameBuf::<OUT_FRAMES>::default();
-        self.node.tick(self.node_now(board_us), &mut out);
+        self.node.tick(self.clock.now_us(board_us), &mut out);
         self.flush(io, &out);
         self.report::<T>();
         any
@@ -200,17 +166,5 @@ impl App {
                 self.dropped_tx
             );
         }
-    }
-}
-
-/// The simulation time carried by a valid `CycleStart` frame.
-fn cycle_time_us(f: &RawFrame) -> Option<u64> {
-    let v = FrameView::new(f).ok()?;
-    if v.kind() != FrameKind::CycleStart || !v.crc_ok() {
-        return None;
-    }
-    match v.decode().ok()?.message {
-        Message::CycleStart(cs) => Some(u64::from(cs.sim_time_us)),
-        _ => None,
     }
 }

@@ -15,7 +15,6 @@ mod log;
 
 pub mod app;
 pub mod board;
-pub mod framing;
 pub mod profile;
 #[cfg(feature = "qemu")]
 pub mod trig_bench;

@@ -3,7 +3,7 @@
 //! STM32G474 image.
 //!
 //! Frames cross the emulated board's UART0 (QEMU's stdin/stdout) in the binary framing of
-//! `firmware/src/framing.rs` (docs/firmware.md):
+//! `can_protocol::uart` (docs/firmware.md):
 //! `0xA5, id u16 LE, len u8, data[len], CRC-16/CCITT-FALSE u16 LE over id..data`.
 //! The firmware's semihosting log arrives on QEMU's stderr; its `step n=.. mean=.. max=.. insn`
 //! lines (instructions per control step, counted with `-icount shift=0`) are parsed into
@@ -23,8 +23,8 @@ use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-/// Sync byte of the UART framing.
-pub const SYNC: u8 = 0xA5;
+use can_protocol::uart::{encode, Decoder, MAX_WIRE_LEN};
+pub use can_protocol::uart::{DecodeStats, SYNC};
 /// Log lines kept for error messages.
 const LOG_KEEP: usize = 40;
 /// Banner the firmware prints over semihosting once its UART is up.
@@ -91,19 +91,6 @@ pub struct StepReport {
 struct LogState {
     lines: VecDeque<String>,
     step: Option<StepReport>,
-}
-
-/// Counters of the host-side UART decoder.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct DecodeStats {
-    /// Frames decoded with a good CRC.
-    pub frames: u64,
-    /// Frames dropped for a CRC mismatch.
-    pub crc_errors: u64,
-    /// Headers dropped for an id above 0x7FF or an illegal length.
-    pub header_errors: u64,
-    /// Bytes skipped while hunting for a sync byte.
-    pub skipped_bytes: u64,
 }
 
 /// A [`Bus`] to the QEMU firmware.
@@ -213,12 +200,12 @@ impl QemuBus {
                             Ok(0) | Err(_) => break,
                             Ok(n) => n,
                         };
-                        for f in dec.feed(&buf[..n]) {
-                            if frame_tx.send(f).is_err() {
-                                return;
-                            }
+                        let mut receiver_gone = false;
+                        dec.feed(&buf[..n], |f| receiver_gone |= frame_tx.send(f).is_err());
+                        if receiver_gone {
+                            return;
                         }
-                        *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats;
+                        *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats();
                     }
                 })
                 .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
@@ -321,10 +308,10 @@ impl QemuBus {
 
 impl Bus for QemuBus {
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
-        let mut wire = Vec::with_capacity(6 + frame.data().len());
-        encode(frame, &mut wire);
+        let mut wire = [0u8; MAX_WIRE_LEN];
+        let n = encode(frame, &mut wire);
         let res = match self.stdin.as_mut() {
-            Some(w) => w.write_all(&wire).and_then(|_| w.flush()),
+            Some(w) => w.write_all(&wire[..n]).and_then(|_| w.flush()),
             None => Err(io::Error::from(io::ErrorKind::BrokenPipe)),
         };
         if let Err(e) = res {
@@ -410,87 +397,6 @@ pub fn parse_step_line(line: &str) -> Option<StepReport> {
     Some(r)
 }
 
-/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR). Written out
-/// because the firmware and host must agree bit for bit and no shared crate carries it yet.
-pub fn crc16(bytes: &[u8]) -> u16 {
-    let mut crc: u16 = 0xFFFF;
-    for &b in bytes {
-        crc ^= u16::from(b) << 8;
-        for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 {
-                (crc << 1) ^ 0x1021
-            } else {
-                crc << 1
-            };
-        }
-    }
-    crc
-}
-
-/// Appends the wire form of `frame` to `out`.
-pub fn encode(frame: &RawFrame, out: &mut Vec<u8>) {
-    let start = out.len();
-    out.push(SYNC);
-    out.extend_from_slice(&frame.id().to_le_bytes());
-    out.push(frame.data().len() as u8);
-    out.extend_from_slice(frame.data());
-    let crc = crc16(&out[start + 1..]);
-    out.extend_from_slice(&crc.to_le_bytes());
-}
-
-/// Streaming decoder of the UART framing. On a bad header or CRC it drops only that sync byte
-/// and rescans the rest, so a frame that starts inside a damaged one is still found.
-#[derive(Clone, Debug, Default)]
-pub struct Decoder {
-    buf: Vec<u8>,
-    /// Counters so far.
-    pub stats: DecodeStats,
-}
-
-impl Decoder {
-    /// Takes bytes; returns the frames they completed, in order.
-    pub fn feed(&mut self, bytes: &[u8]) -> Vec<RawFrame> {
-        self.buf.extend_from_slice(bytes);
-        let mut out = Vec::new();
-        loop {
-            let start = self
-                .buf
-                .iter()
-                .position(|&x| x == SYNC)
-                .unwrap_or(self.buf.len());
-            if start > 0 {
-                self.stats.skipped_bytes += start as u64;
-                self.buf.drain(..start);
-            }
-            if self.buf.len() < 4 {
-                return out;
-            }
-            let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
-            let len = usize::from(self.buf[3]);
-            if id > 0x7FF || !can_protocol::raw::is_fd_len(len) {
-                self.stats.header_errors += 1;
-                self.buf.drain(..1);
-                continue;
-            }
-            let need = 4 + len + 2;
-            if self.buf.len() < need {
-                return out;
-            }
-            let crc = u16::from_le_bytes([self.buf[4 + len], self.buf[5 + len]]);
-            if crc != crc16(&self.buf[1..4 + len]) {
-                self.stats.crc_errors += 1;
-                self.buf.drain(..1);
-                continue;
-            }
-            if let Ok(f) = RawFrame::new(id, &self.buf[4..4 + len]) {
-                self.stats.frames += 1;
-                out.push(f);
-            }
-            self.buf.drain(..need);
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -498,28 +404,6 @@ mod tests {
         encode_sensor_set, Arm, Command as CommandMsg, CommandKind, Forces, FrameKind, FrameView,
         JointState, Message,
     };
-
-    #[test]
-    fn framing_round_trip_and_resync() {
-        assert_eq!(crc16(b"123456789"), 0x29B1);
-        let a = RawFrame::new(0x123, &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]).unwrap();
-        let b = RawFrame::new(0x7FF, &[]).unwrap();
-        let mut wire = vec![0x00, 0xA5, 0xFF, 0xFF]; // garbage, then a bad header
-        encode(&a, &mut wire);
-        let mut bad = Vec::new();
-        encode(&b, &mut bad);
-        bad[4] ^= 1; // corrupt the CRC
-        wire.extend_from_slice(&bad);
-        encode(&b, &mut wire);
-        // Byte by byte and all at once give the same frames.
-        let mut d = Decoder::default();
-        let got: Vec<RawFrame> = wire.iter().flat_map(|&x| d.feed(&[x])).collect();
-        assert_eq!(got, vec![a, b]);
-        let mut d2 = Decoder::default();
-        assert_eq!(d2.feed(&wire), vec![a, b]);
-        assert_eq!(d.stats.header_errors, 1);
-        assert_eq!(d.stats.crc_errors, 1);
-    }
 
     #[test]
     fn parses_step_lines() {

@@ -3,26 +3,13 @@
 //! in-process session and as the `hil controller --iface IFACE` process.
 
 use crate::bus::{Bus, BusError};
-use can_protocol::{FrameKind, FrameView, Message, RawFrame};
+use can_protocol::RawFrame;
 use ctrl_core::ControllerConfig;
-use ctrl_node::{Counters, Node, NodeConfig};
+use ctrl_node::clock::cycle_time_us;
+use ctrl_node::{ClockMode, Counters, Node, NodeClock, NodeConfig};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-/// Where the node's clock (for its watchdog and timed frames) comes from.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum NodeClock {
-    /// Wall clock: for real-time sessions, as on the MCU.
-    Wall,
-    /// Lockstep: the time in the last `CycleStart` frame, so a slow host cannot trip the
-    /// watchdog; when no frame arrives for `grace`, wall time beyond it is added, so a
-    /// silent plant still trips it.
-    Virtual {
-        /// Silence tolerated before the wall clock takes over.
-        grace: Duration,
-    },
-}
 
 /// When the runner stops.
 #[derive(Clone, Debug, Default)]
@@ -44,29 +31,22 @@ pub struct NodeReport {
     pub frames_out: u64,
 }
 
-/// Run a node on `bus` until `stop` says so or the bus goes away.
+/// Run a node on `bus` until `stop` says so or the bus goes away; its clock runs in `mode`
+/// on this host's monotonic clock.
 pub fn run_node(
     bus: &mut dyn Bus,
     controller: ControllerConfig,
     cfg: NodeConfig,
-    clock: NodeClock,
+    mode: ClockMode,
     stop: &StopWhen,
 ) -> Result<NodeReport, BusError> {
     let mut node = Node::with_controller(cfg, controller);
+    let mut clock = NodeClock::new(mode);
     let t0 = Instant::now();
+    let local_us = || t0.elapsed().as_micros() as u64;
     let mut last_rx = Instant::now();
-    let mut sim_us: u64 = 0;
     let mut report = NodeReport::default();
     let mut out: Vec<RawFrame> = Vec::with_capacity(8);
-    let now = |sim_us: u64, last_rx: Instant| -> u64 {
-        match clock {
-            NodeClock::Wall => t0.elapsed().as_micros() as u64,
-            NodeClock::Virtual { grace } => {
-                let silent = last_rx.elapsed().saturating_sub(grace);
-                sim_us + silent.as_micros() as u64
-            }
-        }
-    };
     loop {
         if stop.flag.load(Ordering::Relaxed) {
             break;
@@ -80,19 +60,16 @@ pub fn run_node(
             Some(f) => {
                 report.frames_in += 1;
                 last_rx = Instant::now();
-                if let NodeClock::Virtual { .. } = clock {
-                    if let Some(t) = cycle_time_us(&f) {
-                        sim_us = sim_us.max(t);
-                    }
-                }
-                node.tick(now(sim_us, last_rx), &mut |fr| out.push(fr));
+                let now = local_us();
+                clock.on_frame(&f, now);
+                node.tick(clock.now_us(now), &mut |fr| out.push(fr));
                 node.on_frame(&f, &mut |fr| out.push(fr));
             }
             None => {
                 if stop.idle.is_some_and(|d| last_rx.elapsed() > d) {
                     break;
                 }
-                node.tick(now(sim_us, last_rx), &mut |fr| out.push(fr));
+                node.tick(clock.now_us(local_us()), &mut |fr| out.push(fr));
             }
         }
         for fr in out.drain(..) {
@@ -102,18 +79,6 @@ pub fn run_node(
     }
     report.counters = node.counters();
     Ok(report)
-}
-
-/// The simulation time carried by a valid `CycleStart` frame.
-fn cycle_time_us(f: &RawFrame) -> Option<u64> {
-    let v = FrameView::new(f).ok()?;
-    if v.kind() != FrameKind::CycleStart || !v.crc_ok() {
-        return None;
-    }
-    match v.decode().ok()?.message {
-        Message::CycleStart(cs) => Some(u64::from(cs.sim_time_us)),
-        _ => None,
-    }
 }
 
 /// The node called inline on every frame the plant sends: the default in-process session.

@@ -4,8 +4,9 @@ use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
 use crate::link::{CanLink, FrameLog, MissPolicy, Timing};
 use crate::qemu::{QemuBus, QemuOptions};
 use crate::session::{self, RunResult, Scenario};
-use crate::sil::{run_node, NodeClock, StopWhen};
+use crate::sil::{run_node, StopWhen};
 use anyhow::{bail, Context, Result};
+use ctrl_node::ClockMode;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -169,12 +170,12 @@ fn bridge(mut qemu: Box<dyn Bus>, mut can: Box<dyn Bus>) -> Peer {
 }
 
 /// The node clock that goes with a timing mode.
-pub fn node_clock(t: TimingKind) -> NodeClock {
+pub fn node_clock(t: TimingKind) -> ClockMode {
     match t {
-        TimingKind::Lockstep => NodeClock::Virtual {
-            grace: Duration::from_millis(500),
-        },
-        TimingKind::Realtime => NodeClock::Wall,
+        // 500 ms: a plant that stalls for less (a build on a shared 2-core host, a slow VM)
+        // must not trip a lockstep watchdog; the firmware's QEMU image uses the same grace.
+        TimingKind::Lockstep => ClockMode::Lockstep { grace_us: 500_000 },
+        TimingKind::Realtime => ClockMode::Wall,
     }
 }
 

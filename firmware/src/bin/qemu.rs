@@ -10,13 +10,14 @@
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, heprintln};
-use firmware::app::{App, Io, NodeClock};
+use ctrl_node::ClockMode;
+use firmware::app::{App, Io};
 use firmware::board::qemu::{self, Timer0, UartCan, VirtualPin};
 
 /// The HIL drives QEMU in lockstep, slower than real time (see docs/firmware.md), so the node
 /// keeps simulation time from the cycle-start frames; 500 ms of silence (the host SIL node's
 /// lockstep grace, host-hil `node_clock`) before board time counts toward the watchdog.
-const CLOCK: NodeClock = NodeClock::Virtual { grace_us: 500_000 };
+const CLOCK: ClockMode = ClockMode::Lockstep { grace_us: 500_000 };
 
 #[entry]
 fn main() -> ! {

@@ -6,8 +6,9 @@
 #![deny(unsafe_code)]
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
+use ctrl_node::ClockMode;
 use defmt_rtt as _;
-use firmware::app::{cycle_start_id, App, Io, NodeClock};
+use firmware::app::{cycle_start_id, App, Io};
 use firmware::board::stm32g474 as board;
 use stm32g4::stm32g474 as pac;
 
@@ -33,7 +34,7 @@ fn main() -> ! {
         led,
     };
     // A real bus runs in real time: the node's watchdog counts board time (DWT).
-    let mut app = App::new(NodeClock::Wall);
+    let mut app = App::new(ClockMode::Wall);
     loop {
         if !app.poll(&mut io) {
             // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,

@@ -1,7 +1,7 @@
 //! QEMU `mps2-an386` (ARM MPS2 FPGA board, AN386 image: Cortex-M4 with FPU; AN385 memory map).
 //!
 //! - UART0, a CMSDK APB UART at 0x4000_4000 (AN385 §3.3 / QEMU `hw/arm/mps2.c`): the CAN FD frames
-//!   in the [`crate::framing`] format. Registers (CMSDK TRM DDI0479C §4.2): DATA +0x00, STATE +0x04
+//!   in the [`can_protocol::uart`] format. Registers (CMSDK TRM DDI0479C §4.2): DATA +0x00, STATE +0x04
 //!   (bit0 TX full, bit1 RX full, bit2 TX overrun, bit3 RX overrun), CTRL +0x08 (bit0 TX enable,
 //!   bit1 RX enable), INTSTATUS +0x0C, BAUDDIV +0x10 (≥ 16).
 //! - TIMER0, a CMSDK APB timer at 0x4000_0000 clocked by the 25 MHz SYSCLK: CTRL +0x00 (bit0
@@ -17,7 +17,7 @@ use can_protocol::RawFrame;
 use embedded_hal::digital::{ErrorType, OutputPin};
 
 use crate::app::{CanPort, Timebase};
-use crate::framing::{self, DecodeStats, Decoder};
+use can_protocol::uart::{self as framing, DecodeStats, Decoder};
 
 /// The MPS2 SYSCLK (QEMU `SYSCLK_FRQ`), which clocks UARTs and timers.
 pub const SYSCLK_HZ: u32 = 25_000_000;
