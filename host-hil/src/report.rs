@@ -1,6 +1,9 @@
 //! Printed reports: the bus-load budget (`hil bus-load`).
 
-use can_protocol::bus_load::{budget, worst_cycle, DATA_BPS, MAX_LOAD, NOMINAL_BPS};
+use can_protocol::bus_load::{
+    budget, control_path_with_events, worst_cycle, worst_cycle_with_events, DATA_BPS, MAX_LOAD,
+    NOMINAL_BPS,
+};
 use can_protocol::Schedule;
 
 /// Print every frame's worst-case bits and time and the worst 1 ms cycle.
@@ -33,13 +36,17 @@ pub fn print_bus_load() {
         100.0 * w.load(),
         100.0 * MAX_LOAD
     );
-    let events: f64 = budget()
-        .filter(|f| f.schedule == Schedule::Event)
-        .map(|f| f.time_us)
-        .sum();
+    let c = control_path_with_events();
     println!(
-        "with every event frame in the same cycle too: {:.1} µs = {:.1} %",
-        w.busy_us + events,
-        (w.busy_us + events) / 10.0
+        "control-loop frames + one Command + one Fault: {:.1} µs = {:.1} % (budget {:.0} %)",
+        c.busy_us,
+        100.0 * c.load(),
+        100.0 * MAX_LOAD
+    );
+    let e = worst_cycle_with_events();
+    println!(
+        "worst cycle + one Command + one Fault (rare; reported, not budgeted): {:.1} µs = {:.1} %",
+        e.busy_us,
+        100.0 * e.load()
     );
 }
