@@ -54,6 +54,7 @@ impl FrameKind {
         FrameKind::Telemetry,
     ];
     /// The frame's definition.
+    #[inline(always)]
     pub fn def(self) -> &'static FrameDef {
         &DEFS[self as usize]
     }
@@ -505,20 +506,43 @@ pub struct Decoded {
     pub counter: u8,
 }
 
+/// Encoder state of one frame. The signal table is passed to every call rather than kept
+/// in the struct: the buffer escapes into `seal`/`RawFrame::new`, after which LLVM would no
+/// longer treat a table pointer stored next to it as constant. With the definition known at
+/// compile time in each `match` arm and the codecs inlined, every bit position, mask and
+/// range then folds into the code.
 struct Writer {
     def: &'static FrameDef,
-    buf: [u8; crate::MAX_DATA_LEN],
+    buf: [u8; WRITER_LEN],
     report: EncodeReport,
 }
 
+/// The longest frame of the table (24 bytes): the encoder's buffer, zeroed for every frame,
+/// need not be [`crate::MAX_DATA_LEN`] long.
+const WRITER_LEN: usize = {
+    let mut n = 0;
+    let mut i = 0;
+    while i < DEFS.len() {
+        if DEFS[i].len as usize > n {
+            n = DEFS[i].len as usize;
+        }
+        i += 1;
+    }
+    n
+};
+
 impl Writer {
-    fn new(def: &'static FrameDef) -> Self {
+    /// `sigs` must be `def.signals`, named by its `const` (checked in debug builds).
+    #[inline(always)]
+    fn new(def: &'static FrameDef, sigs: &'static [Signal]) -> Self {
+        debug_assert!(def.signals == sigs);
         Self {
             def,
-            buf: [0; crate::MAX_DATA_LEN],
+            buf: [0; WRITER_LEN],
             report: EncodeReport::default(),
         }
     }
+    #[inline(always)]
     fn flag(&mut self, idx: usize, f: EncodeFlag) {
         match f {
             EncodeFlag::Ok => {}
@@ -526,14 +550,18 @@ impl Writer {
             EncodeFlag::Nan => self.report.nan |= 1 << idx,
         }
     }
-    fn phys(&mut self, idx: usize, x: f32) {
-        let s = &self.def.signals[idx];
-        let (raw, f) = s.to_raw(x as f64);
+    /// Physical signal `idx` of `sigs` (the frame's table).
+    #[inline(always)]
+    fn phys(&mut self, sigs: &'static [Signal], idx: usize, x: f32) {
+        let s = &sigs[idx];
+        let (raw, f) = s.to_raw_f32(x);
         s.write_raw(&mut self.buf, raw);
         self.flag(idx, f);
     }
-    fn int(&mut self, idx: usize, v: u32) {
-        let s = &self.def.signals[idx];
+    /// Integer signal `idx` of `sigs`.
+    #[inline(always)]
+    fn int(&mut self, sigs: &'static [Signal], idx: usize, v: u32) {
+        let s = &sigs[idx];
         let max = s.raw_max() as u32;
         if v > max {
             self.flag(idx, EncodeFlag::Saturated);
@@ -553,37 +581,61 @@ impl Writer {
     }
 }
 
+/// Decoder of one frame's signals; like [`Writer`], built per `match` arm with a
+/// compile-time definition.
 struct Reader<'a> {
-    def: &'static FrameDef,
+    sigs: &'static [Signal],
     data: &'a [u8],
 }
 
-impl Reader<'_> {
+impl<'a> Reader<'a> {
+    /// Checks the reserved bits of `data` against `def` (they must be zero) first; `sigs` is
+    /// `def.signals`, named by its `const` so that it is a compile-time constant.
+    #[inline(always)]
+    fn new(
+        def: &'static FrameDef,
+        sigs: &'static [Signal],
+        data: &'a [u8],
+    ) -> Result<Self, DecodeError> {
+        debug_assert!(def.signals == sigs);
+        if data
+            .iter()
+            .zip(def.reserved.iter())
+            .any(|(&b, &m)| b & m != 0)
+        {
+            return Err(DecodeError::ReservedBits);
+        }
+        Ok(Self { sigs, data })
+    }
+    #[inline(always)]
     fn phys(&self, idx: usize) -> Result<f32, DecodeError> {
-        let s = &self.def.signals[idx];
+        let s = &self.sigs[idx];
         let raw = s.read_raw(self.data);
-        if Some(raw) == s.invalid_marker() {
+        if s.is_invalid(raw) {
             return Err(DecodeError::InvalidSignal);
         }
         if raw < s.raw_min() || raw > s.raw_max() {
             return Err(DecodeError::OutOfRange);
         }
-        Ok(s.to_phys(raw) as f32)
+        Ok(s.to_phys_f32(raw))
     }
     /// Raw unsigned value, no range check (enum codes are checked by their type).
+    #[inline(always)]
     fn code(&self, idx: usize) -> u8 {
-        self.def.signals[idx].read_raw(self.data) as u8
+        self.sigs[idx].read_raw(self.data) as u8
     }
+    #[inline(always)]
     fn int(&self, idx: usize) -> Result<u32, DecodeError> {
-        let s = &self.def.signals[idx];
+        let s = &self.sigs[idx];
         let raw = s.read_raw(self.data);
         if raw > s.raw_max() {
             return Err(DecodeError::OutOfRange);
         }
         Ok(raw as u32)
     }
+    #[inline(always)]
     fn flag(&self, idx: usize) -> bool {
-        self.def.signals[idx].read_raw(self.data) == 1
+        self.sigs[idx].read_raw(self.data) == 1
     }
 }
 
@@ -619,63 +671,97 @@ impl Message {
     /// Encode with alive counter `counter`: values outside a signal's range saturate and are
     /// flagged in the report, NaN is sent as the invalid marker and flagged.
     pub fn encode(&self, counter: u8) -> Encoded {
-        let mut w = Writer::new(self.kind().def());
         match self {
             Message::CycleStart(m) => {
-                w.int(2, m.cycle);
-                w.int(3, m.sim_time_us);
+                let sigs = CYCLE_START_SIGS;
+                let mut w = Writer::new(FrameKind::CycleStart.def(), sigs);
+                w.int(sigs, 2, m.cycle);
+                w.int(sigs, 3, m.sim_time_us);
+                w.finish(counter)
             }
             Message::JointState(m) => {
-                let v = [m.q_rad[0], m.q_rad[1], m.qd_rad_s[0], m.qd_rad_s[1]];
-                let v2 = [m.qm_rad[0], m.qm_rad[1], m.qmd_rad_s[0], m.qmd_rad_s[1]];
-                for (i, x) in v.into_iter().chain(v2).enumerate() {
-                    w.phys(2 + i, x);
-                }
+                let sigs = JOINT_STATE_SIGS;
+                let mut w = Writer::new(self.kind().def(), sigs);
+                // Unrolled: a constant index lets the signal's layout fold into the code.
+                w.phys(sigs, 2, m.q_rad[0]);
+                w.phys(sigs, 3, m.q_rad[1]);
+                w.phys(sigs, 4, m.qd_rad_s[0]);
+                w.phys(sigs, 5, m.qd_rad_s[1]);
+                w.phys(sigs, 6, m.qm_rad[0]);
+                w.phys(sigs, 7, m.qm_rad[1]);
+                w.phys(sigs, 8, m.qmd_rad_s[0]);
+                w.phys(sigs, 9, m.qmd_rad_s[1]);
+                w.finish(counter)
             }
             Message::Forces(m) => {
-                for (i, x) in m.fe_n.into_iter().chain([m.lambda_n]).enumerate() {
-                    w.phys(2 + i, x);
-                }
+                let sigs = FORCES_SIGS;
+                let mut w = Writer::new(FrameKind::Forces.def(), sigs);
+                w.phys(sigs, 2, m.fe_n[0]);
+                w.phys(sigs, 3, m.fe_n[1]);
+                w.phys(sigs, 4, m.fe_n[2]);
+                w.phys(sigs, 5, m.fe_n[3]);
+                w.phys(sigs, 6, m.lambda_n);
+                w.finish(counter)
             }
             Message::TorqueCmd(m) => {
-                w.int(2, m.cycle);
-                for (i, x) in m.u_nm.into_iter().enumerate() {
-                    w.phys(3 + i, x);
-                }
+                let sigs = TORQUE_CMD_SIGS;
+                let mut w = Writer::new(FrameKind::TorqueCmd.def(), sigs);
+                w.int(sigs, 2, m.cycle);
+                w.phys(sigs, 3, m.u_nm[0]);
+                w.phys(sigs, 4, m.u_nm[1]);
+                w.phys(sigs, 5, m.u_nm[2]);
+                w.phys(sigs, 6, m.u_nm[3]);
+                w.finish(counter)
             }
             Message::Telemetry(m) => {
-                for (i, x) in [m.e_m, m.ed_m_s, m.e_lambda_n]
-                    .into_iter()
-                    .chain(m.e_fi_n)
-                    .enumerate()
-                {
-                    w.phys(2 + i, x);
-                }
+                let sigs = TELEMETRY_SIGS;
+                let mut w = Writer::new(FrameKind::Telemetry.def(), sigs);
+                w.phys(sigs, 2, m.e_m);
+                w.phys(sigs, 3, m.ed_m_s);
+                w.phys(sigs, 4, m.e_lambda_n);
+                w.phys(sigs, 5, m.e_fi_n[0]);
+                w.phys(sigs, 6, m.e_fi_n[1]);
+                w.phys(sigs, 7, m.e_fi_n[2]);
+                w.phys(sigs, 8, m.e_fi_n[3]);
+                w.finish(counter)
             }
             Message::Heartbeat(m) => {
-                w.int(2, m.state.code() as u32);
-                w.int(3, m.count);
+                let sigs = HEARTBEAT_SIGS;
+                let mut w = Writer::new(self.kind().def(), sigs);
+                w.int(sigs, 2, m.state.code() as u32);
+                w.int(sigs, 3, m.count);
+                w.finish(counter)
             }
             Message::Status(m) => {
-                w.int(2, m.state.code() as u32);
-                w.int(3, m.fault.code() as u32);
-                w.int(4, m.compensation_on as u32);
-                w.int(5, m.torque_limited as u32);
-                w.int(6, m.synced as u32);
-                for (i, x) in m.gains.into_iter().enumerate() {
-                    w.phys(7 + i, x);
-                }
-                w.int(10, m.last_reject.map_or(0, |r| r.code() as u32));
-                w.int(11, m.reject_count as u32);
-                w.int(12, m.lost_count as u32);
+                let sigs = STATUS_SIGS;
+                let mut w = Writer::new(FrameKind::Status.def(), sigs);
+                w.int(sigs, 2, m.state.code() as u32);
+                w.int(sigs, 3, m.fault.code() as u32);
+                w.int(sigs, 4, m.compensation_on as u32);
+                w.int(sigs, 5, m.torque_limited as u32);
+                w.int(sigs, 6, m.synced as u32);
+                w.phys(sigs, 7, m.gains[0]);
+                w.phys(sigs, 8, m.gains[1]);
+                w.phys(sigs, 9, m.gains[2]);
+                w.int(sigs, 10, m.last_reject.map_or(0, |r| r.code() as u32));
+                w.int(sigs, 11, m.reject_count as u32);
+                w.int(sigs, 12, m.lost_count as u32);
+                w.finish(counter)
             }
-            Message::Command(m) => w.int(2, m.command.code() as u32),
+            Message::Command(m) => {
+                let sigs = COMMAND_SIGS;
+                let mut w = Writer::new(FrameKind::Command.def(), sigs);
+                w.int(sigs, 2, m.command.code() as u32);
+                w.finish(counter)
+            }
             Message::Fault(m) => {
-                w.int(2, m.code.code() as u32);
-                w.int(3, m.cycle);
+                let sigs = FAULT_SIGS;
+                let mut w = Writer::new(FrameKind::Fault.def(), sigs);
+                w.int(sigs, 2, m.code.code() as u32);
+                w.int(sigs, 3, m.cycle);
+                w.finish(counter)
             }
         }
-        w.finish(counter)
     }
 
     /// Decode a raw frame: identifier, length, CRC, reserved bits and every signal are checked.
@@ -713,11 +799,13 @@ pub fn seal(def: &FrameDef, payload: &mut [u8]) {
 }
 
 /// A raw frame whose identifier is a protocol frame and whose length is that frame's length.
-/// The CRC and the signal values are not yet checked.
+/// The signal values are not yet checked; the CRC is computed once here (the receiver's E2E
+/// check and [`FrameView::decode`] both ask for it).
 #[derive(Clone, Copy, Debug)]
 pub struct FrameView<'a> {
     def: &'static FrameDef,
     raw: &'a RawFrame,
+    crc_ok: bool,
 }
 
 impl<'a> FrameView<'a> {
@@ -725,10 +813,14 @@ impl<'a> FrameView<'a> {
     pub fn new(raw: &'a RawFrame) -> Result<Self, DecodeError> {
         let kind = FrameKind::from_id(raw.id()).ok_or(DecodeError::UnknownId)?;
         let def = kind.def();
-        if raw.data().len() != def.len as usize {
+        let d = raw.data();
+        if d.len() != def.len as usize {
             return Err(DecodeError::WrongLength);
         }
-        Ok(Self { def, raw })
+        let crc_ok = d
+            .split_first()
+            .is_some_and(|(c, rest)| *c == crate::crc::e2e_crc(def.data_id, rest));
+        Ok(Self { def, raw, crc_ok })
     }
     /// Which frame.
     pub fn kind(&self) -> FrameKind {
@@ -744,8 +836,7 @@ impl<'a> FrameView<'a> {
     }
     /// Whether the E2E CRC (byte 0) matches the data ID and the rest of the payload.
     pub fn crc_ok(&self) -> bool {
-        let d = self.raw.data();
-        d[0] == crate::crc::e2e_crc(self.def.data_id, &d[1..])
+        self.crc_ok
     }
     /// Check the CRC, the reserved bits and every signal, and parse.
     pub fn decode(&self) -> Result<Decoded, DecodeError> {
@@ -753,23 +844,18 @@ impl<'a> FrameView<'a> {
             return Err(DecodeError::BadCrc);
         }
         let data = self.raw.data();
-        if data
-            .iter()
-            .enumerate()
-            .any(|(i, &b)| b & self.def.reserved_mask(i) != 0)
-        {
-            return Err(DecodeError::ReservedBits);
-        }
-        let r = Reader {
-            def: self.def,
-            data,
-        };
+        // One arm per frame with its definition known at compile time (see `Reader`); the two
+        // joint-state frames and the two heartbeats share their tables (tested).
         let message = match self.def.kind {
-            FrameKind::CycleStart => Message::CycleStart(CycleStart {
-                cycle: r.int(2)?,
-                sim_time_us: r.int(3)?,
-            }),
+            FrameKind::CycleStart => {
+                let r = Reader::new(FrameKind::CycleStart.def(), CYCLE_START_SIGS, data)?;
+                Message::CycleStart(CycleStart {
+                    cycle: r.int(2)?,
+                    sim_time_us: r.int(3)?,
+                })
+            }
             k @ (FrameKind::JointStateArm1 | FrameKind::JointStateArm2) => {
+                let r = Reader::new(FrameKind::JointStateArm1.def(), JOINT_STATE_SIGS, data)?;
                 Message::JointState(JointState {
                     arm: if k == FrameKind::JointStateArm1 {
                         Arm::Arm1
@@ -782,21 +868,31 @@ impl<'a> FrameView<'a> {
                     qmd_rad_s: [r.phys(8)?, r.phys(9)?],
                 })
             }
-            FrameKind::Forces => Message::Forces(Forces {
-                fe_n: [r.phys(2)?, r.phys(3)?, r.phys(4)?, r.phys(5)?],
-                lambda_n: r.phys(6)?,
-            }),
-            FrameKind::TorqueCmd => Message::TorqueCmd(TorqueCmd {
-                cycle: r.int(2)?,
-                u_nm: [r.phys(3)?, r.phys(4)?, r.phys(5)?, r.phys(6)?],
-            }),
-            FrameKind::Telemetry => Message::Telemetry(Telemetry {
-                e_m: r.phys(2)?,
-                ed_m_s: r.phys(3)?,
-                e_lambda_n: r.phys(4)?,
-                e_fi_n: [r.phys(5)?, r.phys(6)?, r.phys(7)?, r.phys(8)?],
-            }),
+            FrameKind::Forces => {
+                let r = Reader::new(FrameKind::Forces.def(), FORCES_SIGS, data)?;
+                Message::Forces(Forces {
+                    fe_n: [r.phys(2)?, r.phys(3)?, r.phys(4)?, r.phys(5)?],
+                    lambda_n: r.phys(6)?,
+                })
+            }
+            FrameKind::TorqueCmd => {
+                let r = Reader::new(FrameKind::TorqueCmd.def(), TORQUE_CMD_SIGS, data)?;
+                Message::TorqueCmd(TorqueCmd {
+                    cycle: r.int(2)?,
+                    u_nm: [r.phys(3)?, r.phys(4)?, r.phys(5)?, r.phys(6)?],
+                })
+            }
+            FrameKind::Telemetry => {
+                let r = Reader::new(FrameKind::Telemetry.def(), TELEMETRY_SIGS, data)?;
+                Message::Telemetry(Telemetry {
+                    e_m: r.phys(2)?,
+                    ed_m_s: r.phys(3)?,
+                    e_lambda_n: r.phys(4)?,
+                    e_fi_n: [r.phys(5)?, r.phys(6)?, r.phys(7)?, r.phys(8)?],
+                })
+            }
             k @ (FrameKind::HeartbeatCtrl | FrameKind::HeartbeatHil) => {
+                let r = Reader::new(FrameKind::HeartbeatCtrl.def(), HEARTBEAT_SIGS, data)?;
                 Message::Heartbeat(Heartbeat {
                     sender: if k == FrameKind::HeartbeatCtrl {
                         Sender::Controller
@@ -807,27 +903,36 @@ impl<'a> FrameView<'a> {
                     count: r.int(3)?,
                 })
             }
-            FrameKind::Status => Message::Status(Status {
-                state: state_from(r.code(2))?,
-                fault: fault_from(r.code(3))?,
-                compensation_on: r.flag(4),
-                torque_limited: r.flag(5),
-                synced: r.flag(6),
-                gains: [r.phys(7)?, r.phys(8)?, r.phys(9)?],
-                last_reject: match r.code(10) {
-                    0 => None,
-                    c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
-                },
-                reject_count: r.int(11)? as u16,
-                lost_count: r.int(12)? as u16,
-            }),
-            FrameKind::Command => Message::Command(Command {
-                command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
-            }),
-            FrameKind::Fault => Message::Fault(Fault {
-                code: fault_from(r.code(2))?,
-                cycle: r.int(3)?,
-            }),
+            FrameKind::Status => {
+                let r = Reader::new(FrameKind::Status.def(), STATUS_SIGS, data)?;
+                Message::Status(Status {
+                    state: state_from(r.code(2))?,
+                    fault: fault_from(r.code(3))?,
+                    compensation_on: r.flag(4),
+                    torque_limited: r.flag(5),
+                    synced: r.flag(6),
+                    gains: [r.phys(7)?, r.phys(8)?, r.phys(9)?],
+                    last_reject: match r.code(10) {
+                        0 => None,
+                        c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
+                    },
+                    reject_count: r.int(11)? as u16,
+                    lost_count: r.int(12)? as u16,
+                })
+            }
+            FrameKind::Command => {
+                let r = Reader::new(FrameKind::Command.def(), COMMAND_SIGS, data)?;
+                Message::Command(Command {
+                    command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
+                })
+            }
+            FrameKind::Fault => {
+                let r = Reader::new(FrameKind::Fault.def(), FAULT_SIGS, data)?;
+                Message::Fault(Fault {
+                    code: fault_from(r.code(2))?,
+                    cycle: r.int(3)?,
+                })
+            }
         };
         Ok(Decoded {
             message,
@@ -905,6 +1010,19 @@ mod tests {
                 e_fi_n: [1.0, -1.0, 999.0, -0.002],
             }),
         ]
+    }
+
+    #[test]
+    fn frames_that_share_a_codec_share_their_tables() {
+        // encode/decode use JointStateArm1's and HeartbeatCtrl's tables for their twins.
+        for (a, b) in [
+            (FrameKind::JointStateArm1, FrameKind::JointStateArm2),
+            (FrameKind::HeartbeatCtrl, FrameKind::HeartbeatHil),
+        ] {
+            assert_eq!(a.def().signals, b.def().signals);
+            assert_eq!(a.def().reserved, b.def().reserved);
+            assert_eq!(a.def().len, b.def().len);
+        }
     }
 
     #[test]
