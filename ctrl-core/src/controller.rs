@@ -313,12 +313,18 @@ impl Controller {
         self.tau_c_dot_nm_s = [0.0; 4];
     }
 
-    /// τ_d for joint `j` from the exact backlash inverse, keeping the direction of motion unless
-    /// w_d lies more than `band` beyond ŵ against it (then the smallest move in either direction).
-    fn invert_hysteresis(&mut self, j: usize, tau: f32, w_d: f32, band: f32) -> f32 {
-        let h = &self.cfg.hysteresis;
-        let w_hat = self.w_hat_nm[j];
-        let dir = self.tau_dir[j];
+    /// τ_d for one joint from the exact backlash inverse, keeping the direction of motion
+    /// `tau_dir` unless w_d lies more than `band` beyond ŵ against it (then the smallest move
+    /// in either direction, and `tau_dir` follows it).
+    fn invert_hysteresis(
+        h: &Backlash<f32>,
+        w_hat: f32,
+        tau_dir: &mut f32,
+        tau: f32,
+        w_d: f32,
+        band: f32,
+    ) -> f32 {
+        let dir = *tau_dir;
         let dw = w_d - w_hat;
         if dw * dir >= 0.0 {
             // On the way: continue in the same direction (a root always exists there).
@@ -329,17 +335,13 @@ impl Controller {
         }
         let tau_d = h.inverse(w_hat, tau, w_d);
         if tau_d != tau {
-            self.tau_dir[j] = if tau_d > tau { 1.0 } else { -1.0 };
+            *tau_dir = if tau_d > tau { 1.0 } else { -1.0 };
         }
         tau_d
     }
 
     /// One control period. No allocation; all state in `self`.
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
-        let cfg = self.cfg;
-        let g = cfg.gains;
-        let dt = cfg.dt_s;
-        let obj = &cfg.object;
         let q = [
             Vector2::new(m.q_rad[0], m.q_rad[1]),
             Vector2::new(m.q_rad[2], m.q_rad[3]),
@@ -350,13 +352,15 @@ impl Controller {
         ];
         let mut tau = [0.0f32; 4];
         let mut tau_dot = [0.0f32; 4];
+        let km = self.cfg.km_nm_rad;
         for j in 0..4 {
-            tau[j] = cfg.km_nm_rad * (m.qm_rad[j] - m.q_rad[j]);
-            tau_dot[j] = cfg.km_nm_rad * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
+            tau[j] = km * (m.qm_rad[j] - m.q_rad[j]);
+            tau_dot[j] = km * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
         }
+        let gravity = self.cfg.object.g_m_s2;
         let arms = match (
-            cfg.arms[0].terms(&q[0], &qd[0], obj.g_m_s2),
-            cfg.arms[1].terms(&q[1], &qd[1], obj.g_m_s2),
+            self.cfg.arms[0].terms(&q[0], &qd[0], gravity),
+            self.cfg.arms[1].terms(&q[1], &qd[1], gravity),
         ) {
             (Some(a), Some(b)) => [a, b],
             // A singular Jacobian cannot be controlled through the task space: safe torque.
@@ -365,6 +369,12 @@ impl Controller {
         if !self.started {
             self.start(m, &arms, &tau);
         }
+        // Borrowed, not copied: the configuration is ~360 bytes, a memcpy of ~280 instructions
+        // per step on the M4F.
+        let cfg = &self.cfg;
+        let g = &cfg.gains;
+        let dt = cfg.dt_s;
+        let obj = &cfg.object;
 
         // Hysteresis observer: advance the model along the measured τ.
         for j in 0..4 {
@@ -424,8 +434,14 @@ impl Controller {
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = w_d[k][i];
-                let comp = self.invert_hysteresis(j, tau[j], wd, g.reversal_band_nm)
-                    - g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
+                let comp = Self::invert_hysteresis(
+                    &cfg.hysteresis,
+                    self.w_hat_nm[j],
+                    &mut self.tau_dir[j],
+                    tau[j],
+                    wd,
+                    g.reversal_band_nm,
+                ) - g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
                 tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
             }
         }
