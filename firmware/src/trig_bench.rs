@@ -42,6 +42,53 @@ fn libm_cos(x: f32) -> f32 {
 fn ident(x: f32) -> f32 {
     x
 }
+fn fm_sin(x: f32) -> f32 {
+    ctrl_core::fmath::sin(x)
+}
+fn fm_cos(x: f32) -> f32 {
+    ctrl_core::fmath::cos(x)
+}
+fn fm_sincos(x: f32) -> f32 {
+    let (s, c) = ctrl_core::fmath::sincos(x);
+    s + c
+}
+fn fm_tan(x: f32) -> f32 {
+    ctrl_core::fmath::tan(x * 0.25)
+}
+fn fm_exp(x: f32) -> f32 {
+    ctrl_core::fmath::exp(x * 5.0)
+}
+fn fm_ln(x: f32) -> f32 {
+    ctrl_core::fmath::ln(x + 3.5)
+}
+fn fm_atan2(x: f32) -> f32 {
+    ctrl_core::fmath::atan2(x, 0.7)
+}
+fn fm_acos(x: f32) -> f32 {
+    ctrl_core::fmath::acos(x * 0.3)
+}
+fn lm_sqrt(x: f32) -> f32 {
+    libm::sqrtf(x + 3.5)
+}
+fn ident_mul(x: f32) -> f32 {
+    x * 0.25
+}
+
+/// Instructions per call of an arbitrary closure (2000 calls, minus an empty loop).
+fn cost_closure<T: Timebase>(t: &mut T, mut f: impl FnMut(u32)) -> u32 {
+    let t0 = t.ticks();
+    for i in 0..CALLS {
+        f(black_box(i));
+    }
+    let t1 = t.ticks();
+    let t2 = t.ticks();
+    for i in 0..CALLS {
+        black_box(i);
+    }
+    let t3 = t.ticks();
+    let d = t1.wrapping_sub(t0).saturating_sub(t3.wrapping_sub(t2));
+    ((u64::from(d) * u64::from(T::UNITS_PER_TICK) * 100) / u64::from(CALLS)) as u32
+}
 
 fn time_loop<T: Timebase>(t: &mut T, f: Trig) -> u32 {
     let f = black_box(f);
@@ -98,6 +145,10 @@ fn fk_err(s: Trig, c: Trig) -> f64 {
     worst
 }
 
+fn cost_closure_trig<T: Timebase>(t: &mut T, f: Trig) -> u32 {
+    cost_x100(t, f)
+}
+
 /// Runs every measurement and prints one `bench:` line each over semihosting.
 pub fn run<T: Timebase>(t: &mut T) {
     info!(
@@ -128,6 +179,103 @@ pub fn run<T: Timebase>(t: &mut T) {
         fk_err(mm_sin, mm_cos),
         fk_err(libm_sin, libm_cos)
     );
+    info!(
+        "bench: fk_2link_max_pos_err_m fmath={:e}",
+        fk_err(fm_sin, fm_cos)
+    );
+    let more: [(&str, Trig); 13] = [
+        ("fmath_sin", fm_sin),
+        ("fmath_cos", fm_cos),
+        ("fmath_sincos", fm_sincos),
+        ("fmath_tan", fm_tan),
+        ("fmath_exp", fm_exp),
+        ("fmath_ln", fm_ln),
+        ("fmath_atan2", fm_atan2),
+        ("fmath_acos", fm_acos),
+        ("libm_sqrtf", lm_sqrt),
+        ("ident_mul", ident_mul),
+        ("libm_expf", |x| libm::expf(x * 5.0)),
+        ("fmath_sin_large", |x| ctrl_core::fmath::sin(x + 1000.0)),
+        ("ident_add", |x| x + 1000.0),
+    ];
+    for (name, f) in more {
+        let c = cost_closure_trig(t, f);
+        info!("bench: {} insn_per_call={}.{:02}", name, c / 100, c % 100);
+    }
+    {
+        use can_protocol::*;
+        let js = JointState {
+            arm: Arm::Arm1,
+            q_rad: [0.3, 1.2],
+            qd_rad_s: [0.1, -0.2],
+            qm_rad: [0.31, 1.21],
+            qmd_rad_s: [0.1, -0.2],
+        };
+        let fo = Forces {
+            fe_n: [10.0, -3.0, -9.5, 2.0],
+            lambda_n: 9.8,
+        };
+        let set = encode_sensor_set(77, 77_000, &[js, js], &fo);
+        let names = [
+            "decode_cyclestart",
+            "decode_jointstate",
+            "decode_jointstate2",
+            "decode_forces",
+        ];
+        for (e, name) in set.iter().zip(names) {
+            let fr = e.frame;
+            let c = cost_closure(t, |_| {
+                black_box(Message::decode(black_box(&fr)).ok());
+            });
+            info!("bench: {} insn_per_call={}.{:02}", name, c / 100, c % 100);
+        }
+        let c = cost_closure(t, |i| {
+            black_box(
+                Message::TorqueCmd(TorqueCmd {
+                    cycle: i,
+                    u_nm: black_box([1.5, -2.25, 49.9, -0.001]),
+                })
+                .encode(3),
+            );
+        });
+        info!(
+            "bench: encode_torquecmd insn_per_call={}.{:02}",
+            c / 100,
+            c % 100
+        );
+        let c = cost_closure(t, |_| {
+            black_box(
+                Message::Telemetry(Telemetry {
+                    e_m: black_box(1e-4),
+                    ed_m_s: 0.01,
+                    e_lambda_n: 0.2,
+                    e_fi_n: [0.1, -0.1, 0.3, -0.3],
+                })
+                .encode(3),
+            );
+        });
+        info!(
+            "bench: encode_telemetry insn_per_call={}.{:02}",
+            c / 100,
+            c % 100
+        );
+        let sset = ctrl_node::SensorSet {
+            start: CycleStart {
+                cycle: 7,
+                sim_time_us: 7000,
+            },
+            joints: [js, js],
+            forces: fo,
+        };
+        let c = cost_closure(t, |_| {
+            black_box(black_box(&sset).measurement());
+        });
+        info!(
+            "bench: sensorset_measurement insn_per_call={}.{:02}",
+            c / 100,
+            c % 100
+        );
+    }
 
     let mut ctrl = Controller::new(ControllerConfig::default());
     let mut m = Measurement {
