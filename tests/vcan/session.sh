@@ -55,7 +55,7 @@ if [ -n "$selftest_bin" ]; then
     "$here/echo-check.sh" "$selftest_bin" 50 || die "the transport self-test over $iface failed"
 fi
 
-# --- reference: the same scenario on the in-process bus, here (libm results depend on the CPU) -------
+# --- reference: the same scenario on the in-process bus, here, next to the vcan0 runs ---------------
 say "in-process reference: hil run ${hil_args[*]}"
 t=$(now)
 set +e
