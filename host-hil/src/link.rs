@@ -7,8 +7,9 @@ use crate::bus::Bus;
 use crate::plant::PlantOutputs;
 use crate::session::{Endpoint, Reply, SessionError};
 use can_protocol::{
-    Arm, Command, CommandKind, CycleStart, E2eChecker, E2eStatus, FaultCode, Forces, FrameKind,
-    FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, Sender, TxCounter,
+    encode_sensor_set, Arm, Command, CommandKind, E2eChecker, E2eStatus, Encoded, FaultCode,
+    Forces, FrameKind, FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, Sender,
+    TxCounter,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -112,6 +113,8 @@ pub struct LinkStats {
     pub plant_overruns: u64,
     /// Status frames that reported an active torque limit.
     pub status_torque_limited: u64,
+    /// Frames sent with a saturated or NaN signal, by frame name.
+    pub tx_flagged: BTreeMap<String, u64>,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
     pub due_frames_missing: u64,
 }
@@ -194,13 +197,21 @@ impl CanLink {
     }
 
     fn send(&mut self, msg: Message, counter: u8, sim_t_s: f64) -> Result<(), SessionError> {
-        let enc = msg.encode(counter);
+        self.send_encoded(msg.encode(counter), sim_t_s)
+    }
+
+    fn send_encoded(&mut self, enc: Encoded, sim_t_s: f64) -> Result<(), SessionError> {
         self.bus
             .send(&enc.frame)
             .map_err(|e| SessionError::Endpoint(e.to_string()))?;
         let t = self.stamp(sim_t_s);
         self.log.record(t, &enc.frame);
-        bump(&mut self.stats.tx, msg.kind().def().name);
+        let name = FrameKind::from_id(enc.frame.id()).map_or("?", |k| k.def().name);
+        bump(&mut self.stats.tx, name);
+        if !enc.report.is_clean() {
+            // A plant value outside a signal's range went out saturated (or NaN as invalid).
+            bump(&mut self.stats.tx_flagged, name);
+        }
         Ok(())
     }
 
@@ -307,32 +318,29 @@ impl CanLink {
     /// Send the four sensor frames (and the HIL heartbeat when due) of wire cycle `cycle`.
     fn send_sensors(&mut self, cycle: u32, o: &PlantOutputs) -> Result<(), SessionError> {
         let t = o.t_s;
-        // Sensor frames carry the cycle counter mod 256 as their alive counter (docs/protocol.md).
-        let c = (cycle % 256) as u8;
         let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
-        self.send(
-            Message::CycleStart(CycleStart {
-                cycle,
-                sim_time_us: (t * 1e6).round() as u32,
-            }),
-            c,
-            t,
-        )?;
-        for (i, arm) in [Arm::Arm1, Arm::Arm2].into_iter().enumerate() {
-            let js = JointState {
-                arm,
-                q_rad: f(o.q_rad, i),
-                qd_rad_s: f(o.qd_rad_s, i),
-                qm_rad: f(o.qm_rad, i),
-                qmd_rad_s: f(o.qmd_rad_s, i),
-            };
-            self.send(Message::JointState(js), c, t)?;
-        }
+        let joint = |i: usize, arm| JointState {
+            arm,
+            q_rad: f(o.q_rad, i),
+            qd_rad_s: f(o.qd_rad_s, i),
+            qm_rad: f(o.qm_rad, i),
+            qmd_rad_s: f(o.qmd_rad_s, i),
+        };
         let forces = Forces {
             fe_n: o.fe_n.map(|v| v as f32),
             lambda_n: o.lambda_n as f32,
         };
-        self.send(Message::Forces(forces), c, t)?;
+        // The four sensor frames of the cycle, tagged with the cycle counter mod 256 as their
+        // alive counter (docs/protocol.md).
+        let set = encode_sensor_set(
+            cycle,
+            (t * 1e6).round() as u32,
+            &[joint(0, Arm::Arm1), joint(1, Arm::Arm2)],
+            &forces,
+        );
+        for enc in set {
+            self.send_encoded(enc, t)?;
+        }
         if FrameKind::HeartbeatHil.def().schedule.due(cycle) {
             let hb = Heartbeat {
                 sender: Sender::Hil,
@@ -520,6 +528,7 @@ impl Endpoint for CanLink {
         let total_rej: u64 = s.rejected.values().sum();
         let mut m = serde_json::Map::new();
         m.insert("frames_tx".into(), json!(s.tx));
+        m.insert("frames_tx_saturated".into(), json!(s.tx_flagged));
         m.insert("frames_rx".into(), json!(s.rx));
         m.insert(
             "frames_total".into(),
