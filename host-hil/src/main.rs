@@ -101,6 +101,11 @@ struct RunArgs {
     /// scripts/firmware-build).
     #[arg(long)]
     firmware: Option<PathBuf>,
+    /// Extra argument for qemu-system-arm with --controller qemu (repeatable), e.g.
+    /// `--qemu-arg=-d --qemu-arg=exec,nochain` for an instruction trace
+    /// (tests/firmware/profile-step.sh).
+    #[arg(long = "qemu-arg", allow_hyphen_values = true)]
+    qemu_args: Vec<String>,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -184,6 +189,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         lockstep_timeout_s: a.lockstep_timeout_s,
         inject: a.inject.unwrap_or_default(),
         firmware: a.firmware.clone(),
+        qemu_args: a.qemu_args.clone(),
         watchdog_cycles: a.watchdog_cycles,
         ..Transport::default()
     };

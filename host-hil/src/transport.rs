@@ -49,6 +49,8 @@ pub struct Transport {
     pub miss_policy: MissPolicy,
     /// The QEMU firmware image (`--controller qemu`); default target/firmware/qemu.elf.
     pub firmware: Option<std::path::PathBuf>,
+    /// Extra qemu-system-arm arguments (`--controller qemu`), appended to the command line.
+    pub qemu_args: Vec<String>,
     /// Watchdog of the host node (in-process or SIL), in cycles without a valid sensor set.
     pub watchdog_cycles: u32,
 }
@@ -73,6 +75,7 @@ impl Default for Transport {
             inject: Default::default(),
             miss_policy: MissPolicy::default(),
             firmware: None,
+            qemu_args: Vec::new(),
             watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
         }
     }
@@ -121,6 +124,7 @@ fn qemu_options(tr: &Transport) -> QemuOptions {
     if let Some(img) = &tr.firmware {
         o.image = img.clone();
     }
+    o.extra_args.clone_from(&tr.qemu_args);
     o
 }
 

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# tests/firmware/profile-step.sh [SECONDS]: where the firmware's instructions go.
+#
+# Runs the default scenario (compensation on, SECONDS long, default 0.3) with the QEMU image as
+# the controller while QEMU logs every executed instruction (-singlestep -d exec,nochain), then
+# attributes them to functions (tests/firmware/step_profile.py): per measured control step (what
+# the firmware's `step mean=...` line counts) and per cycle over the whole session.
+# The trace is about 30 000 lines per simulated millisecond (~3 MB): 0.3 s is ~1 GB in /tmp.
+# Needs target/firmware/qemu.elf (scripts/firmware-build), qemu-system-arm and llvm-symbolizer
+# (apt: llvm). Extra arguments after SECONDS go to step_profile.py (e.g. --top 60, --callers memcpy).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+secs=${1:-0.3}
+shift || true
+[ -f target/firmware/qemu.elf ] || { echo "profile-step: target/firmware/qemu.elf missing: run scripts/firmware-build" >&2; exit 1; }
+for t in qemu-system-arm llvm-symbolizer llvm-nm; do
+    command -v "$t" >/dev/null || { echo "profile-step: $t missing (apt: qemu-system-arm, llvm)" >&2; exit 1; }
+done
+trace=$(mktemp /tmp/fw-trace.XXXXXX)
+out=$(mktemp -d /tmp/fw-profile.XXXXXX)
+trap 'rm -rf "$trace" "$out"' EXIT
+cargo build --release -q -p host-hil
+./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
+    --qemu-arg=-singlestep --qemu-arg=-d --qemu-arg=exec,nochain --qemu-arg=-D --qemu-arg="$trace" >/dev/null
+python3 tests/firmware/step_profile.py "$trace" target/firmware/qemu.elf "$@"

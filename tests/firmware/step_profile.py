@@ -1,0 +1,218 @@
+#!/usr/bin/env python3
+"""Where the firmware's instructions go: attributes a QEMU instruction trace to functions.
+
+Usage: step_profile.py TRACE ELF [--top N] [--callers NAME]...
+
+TRACE is a `qemu-system-arm -singlestep -d exec,nochain -D TRACE` log of the QEMU image (one
+line per executed instruction; tests/firmware/profile-step.sh records one from a HIL session).
+ELF is the image (target/firmware/qemu.elf, with debug info).
+
+Each instruction is attributed to its whole call context: the out-of-line functions on a shadow
+call stack rebuilt from the trace (a jump to a function's first instruction is a call, a jump back
+into a function on the stack a return), plus the functions inlined at every call site and at the
+instruction itself (llvm-symbolizer --inlining). Two views:
+
+- the measured control step: the instructions between the two TIMER0 reads around
+  `Node::on_frame` in `App::poll` (firmware/src/app.rs) whenever that call ran
+  `Controller::step`: what `step mean=... max=...` of the firmware's log counts;
+- the whole 1 ms cycle: every instruction of the session divided by the number of steps
+  (includes decoding the other frames of a cycle, the UART, the idle loop's wake-ups).
+
+Figures are inclusive (a function's count includes its callees) and per step.
+"""
+import collections
+import json
+import re
+import subprocess
+import sys
+
+
+def symbols(elf):
+    out = subprocess.run(
+        ["llvm-nm", "--print-size", "--defined-only", "--demangle", elf],
+        capture_output=True, text=True, check=True).stdout
+    funcs = []
+    for line in out.splitlines():
+        parts = line.split(None, 3)
+        if len(parts) < 4 or parts[2] not in "tTwW":
+            continue
+        start, size = int(parts[0], 16) & ~1, int(parts[1], 16)
+        if size:
+            funcs.append((start, size, clean(parts[3])))
+    funcs.sort()
+    return funcs
+
+
+def clean(name):
+    name = re.sub(r"::h[0-9a-f]{16}$", "", name)
+    return name
+
+
+def short(name):
+    """`<ctrl_core::hysteresis::Backlash<f32>>::solve` -> `<Backlash<f32>>::solve`: generic
+    arguments of functions (`::<...>`) dropped, paths cut to their last segment."""
+    out, depth, i = [], 0, 0
+    while i < len(name):
+        if name.startswith("::<", i) and depth == 0 or depth > 0 and name[i] == "<":
+            depth += 1
+            i += 3 if name.startswith("::<", i) and depth == 1 else 1
+            continue
+        if depth > 0:
+            depth -= name[i] == ">"
+            i += 1
+            continue
+        out.append(name[i])
+        i += 1
+    return re.sub(r"\b(?:[A-Za-z_][A-Za-z0-9_]*::)+(?=[A-Za-z_<])", "", "".join(out))
+
+
+def inline_chains(elf, pcs):
+    inp = "".join(f"{p:#x}\n" for p in pcs)
+    out = subprocess.run(
+        ["llvm-symbolizer", "--obj=" + elf, "--inlining", "--functions=linkage", "--demangle",
+         "--output-style=JSON"], input=inp, capture_output=True, text=True, check=True).stdout
+    chains = {}
+    for line in out.splitlines():
+        d = json.loads(line)
+        chain = tuple(clean(s["FunctionName"]) for s in d["Symbol"] if s["FunctionName"])
+        chains[int(d["Address"], 16)] = chain or ("?",)
+    return chains
+
+
+def main():
+    args = sys.argv[1:]
+    top = 40
+    callers_of = []
+    while "--callers" in args:
+        i = args.index("--callers")
+        callers_of.append(args[i + 1])
+        del args[i:i + 2]
+    if "--top" in args:
+        i = args.index("--top")
+        top = int(args[i + 1])
+        del args[i:i + 2]
+    if len(args) != 2:
+        sys.exit(__doc__)
+    trace, elf = args
+    pat = re.compile(rb"\[[0-9a-f]+/([0-9a-f]+)/")
+    seq = []
+    with open(trace, "rb") as f:
+        for line in f:
+            m = pat.search(line)
+            if m:
+                seq.append(int(m.group(1), 16))
+    if not seq:
+        sys.exit("step_profile.py: no instructions in the trace (was it recorded with -d exec,nochain?)")
+    funcs = symbols(elf)
+    starts = [s for s, _, _ in funcs]
+    import bisect
+
+    fn_cache = {}
+
+    def func_of(pc):
+        r = fn_cache.get(pc)
+        if r is None:
+            i = bisect.bisect_right(starts, pc) - 1
+            r = i if i >= 0 and pc < funcs[i][0] + funcs[i][1] else -1
+            fn_cache[pc] = r
+        return r
+
+    chains = inline_chains(elf, sorted(set(seq)))
+    is_tick = {pc: any("Timebase>::ticks" in c for c in ch) for pc, ch in chains.items()}
+    step_fn = {i for i, (_, _, n) in enumerate(funcs) if n.endswith("Controller>::step")}
+    if not step_fn:
+        sys.exit("step_profile.py: Controller::step is not an out-of-line function in this image")
+
+    # Shadow stack of (function index, inline chain at the call site).
+    stack = []
+    ctx_cache = {}
+    total = collections.Counter()
+    window = collections.Counter()
+    win_total = 0
+    callers = collections.Counter()
+    steps = collections.Counter()
+    step_windows = []
+    in_window = False
+    window_has_step = False
+    prev_tick = False
+    prev_pc = None
+    for pc in seq:
+        f = func_of(pc)
+        if not stack or stack[-1][0] != f:
+            if f >= 0 and pc == funcs[f][0]:
+                stack.append((f, chains.get(prev_pc, ()) if prev_pc is not None else ()))
+            else:
+                pos = next((k for k in range(len(stack) - 1, -1, -1) if stack[k][0] == f), None)
+                if pos is not None:
+                    del stack[pos + 1:]
+                elif stack:
+                    stack[-1] = (f, stack[-1][1])
+                else:
+                    stack.append((f, ()))
+            if len(stack) > 64:
+                del stack[:-64]
+        if f in step_fn:
+            window_has_step = True
+        key = (tuple(s[0] for s in stack), tuple(s[1] for s in stack), pc)
+        ctx = ctx_cache.get(key)
+        if ctx is None:
+            names = set()
+            for fi, site in stack:
+                names.update(site)
+                if fi >= 0:
+                    names.add(funcs[fi][2])
+            names.update(chains.get(pc, ()))
+            ctx = frozenset(names)
+            ctx_cache[key] = ctx
+        total[ctx] += 1
+        tick = is_tick.get(pc, False)
+        if tick and not prev_tick:
+            # A TIMER0 read starts or ends a window.
+            if in_window:
+                if window_has_step:
+                    step_windows.append(win_total)
+                    for c, n in window.items():
+                        steps[c] += n
+                in_window = False
+            else:
+                in_window = True
+            window = collections.Counter()
+            win_total = 0
+            window_has_step = False
+        elif in_window:
+            window[ctx] += 1
+            win_total += 1
+            if callers_of and stack and stack[-1][0] >= 0:
+                top_name = funcs[stack[-1][0]][2]
+                for pat_name in callers_of:
+                    if pat_name in top_name:
+                        site = stack[-1][1]
+                        callers[(pat_name, short(site[0]) if site else "?")] += 1
+        prev_tick = tick
+        prev_pc = pc
+
+    def report(title, counter, n):
+        inc = collections.Counter()
+        for ctx, c in counter.items():
+            for name in ctx:
+                inc[name] += c
+        tot = sum(counter.values())
+        print(f"== {title}: {tot / n:.0f} instructions per step (over {n})")
+        # Names on every instruction (Reset, main, the loop) say nothing.
+        for name, c in [kv for kv in inc.most_common() if kv[1] < tot][:top]:
+            print(f"{c / n:9.1f} {100 * c / tot:5.1f}%  {short(name)[:140]}")
+
+    n = len(step_windows)
+    if n == 0:
+        sys.exit("step_profile.py: no measured control step found in the trace")
+    step_windows.sort()
+    print(f"measured steps: {n}, instructions min {step_windows[0]} median "
+          f"{step_windows[n // 2]} max {step_windows[-1]}")
+    report("measured control step", steps, n)
+    for (pat_name, site), c in sorted(callers.items(), key=lambda kv: -kv[1]):
+        print(f"  callers of {pat_name}: {c / n:8.1f}  from {site}")
+    report("whole session per step (all cycle work, idle loop, start-up)", total, n)
+
+
+if __name__ == "__main__":
+    main()
