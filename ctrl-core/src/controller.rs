@@ -19,7 +19,9 @@
 
 use crate::api::{ControlOutput, Measurement, Telemetry};
 use crate::hysteresis::Backlash;
-use crate::model::{chain_inverse, internal_force, ArmParams, ArmTerms, ObjectParams};
+use crate::model::{
+    chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint, ObjectParams,
+};
 use crate::trajectory::{blended, RefSample, Sinusoid};
 use nalgebra::Vector2;
 
@@ -181,7 +183,8 @@ fn sat(x: f32) -> f32 {
 
 /// Constants of the step derived from the configuration once, in [`Controller::new`]: the
 /// reciprocals of the boundary layers (a multiplication per joint instead of a division, 14
-/// cycles each on the M4F), J̄_m, the ramp rate and the constraint tangent h (a `tan`).
+/// cycles each on the M4F), J̄_m, the ramp rate and the constraint's directions h and n (a
+/// `tan` and a `sincos`).
 #[derive(Clone, Copy, Debug)]
 struct Derived {
     inv_phi: f32,
@@ -189,7 +192,7 @@ struct Derived {
     inv_p_tau_phi: f32,
     jm_bar: f32,
     ramp: f32,
-    h: Vector2<f32>,
+    con: Constraint<f32>,
 }
 
 impl Derived {
@@ -205,7 +208,7 @@ impl Derived {
             } else {
                 1.0
             },
-            h: cfg.object.h(),
+            con: cfg.object.constraint(),
         }
     }
 }
@@ -421,13 +424,13 @@ impl Controller {
         self.fi_int_n_s[1] += e_f[1] * dt;
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let w_d = chain_inverse(obj, &arms, x1dd_c, lambda_c, f_c);
+        let w_d = chain_inverse_with(obj, &self.k.con, &arms, x1dd_c, lambda_c, f_c);
 
         // ---- Step 2: desired transmission torque τ_d ----
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
         self.comp_level += (target_rate - self.comp_level).clamp(-ramp, ramp);
-        let h = self.k.h;
+        let h = self.k.con.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
             let sigma = arms[k].j_inv * h * s;

@@ -129,8 +129,13 @@ impl<T: Real> Backlash<T> {
         let q = e * a * a;
         let start = |lo: T, hi: T| {
             let den = two * p * p + d * q;
+            let three = two + T::one();
+            let six = three + three;
+            let den3 = six * p * p * p + six * d * p * q - a * q * d * d;
             let x = if p > zero && p * p < two * q * d {
                 two * d / (p + (p * p + two * q * d).sqrt())
+            } else if den3 * p > zero {
+                d * (six * p * p + three * d * q) / den3
             } else if den > zero {
                 two * d * p / den
             } else {
@@ -154,15 +159,15 @@ impl<T: Real> Backlash<T> {
                 let h_t = c * dt - e * (T::one() - ratio) - d;
                 let x0 = dt + (-(two * h_t) / (c * a)).sqrt();
                 let x0 = if x0 > dt && x0 <= guess { x0 } else { guess };
-                Some(self.solve(e, d, dt, guess, x0, true))
+                Some(self.solve(e, d, dt, guess, x0, true, tau0))
             } else if e >= zero {
                 // Convex and increasing: the Newton step from 0 overshoots, another upper bound.
                 let hi = guess.min(d / p);
-                Some(self.solve(e, d, zero, hi, start(zero, hi), true))
+                Some(self.solve(e, d, zero, hi, start(zero, hi), true, tau0))
             } else {
                 // Concave and increasing: D/p and Δ_a are lower bounds, D/c an upper one.
                 let (lo, hi) = (guess.max(d / p).max(zero), d / c);
-                Some(self.solve(e, d, lo, hi, start(lo, hi), true))
+                Some(self.solve(e, d, lo, hi, start(lo, hi), true, tau0))
             }
         } else if p < zero {
             let ratio = c / (e * a); // e^{−aΔ*} ∈ (0, 1)
@@ -173,7 +178,7 @@ impl<T: Real> Backlash<T> {
             } else {
                 // Convex and decreasing on [0, Δ*]: the Newton step from 0 stays below the root.
                 let lo = (d / p).min(dt);
-                Some(self.solve(e, d, lo, dt, start(lo, dt), false))
+                Some(self.solve(e, d, lo, dt, start(lo, dt), false, tau0))
             }
         } else {
             None
@@ -185,7 +190,8 @@ impl<T: Real> Backlash<T> {
     /// by Halley steps from `x0` kept inside the bracket, falling back to bisection. One
     /// exponential per step: h, h' and h'' share e^{−aΔ}. Stops when the step is below
     /// 2ε·(1 + Δ) or h is within the rounding noise of its own evaluation.
-    fn solve(&self, e: T, d: T, mut lo: T, mut hi: T, x0: T, increasing: bool) -> T {
+    #[allow(clippy::too_many_arguments)]
+    fn solve(&self, e: T, d: T, mut lo: T, mut hi: T, x0: T, increasing: bool, tau0: T) -> T {
         let (a, c) = (self.a, self.c);
         let two = T::one() + T::one();
         let mut x = x0;
@@ -207,18 +213,37 @@ impl<T: Real> Backlash<T> {
             let slope = c - e * a * u;
             let curv = e * a * a * u;
             let den = two * slope * slope - g * curv;
-            let mut next = if den != T::zero() && slope != T::zero() {
+            let halley = den != T::zero() && slope != T::zero();
+            let mut next = if halley {
                 x - two * g * slope / den
             } else if slope != T::zero() {
                 x - g / slope
             } else {
                 lo
             };
-            if !(next >= lo && next <= hi) {
+            let inside = next >= lo && next <= hi;
+            if !inside {
                 next = (lo + hi) / two;
             }
-            if (next - x).abs() <= T::default_epsilon() * (T::one() + x.abs()) * two {
+            let step = (next - x).abs();
+            let eps2 = T::default_epsilon() * two;
+            if step <= eps2 * (T::one() + x.abs()) {
                 return next;
+            }
+            // To leading order Halley's error after a step δ is K·δ³, K = h''²/(4h'²) −
+            // h'''/(6h') with h''' = −a·h''. When that is below the rounding of the result
+            // τ0 + s·Δ the caller forms, the step has landed on the root to working precision,
+            // and confirming it would cost another exponential for nothing (it did in 70 % of
+            // the closed-loop solves: the start is off by about one ulp of τ). Compared without
+            // divisions: (h''²/4 + a·|h''·h'|/6)·δ³ ≤ 2ε(1 + Δ + |τ0|)·h'². The test can only
+            // pass where K·δ² ≪ 1, inside the region where the cubic model holds.
+            if halley && inside {
+                let k_num = curv * curv / (two * two) + a * (curv * slope).abs() / T::c(6.0);
+                if k_num * step * step * step
+                    <= eps2 * (T::one() + next.abs() + tau0.abs()) * slope * slope
+                {
+                    return next;
+                }
             }
             x = next;
         }
@@ -467,5 +492,55 @@ mod tests {
             let t32 = p32.inverse(w0 as f32, t0 as f32, target as f32);
             assert!((t64 - t32 as f64).abs() < 1e-4, "{t64} vs {t32}");
         }
+    }
+
+    /// The closed loop's case: small moves continuing in one direction from states across the
+    /// band, |τ0| up to 40 N·m. The f32 solve must land within a few ε of the exact root of its
+    /// own (f32) inputs, wherever the branch is not flat (|dw/dτ| ≥ c/8 at the root; nearer a
+    /// turning point the root is ill-conditioned in w and any solver loses digits).
+    #[test]
+    fn f32_small_moves_are_ulp_accurate() {
+        let p32 = Backlash {
+            a: 1.0f32,
+            b: 0.345,
+            c: 3.1635,
+        };
+        let k = P.delta_bound();
+        let mut worst = 0.0f64;
+        let mut n = 0;
+        for i in 0..=40 {
+            let delta = (-k + 2.0 * k * i as f64 / 40.0) as f32;
+            for &tau0 in &[-37.3f32, -5.25, -0.4, 0.0, 1.1, 3.7, 12.9, 40.0] {
+                let w0 = p32.c * tau0 + delta;
+                for &dw in &[1e-5f32, 3e-4, 2e-3, 0.011, 0.05, 0.2] {
+                    for dir in [1.0f32, -1.0] {
+                        let target = w0 + dir * dw;
+                        let Some(t32) = p32.inverse_along(w0, tau0, target, dir) else {
+                            panic!("no root toward the target: {w0} {tau0} {target}");
+                        };
+                        let (w0d, t0d, tgd) = (f64::from(w0), f64::from(tau0), f64::from(target));
+                        let t64 = P.inverse_along(w0d, t0d, tgd, f64::from(dir)).unwrap();
+                        // Slope of the branch at the root: c − E'·a·e^{−aΔ}.
+                        let s = f64::from(dir);
+                        let e0 = s * (w0d - P.c * t0d) + k;
+                        let h1 = P.c - e0 * P.a * (-P.a * (t64 - t0d).abs()).exp();
+                        if h1.abs() < P.c / 8.0 {
+                            continue;
+                        }
+                        // ε·|τ|, plus the f32 evaluation floor of 1 − e^{−aΔ} (absolute ε, times
+                        // E', over the slope): with τ0 = 0 or near the saturated branch the root
+                        // cannot be resolved finer than that with exp in f32.
+                        let floor =
+                            f64::from(f32::EPSILON) * (t64.abs() + t0d.abs() + e0.abs() / h1.abs());
+                        let err = (f64::from(t32) - t64).abs() / floor;
+                        worst = worst.max(err);
+                        n += 1;
+                    }
+                }
+            }
+        }
+        assert!(n > 2000, "{n} cases");
+        std::println!("worst {worst} ε over {n}");
+        assert!(worst <= 4.0, "worst {worst} ε");
     }
 }

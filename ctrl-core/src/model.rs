@@ -66,9 +66,18 @@ pub struct ArmTerms<T: Real> {
 
 impl<T: Real> ArmParams<T> {
     fn trig(q: &Vector2<T>) -> (T, T, T, T) {
-        let (s1, c1) = q[0].sincos();
-        let (s12, c12) = (q[0] + q[1]).sincos();
+        let (s1, c1, _, _, s12, c12) = Self::trig6(q);
         (s1, c1, s12, c12)
+    }
+
+    /// sin/cos of q1, q2 and q1 + q2 from two `sincos` and the angle-sum identities (six flops
+    /// instead of a third `sincos`, ~45 instructions on the M4F, twice per control step). As
+    /// accurate as `sincos(q1 + q2)`: the identities add about 2ε absolute, the rounding of
+    /// q1 + q2 that they avoid is up to ε·|q1 + q2|.
+    fn trig6(q: &Vector2<T>) -> (T, T, T, T, T, T) {
+        let (s1, c1) = q[0].sincos();
+        let (s2, c2) = q[1].sincos();
+        (s1, c1, s2, c2, s1 * c2 + c1 * s2, c1 * c2 - s1 * s2)
     }
 
     /// Forward kinematics: wrist position in the world frame.
@@ -162,11 +171,10 @@ impl<T: Real> ArmParams<T> {
 
     /// All the terms of eq. (1) at `(q, q̇)`; `None` when J_e is singular.
     ///
-    /// Computes the three sin/cos pairs once and builds J, J̇q̇, D, Cq̇ and G from them: this is
+    /// Computes the sin/cos pairs once and builds J, J̇q̇, D, Cq̇ and G from them: this is
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
-        let (s1, c1, s12, c12) = Self::trig(q);
-        let (s2, c2) = q[1].sincos();
+        let (s1, c1, s2, c2, s12, c12) = Self::trig6(q);
         let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
         let j = Matrix2::new(-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12);
         let j_inv = j.try_inverse()?;
@@ -276,6 +284,27 @@ pub fn chain_forward<T: Real>(
     }
 }
 
+/// The constraint's two constant directions: h = (1, dΩ/dx1) (ẋ = h ẋ1, ẍ = h ẍ1) and the unit
+/// normal n. One `tan` and one `sincos`: worth computing once when the geometry is fixed, as it
+/// is in the controller ([`chain_inverse_with`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Constraint<T: Real> {
+    /// h = H E₁ᵀ, see [`ObjectParams::h`].
+    pub h: Vector2<T>,
+    /// Unit normal, see [`ObjectParams::normal`].
+    pub n: Vector2<T>,
+}
+
+impl<T: Real> ObjectParams<T> {
+    /// h and n of the constraint line.
+    pub fn constraint(&self) -> Constraint<T> {
+        Constraint {
+            h: self.h(),
+            n: self.normal(),
+        }
+    }
+}
+
 /// Inverse dynamics of the closed chain (paper eqs. 1 and 11): the link torques `w` that give
 /// object acceleration `x1dd`, contact force `lambda` and internal force `[f_i; −f_i]`
 /// (`f_i` is arm 1's internal-force component), with no disturbance.
@@ -286,10 +315,30 @@ pub fn chain_inverse<T: Real>(
     lambda_n: T,
     f_internal_n: Vector2<T>,
 ) -> [Vector2<T>; 2] {
-    let a_obj = obj.h() * x1dd_m_s2;
+    chain_inverse_with(
+        obj,
+        &obj.constraint(),
+        arms,
+        x1dd_m_s2,
+        lambda_n,
+        f_internal_n,
+    )
+}
+
+/// [`chain_inverse`] with the constraint directions `con` (MUST be `obj.constraint()`) computed
+/// by the caller once.
+pub fn chain_inverse_with<T: Real>(
+    obj: &ObjectParams<T>,
+    con: &Constraint<T>,
+    arms: &[ArmTerms<T>; 2],
+    x1dd_m_s2: T,
+    lambda_n: T,
+    f_internal_n: Vector2<T>,
+) -> [Vector2<T>; 2] {
+    let a_obj = con.h * x1dd_m_s2;
     let half = T::one() / (T::one() + T::one());
     // (J_oᵀ)⁺ (m0 ẍ + G_o − n λ): each arm carries half of the object's external wrench.
-    let shared = (a_obj * obj.m0_kg + obj.g_o() - obj.normal() * lambda_n) * half;
+    let shared = (a_obj * obj.m0_kg + obj.g_o() - con.n * lambda_n) * half;
     let fe = [shared + f_internal_n, shared - f_internal_n];
     let mut w = [Vector2::zeros(); 2];
     for k in 0..2 {
