@@ -22,6 +22,7 @@ use crate::hysteresis::Backlash;
 use crate::model::{
     chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint, ObjectParams,
 };
+use crate::real::Real;
 use crate::trajectory::{blended, RefSample, Sinusoid};
 use nalgebra::Vector2;
 
@@ -127,6 +128,36 @@ impl Default for Gains {
     }
 }
 
+impl ControllerConfig {
+    /// Checks the bounds the step relies on: positive period, torque limit and boundary
+    /// layers, non-negative projection bounds and ramp. A configuration read from a file
+    /// should pass this before it reaches [`Controller::new`]; the name of the first offending
+    /// field is returned.
+    pub fn check(&self) -> Result<(), &'static str> {
+        let g = &self.gains;
+        let pos = |x: f32| x.is_finite() && x > 0.0;
+        let checks = [
+            (pos(self.dt_s), "dt_s must be > 0"),
+            (pos(self.u_max_nm), "u_max_nm must be > 0"),
+            (self.comp_ramp_s >= 0.0, "comp_ramp_s must be >= 0"),
+            (pos(g.phi_m_s), "gains.phi_m_s must be > 0"),
+            (pos(g.gamma_phi_rad_s), "gains.gamma_phi_rad_s must be > 0"),
+            (pos(g.p_tau_phi_nm_s), "gains.p_tau_phi_nm_s must be > 0"),
+            (pos(self.km_nm_rad), "km_nm_rad must be > 0"),
+            (
+                g.a_max.iter().all(|&a| a >= 0.0),
+                "gains.a_max must be >= 0",
+            ),
+            (pos(self.hysteresis.a), "hysteresis.a must be > 0"),
+            (pos(self.hysteresis.c), "hysteresis.c must be > 0"),
+        ];
+        checks
+            .iter()
+            .find(|(ok, _)| !ok)
+            .map_or(Ok(()), |&(_, why)| Err(why))
+    }
+}
+
 /// The nominal arm of the default scenario: the paper's 1 m links with masses 15 % low.
 pub const fn nominal_arm(base_x_m: f32, elbow_sign: f32) -> ArmParams<f32> {
     ArmParams {
@@ -178,7 +209,20 @@ impl Default for ControllerConfig {
 
 /// Saturation to [−1, 1], the boundary-layer replacement of sgn.
 fn sat(x: f32) -> f32 {
-    x.clamp(-1.0, 1.0)
+    clamp(x, -1.0, 1.0)
+}
+
+/// `x` limited to [lo, hi] (`lo ≤ hi` MUST hold: the configuration's bounds). `f32::clamp`
+/// without its `lo ≤ hi` assertion and panic path, which cost ~10 instructions per call on
+/// the M4F for bounds that are not compile-time constants; same results (NaN stays NaN).
+fn clamp(x: f32, lo: f32, hi: f32) -> f32 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
 }
 
 /// Constants of the step derived from the configuration once, in [`Controller::new`]: the
@@ -399,13 +443,16 @@ impl Controller {
         self.e_int_m_s += e * dt;
 
         // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone inside the boundary layer.
-        let reg = [1.0, x.norm(), xd.norm_squared()];
+        let reg = [1.0, x.norm_squared().sqrt_l(), xd.norm_squared()];
         let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2])
             * sat(s * self.k.inv_phi);
         if s.abs() > g.phi_m_s {
             for k in 0..3 {
-                self.a_hat[k] = (self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt)
-                    .clamp(0.0, g.a_max[k]);
+                self.a_hat[k] = clamp(
+                    self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt,
+                    0.0,
+                    g.a_max[k],
+                );
             }
         }
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
@@ -429,7 +476,7 @@ impl Controller {
         // ---- Step 2: desired transmission torque τ_d ----
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
-        self.comp_level += (target_rate - self.comp_level).clamp(-ramp, ramp);
+        self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
         let h = self.k.con.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
@@ -471,7 +518,7 @@ impl Controller {
                 let raw = jm_bar * v_tau_dot + h_m
                     - g.k_tau * s_tau
                     - g.p_tau_nm * sat(s_tau * self.k.inv_p_tau_phi);
-                let clamped = raw.clamp(-cfg.u_max_nm, cfg.u_max_nm);
+                let clamped = clamp(raw, -cfg.u_max_nm, cfg.u_max_nm);
                 limited |= clamped != raw;
                 u[j] = clamped;
             }
@@ -492,5 +539,48 @@ impl Controller {
             gains: self.a_hat,
             torque_limited: limited,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_check_names_the_bad_field() {
+        assert_eq!(ControllerConfig::default().check(), Ok(()));
+        let d = ControllerConfig::default();
+        let c = ControllerConfig {
+            u_max_nm: -1.0,
+            ..d
+        };
+        assert_eq!(c.check(), Err("u_max_nm must be > 0"));
+        let mut c = d;
+        c.gains.a_max[2] = -0.5;
+        assert_eq!(c.check(), Err("gains.a_max must be >= 0"));
+        let c = ControllerConfig {
+            dt_s: f32::NAN,
+            ..d
+        };
+        assert_eq!(c.check(), Err("dt_s must be > 0"));
+    }
+
+    #[test]
+    fn clamp_matches_f32_clamp() {
+        for &x in &[
+            -3.0f32,
+            -1.0,
+            -0.25,
+            0.0,
+            0.5,
+            1.0,
+            7.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            assert_eq!(clamp(x, -1.0, 1.0), x.clamp(-1.0, 1.0));
+            assert_eq!(clamp(x, 0.0, 2.0), x.clamp(0.0, 2.0));
+        }
+        assert!(clamp(f32::NAN, -1.0, 1.0).is_nan());
     }
 }

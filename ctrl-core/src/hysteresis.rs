@@ -9,7 +9,7 @@
 //! and an exact inverse ([`Backlash::inverse`]). The same code runs in the plant (f64) and
 //! in the controller (f32).
 
-use crate::real::Real;
+use crate::real::{one_minus_exp_neg, Real};
 
 /// Parameters a, b, c of the backlash-like model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -50,7 +50,7 @@ impl<T: Real> Backlash<T> {
         let s = if d > T::zero() { T::one() } else { -T::one() };
         let delta = d.abs();
         let e = w0_nm - self.c * tau0_nm + s * self.delta_bound();
-        w0_nm + s * self.c * delta - e * (T::one() - (-self.a * delta).exp_l())
+        w0_nm + s * self.c * delta - e * one_minus_exp_neg(self.a * delta)
     }
 
     /// The τ reached by the smallest monotone move of τ from `tau0_nm` (model state `w0_nm`)
@@ -133,7 +133,7 @@ impl<T: Real> Backlash<T> {
             let six = three + three;
             let den3 = six * p * p * p + six * d * p * q - a * q * d * d;
             let x = if p > zero && p * p < two * q * d {
-                two * d / (p + (p * p + two * q * d).sqrt())
+                two * d / (p + (p * p + two * q * d).sqrt_l())
             } else if den3 * p > zero {
                 d * (six * p * p + three * d * q) / den3
             } else if den > zero {
@@ -147,6 +147,19 @@ impl<T: Real> Backlash<T> {
                 lo
             }
         };
+        if d > zero && p > zero && p * p >= two * q * d {
+            // The closed loop's usual case (a small move on, away from any turning point):
+            // h' ≥ p > 0 on [0, ∞), so h is increasing with exactly one root, and any Δ where
+            // h is within its rounding noise is that root. The Householder start of `start`
+            // usually is (98 % of the closed-loop solves): check it with one exponential
+            // before building the bracket and entering the safeguarded `solve`, which would
+            // start from the same point and accept it by the same test.
+            let x = start(zero, T::max_value().unwrap_or_else(T::one));
+            let g = c * x - e * one_minus_exp_neg(a * x) - d;
+            if g.abs() <= T::default_epsilon() * (c * x + e.abs() + d.abs()) * two {
+                return Some(x);
+            }
+        }
         if d > zero {
             let guess = (e + d) / c;
             if p <= zero {
@@ -157,7 +170,7 @@ impl<T: Real> Backlash<T> {
                 let ratio = c / (e * a);
                 let dt = -ratio.ln_l() / a;
                 let h_t = c * dt - e * (T::one() - ratio) - d;
-                let x0 = dt + (-(two * h_t) / (c * a)).sqrt();
+                let x0 = dt + (-(two * h_t) / (c * a)).sqrt_l();
                 let x0 = if x0 > dt && x0 <= guess { x0 } else { guess };
                 Some(self.solve(e, d, dt, guess, x0, true, tau0))
             } else if e >= zero {
@@ -196,8 +209,9 @@ impl<T: Real> Backlash<T> {
         let two = T::one() + T::one();
         let mut x = x0;
         for _ in 0..MAX_ITER {
-            let u = (-a * x).exp_l();
-            let g = c * x - e * (T::one() - u) - d;
+            let m = one_minus_exp_neg(a * x);
+            let u = T::one() - m;
+            let g = c * x - e * m - d;
             // At the rounding-noise floor of g's evaluation x is a root to working precision.
             let noise = T::default_epsilon() * (c * x + e.abs() + d.abs()) * two;
             if g.abs() <= noise {

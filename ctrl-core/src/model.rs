@@ -173,11 +173,27 @@ impl<T: Real> ArmParams<T> {
     ///
     /// Computes the sin/cos pairs once and builds J, J̇q̇, D, Cq̇ and G from them: this is
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
+    // Inlined so that the controller builds both arms' terms in place: out of line, each
+    // 88-byte result was returned through memory and copied into the caller's array
+    // (~100 instructions per step on the M4F).
+    #[inline(always)]
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
         let (s1, c1, s2, c2, s12, c12) = Self::trig6(q);
         let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
         let j = Matrix2::new(-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12);
-        let j_inv = j.try_inverse()?;
+        // 2×2 inverse with one division (nalgebra's `try_inverse` divides each of the four
+        // entries by the determinant: four VDIV, 14 cycles each on the M4F).
+        let det = j[(0, 0)] * j[(1, 1)] - j[(0, 1)] * j[(1, 0)];
+        if det == T::zero() || !det.is_finite() {
+            return None;
+        }
+        let inv_det = T::one() / det;
+        let j_inv = Matrix2::new(
+            j[(1, 1)] * inv_det,
+            -j[(0, 1)] * inv_det,
+            -j[(1, 0)] * inv_det,
+            j[(0, 0)] * inv_det,
+        );
         let w12 = qd[0] + qd[1];
         let jd_qd = Vector2::new(
             (-l1 * c1 * qd[0] - l2 * c12 * w12) * qd[0] - l2 * c12 * w12 * qd[1],

@@ -31,8 +31,35 @@ pub trait Real: RealField + Copy {
     fn exp_l(self) -> Self;
     /// ln x.
     fn ln_l(self) -> Self;
+    /// √x, correctly rounded.
+    fn sqrt_l(self) -> Self;
     /// A constant, from f64.
     fn c(v: f64) -> Self;
+    /// Terms of the Taylor series of 1 − e^{−y} that reach this type's rounding for
+    /// |y| ≤ 1/16 (truncation below |y|·(1/16)^n/(n+1)!: 1.3e-9·|y| for f32 with 5,
+    /// 1.9e-18·|y| for f64 with 9), see [`one_minus_exp_neg`].
+    const EXP_SERIES_TERMS: usize;
+}
+
+/// 1 − e^{−y}. For |y| ≤ 1/16 from its Taylor series (Horner, `T::EXP_SERIES_TERMS` terms, no
+/// cancellation), otherwise `1 − exp(−y)`. The backlash model needs this at y = a·Δτ, the
+/// torque moved in one control period (typically 0.02 N·m·a): there the series is both cheaper
+/// than `exp` (five multiply-adds in f32 against ~40 instructions) and more accurate (`1 −
+/// exp(−y)` loses up to ε absolute to cancellation).
+#[inline]
+pub fn one_minus_exp_neg<T: Real>(y: T) -> T {
+    if y.abs() <= T::c(1.0 / 16.0) {
+        // y·(1 − y/2·(1 − y/3·(… (1 − y/n)))).
+        let mut acc = T::one();
+        let mut k = T::EXP_SERIES_TERMS;
+        while k >= 2 {
+            acc = T::one() - y * T::c(1.0 / k as f64) * acc;
+            k -= 1;
+        }
+        y * acc
+    } else {
+        T::one() - (-y).exp_l()
+    }
 }
 
 impl Real for f32 {
@@ -62,9 +89,23 @@ impl Real for f32 {
     fn ln_l(self) -> f32 {
         crate::fmath::ln(self)
     }
+    /// The FPU's `VSQRT.F32` on an M4F (crate::vsqrt), `libm::sqrtf` elsewhere: both IEEE
+    /// correctly rounded, so the same bits.
+    #[inline]
+    fn sqrt_l(self) -> f32 {
+        #[cfg(all(target_arch = "arm", target_feature = "fpregs", target_abi = "eabihf"))]
+        {
+            crate::vsqrt::sqrt(self)
+        }
+        #[cfg(not(all(target_arch = "arm", target_feature = "fpregs", target_abi = "eabihf")))]
+        {
+            libm::sqrtf(self)
+        }
+    }
     fn c(v: f64) -> f32 {
         v as f32
     }
+    const EXP_SERIES_TERMS: usize = 5;
 }
 
 impl Real for f64 {
@@ -89,7 +130,47 @@ impl Real for f64 {
     fn ln_l(self) -> f64 {
         libm::log(self)
     }
+    fn sqrt_l(self) -> f64 {
+        libm::sqrt(self)
+    }
     fn c(v: f64) -> f64 {
         v
+    }
+    const EXP_SERIES_TERMS: usize = 9;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_minus_exp_neg_is_accurate_on_both_sides_of_the_switch() {
+        let (mut series32, mut outside32, mut series64) = (0.0f64, 0.0f64, 0.0f64);
+        for i in -4000..=4000 {
+            // Dense around the series range (|y| ≤ 1/16) and out to ±0.5.
+            let y = f64::from(i) * 1.25e-4;
+            if y == 0.0 {
+                assert_eq!(one_minus_exp_neg(0.0f32), 0.0);
+                continue;
+            }
+            let y32 = y as f32;
+            let r32 = f64::from(one_minus_exp_neg(y32));
+            let ex32 = -libm::expm1(-f64::from(y32));
+            if y.abs() <= 1.0 / 16.0 {
+                // Relative, in ε: the series has no cancellation.
+                series32 =
+                    series32.max((r32 - ex32).abs() / (ex32.abs() * f64::from(f32::EPSILON)));
+                let exact = -libm::expm1(-y);
+                let r64 = one_minus_exp_neg(y);
+                series64 = series64.max((r64 - exact).abs() / (exact.abs() * f64::EPSILON));
+            } else {
+                // Absolute, in ε: 1 − exp(−y) keeps exp's absolute error (what the model had
+                // everywhere before the series).
+                outside32 = outside32.max((r32 - ex32).abs() / f64::from(f32::EPSILON));
+            }
+        }
+        assert!(series32 <= 2.0, "f32 series {series32} ε relative");
+        assert!(series64 <= 2.0, "f64 series {series64} ε relative");
+        assert!(outside32 <= 1.0, "f32 outside {outside32} ε absolute");
     }
 }

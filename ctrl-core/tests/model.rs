@@ -169,5 +169,11 @@ fn fused_terms_equal_the_separate_functions() {
         assert!((t.c_qd - ARM.coriolis(&q, &qd) * qd).norm() < 1e-13);
         assert!((t.g - ARM.gravity(&q, 9.8)).norm() < 1e-13);
         assert!((t.jd_qd - ARM.jacobian_dot(&q, &qd) * qd).norm() < 1e-13);
+        assert!((t.j_inv - ARM.jacobian(&q).try_inverse().unwrap()).norm() < 1e-13);
+        assert!((t.j_inv * t.j - Matrix2::identity()).norm() < 1e-14);
     }
+    // A singular Jacobian (stretched arm, q2 = 0) has no terms.
+    assert!(ARM
+        .terms(&Vector2::new(0.3, 0.0), &Vector2::zeros(), 9.8)
+        .is_none());
 }

@@ -20,7 +20,12 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
 pub fn read_scenario(path: &Path) -> Result<Scenario> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read config {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("invalid config {}", path.display()))
+    let scn: Scenario = serde_json::from_str(&text)
+        .with_context(|| format!("invalid config {}", path.display()))?;
+    scn.controller
+        .check()
+        .map_err(|why| anyhow::anyhow!("invalid config {}: controller.{why}", path.display()))?;
+    Ok(scn)
 }
 
 /// The metrics object of a run, with the endpoint's counters merged in.

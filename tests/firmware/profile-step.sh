@@ -7,7 +7,7 @@
 # the firmware's `step mean=...` line counts) and per cycle over the whole session.
 # The trace is about 30 000 lines per simulated millisecond (~3 MB): 0.3 s is ~1 GB in /tmp.
 # Needs target/firmware/qemu.elf (scripts/firmware-build), qemu-system-arm and llvm-symbolizer
-# (apt: llvm). Extra arguments after SECONDS go to step_profile.py (e.g. --top 60, --callers memcpy).
+# (apt: llvm). PROFILE_TRACE=path keeps the trace there. Extra arguments after SECONDS go to step_profile.py (e.g. --top 60, --callers memcpy).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 secs=${1:-0.3}
@@ -16,9 +16,14 @@ shift || true
 for t in qemu-system-arm llvm-symbolizer llvm-nm; do
     command -v "$t" >/dev/null || { echo "profile-step: $t missing (apt: qemu-system-arm, llvm)" >&2; exit 1; }
 done
-trace=$(mktemp /tmp/fw-trace.XXXXXX)
 out=$(mktemp -d /tmp/fw-profile.XXXXXX)
-trap 'rm -rf "$trace" "$out"' EXIT
+if [ -n "${PROFILE_TRACE:-}" ]; then
+    trace=$PROFILE_TRACE   # kept, for more step_profile.py runs
+    trap 'rm -rf "$out"' EXIT
+else
+    trace=$(mktemp /tmp/fw-trace.XXXXXX)
+    trap 'rm -rf "$trace" "$out"' EXIT
+fi
 cargo build --release -q -p host-hil
 ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
     --qemu-arg=-singlestep --qemu-arg=-d --qemu-arg=exec,nochain --qemu-arg=-D --qemu-arg="$trace" >/dev/null

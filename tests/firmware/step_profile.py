@@ -118,7 +118,10 @@ def main():
         return r
 
     chains = inline_chains(elf, sorted(set(seq)))
-    is_tick = {pc: any("Timebase>::ticks" in c for c in ch) for pc, ch in chains.items()}
+    # The two reads around on_frame are `ticks()` called from poll itself; `now_us()` reads
+    # the same counter and must not count as a window edge.
+    is_tick = {pc: any("Timebase>::ticks" in c for c in ch)
+               and not any("Timebase>::now_us" in c for c in ch) for pc, ch in chains.items()}
     step_fn = {i for i, (_, _, n) in enumerate(funcs) if n.endswith("Controller>::step")}
     if not step_fn:
         sys.exit("step_profile.py: Controller::step is not an out-of-line function in this image")
@@ -187,7 +190,8 @@ def main():
                 for pat_name in callers_of:
                     if pat_name in top_name:
                         site = stack[-1][1]
-                        callers[(pat_name, short(site[0]) if site else "?")] += 1
+                        where = " < ".join(short(n) for n in site[:4]) if site else "?"
+                        callers[(pat_name, where)] += 1
         prev_tick = tick
         prev_pc = pc
 
