@@ -24,6 +24,51 @@ pub struct Backlash<T> {
     pub c: T,
 }
 
+/// Start of the root search of h(Δ) = c·Δ − E'·(1 − e^{−aΔ}) − D from h(0) = −D, h'(0) = p,
+/// h''(0) = q and h'''(0) = −a·q (`d` = D), kept inside `[lo, hi]` (else `lo`).
+///
+/// A Householder step of order 3 from Δ = 0, D·(6p² + 3Dq)/(6p³ + 6Dpq − aqD²), is within ~Δ⁴
+/// of the root for the small moves of one control period, so that usually the first
+/// evaluation of h confirms it. Where p is small against √(2qD) (close to a turning point) the
+/// one-point steps degrade and the root of the quadratic model, 2D/(p + √(p² + 2qD)), is used
+/// instead; Halley's step 2Dp/(2p² + Dq) and Newton's D/p are the fallbacks where the
+/// Householder denominator has the wrong sign.
+#[inline(always)]
+fn start<T: Real>(a: T, p: T, q: T, d: T, lo: T, hi: T) -> T {
+    let zero = T::zero();
+    let two = T::one() + T::one();
+    let three = two + T::one();
+    let six = three + three;
+    let den = two * p * p + d * q;
+    let den3 = six * p * p * p + six * d * p * q - a * q * d * d;
+    let x = if p > zero && p * p < two * q * d {
+        two * d / (p + (p * p + two * q * d).sqrt_l())
+    } else if den3 * p > zero {
+        d * (six * p * p + three * d * q) / den3
+    } else if den > zero {
+        two * d * p / den
+    } else {
+        d / p
+    };
+    if x >= lo && x <= hi {
+        x
+    } else {
+        lo
+    }
+}
+
+/// Whether a Halley step of size `step` to `next` (h' = `slope`, h'' = `curv` at its start)
+/// has landed on the root to working precision: its leading-order error K·step³,
+/// K = h''²/(4h'²) + a·|h''/(6h')|, is below 2ε(1 + Δ + |τ0|), the rounding of the τ0 + s·Δ
+/// the caller forms (see `solve`). Compared without divisions.
+#[inline(always)]
+fn lands<T: Real>(a: T, slope: T, curv: T, step: T, next: T, tau0: T) -> bool {
+    let two = T::one() + T::one();
+    let k_num = curv * curv / (two * two) + a * (curv * slope).abs() * T::c(1.0 / 6.0);
+    k_num * step * step * step
+        <= T::default_epsilon() * two * (T::one() + next.abs() + tau0.abs()) * slope * slope
+}
+
 /// Largest number of safeguarded Halley/Newton steps in [`Backlash::inverse`]. From the
 /// starting points of `first_root` the iteration takes 1.7 steps on average and never more
 /// than 3 in the 20 s closed-loop scenario (80 000 solves, f32); the cap only bounds the worst
@@ -111,55 +156,66 @@ impl<T: Real> Backlash<T> {
     ///   h(Δ*) = c·Δ* − E'·(1 − c/(E'·a)) − D ≤ 0 (no exponential needed: e^{−aΔ*} is known);
     ///   h is convex and decreasing on [0, Δ*].
     ///
-    /// The old version bracketed with the turning point in both cases and started at the
+    /// The first version bracketed with the turning point in both cases and started at the
     /// bracket's midpoint: 5.5 Newton steps of two exponentials each per solve in the closed
-    /// loop, against 1.7 steps of one exponential here (same roots up to rounding).
+    /// loop. Now the start is one Householder step of order 3 from Δ = 0 (h and its first
+    /// three derivatives at 0 need no exponential), and in 98 % of the closed-loop solves the
+    /// first evaluation of h confirms it (same roots up to rounding).
+    ///
+    /// Split for the M4F: this part (always inlined) decides the usual case, a small move on
+    /// a monotone branch, with one series evaluation and no call; everything else is in the
+    /// out-of-line [`Backlash::first_root_slow`], so the common path does not pay for the
+    /// slow path's register saves.
+    #[inline(always)]
     fn first_root(&self, w0: T, tau0: T, s: T, dw: T) -> Option<T> {
         let (a, c) = (self.a, self.c);
         let e = s * (w0 - c * tau0) + self.delta_bound(); // E' (s² = 1)
         let d = s * dw; // D
         let zero = T::zero();
         let two = T::one() + T::one();
-        // h(0) = −D, h'(0) = p, h''(0) = q need no exponential. From Δ = 0 a Halley step gives
-        // 2·D·p/(2p² + D·q), within ~Δ³ of the root for the small moves of one control period,
-        // so that usually one step (one exponential) confirms it. Where p is small against
-        // √(2qD) (close to a turning point) Halley's step degrades and the root of the quadratic
-        // model, 2D/(p + √(p² + 2qD)), is used instead.
+        // h(0) = −D, h'(0) = p, h''(0) = q need no exponential (see `start`).
         let p = c - e * a;
         let q = e * a * a;
-        let start = |lo: T, hi: T| {
-            let den = two * p * p + d * q;
-            let three = two + T::one();
-            let six = three + three;
-            let den3 = six * p * p * p + six * d * p * q - a * q * d * d;
-            let x = if p > zero && p * p < two * q * d {
-                two * d / (p + (p * p + two * q * d).sqrt_l())
-            } else if den3 * p > zero {
-                d * (six * p * p + three * d * q) / den3
-            } else if den > zero {
-                two * d * p / den
-            } else {
-                d / p
-            };
-            if x >= lo && x <= hi {
-                x
-            } else {
-                lo
-            }
-        };
         if d > zero && p > zero && p * p >= two * q * d {
             // The closed loop's usual case (a small move on, away from any turning point):
             // h' ≥ p > 0 on [0, ∞), so h is increasing with exactly one root, and any Δ where
-            // h is within its rounding noise is that root. The Householder start of `start`
-            // usually is (98 % of the closed-loop solves): check it with one exponential
-            // before building the bracket and entering the safeguarded `solve`, which would
-            // start from the same point and accept it by the same test.
-            let x = start(zero, T::max_value().unwrap_or_else(T::one));
-            let g = c * x - e * one_minus_exp_neg(a * x) - d;
+            // h is within its rounding noise is that root. The start usually is (98 % of the
+            // closed-loop solves): check it with one series evaluation before building the
+            // bracket and entering the safeguarded `solve`, which would start from the same
+            // point and accept it by the same test.
+            let x = start(a, p, q, d, zero, T::max_value().unwrap_or_else(T::one));
+            let m = one_minus_exp_neg(a * x);
+            let g = c * x - e * m - d;
             if g.abs() <= T::default_epsilon() * (c * x + e.abs() + d.abs()) * two {
                 return Some(x);
             }
+            // Otherwise one Halley step, accepted by `solve`'s tests (h' ≥ p > 0 here, so the
+            // step goes toward the one root); only what they reject goes the slow way.
+            let u = T::one() - m;
+            let slope = c - e * a * u;
+            let curv = e * a * a * u;
+            let den = two * slope * slope - g * curv;
+            if den > zero {
+                let next = x - two * g * slope / den;
+                let step = (next - x).abs();
+                if next >= zero
+                    && (step <= T::default_epsilon() * two * (T::one() + x)
+                        || lands(a, slope, curv, step, next, tau0))
+                {
+                    return Some(next);
+                }
+            }
         }
+        self.first_root_slow(e, d, p, q, tau0)
+    }
+
+    /// [`Backlash::first_root`] from E' = `e`, D = `d`, p = h'(0), q = h''(0): bracket, start
+    /// and safeguarded solve for every case.
+    #[inline(never)]
+    fn first_root_slow(&self, e: T, d: T, p: T, q: T, tau0: T) -> Option<T> {
+        let (a, c) = (self.a, self.c);
+        let zero = T::zero();
+        let two = T::one() + T::one();
         if d > zero {
             let guess = (e + d) / c;
             if p <= zero {
@@ -176,11 +232,11 @@ impl<T: Real> Backlash<T> {
             } else if e >= zero {
                 // Convex and increasing: the Newton step from 0 overshoots, another upper bound.
                 let hi = guess.min(d / p);
-                Some(self.solve(e, d, zero, hi, start(zero, hi), true, tau0))
+                Some(self.solve(e, d, zero, hi, start(a, p, q, d, zero, hi), true, tau0))
             } else {
                 // Concave and increasing: D/p and Δ_a are lower bounds, D/c an upper one.
                 let (lo, hi) = (guess.max(d / p).max(zero), d / c);
-                Some(self.solve(e, d, lo, hi, start(lo, hi), true, tau0))
+                Some(self.solve(e, d, lo, hi, start(a, p, q, d, lo, hi), true, tau0))
             }
         } else if p < zero {
             let ratio = c / (e * a); // e^{−aΔ*} ∈ (0, 1)
@@ -191,7 +247,7 @@ impl<T: Real> Backlash<T> {
             } else {
                 // Convex and decreasing on [0, Δ*]: the Newton step from 0 stays below the root.
                 let lo = (d / p).min(dt);
-                Some(self.solve(e, d, lo, dt, start(lo, dt), false, tau0))
+                Some(self.solve(e, d, lo, dt, start(a, p, q, d, lo, dt), false, tau0))
             }
         } else {
             None
@@ -251,13 +307,8 @@ impl<T: Real> Backlash<T> {
             // the closed-loop solves: the start is off by about one ulp of τ). Compared without
             // divisions: (h''²/4 + a·|h''·h'|/6)·δ³ ≤ 2ε(1 + Δ + |τ0|)·h'². The test can only
             // pass where K·δ² ≪ 1, inside the region where the cubic model holds.
-            if halley && inside {
-                let k_num = curv * curv / (two * two) + a * (curv * slope).abs() / T::c(6.0);
-                if k_num * step * step * step
-                    <= eps2 * (T::one() + next.abs() + tau0.abs()) * slope * slope
-                {
-                    return next;
-                }
+            if halley && inside && lands(a, slope, curv, step, next, tau0) {
+                return next;
             }
             x = next;
         }
