@@ -11,7 +11,7 @@ use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
 
-use crate::profile::StepStats;
+use crate::profile::{mark_step_begin, mark_step_end, StepStats};
 
 /// Steps between two profiling reports (1 s at the 1 kHz control rate).
 pub const REPORT_EVERY: u32 = 1000;
@@ -101,14 +101,14 @@ impl App {
             self.clock.on_frame(&frame, board_us);
             let mut out = FrameBuf::<OUT_FRAMES>::default();
             self.node.tick(self.clock.now_us(board_us), &mut out);
-            let t0 = io.time.ticks();
+            let t0 = mark_step_begin(&mut io.time);
             self.node.on_frame(&frame, &mut out);
-            let t1 = io.time.ticks();
+            let dt = mark_step_end(&mut io.time, t0);
             let steps = self.node.counters().control_steps;
             if steps != self.steps_seen {
                 self.steps_seen = steps;
                 self.stats
-                    .add(t1.wrapping_sub(t0).saturating_mul(T::UNITS_PER_TICK));
+                    .add(dt.saturating_mul(T::UNITS_PER_TICK));
             }
             self.flush(io, &out);
         }

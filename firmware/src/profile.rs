@@ -1,5 +1,23 @@
 //! Cost of the control step, read from a board counter around it.
 
+use crate::app::Timebase;
+
+/// Reads the counter where the measured control step begins. Out of line (as is
+/// [`mark_step_end`]) so that `tests/firmware/step_profile.py` finds the measured window in an
+/// instruction trace by these two functions' names; the call costs a few instructions.
+#[inline(never)]
+pub fn mark_step_begin<T: Timebase>(t: &mut T) -> u32 {
+    t.ticks()
+}
+
+/// Reads the counter where the measured control step ends (see [`mark_step_begin`]); returns
+/// the ticks since `t0` (and so differs from `mark_step_begin`, which the linker would
+/// otherwise fold into it).
+#[inline(never)]
+pub fn mark_step_end<T: Timebase>(t: &mut T, t0: u32) -> u32 {
+    t.ticks().wrapping_sub(t0)
+}
+
 /// Running statistics of a per-step cost, in the board's counter ticks.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StepStats {

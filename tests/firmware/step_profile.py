@@ -12,9 +12,10 @@ call stack rebuilt from the trace (a jump to a function's first instruction is a
 into a function on the stack a return), plus the functions inlined at every call site and at the
 instruction itself (llvm-symbolizer --inlining). Two views:
 
-- the measured control step: the instructions between the two TIMER0 reads around
-  `Node::on_frame` in `App::poll` (firmware/src/app.rs) whenever that call ran
-  `Controller::step`: what `step mean=... max=...` of the firmware's log counts;
+- the measured control step: the instructions between the counter reads of
+  `mark_step_begin` and `mark_step_end` (firmware/src/profile.rs) in `App::poll`
+  (firmware/src/app.rs) whenever the node ran `Controller::step` in between: what
+  `step mean=... max=...` of the firmware's log counts;
 - the whole 1 ms cycle: every instruction of the session divided by the number of steps
   (includes decoding the other frames of a cycle, the UART, the idle loop's wake-ups).
 
@@ -118,7 +119,10 @@ def main():
         return r
 
     chains = inline_chains(elf, sorted(set(seq)))
-    is_tick = {pc: any("Timebase>::ticks" in c for c in ch) for pc, ch in chains.items()}
+    # The firmware reads the counter for the measured step in two out-of-line functions
+    # (firmware/src/profile.rs); their own instructions are outside the window.
+    mark = {pc: 1 if any("mark_step_begin" in c for c in ch) else
+            2 if any("mark_step_end" in c for c in ch) else 0 for pc, ch in chains.items()}
     step_fn = {i for i, (_, _, n) in enumerate(funcs) if n.endswith("Controller>::step")}
     if not step_fn:
         sys.exit("step_profile.py: Controller::step is not an out-of-line function in this image")
@@ -134,7 +138,6 @@ def main():
     step_windows = []
     in_window = False
     window_has_step = False
-    prev_tick = False
     prev_pc = None
     for pc in seq:
         f = func_of(pc)
@@ -165,17 +168,14 @@ def main():
             ctx = frozenset(names)
             ctx_cache[key] = ctx
         total[ctx] += 1
-        tick = is_tick.get(pc, False)
-        if tick and not prev_tick:
-            # A TIMER0 read starts or ends a window.
-            if in_window:
-                if window_has_step:
-                    step_windows.append(win_total)
-                    for c, n in window.items():
-                        steps[c] += n
-                in_window = False
-            else:
-                in_window = True
+        mk = mark.get(pc, 0)
+        if mk:
+            # mark_step_begin opens the window, mark_step_end closes it.
+            if in_window and mk == 2 and window_has_step:
+                step_windows.append(win_total)
+                for c, n in window.items():
+                    steps[c] += n
+            in_window = mk == 1
             window = collections.Counter()
             win_total = 0
             window_has_step = False
@@ -188,7 +188,6 @@ def main():
                     if pat_name in top_name:
                         site = stack[-1][1]
                         callers[(pat_name, short(site[0]) if site else "?")] += 1
-        prev_tick = tick
         prev_pc = pc
 
     def report(title, counter, n):
