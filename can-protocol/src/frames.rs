@@ -506,19 +506,21 @@ pub struct Decoded {
     pub counter: u8,
 }
 
-/// Encoder state of one frame. The signal table is passed to every call rather than kept
-/// in the struct: the buffer escapes into `seal`/`RawFrame::new`, after which LLVM would no
-/// longer treat a table pointer stored next to it as constant. With the definition known at
-/// compile time in each `match` arm and the codecs inlined, every bit position, mask and
-/// range then folds into the code.
-struct Writer {
+/// Encoder state of one frame: writes straight into the frame it fills (no buffer of its own,
+/// no copy). The signal table is passed to every call rather than kept in the struct: with the
+/// definition known at compile time in each `match` arm and the codecs inlined, every bit
+/// position, mask and range then folds into the code.
+struct Writer<'f> {
     def: &'static FrameDef,
-    buf: [u8; WRITER_LEN],
+    /// The frame's whole data array; only `..def.len` is written (signals lie inside it, and a
+    /// signal's 32-bit read-modify-write writes the bytes outside its mask back as read, i.e.
+    /// zero beyond the length).
+    data: &'f mut [u8; crate::MAX_DATA_LEN],
     report: EncodeReport,
 }
 
-/// The longest frame of the table (24 bytes): the encoder's buffer, zeroed for every frame,
-/// need not be [`crate::MAX_DATA_LEN`] long.
+/// The longest frame of the table (24 bytes): [`RawFrame::reset`] clears this many bytes with a
+/// fixed-size store, and more only if the frame it reuses was longer.
 const WRITER_LEN: usize = {
     let mut n = 0;
     let mut i = 0;
@@ -531,14 +533,18 @@ const WRITER_LEN: usize = {
     n
 };
 
-impl Writer {
-    /// `sigs` must be `def.signals`, named by its `const` (checked in debug builds).
+impl<'f> Writer<'f> {
+    /// `sigs` must be `def.signals`, named by its `const` (checked in debug builds). `frame`
+    /// becomes a `def` frame of zero bytes.
     #[inline(always)]
-    fn new(def: &'static FrameDef, sigs: &'static [Signal]) -> Self {
+    fn new(def: &'static FrameDef, sigs: &'static [Signal], frame: &'f mut RawFrame) -> Self {
         debug_assert!(def.signals == sigs);
+        let data = frame
+            .reset::<WRITER_LEN>(def.id, def.len as usize)
+            .expect("frame table ids and lengths are legal (tested)");
         Self {
             def,
-            buf: [0; WRITER_LEN],
+            data,
             report: EncodeReport::default(),
         }
     }
@@ -555,7 +561,7 @@ impl Writer {
     fn phys(&mut self, sigs: &'static [Signal], idx: usize, x: f32) {
         let s = &sigs[idx];
         let (raw, f) = s.to_raw_f32(x);
-        s.write_raw(&mut self.buf, raw);
+        s.write_raw(self.data, raw);
         self.flag(idx, f);
     }
     /// Integer signal `idx` of `sigs`.
@@ -566,18 +572,14 @@ impl Writer {
         if v > max {
             self.flag(idx, EncodeFlag::Saturated);
         }
-        s.write_raw(&mut self.buf, v.min(max) as i64);
+        s.write_raw(self.data, v.min(max) as i64);
     }
-    fn finish(mut self, counter: u8) -> Encoded {
+    fn finish(self, counter: u8) -> EncodeReport {
         let len = self.def.len as usize;
-        self.buf[1] = counter;
-        seal(self.def, &mut self.buf[..len]);
-        let frame = RawFrame::new(self.def.id, &self.buf[..len])
-            .expect("frame table ids and lengths are legal (tested)");
-        Encoded {
-            frame,
-            report: self.report,
-        }
+        self.data[1] = counter;
+        seal(self.def, &mut self.data[..len]);
+        debug_assert!(self.data[len..].iter().all(|&b| b == 0));
+        self.report
     }
 }
 
@@ -671,17 +673,28 @@ impl Message {
     /// Encode with alive counter `counter`: values outside a signal's range saturate and are
     /// flagged in the report, NaN is sent as the invalid marker and flagged.
     pub fn encode(&self, counter: u8) -> Encoded {
+        let mut e = Encoded {
+            frame: RawFrame::EMPTY,
+            report: EncodeReport::default(),
+        };
+        e.report = self.encode_into(counter, &mut e.frame);
+        e
+    }
+
+    /// [`Message::encode`] into `frame` (whatever it held before), in place: for transmit
+    /// buffers that own their frame slots. Returns the encode report.
+    pub fn encode_into(&self, counter: u8, frame: &mut RawFrame) -> EncodeReport {
         match self {
             Message::CycleStart(m) => {
                 let sigs = CYCLE_START_SIGS;
-                let mut w = Writer::new(FrameKind::CycleStart.def(), sigs);
+                let mut w = Writer::new(FrameKind::CycleStart.def(), sigs, frame);
                 w.int(sigs, 2, m.cycle);
                 w.int(sigs, 3, m.sim_time_us);
                 w.finish(counter)
             }
             Message::JointState(m) => {
                 let sigs = JOINT_STATE_SIGS;
-                let mut w = Writer::new(self.kind().def(), sigs);
+                let mut w = Writer::new(self.kind().def(), sigs, frame);
                 // Unrolled: a constant index lets the signal's layout fold into the code.
                 w.phys(sigs, 2, m.q_rad[0]);
                 w.phys(sigs, 3, m.q_rad[1]);
@@ -695,7 +708,7 @@ impl Message {
             }
             Message::Forces(m) => {
                 let sigs = FORCES_SIGS;
-                let mut w = Writer::new(FrameKind::Forces.def(), sigs);
+                let mut w = Writer::new(FrameKind::Forces.def(), sigs, frame);
                 w.phys(sigs, 2, m.fe_n[0]);
                 w.phys(sigs, 3, m.fe_n[1]);
                 w.phys(sigs, 4, m.fe_n[2]);
@@ -705,7 +718,7 @@ impl Message {
             }
             Message::TorqueCmd(m) => {
                 let sigs = TORQUE_CMD_SIGS;
-                let mut w = Writer::new(FrameKind::TorqueCmd.def(), sigs);
+                let mut w = Writer::new(FrameKind::TorqueCmd.def(), sigs, frame);
                 w.int(sigs, 2, m.cycle);
                 w.phys(sigs, 3, m.u_nm[0]);
                 w.phys(sigs, 4, m.u_nm[1]);
@@ -715,7 +728,7 @@ impl Message {
             }
             Message::Telemetry(m) => {
                 let sigs = TELEMETRY_SIGS;
-                let mut w = Writer::new(FrameKind::Telemetry.def(), sigs);
+                let mut w = Writer::new(FrameKind::Telemetry.def(), sigs, frame);
                 w.phys(sigs, 2, m.e_m);
                 w.phys(sigs, 3, m.ed_m_s);
                 w.phys(sigs, 4, m.e_lambda_n);
@@ -727,14 +740,14 @@ impl Message {
             }
             Message::Heartbeat(m) => {
                 let sigs = HEARTBEAT_SIGS;
-                let mut w = Writer::new(self.kind().def(), sigs);
+                let mut w = Writer::new(self.kind().def(), sigs, frame);
                 w.int(sigs, 2, m.state.code() as u32);
                 w.int(sigs, 3, m.count);
                 w.finish(counter)
             }
             Message::Status(m) => {
                 let sigs = STATUS_SIGS;
-                let mut w = Writer::new(FrameKind::Status.def(), sigs);
+                let mut w = Writer::new(FrameKind::Status.def(), sigs, frame);
                 w.int(sigs, 2, m.state.code() as u32);
                 w.int(sigs, 3, m.fault.code() as u32);
                 w.int(sigs, 4, m.compensation_on as u32);
@@ -750,13 +763,13 @@ impl Message {
             }
             Message::Command(m) => {
                 let sigs = COMMAND_SIGS;
-                let mut w = Writer::new(FrameKind::Command.def(), sigs);
+                let mut w = Writer::new(FrameKind::Command.def(), sigs, frame);
                 w.int(sigs, 2, m.command.code() as u32);
                 w.finish(counter)
             }
             Message::Fault(m) => {
                 let sigs = FAULT_SIGS;
-                let mut w = Writer::new(FrameKind::Fault.def(), sigs);
+                let mut w = Writer::new(FrameKind::Fault.def(), sigs, frame);
                 w.int(sigs, 2, m.code.code() as u32);
                 w.int(sigs, 3, m.cycle);
                 w.finish(counter)
@@ -1258,6 +1271,33 @@ mod tests {
             let d = Message::decode(&e.frame).unwrap();
             assert_eq!(d.counter, 0x03);
             assert_eq!(d.message.kind(), k);
+        }
+    }
+
+    #[test]
+    fn encode_into_a_used_frame_equals_encode() {
+        let msgs = [
+            Message::TorqueCmd(TorqueCmd {
+                cycle: 7,
+                u_nm: [1.0, -2.0, 3.0, 1e9],
+            }),
+            Message::Forces(Forces {
+                fe_n: [1.0, 2.0, 3.0, 4.0],
+                lambda_n: 5.0,
+            }),
+            Message::Command(Command {
+                command: CommandKind::Start,
+            }),
+        ];
+        for m in msgs {
+            for junk in [0usize, 8, 24, 64] {
+                let mut f = RawFrame::new(0x7FF, &[0xFF; 64][..junk]).unwrap();
+                let r = m.encode_into(9, &mut f);
+                let e = m.encode(9);
+                assert_eq!((f, r), (e.frame, e.report), "{m:?} over {junk} bytes");
+                // The derived PartialEq is only right if the bytes beyond the length are zero.
+                assert_eq!(f, RawFrame::new(f.id(), f.data()).unwrap());
+            }
         }
     }
 

@@ -19,7 +19,12 @@ pub const fn is_fd_len(len: usize) -> bool {
 }
 
 /// A CAN FD frame with a standard (11-bit) identifier, as it crosses any bus.
+///
+/// Invariant: the identifier fits in 11 bits, the length is a legal CAN FD length and every
+/// data byte beyond the length is zero (so the derived `PartialEq` compares frames). Aligned to
+/// 4 bytes so that copies and clears of a frame run word by word.
 #[derive(Clone, Copy, PartialEq, Eq)]
+#[repr(C, align(4))]
 pub struct RawFrame {
     id: u16,
     len: u8,
@@ -27,6 +32,13 @@ pub struct RawFrame {
 }
 
 impl RawFrame {
+    /// Identifier 0 with no data (a legal frame; the starting value of frame buffers).
+    pub const EMPTY: RawFrame = RawFrame {
+        id: 0,
+        len: 0,
+        data: [0; MAX_DATA_LEN],
+    };
+
     /// A frame with identifier `id` and payload `data`.
     pub fn new(id: u16, data: &[u8]) -> Result<Self, RawFrameError> {
         if id > 0x7FF {
@@ -50,6 +62,33 @@ impl RawFrame {
     /// The payload (its length is a legal CAN FD length).
     pub fn data(&self) -> &[u8] {
         &self.data[..self.len as usize]
+    }
+
+    /// For the encoder, which builds frames in place: makes `self` a frame `id` of `len` zero
+    /// bytes and returns its whole data array. The caller may write only `..len` (the bytes
+    /// beyond must stay zero). The first `CLEAR` bytes are cleared with a fixed-size store;
+    /// bytes from `CLEAR` on only up to the old or new length, whichever is longer (beyond the
+    /// old length they are zero already).
+    #[inline(always)]
+    pub(crate) fn reset<const CLEAR: usize>(
+        &mut self,
+        id: u16,
+        len: usize,
+    ) -> Result<&mut [u8; MAX_DATA_LEN], RawFrameError> {
+        if id > 0x7FF {
+            return Err(RawFrameError::IdOutOfRange);
+        }
+        if !is_fd_len(len) {
+            return Err(RawFrameError::IllegalLength);
+        }
+        let end = (self.len as usize).max(len);
+        self.data[..CLEAR].fill(0);
+        if end > CLEAR {
+            self.data[CLEAR..end].fill(0);
+        }
+        self.id = id;
+        self.len = len as u8;
+        Ok(&mut self.data)
     }
 }
 
@@ -76,5 +115,20 @@ mod tests {
         let f = RawFrame::new(0x7FF, &[1; 12]).unwrap();
         assert_eq!(f.data().len(), 12);
         assert_eq!(f.id(), 0x7FF);
+    }
+
+    #[test]
+    fn reset_clears_what_the_old_frame_held() {
+        let mut f = RawFrame::new(0x10, &[0xFF; 64]).unwrap();
+        assert_eq!(f.reset::<8>(0x800, 8), Err(RawFrameError::IdOutOfRange));
+        assert_eq!(f.reset::<8>(0x10, 9), Err(RawFrameError::IllegalLength));
+        f.reset::<8>(0x20, 12).unwrap()[..12].fill(7);
+        assert_eq!(f, RawFrame::new(0x20, &[7; 12]).unwrap());
+        // Longer than CLEAR and than the old frame.
+        f.reset::<8>(0x30, 48).unwrap();
+        assert_eq!(f, RawFrame::new(0x30, &[0; 48]).unwrap());
+        f.reset::<8>(0x7FF, 0).unwrap();
+        assert_eq!(f, RawFrame::new(0x7FF, &[]).unwrap());
+        assert_eq!(RawFrame::EMPTY, RawFrame::new(0, &[]).unwrap());
     }
 }
