@@ -338,7 +338,7 @@ impl<L: ControlLaw> Node<L> {
                 code,
                 cycle: self.last_cycle,
             });
-            out.send(f.encode(self.tx.fault.next_counter()).frame);
+            out.send_message(&f, self.tx.fault.next_counter());
         }
     }
 
@@ -386,13 +386,14 @@ impl<L: ControlLaw> Node<L> {
                 self.latch(FaultCode::ControlOutputInvalid, out);
             }
         }
-        let cmd = Message::TorqueCmd(TorqueCmd { cycle: k, u_nm: u })
-            .encode(self.tx.torque.next_counter());
-        if !cmd.report.is_clean() {
+        let cmd = Message::TorqueCmd(TorqueCmd { cycle: k, u_nm: u });
+        if !out
+            .send_message(&cmd, self.tx.torque.next_counter())
+            .is_clean()
+        {
             // Saturated by the protocol range: a limit, not a fault.
             self.torque_limited = true;
         }
-        out.send(cmd.frame);
         self.torque_nm = if self.sm.torque_enabled() {
             clamp_to_protocol(u)
         } else {
@@ -418,7 +419,7 @@ impl<L: ControlLaw> Node<L> {
             e_lambda_n: t.e_lambda_n,
             e_fi_n: t.e_fi_n,
         });
-        out.send(m.encode(self.tx.telemetry.next_counter()).frame);
+        out.send_message(&m, self.tx.telemetry.next_counter());
     }
 
     fn low_rate_us(&self) -> u64 {
@@ -432,7 +433,7 @@ impl<L: ControlLaw> Node<L> {
             count: self.heartbeats,
         });
         self.heartbeats = self.heartbeats.wrapping_add(1);
-        out.send(m.encode(self.tx.heartbeat.next_counter()).frame);
+        out.send_message(&m, self.tx.heartbeat.next_counter());
         self.next_timed_low_rate_us = self.now_us + self.low_rate_us();
     }
 
@@ -450,7 +451,7 @@ impl<L: ControlLaw> Node<L> {
             reject_count: sat16(c.rejected_total()),
             lost_count: sat16(c.lost_frames),
         });
-        out.send(m.encode(self.tx.status.next_counter()).frame);
+        out.send_message(&m, self.tx.status.next_counter());
     }
 }
 

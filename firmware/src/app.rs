@@ -143,7 +143,7 @@ impl App {
                 if run { "on" } else { "off" }
             );
         }
-        for f in &out.frames {
+        for f in out.frames() {
             if !io.can.send(f) {
                 self.dropped_tx = self.dropped_tx.wrapping_add(1);
             }
