@@ -8,7 +8,7 @@
 //! (`CycleMismatch`). A `CycleStart` whose counter is not `k mod 256` breaks the HIL rule and is
 //! rejected the same way.
 
-use can_protocol::{CycleStart, Forces, JointState};
+use can_protocol::{Arm, CycleStart, Forces, JointState};
 use ctrl_core::Measurement;
 
 /// A complete, valid sensor set of one cycle.
@@ -55,21 +55,38 @@ pub enum Part {
 pub enum Offer {
     /// Stored; the set is not complete yet.
     Pending,
-    /// The set of the current cycle is complete.
-    Complete(SensorSet),
+    /// The set of the current cycle is complete: [`Assembler::set`].
+    Complete,
     /// The part does not belong to the current or next cycle, or a `CycleStart`'s counter is
     /// not its cycle mod 256: rejected.
     Mismatch,
 }
 
-/// Collects the parts of one cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+const NO_JOINT: JointState = JointState {
+    arm: Arm::Arm1,
+    q_rad: [0.0; 2],
+    qd_rad_s: [0.0; 2],
+    qm_rad: [0.0; 2],
+    qmd_rad_s: [0.0; 2],
+};
+
+/// Collects the parts of one cycle. The parts are kept where the complete set is read from
+/// ([`Assembler::set`]), so a complete set is never copied.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Assembler {
     start: Option<CycleStart>,
     done: bool,
-    joints: [Option<(JointState, u8)>; 2],
-    forces: Option<(Forces, u8)>,
+    /// The parts, in place; a joint or the forces are present when their tag is.
+    set: SensorSet,
+    joint_tags: [Option<u8>; 2],
+    forces_tag: Option<u8>,
     incomplete: u32,
+}
+
+impl Default for Assembler {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl Assembler {
@@ -78,8 +95,19 @@ impl Assembler {
         Self {
             start: None,
             done: false,
-            joints: [None, None],
-            forces: None,
+            set: SensorSet {
+                start: CycleStart {
+                    cycle: 0,
+                    sim_time_us: 0,
+                },
+                joints: [NO_JOINT; 2],
+                forces: Forces {
+                    fe_n: [0.0; 4],
+                    lambda_n: 0.0,
+                },
+            },
+            joint_tags: [None, None],
+            forces_tag: None,
             incomplete: 0,
         }
     }
@@ -97,6 +125,11 @@ impl Assembler {
     /// The current cycle's `CycleStart`, if any.
     pub fn current(&self) -> Option<CycleStart> {
         self.start
+    }
+    /// The set of the last offer that returned [`Offer::Complete`]; valid until the next offer
+    /// (a part of the next cycle that arrives early is stored in its place).
+    pub fn set(&self) -> &SensorSet {
+        &self.set
     }
 
     fn tag(&self) -> Option<u8> {
@@ -123,28 +156,30 @@ impl Assembler {
                 }
                 self.start = Some(cs);
                 self.done = false;
-                let tag = counter;
+                let tag = Some(counter);
                 // Keep parts that arrived early for this cycle, drop older ones.
-                for j in &mut self.joints {
-                    if j.is_some_and(|(_, t)| t != tag) {
-                        *j = None;
+                for t in &mut self.joint_tags {
+                    if t.is_some() && *t != tag {
+                        *t = None;
                     }
                 }
-                if self.forces.is_some_and(|(_, t)| t != tag) {
-                    self.forces = None;
+                if self.forces_tag.is_some() && self.forces_tag != tag {
+                    self.forces_tag = None;
                 }
             }
             Part::Joint(i, js, tag) => {
                 if i > 1 || !self.fits(tag) {
                     return Offer::Mismatch;
                 }
-                self.joints[i] = Some((js, tag));
+                self.set.joints[i] = js;
+                self.joint_tags[i] = Some(tag);
             }
             Part::Forces(f, tag) => {
                 if !self.fits(tag) {
                     return Offer::Mismatch;
                 }
-                self.forces = Some((f, tag));
+                self.set.forces = f;
+                self.forces_tag = Some(tag);
             }
         }
         self.complete()
@@ -157,20 +192,15 @@ impl Assembler {
         if self.done {
             return Offer::Pending;
         }
-        match (self.joints, self.forces) {
-            ([Some((a, ta)), Some((b, tb))], Some((f, tf)))
-                if ta == tag && tb == tag && tf == tag =>
-            {
-                self.done = true;
-                self.joints = [None, None];
-                self.forces = None;
-                Offer::Complete(SensorSet {
-                    start,
-                    joints: [a, b],
-                    forces: f,
-                })
-            }
-            _ => Offer::Pending,
+        let tag = Some(tag);
+        if self.joint_tags == [tag, tag] && self.forces_tag == tag {
+            self.done = true;
+            self.joint_tags = [None, None];
+            self.forces_tag = None;
+            self.set.start = start;
+            Offer::Complete
+        } else {
+            Offer::Pending
         }
     }
 }
@@ -178,7 +208,6 @@ impl Assembler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use can_protocol::Arm;
 
     fn js(arm: Arm, q: f32) -> JointState {
         JointState {
@@ -217,10 +246,11 @@ mod tests {
             a.offer(Part::Joint(1, js(Arm::Arm2, 0.5), 44)),
             Offer::Pending
         );
-        let Offer::Complete(set) = a.offer(Part::Joint(0, js(Arm::Arm1, 0.25), 44)) else {
-            panic!()
-        };
-        let m = set.measurement();
+        assert_eq!(
+            a.offer(Part::Joint(0, js(Arm::Arm1, 0.25), 44)),
+            Offer::Complete
+        );
+        let m = a.set().measurement();
         assert_eq!(m.q_rad, [0.25, -0.25, 0.5, -0.5]);
         assert_eq!(m.qm_rad, [0.26, -0.25, 0.51, -0.5]);
         assert_eq!(m.qd_rad_s, [0.1, 0.2, 0.1, 0.2]);
@@ -238,7 +268,9 @@ mod tests {
             Offer::Pending
         );
         assert_eq!(a.offer(Part::Forces(Forces::default(), 45)), Offer::Pending);
-        assert!(matches!(a.offer(cs(301)), Offer::Complete(s) if s.start.cycle == 301));
+        assert_eq!(a.offer(cs(301)), Offer::Complete);
+        assert_eq!(a.set().start.cycle, 301);
+        assert_eq!(a.set().joints[1], js(Arm::Arm2, 0.0));
         assert_eq!(a.incomplete_sets(), 0);
     }
 
@@ -264,9 +296,11 @@ mod tests {
         assert_eq!(a.offer(cs(11)), Offer::Pending);
         assert_eq!(a.incomplete_sets(), 1);
         a.offer(Part::Joint(0, js(Arm::Arm1, 0.1), 11));
-        assert!(
-            matches!(a.offer(Part::Joint(1, js(Arm::Arm2, 0.1), 11)), Offer::Complete(s) if s.start.cycle == 11)
+        assert_eq!(
+            a.offer(Part::Joint(1, js(Arm::Arm2, 0.1), 11)),
+            Offer::Complete
         );
+        assert_eq!(a.set().start.cycle, 11);
         // A CycleStart whose counter is not k mod 256 is rejected.
         assert_eq!(
             a.offer(Part::Start(

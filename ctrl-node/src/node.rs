@@ -18,7 +18,7 @@ use can_protocol::{
 };
 use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement};
 
-use crate::assembler::{Assembler, Offer, Part, SensorSet};
+use crate::assembler::{Assembler, Offer, Part};
 use crate::law::ControlLaw;
 use crate::sink::FrameSink;
 use crate::state::{Effect, StateMachine};
@@ -294,7 +294,7 @@ impl<L: ControlLaw> Node<L> {
         match self.asm.offer(part) {
             Offer::Pending => {}
             Offer::Mismatch => self.reject(RejectReason::CycleMismatch),
-            Offer::Complete(set) => self.on_set(&set, out),
+            Offer::Complete => self.on_set(out),
         }
     }
 
@@ -364,7 +364,8 @@ impl<L: ControlLaw> Node<L> {
         }
     }
 
-    fn on_set(&mut self, set: &SensorSet, out: &mut impl FrameSink) {
+    fn on_set(&mut self, out: &mut impl FrameSink) {
+        let set = self.asm.set();
         let k = set.start.cycle;
         self.counters.sensor_sets = self.counters.sensor_sets.saturating_add(1);
         self.last_set_us = Some(self.now_us);
@@ -373,10 +374,10 @@ impl<L: ControlLaw> Node<L> {
         let mut u = [0.0f32; 4];
         let mut telemetry = None;
         if self.sm.torque_enabled() {
-            let m = set.measurement();
-            let o = self.law.step(&m);
+            // Built where it is kept, and the law reads it there.
+            let m = self.last_measurement.insert(set.measurement());
+            let o = self.law.step(m);
             self.counters.control_steps = self.counters.control_steps.saturating_add(1);
-            self.last_measurement = Some(m);
             if o.u_nm.iter().all(|x| x.is_finite()) {
                 u = o.u_nm;
                 telemetry = Some(o.telemetry);
