@@ -4,6 +4,11 @@
 //! - [`Node::on_frame`] for every received frame (from the FDCAN RX interrupt/FIFO, a SocketCAN
 //!   socket or an in-process bus). A complete, valid sensor set of cycle k runs the control
 //!   step at once and sends `TorqueCmd(k)` (and the frames due in cycle k).
+//!   It is the two halves [`Node::receive`] (time-critical: frame in → `TorqueCmd` queued) and
+//!   [`Node::send_deferred`] (the other frames due in cycle k: Telemetry, Heartbeat, Status),
+//!   which a firmware may call separately, torque first and housekeeping after, as drive
+//!   firmware does. The frames and their order on the bus are the same either way: any node
+//!   call first sends what is still deferred.
 //! - [`Node::tick`] with a monotonic time in µs, at least once per cycle (the firmware's 1 kHz
 //!   timer or main loop; the host's `Instant`; simulated time in lockstep tests). It runs the
 //!   sensor watchdog and the timed heartbeat/status when no sensor data flows.
@@ -160,6 +165,16 @@ pub struct Node<L: ControlLaw = Controller> {
     last_measurement: Option<Measurement>,
     heartbeats: u32,
     hil_state: Option<NodeState>,
+    deferred: Option<Deferred>,
+}
+
+/// The frames of a completed sensor set that follow its `TorqueCmd`.
+#[derive(Clone, Copy, Debug)]
+struct Deferred {
+    /// The set's cycle (selects the slotted frames due).
+    cycle: u32,
+    /// The law ran and its output was used: Telemetry from `last_output` (if due).
+    telemetry: bool,
 }
 
 impl Node<Controller> {
@@ -190,6 +205,7 @@ impl<L: ControlLaw> Node<L> {
             last_measurement: None,
             heartbeats: 0,
             hil_state: None,
+            deferred: None,
         }
     }
 
@@ -247,9 +263,52 @@ impl<L: ControlLaw> Node<L> {
         self.counters.count(reason);
     }
 
+    /// Calls of the control law so far (`counters().control_steps`, without copying the
+    /// counters).
+    pub fn control_steps(&self) -> u32 {
+        self.counters.control_steps
+    }
+
     /// Handle one received frame. Bad frames are counted by reason and dropped; they never
-    /// reach the control law.
+    /// reach the control law. [`Node::receive`] followed by [`Node::send_deferred`].
     pub fn on_frame(&mut self, frame: &RawFrame, out: &mut impl FrameSink) {
+        self.receive(frame, out);
+        self.send_deferred(out);
+    }
+
+    /// The time-critical half of [`Node::on_frame`]: a frame that completes a sensor set runs
+    /// the control step and queues `TorqueCmd` (after a Fault frame, if the step latched one),
+    /// and returns `true`: the other frames due in that cycle wait for
+    /// [`Node::send_deferred`] (or the next call of any other entry point, which sends them
+    /// first). Returns `false` otherwise.
+    pub fn receive(&mut self, frame: &RawFrame, out: &mut impl FrameSink) -> bool {
+        self.send_deferred(out);
+        self.accept(frame, out);
+        self.deferred.is_some()
+    }
+
+    /// The frames due after the last `TorqueCmd` (Telemetry, Heartbeat, Status of its cycle),
+    /// if [`Node::receive`] left any; nothing otherwise.
+    pub fn send_deferred(&mut self, out: &mut impl FrameSink) {
+        let Some(d) = self.deferred.take() else {
+            return;
+        };
+        let k = d.cycle;
+        if d.telemetry && FrameKind::Telemetry.def().schedule.due(k) {
+            if let Some(o) = &self.last_output {
+                let t = o.telemetry;
+                self.send_telemetry(t, out);
+            }
+        }
+        if FrameKind::HeartbeatCtrl.def().schedule.due(k) {
+            self.send_heartbeat(out);
+        }
+        if FrameKind::Status.def().schedule.due(k) {
+            self.send_status(out);
+        }
+    }
+
+    fn accept(&mut self, frame: &RawFrame, out: &mut impl FrameSink) {
         let view = match FrameView::new(frame) {
             Ok(v) => v,
             Err(e) => return self.reject(e.into()),
@@ -309,6 +368,7 @@ impl<L: ControlLaw> Node<L> {
     /// Advance time to `now_us` (monotonic µs; call at least once per cycle): watchdog and the
     /// timed heartbeat/status while no sensor data flows.
     pub fn tick(&mut self, now_us: u64, out: &mut impl FrameSink) {
+        self.send_deferred(out);
         self.now_us = self.now_us.max(now_us);
         if self.sm.watchdog_armed() {
             let since = self
@@ -327,6 +387,7 @@ impl<L: ControlLaw> Node<L> {
     /// A fault found outside the node (bus-off, cycle overrun, ...): safe torque, Fault frame,
     /// latched until `FaultReset`.
     pub fn raise_fault(&mut self, code: FaultCode, out: &mut impl FrameSink) {
+        self.send_deferred(out);
         self.latch(code, out);
     }
 
@@ -372,7 +433,7 @@ impl<L: ControlLaw> Node<L> {
         self.last_cycle = k;
         self.sm.on_sensor_set();
         let mut u = [0.0f32; 4];
-        let mut telemetry = None;
+        let mut telemetry = false;
         if self.sm.torque_enabled() {
             // Built where it is kept, and the law reads it there.
             let m = self.last_measurement.insert(set.measurement());
@@ -380,7 +441,7 @@ impl<L: ControlLaw> Node<L> {
             self.counters.control_steps = self.counters.control_steps.saturating_add(1);
             if o.u_nm.iter().all(|x| x.is_finite()) {
                 u = o.u_nm;
-                telemetry = Some(o.telemetry);
+                telemetry = true;
                 self.torque_limited = o.torque_limited;
                 self.last_output = Some(o);
             } else {
@@ -400,17 +461,10 @@ impl<L: ControlLaw> Node<L> {
         } else {
             [0.0; 4]
         };
-        if let Some(t) = telemetry {
-            if FrameKind::Telemetry.def().schedule.due(k) {
-                self.send_telemetry(t, out);
-            }
-        }
-        if FrameKind::HeartbeatCtrl.def().schedule.due(k) {
-            self.send_heartbeat(out);
-        }
-        if FrameKind::Status.def().schedule.due(k) {
-            self.send_status(out);
-        }
+        self.deferred = Some(Deferred {
+            cycle: k,
+            telemetry,
+        });
     }
 
     fn send_telemetry(&mut self, t: ctrl_core::Telemetry, out: &mut impl FrameSink) {

@@ -130,7 +130,10 @@ mod tests {
         for (m, k) in [(&big, 1), (&small, 2), (&big, 3)] {
             assert_eq!(b.send_message(m, k), c.send_message(m, k));
         }
-        assert!(!b.send_message(&big, 4).is_clean(), "report of a dropped frame");
+        assert!(
+            !b.send_message(&big, 4).is_clean(),
+            "report of a dropped frame"
+        );
         assert_eq!(b.dropped, 2);
         assert_eq!(b.frames(), &v[..2]);
     }

@@ -717,3 +717,57 @@ fn timestamped_frames_keep_the_watchdog_quiet_between_rare_ticks() {
     node.tick(19_500, &mut sink);
     assert_eq!(node.state(), NodeState::Fault);
 }
+
+/// `on_frame` = `receive` + `send_deferred`: split the same way (as the firmware does), or with
+/// `send_deferred` left to the next call (which sends what is deferred first), the node sends
+/// the same frames in the same order, and `receive` queues only up to `TorqueCmd`.
+#[test]
+fn split_calls_send_the_same_frames_in_the_same_order() {
+    let mut out: [Vec<RawFrame>; 3] = Default::default();
+    let mut nodes: [Node<Probe>; 3] =
+        core::array::from_fn(|_| Node::new(NodeConfig::default(), probe()));
+    let mut cmd = TxCounter::new();
+    for k in 1000..1040u32 {
+        let now = 5_000_000 + u64::from(k) * 1000;
+        let mut frames = sensor_frames(k).to_vec();
+        if k == 1002 {
+            let c = Message::Command(Command {
+                command: CommandKind::Start,
+            });
+            frames.insert(0, c.encode(cmd.next_counter()).frame);
+        }
+        for (i, (node, out)) in nodes.iter_mut().zip(&mut out).enumerate() {
+            node.tick(now, &mut |f| out.push(f));
+            for f in &frames {
+                match i {
+                    0 => node.on_frame(f, &mut |f| out.push(f)),
+                    1 => {
+                        let before = out.len();
+                        if node.receive(f, &mut |f| out.push(f)) {
+                            let last = out.last().unwrap();
+                            assert_eq!(FrameView::new(last).unwrap().kind(), FrameKind::TorqueCmd);
+                            assert!(out[before..out.len() - 1]
+                                .iter()
+                                .all(|f| FrameView::new(f).unwrap().kind() == FrameKind::Fault));
+                        }
+                        node.send_deferred(&mut |f| out.push(f));
+                    }
+                    _ => {
+                        node.receive(f, &mut |f| out.push(f));
+                    }
+                }
+            }
+        }
+    }
+    nodes[2].send_deferred(&mut |f| out[2].push(f));
+    assert!(nodes[0].control_steps() > 30);
+    let kinds = |v: &[RawFrame]| -> Vec<FrameKind> {
+        v.iter()
+            .map(|f| FrameView::new(f).unwrap().kind())
+            .collect()
+    };
+    assert!(kinds(&out[0]).contains(&FrameKind::Telemetry));
+    assert!(kinds(&out[0]).contains(&FrameKind::Status));
+    assert_eq!(out[1], out[0]);
+    assert_eq!(out[2], out[0]);
+}

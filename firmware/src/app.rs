@@ -1,10 +1,12 @@
 //! The main loop, shared by both boards: `ctrl_node::Node` (the same node the host SIL controller
 //! runs) between a frame port and a time base, plus the driver-enable line and step profiling.
 //!
-//! Frames in → [`ctrl_node::Node::on_frame`]; a complete sensor set runs the control step inside
-//! that call and queues `TorqueCmd` (and the frames due that cycle), which go out through the
-//! board's [`CanPort`]. [`ctrl_node::Node::tick`] runs on every loop pass for the watchdog and the
-//! timed heartbeat/status.
+//! Frames in → [`ctrl_node::Node::receive`]; a complete sensor set runs the control step inside
+//! that call and queues `TorqueCmd`, which goes out through the board's [`CanPort`] at once; then
+//! [`ctrl_node::Node::send_deferred`] builds the other frames due that cycle (Telemetry,
+//! Heartbeat, Status). [`ctrl_node::Node::tick`] runs on every loop pass for the watchdog and the
+//! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
+//! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
 use can_protocol::{FrameKind, NodeState, RawFrame};
 use ctrl_core::ControllerConfig;
@@ -61,7 +63,16 @@ pub struct App {
     node: Node,
     clock: NodeClock,
     enabled: bool,
+    /// The node's output frames, reused by every call (cleared, never zeroed again).
+    out: FrameBuf<OUT_FRAMES>,
+    /// The control step: [`Node::receive`] of the frame that ran the law, until `TorqueCmd`
+    /// is queued.
     stats: StepStats,
+    /// All node work of one cycle: every `tick`, `receive` and `send_deferred` since the
+    /// previous cycle's sensor set, up to and including this set's deferred frames.
+    cycle_stats: StepStats,
+    /// Node ticks of the cycle so far.
+    cycle_ticks: u32,
     steps_seen: u32,
     dropped_tx: u32,
 }
@@ -74,7 +85,10 @@ impl App {
             node: Node::with_controller(NodeConfig::default(), ControllerConfig::default()),
             clock: NodeClock::new(mode),
             enabled: false,
+            out: FrameBuf::new(),
             stats: StepStats::default(),
+            cycle_stats: StepStats::default(),
+            cycle_ticks: 0,
             steps_seen: 0,
             dropped_tx: 0,
         }
@@ -87,6 +101,10 @@ impl App {
 
     /// One pass: drain received frames, tick the node, follow its state with the driver enable.
     /// Returns `false` when no frame arrived (the board may then sleep until its next wake-up).
+    ///
+    /// A frame that completes a sensor set is handled torque first: [`Node::receive`] (the
+    /// measured control step), `TorqueCmd` onto the bus, then [`Node::send_deferred`] for the
+    /// cycle's other frames, so the bus order is that of [`Node::on_frame`].
     pub fn poll<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>) -> bool
     where
         C: CanPort,
@@ -99,28 +117,52 @@ impl App {
             any = true;
             let board_us = io.time.now_us();
             self.clock.on_frame(&frame, board_us);
-            let mut out = FrameBuf::<OUT_FRAMES>::default();
-            self.node.tick(self.clock.now_us(board_us), &mut out);
+            let now_us = self.clock.now_us(board_us);
+            self.out.clear();
+            let c0 = io.time.ticks();
+            self.node.tick(now_us, &mut self.out);
             let t0 = mark_step_begin(&mut io.time);
-            self.node.on_frame(&frame, &mut out);
+            let set_done = self.node.receive(&frame, &mut self.out);
             let dt = mark_step_end(&mut io.time, t0);
-            let steps = self.node.counters().control_steps;
-            if steps != self.steps_seen {
+            let mut node_ticks = t0.wrapping_sub(c0).wrapping_add(dt);
+            let steps = self.node.control_steps();
+            let stepped = steps != self.steps_seen;
+            if stepped {
                 self.steps_seen = steps;
-                self.stats
-                    .add(dt.saturating_mul(T::UNITS_PER_TICK));
+                self.stats.add(dt.saturating_mul(T::UNITS_PER_TICK));
             }
-            self.flush(io, &out);
+            self.flush(io);
+            if set_done {
+                self.out.clear();
+                let h0 = io.time.ticks();
+                self.node.send_deferred(&mut self.out);
+                node_ticks = node_ticks.wrapping_add(io.time.ticks().wrapping_sub(h0));
+                self.flush(io);
+            }
+            self.cycle_ticks = self.cycle_ticks.wrapping_add(node_ticks);
+            if set_done {
+                if stepped {
+                    self.cycle_stats
+                        .add(self.cycle_ticks.saturating_mul(T::UNITS_PER_TICK));
+                }
+                self.cycle_ticks = 0;
+            }
         }
         let board_us = io.time.now_us();
-        let mut out = FrameBuf::<OUT_FRAMES>::default();
-        self.node.tick(self.clock.now_us(board_us), &mut out);
-        self.flush(io, &out);
+        let now_us = self.clock.now_us(board_us);
+        self.out.clear();
+        let c0 = io.time.ticks();
+        self.node.tick(now_us, &mut self.out);
+        self.cycle_ticks = self
+            .cycle_ticks
+            .wrapping_add(io.time.ticks().wrapping_sub(c0));
+        self.flush(io);
         self.report::<T>();
         any
     }
 
-    fn flush<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>, out: &FrameBuf<OUT_FRAMES>)
+    /// Sends the frames in `self.out`.
+    fn flush<C, T, EN, LED>(&mut self, io: &mut Io<C, T, EN, LED>)
     where
         C: CanPort,
         EN: OutputPin,
@@ -143,17 +185,18 @@ impl App {
                 if run { "on" } else { "off" }
             );
         }
-        for f in out.frames() {
+        for f in self.out.frames() {
             if !io.can.send(f) {
                 self.dropped_tx = self.dropped_tx.wrapping_add(1);
             }
         }
-        self.dropped_tx = self.dropped_tx.wrapping_add(out.dropped);
+        self.dropped_tx = self.dropped_tx.wrapping_add(self.out.dropped);
     }
 
     fn report<T: Timebase>(&mut self) {
         if self.stats.count >= REPORT_EVERY {
             let s = self.stats.take();
+            let cy = self.cycle_stats.take();
             let c = self.node.counters();
             info!(
                 "step n={} mean={} max={} {} steps={} rejected={} dropped_tx={}",
@@ -164,6 +207,13 @@ impl App {
                 c.control_steps,
                 c.rejected_total(),
                 self.dropped_tx
+            );
+            info!(
+                "cycle n={} mean={} max={} {}",
+                cy.count,
+                cy.mean(),
+                cy.max,
+                T::UNIT
             );
         }
     }

@@ -6,8 +6,9 @@
 //! `can_protocol::uart` (docs/firmware.md):
 //! `0xA5, id u16 LE, len u8, data[len], CRC-16/CCITT-FALSE u16 LE over id..data`.
 //! The firmware's semihosting log arrives on QEMU's stderr; its `step n=.. mean=.. max=.. insn`
-//! lines (instructions per control step, counted with `-icount shift=0`) are parsed into
-//! [`StepReport`].
+//! lines (instructions per control step: sensor frame in → `TorqueCmd` queued, counted with
+//! `-icount shift=0`) and `cycle n=.. mean=.. max=.. insn` lines (all node work of one cycle)
+//! are parsed into [`StepReport`]s.
 //!
 //! A QEMU that cannot be started, exits, or stops answering is an error with the reason and the
 //! last log lines, never a hang; the child is killed when the bus is dropped.
@@ -74,14 +75,15 @@ pub fn default_image() -> PathBuf {
         .join("qemu.elf")
 }
 
-/// The firmware's last profiling report of the control step.
+/// The firmware's last profiling report of the control step (`step` line) or of the node's
+/// work per cycle (`cycle` line).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct StepReport {
-    /// Steps in the report window (1000).
+    /// Steps (cycles with a control step) in the report window (1000).
     pub steps: u32,
     /// Mean cost per step.
     pub mean: u64,
-    /// Largest step in the window.
+    /// Largest in the window.
     pub max: u64,
     /// True when the unit is instructions (`-icount` on); false: 40 ns ticks of wall time.
     pub instructions: bool,
@@ -91,6 +93,7 @@ pub struct StepReport {
 struct LogState {
     lines: VecDeque<String>,
     step: Option<StepReport>,
+    cycle: Option<StepReport>,
 }
 
 /// A [`Bus`] to the QEMU firmware.
@@ -175,6 +178,9 @@ impl QemuBus {
                         let mut st = log.lock().unwrap_or_else(|p| p.into_inner());
                         if let Some(r) = parse_step_line(&line) {
                             st.step = Some(r);
+                        }
+                        if let Some(r) = parse_cycle_line(&line) {
+                            st.cycle = Some(r);
                         }
                         if st.lines.len() == LOG_KEEP {
                             st.lines.pop_front();
@@ -261,9 +267,16 @@ impl QemuBus {
         Self::spawn(QemuOptions::default())
     }
 
-    /// The firmware's last step report (every 1000 control steps).
+    /// The firmware's last step report (every 1000 control steps): the control step proper,
+    /// sensor frame in → `TorqueCmd` queued.
     pub fn step_report(&self) -> Option<StepReport> {
         self.log.lock().unwrap_or_else(|p| p.into_inner()).step
+    }
+
+    /// The firmware's last cycle report (with every step report): all node calls of one
+    /// cycle (the four sensor frames, the step, the deferred Telemetry/Heartbeat/Status, ticks).
+    pub fn cycle_report(&self) -> Option<StepReport> {
+        self.log.lock().unwrap_or_else(|p| p.into_inner()).cycle
     }
 
     /// The last firmware log lines (semihosting), oldest first.
@@ -350,17 +363,13 @@ impl Bus for QemuBus {
 
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         let mut m = serde_json::Map::new();
-        if let Some(r) = self.step_report() {
-            let unit = if r.instructions {
-                "instructions"
-            } else {
-                "ticks_40ns"
-            };
-            m.insert(
-                "firmware_step".into(),
-                serde_json::json!({"steps": r.steps, "mean": r.mean, "max": r.max, "unit": unit,
-                    "mean_us_at_170mhz_cpi1": if r.instructions { r.mean as f64 / 170.0 } else { f64::NAN }}),
-            );
+        for (key, r) in [
+            ("firmware_step", self.step_report()),
+            ("firmware_cycle", self.cycle_report()),
+        ] {
+            if let Some(r) = r {
+                m.insert(key.into(), report_json(&r));
+            }
         }
         let d = self.decode_stats();
         m.insert(
@@ -379,9 +388,29 @@ impl Drop for QemuBus {
     }
 }
 
+/// `firmware_step` / `firmware_cycle` of metrics.json.
+fn report_json(r: &StepReport) -> serde_json::Value {
+    let unit = if r.instructions {
+        "instructions"
+    } else {
+        "ticks_40ns"
+    };
+    serde_json::json!({"steps": r.steps, "mean": r.mean, "max": r.max, "unit": unit,
+        "mean_us_at_170mhz_cpi1": if r.instructions { r.mean as f64 / 170.0 } else { f64::NAN }})
+}
+
 /// Parses `step n=1000 mean=34554 max=39040 insn ...` from the firmware log.
 pub fn parse_step_line(line: &str) -> Option<StepReport> {
-    let rest = line.strip_prefix("step ")?;
+    parse_report(line, "step ")
+}
+
+/// Parses `cycle n=1000 mean=9120 max=10880 insn ...` from the firmware log.
+pub fn parse_cycle_line(line: &str) -> Option<StepReport> {
+    parse_report(line, "cycle ")
+}
+
+fn parse_report(line: &str, prefix: &str) -> Option<StepReport> {
+    let rest = line.strip_prefix(prefix)?;
     let mut r = StepReport::default();
     let mut words = rest.split_ascii_whitespace();
     for w in words.by_ref().take(3) {
@@ -419,6 +448,24 @@ mod tests {
             }
         );
         assert!(parse_step_line("node state 2: driver on").is_none());
+        let c = parse_cycle_line("cycle n=1000 mean=9120 max=10880 insn").unwrap();
+        assert_eq!(
+            c,
+            StepReport {
+                steps: 1000,
+                mean: 9120,
+                max: 10880,
+                instructions: true
+            }
+        );
+        assert!(parse_cycle_line("step n=1000 mean=1 max=2 insn").is_none());
+        assert!(parse_step_line("cycle n=1000 mean=1 max=2 insn").is_none());
+        assert!(
+            !parse_cycle_line("cycle n=5 mean=1 max=2 cycles")
+                .unwrap()
+                .instructions
+        );
+        assert!(parse_cycle_line("cycle n=5 mean=x max=2 insn").is_none());
     }
 
     #[test]

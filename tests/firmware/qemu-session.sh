@@ -8,7 +8,8 @@
 #   - its TorqueCmd frames are byte-identical to the SIL node's, and so is trace.csv
 #     (the same f32 code, with every transcendental from the same place: ctrl-core/src/real.rs);
 #   - for runs of 10 s or more, the closed-loop thresholds on t >= 5 s;
-# and prints the firmware's instructions per control step (QEMU -icount shift=0).
+# and prints the firmware's instructions per control step (sensor frame in -> TorqueCmd queued)
+# and the node's instructions per cycle (all node calls of a cycle), QEMU -icount shift=0.
 # Needs target/firmware/qemu.elf (scripts/firmware-build) and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -46,11 +47,15 @@ if secs >= 10:
     for k, lim in [("pos_err_max_m", 1e-3), ("contact_force_err_rms_n", 0.1), ("contact_force_err_max_n", 1.0), ("internal_force_err_max_n", 1.0), ("constraint_residual_max_m", 1e-9)]:
         if q[k] > lim: bad.append(f"{k} {q[k]:.3e} > {lim}")
 st = q.get("firmware_step", {})
+cy = q.get("firmware_cycle", {})
 print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, {len(cq)} torque commands "
       f"({'identical to' if not diff else 'DIFFERENT from'} the SIL node's), latency p50 {q['latency_p50_us']:.0f} us")
 if st:
     print(f"firmware control step: mean {st['mean']} max {st['max']} {st['unit']} per step "
-          f"(>= {st['mean']/170:.0f} us at 170 MHz, CPI 1; budget 20 us = 3400)")
+          f"(>= {st['mean']/170:.0f} us at 170 MHz, CPI 1; budget 20 us = 3400), sensor frame in -> TorqueCmd queued")
+if cy:
+    print(f"firmware node work per cycle: mean {cy['mean']} max {cy['max']} {cy['unit']} per cycle "
+          f"(>= {cy['mean']/170:.0f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
 if secs >= 10:
     print(f"closed loop (t >= 5 s): pos_err_max {q['pos_err_max_m']:.3e} m, contact_force_err_rms {q['contact_force_err_rms_n']:.3f} N")
 for b in bad: print("FAIL:", b)
