@@ -771,3 +771,25 @@ fn split_calls_send_the_same_frames_in_the_same_order() {
     assert_eq!(out[1], out[0]);
     assert_eq!(out[2], out[0]);
 }
+
+/// A second `tick` at the same time, with no other node call in between, does nothing (the
+/// firmware's idle loop relies on it to skip such ticks): through start-up, running, the
+/// watchdog trip and the timed heartbeat/status of a silent bus.
+#[test]
+fn tick_is_idempotent_at_a_fixed_time() {
+    let mut h = Hil::running();
+    for _ in 0..5 {
+        h.cycle();
+    }
+    for i in 0..400u64 {
+        let now = h.now_us + i * 500;
+        let mut first = vec![];
+        h.node.tick(now, &mut |f| first.push(f));
+        let before = (h.node.state(), h.node.counters(), h.node.synced());
+        let mut second = vec![];
+        h.node.tick(now, &mut |f| second.push(f));
+        assert!(second.is_empty(), "at {now}: {second:?} after {first:?}");
+        assert_eq!((h.node.state(), h.node.counters(), h.node.synced()), before);
+    }
+    assert_eq!(h.node.fault(), FaultCode::SensorTimeout);
+}

@@ -75,6 +75,8 @@ pub struct App {
     cycle_ticks: u32,
     steps_seen: u32,
     dropped_tx: u32,
+    /// Node time of the last `tick`, if no other node call came after it.
+    ticked_at: Option<u64>,
 }
 
 impl App {
@@ -91,6 +93,7 @@ impl App {
             cycle_ticks: 0,
             steps_seen: 0,
             dropped_tx: 0,
+            ticked_at: None,
         }
     }
 
@@ -140,6 +143,7 @@ impl App {
                 self.flush(io);
             }
             self.cycle_ticks = self.cycle_ticks.wrapping_add(node_ticks);
+            self.ticked_at = None;
             if set_done {
                 if stepped {
                     self.cycle_stats
@@ -150,13 +154,20 @@ impl App {
         }
         let board_us = io.time.now_us();
         let now_us = self.clock.now_us(board_us);
-        self.out.clear();
-        let c0 = io.time.ticks();
-        self.node.tick(now_us, &mut self.out);
-        self.cycle_ticks = self
-            .cycle_ticks
-            .wrapping_add(io.time.ticks().wrapping_sub(c0));
-        self.flush(io);
+        // A tick at the time of the previous one, with no node call in between, does nothing
+        // (`Node::tick` is idempotent at a fixed time), so the idle loop skips it. Under QEMU
+        // in lockstep the node's time moves only with each CycleStart (and after the silence
+        // grace), while the board wakes about a hundred times per cycle.
+        if self.ticked_at != Some(now_us) {
+            self.out.clear();
+            let c0 = io.time.ticks();
+            self.node.tick(now_us, &mut self.out);
+            self.cycle_ticks = self
+                .cycle_ticks
+                .wrapping_add(io.time.ticks().wrapping_sub(c0));
+            self.ticked_at = Some(now_us);
+            self.flush(io);
+        }
         self.report::<T>();
         any
     }
