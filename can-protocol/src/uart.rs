@@ -76,6 +76,10 @@ pub struct DecodeStats {
 pub struct Decoder {
     buf: [u8; MAX_WIRE_LEN],
     have: usize,
+    /// [`Decoder::next_frame`] returned `None` and no frame came out since: then `buf` is
+    /// empty, or starts with a sync byte and holds less than a header, or a valid header and
+    /// less than its frame.
+    settled: bool,
     stats: DecodeStats,
 }
 
@@ -91,6 +95,7 @@ impl Decoder {
         Self {
             buf: [0; MAX_WIRE_LEN],
             have: 0,
+            settled: true,
             stats: DecodeStats {
                 frames: 0,
                 crc_errors: 0,
@@ -118,6 +123,13 @@ impl Decoder {
         }
         self.buf[self.have] = b;
         self.have += 1;
+        if self.settled
+            && (self.have < 4 || (self.have > 4 && self.have < 6 + usize::from(self.buf[3])))
+        {
+            // What next_frame would find, without rescanning: no header yet, or a header that
+            // was already checked and a frame that is not complete.
+            return None;
+        }
         self.next_frame()
     }
 
@@ -135,6 +147,12 @@ impl Decoder {
 
     /// A frame already complete in the buffer, if any.
     pub fn next_frame(&mut self) -> Option<RawFrame> {
+        let f = self.scan();
+        self.settled = f.is_none();
+        f
+    }
+
+    fn scan(&mut self) -> Option<RawFrame> {
         loop {
             let start = self.buf[..self.have]
                 .iter()
@@ -187,6 +205,63 @@ mod tests {
         let mut b = [0u8; MAX_WIRE_LEN];
         let n = encode(f, &mut b);
         (b, n)
+    }
+
+    /// The push fast path finds the same frames and counts the same errors as rescanning after
+    /// every byte (the decoder before it), whether or not the caller drains `next_frame`.
+    #[test]
+    fn fast_path_equals_full_rescan() {
+        let frames = [
+            RawFrame::new(0x123, &[SYNC; 12]).unwrap(),
+            RawFrame::new(0x7FF, &[]).unwrap(),
+            RawFrame::new(0x10, &[1, 2, 3, SYNC, 5, 6, 7, 8]).unwrap(),
+            RawFrame::new(0x20, &[0x5A; 64]).unwrap(),
+        ];
+        let mut bytes = std::vec::Vec::new();
+        let mut seed = 12345u32;
+        for i in 0..200 {
+            let (mut w, n) = wire(&frames[i % frames.len()]);
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            match seed >> 28 {
+                0 => w[(seed as usize >> 8) % n] ^= 1 << (seed % 8),
+                1 => bytes.extend_from_slice(&[SYNC, 0xFF, 0x07, 3]),
+                2 => bytes.push(SYNC),
+                _ => {}
+            }
+            bytes.extend_from_slice(&w[..n]);
+        }
+        let mut fast = Decoder::new();
+        let mut got = std::vec::Vec::new();
+        fast.feed(&bytes, |f| got.push(f));
+        // Reference: a full rescan after every byte.
+        let mut slow = Decoder::new();
+        let mut want = std::vec::Vec::new();
+        for &b in &bytes {
+            if slow.have == 0 && b != SYNC {
+                slow.stats.skipped_bytes += 1;
+                continue;
+            }
+            slow.buf[slow.have] = b;
+            slow.have += 1;
+            while let Some(f) = slow.scan() {
+                want.push(f);
+            }
+        }
+        assert!(want.len() > 150, "{}", want.len());
+        assert_eq!(got, want);
+        assert_eq!(fast.stats(), slow.stats());
+        // A caller that does not drain next_frame before pushing more.
+        let mut lazy = Decoder::new();
+        let mut got = std::vec::Vec::new();
+        for &b in &bytes {
+            if let Some(f) = lazy.push(b) {
+                got.push(f);
+            }
+        }
+        while let Some(f) = lazy.next_frame() {
+            got.push(f);
+        }
+        assert!(got.len() > 150);
     }
 
     #[test]
