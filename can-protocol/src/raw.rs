@@ -26,17 +26,18 @@ pub const fn is_fd_len(len: usize) -> bool {
 #[derive(Clone, Copy, PartialEq, Eq)]
 #[repr(C, align(4))]
 pub struct RawFrame {
+    // The data first, at offset 0: word-aligned for copies from and into aligned buffers.
+    data: [u8; MAX_DATA_LEN],
     id: u16,
     len: u8,
-    data: [u8; MAX_DATA_LEN],
 }
 
 impl RawFrame {
     /// Identifier 0 with no data (a legal frame; the starting value of frame buffers).
     pub const EMPTY: RawFrame = RawFrame {
+        data: [0; MAX_DATA_LEN],
         id: 0,
         len: 0,
-        data: [0; MAX_DATA_LEN],
     };
 
     /// A frame with identifier `id` and payload `data`.

@@ -70,6 +70,10 @@ impl NodeClock {
 
 /// The simulation time carried by a `CycleStart` frame with a good CRC, µs.
 pub fn cycle_time_us(frame: &RawFrame) -> Option<u64> {
+    // The identifier first: the other frames need no CRC computed here.
+    if frame.id() != FrameKind::CycleStart.id() {
+        return None;
+    }
     let v = FrameView::new(frame).ok()?;
     if v.kind() != FrameKind::CycleStart || !v.crc_ok() {
         return None;
