@@ -186,7 +186,11 @@ impl CanPort for UartCan {
 /// TIMER0 as a 32-bit up-counter at 25 MHz, extended to 64-bit microseconds.
 pub struct Timer0 {
     last: u32,
-    ticks_hi: u64,
+    /// Whole microseconds of all ticks so far, and the ticks left over (< 25): the time is
+    /// advanced by the ticks since the last call with 32-bit divisions, instead of dividing a
+    /// 64-bit tick count (a ~100-instruction soft division on every loop pass).
+    us: u64,
+    rem: u32,
 }
 
 impl Timer0 {
@@ -198,7 +202,8 @@ impl Timer0 {
         wr(TIMER0 + TIMER_CTRL, 1);
         Self {
             last: 0,
-            ticks_hi: 0,
+            us: 0,
+            rem: 0,
         }
     }
 }
@@ -214,12 +219,15 @@ impl Timebase for Timer0 {
     const UNITS_PER_TICK: u32 = 1_000_000_000 / SYSCLK_HZ;
     const UNIT: &'static str = "insn";
     fn now_us(&mut self) -> u64 {
+        const TICKS_PER_US: u32 = SYSCLK_HZ / 1_000_000;
         let t = self.ticks();
-        if t < self.last {
-            self.ticks_hi += 1 << 32;
-        }
+        // At most one wrap since the last call (the trait's contract).
+        let d = t.wrapping_sub(self.last);
         self.last = t;
-        (self.ticks_hi | u64::from(t)) / u64::from(SYSCLK_HZ / 1_000_000)
+        let r = self.rem + d % TICKS_PER_US;
+        self.us += u64::from(d / TICKS_PER_US + r / TICKS_PER_US);
+        self.rem = r % TICKS_PER_US;
+        self.us
     }
     fn ticks(&mut self) -> u32 {
         // The timer counts down; flip it so differences are positive.
