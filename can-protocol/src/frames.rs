@@ -600,11 +600,22 @@ impl<'a> Reader<'a> {
         data: &'a [u8],
     ) -> Result<Self, DecodeError> {
         debug_assert!(def.signals == sigs);
-        if data
+        // Four bytes at a time (no early exit): about a quarter of a byte loop.
+        let word = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let mut any = 0u32;
+        let mut d = data.chunks_exact(4);
+        for (b, m) in (&mut d).zip(def.reserved.chunks_exact(4)) {
+            any |= word(b) & word(m);
+        }
+        let tail = data.len() & !3;
+        for (&b, &m) in d
+            .remainder()
             .iter()
-            .zip(def.reserved.iter())
-            .any(|(&b, &m)| b & m != 0)
+            .zip(&def.reserved[tail.min(def.reserved.len())..])
         {
+            any |= u32::from(b & m);
+        }
+        if any != 0 {
             return Err(DecodeError::ReservedBits);
         }
         Ok(Self { sigs, data })
@@ -1271,6 +1282,55 @@ mod tests {
             let d = Message::decode(&e.frame).unwrap();
             assert_eq!(d.counter, 0x03);
             assert_eq!(d.message.kind(), k);
+        }
+    }
+
+    /// The word-wise reserved-bit check agrees with a byte-wise one for every bit of every frame.
+    #[test]
+    fn reserved_bits_word_check_equals_byte_check() {
+        for def in DEFS.iter() {
+            let n = def.len as usize;
+            let byte_check =
+                |d: &[u8]| d.iter().zip(def.reserved.iter()).any(|(&b, &m)| b & m != 0);
+            for bit in 0..n * 8 {
+                let mut d = [0u8; 64];
+                d[bit / 8] = 1 << (bit % 8);
+                let want = byte_check(&d[..n]);
+                assert_eq!(
+                    Reader::new(def, def.signals, &d[..n]).is_err(),
+                    want,
+                    "{} bit {bit}",
+                    def.name
+                );
+            }
+            let mut all = [0xFFu8; 64];
+            assert_eq!(
+                Reader::new(def, def.signals, &all[..n]).is_err(),
+                byte_check(&all[..n])
+            );
+            all[..n]
+                .iter_mut()
+                .zip(def.reserved.iter())
+                .for_each(|(b, m)| *b &= !m);
+            assert!(
+                Reader::new(def, def.signals, &all[..n]).is_ok(),
+                "{}",
+                def.name
+            );
+        }
+        // Lengths that are not a multiple of 4 (the byte tail).
+        let def = FrameKind::CycleStart.def();
+        for n in 0..=def.len as usize {
+            let d = [0xFFu8; 64];
+            let want = d[..n]
+                .iter()
+                .zip(def.reserved.iter())
+                .any(|(&b, &m)| b & m != 0);
+            assert_eq!(
+                Reader::new(def, def.signals, &d[..n]).is_err(),
+                want,
+                "len {n}"
+            );
         }
     }
 
