@@ -220,11 +220,12 @@ impl App {
                 self.dropped_tx
             );
             info!(
-                "cycle n={} mean={} max={} {}",
+                "cycle n={} mean={} max={} {} steps={}",
                 cy.count,
                 cy.mean(),
                 cy.max,
-                T::UNIT
+                T::UNIT,
+                c.control_steps
             );
         }
     }

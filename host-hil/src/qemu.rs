@@ -14,7 +14,7 @@
 //! last log lines, never a hang; the child is killed when the bus is dropped.
 
 use crate::bus::{Bus, BusError};
-use can_protocol::RawFrame;
+use can_protocol::{FrameKind, RawFrame};
 use std::collections::VecDeque;
 use std::io::{self, BufRead, BufReader, Read, Write};
 use std::path::PathBuf;
@@ -25,6 +25,9 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use can_protocol::uart::{encode, Decoder, MAX_WIRE_LEN};
+
+/// Control steps per firmware report line (firmware/src/app.rs `REPORT_EVERY`).
+const REPORT_EVERY: u32 = 1000;
 pub use can_protocol::uart::{DecodeStats, SYNC};
 /// Log lines kept for error messages.
 const LOG_KEEP: usize = 40;
@@ -87,6 +90,9 @@ pub struct StepReport {
     pub max: u64,
     /// True when the unit is instructions (`-icount` on); false: 40 ns ticks of wall time.
     pub instructions: bool,
+    /// The node's control-step count at the report, i.e. the last step of the window
+    /// (`steps=` of the step line; 0 where the line does not carry it).
+    pub through_step: u32,
 }
 
 #[derive(Default)]
@@ -106,6 +112,8 @@ pub struct QemuBus {
     opts: QemuOptions,
     last_rx: Instant,
     sent_since_rx: bool,
+    /// TorqueCmd frames received: the firmware's control steps as the host saw them.
+    torque_rx: u32,
 }
 
 impl QemuBus {
@@ -135,7 +143,7 @@ impl QemuBus {
         ])
         .args(["-semihosting-config", "enable=on,target=native"]);
         if let Some(s) = opts.icount_shift {
-            cmd.arg("-icount").arg(format!("shift={s}"));
+            cmd.arg("-icount").arg(format!("shift={s},sleep=off"));
         }
         cmd.arg("-kernel").arg(&opts.image).args(&opts.extra_args);
         cmd.stdin(Stdio::piped())
@@ -226,6 +234,7 @@ impl QemuBus {
             opts,
             last_rx: Instant::now(),
             sent_since_rx: false,
+            torque_rx: 0,
         };
         let deadline = Instant::now() + bus.opts.startup_timeout;
         loop {
@@ -342,6 +351,9 @@ impl Bus for QemuBus {
             Ok(f) => {
                 self.last_rx = Instant::now();
                 self.sent_since_rx = false;
+                if f.id() == FrameKind::TorqueCmd.id() {
+                    self.torque_rx = self.torque_rx.saturating_add(1);
+                }
                 Ok(Some(f))
             }
             Err(RecvTimeoutError::Disconnected) => Err(self.gone("output closed")),
@@ -362,6 +374,18 @@ impl Bus for QemuBus {
     }
 
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        // The firmware logs its figures right after every 1000th step, but the log arrives on
+        // another pipe than the frames: wait (briefly) for the report of the last complete
+        // window, so that the figures always cover the same steps (for a 5 s run 4001–5000,
+        // not sometimes 3001–4000).
+        let due = self.torque_rx / REPORT_EVERY * REPORT_EVERY;
+        let t0 = Instant::now();
+        while due > 0
+            && self.step_report().map_or(0, |r| r.through_step) < due
+            && t0.elapsed() < Duration::from_secs(2)
+        {
+            thread::sleep(Duration::from_millis(10));
+        }
         let mut m = serde_json::Map::new();
         for (key, r) in [
             ("firmware_step", self.step_report()),
@@ -395,7 +419,7 @@ fn report_json(r: &StepReport) -> serde_json::Value {
     } else {
         "ticks_40ns"
     };
-    serde_json::json!({"steps": r.steps, "mean": r.mean, "max": r.max, "unit": unit,
+    serde_json::json!({"steps": r.steps, "last_step": r.through_step, "mean": r.mean, "max": r.max, "unit": unit,
         "mean_us_at_170mhz_cpi1": if r.instructions { r.mean as f64 / 170.0 } else { f64::NAN }})
 }
 
@@ -423,6 +447,11 @@ fn parse_report(line: &str, prefix: &str) -> Option<StepReport> {
         }
     }
     r.instructions = words.next()? == "insn";
+    for w in words {
+        if let Some(v) = w.strip_prefix("steps=") {
+            r.through_step = v.parse().ok()?;
+        }
+    }
     Some(r)
 }
 
@@ -444,7 +473,8 @@ mod tests {
                 steps: 1000,
                 mean: 34554,
                 max: 39040,
-                instructions: true
+                instructions: true,
+                through_step: 5,
             }
         );
         assert!(parse_step_line("node state 2: driver on").is_none());
@@ -455,7 +485,8 @@ mod tests {
                 steps: 1000,
                 mean: 9120,
                 max: 10880,
-                instructions: true
+                instructions: true,
+                through_step: 0,
             }
         );
         assert!(parse_cycle_line("step n=1000 mean=1 max=2 insn").is_none());
@@ -466,6 +497,9 @@ mod tests {
                 .instructions
         );
         assert!(parse_cycle_line("cycle n=5 mean=x max=2 insn").is_none());
+        let c = parse_cycle_line("cycle n=1000 mean=9120 max=10880 insn steps=4000").unwrap();
+        assert_eq!(c.through_step, 4000);
+        assert!(parse_step_line("step n=1000 mean=1 max=2 insn steps=x").is_none());
     }
 
     #[test]

@@ -51,11 +51,13 @@ cy = q.get("firmware_cycle", {})
 print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, {len(cq)} torque commands "
       f"({'identical to' if not diff else 'DIFFERENT from'} the SIL node's), latency p50 {q['latency_p50_us']:.0f} us")
 if st:
-    print(f"firmware control step: mean {st['mean']} max {st['max']} {st['unit']} per step "
-          f"(>= {st['mean']/170:.0f} us at 170 MHz, CPI 1; budget 20 us = 3400), sensor frame in -> TorqueCmd queued")
+    last = st.get('last_step', 0)
+    window = f"steps {last - st['steps'] + 1}-{last}" if last else f"{st['steps']} steps"
+    print(f"firmware control step ({window}): mean {st['mean']} max {st['max']} {st['unit']} per step "
+          f"(>= {st['mean']/170:.1f} us at 170 MHz, CPI 1; budget 20 us = 3400), sensor frame in -> TorqueCmd queued")
 if cy:
     print(f"firmware node work per cycle: mean {cy['mean']} max {cy['max']} {cy['unit']} per cycle "
-          f"(>= {cy['mean']/170:.0f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
+          f"(>= {cy['mean']/170:.1f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
 if secs >= 10:
     print(f"closed loop (t >= 5 s): pos_err_max {q['pos_err_max_m']:.3e} m, contact_force_err_rms {q['contact_force_err_rms_n']:.3f} N")
 for b in bad: print("FAIL:", b)

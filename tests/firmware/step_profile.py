@@ -16,6 +16,7 @@ instruction itself (llvm-symbolizer --inlining). Two views:
   `mark_step_begin` and `mark_step_end` (firmware/src/profile.rs) in `App::poll`
   (firmware/src/app.rs) whenever the node ran `Controller::step` in between: what
   `step mean=... max=...` of the firmware's log counts;
+- the costliest tenth of the measured steps, the same way (what drives the maximum);
 - the whole 1 ms cycle: every instruction of the session divided by the number of steps
   (includes decoding the other frames of a cycle, the UART, the idle loop's wake-ups).
 
@@ -136,6 +137,7 @@ def main():
     callers = collections.Counter()
     steps = collections.Counter()
     step_windows = []
+    costly = []  # (instructions, per-context counts) of every measured step
     in_window = False
     window_has_step = False
     prev_pc = None
@@ -173,6 +175,7 @@ def main():
             # mark_step_begin opens the window, mark_step_end closes it.
             if in_window and mk == 2 and window_has_step:
                 step_windows.append(win_total)
+                costly.append((win_total, window))
                 for c, n in window.items():
                     steps[c] += n
             in_window = mk == 1
@@ -209,6 +212,14 @@ def main():
     print(f"measured steps: {n}, instructions min {step_windows[0]} median "
           f"{step_windows[n // 2]} max {step_windows[-1]}")
     report("measured control step", steps, n)
+    # What the most expensive tenth of the steps spend their instructions on.
+    costly.sort(key=lambda w: -w[0])
+    top_tenth = costly[:max(1, n // 10)]
+    worst = collections.Counter()
+    for _, w in top_tenth:
+        worst.update(w)
+    report(f"the costliest {len(top_tenth)} steps (from {top_tenth[-1][0]} instructions)",
+           worst, len(top_tenth))
     for (pat_name, site), c in sorted(callers.items(), key=lambda kv: -kv[1]):
         print(f"  callers of {pat_name}: {c / n:8.1f}  from {site}")
     report("whole session per step (all cycle work, idle loop, start-up)", total, n)
