@@ -389,6 +389,15 @@ impl Controller {
 
     /// One control period. No allocation; all state in `self`.
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
+        let mut out = ControlOutput::default();
+        self.step_into(m, &mut out);
+        out
+    }
+
+    /// [`Controller::step`] writing its output into `out` (the firmware node's kept slot):
+    /// no 108-byte return value to copy on the M4F.
+    #[inline(always)]
+    pub fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
         let q = [
             Vector2::new(m.q_rad[0], m.q_rad[1]),
             Vector2::new(m.q_rad[2], m.q_rad[3]),
@@ -411,7 +420,10 @@ impl Controller {
         ) {
             (Some(a), Some(b)) => [a, b],
             // A singular Jacobian cannot be controlled through the task space: safe torque.
-            _ => return ControlOutput::default(),
+            _ => {
+                *out = ControlOutput::default();
+                return;
+            }
         };
         if !self.started {
             self.start(m, &arms, &tau);
@@ -525,7 +537,7 @@ impl Controller {
         }
 
         let true_ref = target;
-        ControlOutput {
+        *out = ControlOutput {
             u_nm: u,
             telemetry: Telemetry {
                 e_m: x[0] - true_ref.x_m,
@@ -538,7 +550,7 @@ impl Controller {
             w_hat_nm: self.w_hat_nm,
             gains: self.a_hat,
             torque_limited: limited,
-        }
+        };
     }
 }
 

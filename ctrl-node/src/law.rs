@@ -6,6 +6,11 @@ use ctrl_core::{ControlOutput, Controller, Measurement};
 pub trait ControlLaw {
     /// One control period.
     fn step(&mut self, m: &Measurement) -> ControlOutput;
+    /// One control period, the output written into `out` (what the node calls: a law can
+    /// build its output in place instead of returning it by value).
+    fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
+        *out = self.step(m);
+    }
     /// Forget all dynamic state (called on `Start`).
     fn reset(&mut self);
     /// Hysteresis compensation on or off.
@@ -19,6 +24,9 @@ pub trait ControlLaw {
 impl ControlLaw for Controller {
     fn step(&mut self, m: &Measurement) -> ControlOutput {
         Controller::step(self, m)
+    }
+    fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
+        Controller::step_into(self, m, out)
     }
     fn reset(&mut self) {
         Controller::reset(self)

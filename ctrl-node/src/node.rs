@@ -161,7 +161,13 @@ pub struct Node<L: ControlLaw = Controller> {
     next_timed_low_rate_us: u64,
     torque_nm: [f32; 4],
     torque_limited: bool,
-    last_output: Option<ControlOutput>,
+    /// Two output slots: the law writes into `outputs[1 - out_slot]`, which becomes the last
+    /// output (the slot index flips) only if it is valid, so an invalid output never replaces
+    /// the last used one and no 108-byte output is copied per step.
+    outputs: [ControlOutput; 2],
+    /// Index of the last used output; meaningful once `has_output`.
+    out_slot: usize,
+    has_output: bool,
     last_measurement: Option<Measurement>,
     heartbeats: u32,
     hil_state: Option<NodeState>,
@@ -201,7 +207,9 @@ impl<L: ControlLaw> Node<L> {
             next_timed_low_rate_us: 0,
             torque_nm: [0.0; 4],
             torque_limited: false,
-            last_output: None,
+            outputs: [ControlOutput::default(); 2],
+            out_slot: 0,
+            has_output: false,
             last_measurement: None,
             heartbeats: 0,
             hil_state: None,
@@ -231,7 +239,7 @@ impl<L: ControlLaw> Node<L> {
     }
     /// The last control-law output that was used.
     pub fn last_output(&self) -> Option<&ControlOutput> {
-        self.last_output.as_ref()
+        self.has_output.then(|| &self.outputs[self.out_slot])
     }
     /// The last measurement handed to the control law.
     pub fn last_measurement(&self) -> Option<&Measurement> {
@@ -295,7 +303,7 @@ impl<L: ControlLaw> Node<L> {
         };
         let k = d.cycle;
         if d.telemetry && FrameKind::Telemetry.def().schedule.due(k) {
-            if let Some(o) = &self.last_output {
+            if let Some(o) = self.last_output() {
                 let t = o.telemetry;
                 self.send_telemetry(t, out);
             }
@@ -437,13 +445,16 @@ impl<L: ControlLaw> Node<L> {
         if self.sm.torque_enabled() {
             // Built where it is kept, and the law reads it there.
             let m = self.last_measurement.insert(set.measurement());
-            let o = self.law.step(m);
+            let next = 1 - self.out_slot;
+            let o = &mut self.outputs[next];
+            self.law.step_into(m, o);
             self.counters.control_steps = self.counters.control_steps.saturating_add(1);
             if o.u_nm.iter().all(|x| x.is_finite()) {
                 u = o.u_nm;
                 telemetry = true;
                 self.torque_limited = o.torque_limited;
-                self.last_output = Some(o);
+                self.out_slot = next;
+                self.has_output = true;
             } else {
                 self.latch(FaultCode::ControlOutputInvalid, out);
             }

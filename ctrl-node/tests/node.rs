@@ -570,6 +570,26 @@ fn invalid_control_output_is_a_fault() {
     );
     assert_eq!(h.sent(FrameKind::Fault).len(), 1);
     assert!(h.sent(FrameKind::Telemetry).is_empty());
+    assert!(
+        h.node.last_output().is_none(),
+        "an invalid output is never the last used one"
+    );
+}
+
+#[test]
+fn last_output_is_the_laws_valid_output() {
+    let mut h = Hil::running();
+    let mut p = probe();
+    p.output.u_nm = [1.0, -2.0, 3.0, -4.0];
+    p.output.w_d_nm = [5.0; 4];
+    let expected = p.output;
+    h.node = Node::new(NodeConfig::default(), p);
+    h.cycle();
+    h.command(CommandKind::Start);
+    for _ in 0..3 {
+        h.cycle();
+        assert_eq!(h.node.last_output(), Some(&expected));
+    }
 }
 
 #[test]
