@@ -124,9 +124,12 @@ def main():
     # (firmware/src/profile.rs); their own instructions are outside the window.
     mark = {pc: 1 if any("mark_step_begin" in c for c in ch) else
             2 if any("mark_step_end" in c for c in ch) else 0 for pc, ch in chains.items()}
-    step_fn = {i for i, (_, _, n) in enumerate(funcs) if n.endswith("Controller>::step")}
-    if not step_fn:
-        sys.exit("step_profile.py: Controller::step is not an out-of-line function in this image")
+    # A window is a control step when the controller ran in it, out of line or inlined
+    # (`Controller::step_into` is inlined into the node).
+    in_step = {pc for pc, ch in chains.items()
+               if any("Controller>::step" in c for c in ch)}
+    if not in_step:
+        sys.exit("step_profile.py: no Controller::step code in the trace")
 
     # Shadow stack of (function index, inline chain at the call site).
     stack = []
@@ -156,7 +159,7 @@ def main():
                     stack.append((f, ()))
             if len(stack) > 64:
                 del stack[:-64]
-        if f in step_fn:
+        if pc in in_step:
             window_has_step = True
         key = (tuple(s[0] for s in stack), tuple(s[1] for s in stack), pc)
         ctx = ctx_cache.get(key)
