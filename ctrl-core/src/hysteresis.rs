@@ -42,7 +42,20 @@ fn start<T: Real>(a: T, p: T, q: T, d: T, lo: T, hi: T) -> T {
     let den = two * p * p + d * q;
     let den3 = six * p * p * p + six * d * p * q - a * q * d * d;
     let x = if p > zero && p * p < two * q * d {
-        two * d / (p + (p * p + two * q * d).sqrt_l())
+        // Root of the quadratic model, then one Newton step on the quartic Taylor model
+        // −D + pΔ + qΔ²/2 − aqΔ³/6 + a²qΔ⁴/24 (no exponential), which the quadratic one is
+        // too coarse for this close to a turning point.
+        let x2 = two * d / (p + (p * p + two * q * d).sqrt_l());
+        let ax = a * x2;
+        let half = T::c(0.5);
+        let m = q * x2 * x2 * (half - ax * (T::c(1.0 / 6.0) - ax * T::c(1.0 / 24.0)));
+        let t = p * x2 + m - d;
+        let dt = p + q * x2 * (T::one() - ax * (half - ax * T::c(1.0 / 6.0)));
+        if dt > zero {
+            x2 - t / dt
+        } else {
+            x2
+        }
     } else if den3 * p > zero {
         d * (six * p * p + three * d * q) / den3
     } else if den > zero {
@@ -176,13 +189,13 @@ impl<T: Real> Backlash<T> {
         // h(0) = −D, h'(0) = p, h''(0) = q need no exponential (see `start`).
         let p = c - e * a;
         let q = e * a * a;
-        if d > zero && p > zero && p * p >= two * q * d {
-            // The closed loop's usual case (a small move on, away from any turning point):
-            // h' ≥ p > 0 on [0, ∞), so h is increasing with exactly one root, and any Δ where
-            // h is within its rounding noise is that root. The start usually is (98 % of the
-            // closed-loop solves): check it with one series evaluation before building the
-            // bracket and entering the safeguarded `solve`, which would start from the same
-            // point and accept it by the same test.
+        if d > zero && p > zero {
+            // The closed loop's usual case (a small move on, no turning point ahead): h' ≥ p > 0
+            // on [0, ∞) (h' moves monotonically from p toward c), so h is increasing with
+            // exactly one root, and any Δ where h is within its rounding noise is that root.
+            // The start usually is: check it with one series evaluation (and at most one
+            // Halley step) before building the bracket and entering the safeguarded `solve`,
+            // which would start from the same point and accept it by the same tests.
             let x = start(a, p, q, d, zero, T::max_value().unwrap_or_else(T::one));
             let m = one_minus_exp_neg(a * x);
             let g = c * x - e * m - d;
@@ -220,13 +233,17 @@ impl<T: Real> Backlash<T> {
             let guess = (e + d) / c;
             if p <= zero {
                 // Turning point Δ* (e^{−aΔ*} = c/(E'·a)); h(Δ*) < −D < 0 and the root lies
-                // beyond it, below Δ_a. With h''(Δ*) = c·a the quadratic model around Δ* gives
-                // the start Δ* + √(2·|h(Δ*)|/(c·a)), just short of the root (the cubic term,
-                // −c·a²·δ³/6, is negative).
+                // beyond it, below Δ_a. Past Δ* the branch is exactly h(Δ* + δ) = h(Δ*) +
+                // (c/a)·φ(aδ) with φ(y) = y − (1 − e^{−y}) = y²/2 − y³/6 + …, so the root is
+                // y = aδ with φ(y) = R = −a·h(Δ*)/c; with s = √(2R) the reversed series
+                // y ≈ s + s²/6 + s³/36 starts the solve within O(s⁴) of it (the quadratic model
+                // alone, y ≈ s, was off by s²/6 and cost a second iteration more often).
                 let ratio = c / (e * a);
                 let dt = -ratio.ln_l() / a;
                 let h_t = c * dt - e * (T::one() - ratio) - d;
-                let x0 = dt + (-(two * h_t) / (c * a)).sqrt_l();
+                let s2 = (-(two * a * h_t) / c).sqrt_l();
+                let y = s2 * (T::one() + s2 * (T::c(1.0 / 6.0) + s2 * T::c(1.0 / 36.0)));
+                let x0 = dt + y / a;
                 let x0 = if x0 > dt && x0 <= guess { x0 } else { guess };
                 Some(self.solve(e, d, dt, guess, x0, true, tau0))
             } else if e >= zero {
