@@ -210,11 +210,12 @@ impl App {
             let cy = self.cycle_stats.take();
             let c = self.node.counters();
             info!(
-                "step n={} mean={} max={} {} steps={} rejected={} dropped_tx={}",
+                "step n={} mean={} max={} {} over={} steps={} rejected={} dropped_tx={}",
                 s.count,
                 s.mean(),
                 s.max,
                 T::UNIT,
+                s.over_budget,
                 c.control_steps,
                 c.rejected_total(),
                 self.dropped_tx

@@ -18,6 +18,11 @@ pub fn mark_step_end<T: Timebase>(t: &mut T, t0: u32) -> u32 {
     t.ticks().wrapping_sub(t0)
 }
 
+/// The control step's budget in the units of [`crate::app::Timebase::UNIT`] (after
+/// `UNITS_PER_TICK`): 20 µs at 170 MHz is 3 400 cycles on the STM32G474, and 3 400
+/// instructions under QEMU `-icount` correspond to it at one instruction per cycle.
+pub const STEP_BUDGET_UNITS: u32 = 3_400;
+
 /// Running statistics of a per-step cost, in the board's counter ticks.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StepStats {
@@ -27,14 +32,19 @@ pub struct StepStats {
     pub sum: u64,
     /// Largest single step.
     pub max: u32,
+    /// Steps above [`STEP_BUDGET_UNITS`] (counted by [`StepStats::add`], which gets units).
+    pub over_budget: u32,
 }
 
 impl StepStats {
-    /// Adds one step of `ticks`.
+    /// Adds one step of `ticks` (in budget units: the caller has applied `UNITS_PER_TICK`).
     pub fn add(&mut self, ticks: u32) {
         self.count = self.count.wrapping_add(1);
         self.sum = self.sum.wrapping_add(u64::from(ticks));
         self.max = self.max.max(ticks);
+        if ticks > STEP_BUDGET_UNITS {
+            self.over_budget = self.over_budget.wrapping_add(1);
+        }
     }
     /// Mean ticks per step (0 when empty).
     pub fn mean(&self) -> u32 {

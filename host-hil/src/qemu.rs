@@ -93,6 +93,8 @@ pub struct StepReport {
     /// The node's control-step count at the report, i.e. the last step of the window
     /// (`steps=` of the step line; 0 where the line does not carry it).
     pub through_step: u32,
+    /// Steps of the window over the 3 400-unit budget (`over=`; 0 where not given).
+    pub over_budget: u32,
 }
 
 #[derive(Default)]
@@ -419,7 +421,7 @@ fn report_json(r: &StepReport) -> serde_json::Value {
     } else {
         "ticks_40ns"
     };
-    serde_json::json!({"steps": r.steps, "last_step": r.through_step, "mean": r.mean, "max": r.max, "unit": unit,
+    serde_json::json!({"steps": r.steps, "last_step": r.through_step, "over_budget_3400": r.over_budget, "mean": r.mean, "max": r.max, "unit": unit,
         "mean_us_at_170mhz_cpi1": if r.instructions { r.mean as f64 / 170.0 } else { f64::NAN }})
 }
 
@@ -450,6 +452,8 @@ fn parse_report(line: &str, prefix: &str) -> Option<StepReport> {
     for w in words {
         if let Some(v) = w.strip_prefix("steps=") {
             r.through_step = v.parse().ok()?;
+        } else if let Some(v) = w.strip_prefix("over=") {
+            r.over_budget = v.parse().ok()?;
         }
     }
     Some(r)
@@ -465,8 +469,8 @@ mod tests {
 
     #[test]
     fn parses_step_lines() {
-        let r =
-            parse_step_line("step n=1000 mean=34554 max=39040 insn steps=5 rejected=0").unwrap();
+        let r = parse_step_line("step n=1000 mean=34554 max=39040 insn over=7 steps=5 rejected=0")
+            .unwrap();
         assert_eq!(
             r,
             StepReport {
@@ -475,6 +479,7 @@ mod tests {
                 max: 39040,
                 instructions: true,
                 through_step: 5,
+                over_budget: 7,
             }
         );
         assert!(parse_step_line("node state 2: driver on").is_none());
@@ -487,6 +492,7 @@ mod tests {
                 max: 10880,
                 instructions: true,
                 through_step: 0,
+                over_budget: 0,
             }
         );
         assert!(parse_cycle_line("step n=1000 mean=1 max=2 insn").is_none());

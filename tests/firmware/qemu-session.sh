@@ -54,7 +54,8 @@ if st:
     last = st.get('last_step', 0)
     window = f"steps {last - st['steps'] + 1}-{last}" if last else f"{st['steps']} steps"
     print(f"firmware control step ({window}): mean {st['mean']} max {st['max']} {st['unit']} per step "
-          f"(>= {st['mean']/170:.1f} us at 170 MHz, CPI 1; budget 20 us = 3400), sensor frame in -> TorqueCmd queued")
+          f"(>= {st['mean']/170:.1f} us at 170 MHz, CPI 1; budget 20 us = 3400; {st.get('over_budget_3400', 0)} "
+          f"of {st['steps']} steps over it), sensor frame in -> TorqueCmd queued")
 if cy:
     print(f"firmware node work per cycle: mean {cy['mean']} max {cy['max']} {cy['unit']} per cycle "
           f"(>= {cy['mean']/170:.1f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
