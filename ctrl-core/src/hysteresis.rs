@@ -83,9 +83,9 @@ fn lands<T: Real>(a: T, slope: T, curv: T, step: T, next: T, tau0: T) -> bool {
 }
 
 /// Largest number of safeguarded Halley/Newton steps in [`Backlash::inverse`]. From the
-/// starting points of `first_root` the iteration takes 1.7 steps on average and never more
-/// than 3 in the 20 s closed-loop scenario (80 000 solves, f32); the cap only bounds the worst
-/// case.
+/// starting points of `first_root` the first evaluation confirms the root in 98 % of the 20 s
+/// closed-loop scenario's 80 000 f32 solves and the search never takes more than 3 steps; the
+/// cap only bounds the worst case.
 const MAX_ITER: usize = 24;
 
 impl<T: Real> Backlash<T> {

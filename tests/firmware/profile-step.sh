@@ -7,7 +7,12 @@
 # the firmware's `step mean=...` line counts) and per cycle over the whole session.
 # The trace is about 30 000 lines per simulated millisecond (~3 MB): 0.3 s is ~1 GB in /tmp.
 # Needs target/firmware/qemu.elf (scripts/firmware-build), qemu-system-arm and llvm-symbolizer
-# (apt: llvm). PROFILE_TRACE=path keeps the trace there. Extra arguments after SECONDS go to step_profile.py (e.g. --top 60, --callers memcpy).
+# (apt: llvm). PROFILE_TRACE=path keeps the trace there.
+# A later window (steady state rather than the smooth start): PROFILE_AFTER_WALL_S=W
+# PROFILE_FOR_WALL_S=F trace only from W to W+F seconds of wall time (through QEMU's monitor,
+# `log exec,nochain` / `log none`); with -singlestep QEMU runs ~35 steps per wall second here,
+# so e.g. SECONDS=6, W=12, F=5 traces ~200 steps from about t = 1.5 s.
+# Extra arguments after SECONDS go to step_profile.py (e.g. --top 60, --callers memcpy).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 secs=${1:-0.3}
@@ -25,6 +30,26 @@ else
     trap 'rm -rf "$trace" "$out"' EXIT
 fi
 cargo build --release -q -p host-hil
-./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
-    --qemu-arg=-singlestep --qemu-arg=-d --qemu-arg=exec,nochain --qemu-arg=-D --qemu-arg="$trace" >/dev/null
+if [ -n "${PROFILE_AFTER_WALL_S:-}" ]; then
+    mon="$out/monitor.sock"
+    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
+        --qemu-arg=-singlestep --qemu-arg=-monitor --qemu-arg="unix:$mon,server,nowait" \
+        --qemu-arg=-D --qemu-arg="$trace" >/dev/null &
+    hil=$!
+    sleep "$PROFILE_AFTER_WALL_S"
+    python3 - "$mon" "${PROFILE_FOR_WALL_S:-3}" <<'PY'
+import socket, sys, time
+s = socket.socket(socket.AF_UNIX)
+s.connect(sys.argv[1])
+time.sleep(0.2)
+s.send(b"log exec,nochain\n")
+time.sleep(float(sys.argv[2]))
+s.send(b"log none\n")
+time.sleep(0.2)
+PY
+    wait "$hil"
+else
+    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
+        --qemu-arg=-singlestep --qemu-arg=-d --qemu-arg=exec,nochain --qemu-arg=-D --qemu-arg="$trace" >/dev/null
+fi
 python3 tests/firmware/step_profile.py "$trace" target/firmware/qemu.elf "$@"
