@@ -185,7 +185,6 @@ impl<T: Real> Backlash<T> {
         let e = s * (w0 - c * tau0) + self.delta_bound(); // E' (s² = 1)
         let d = s * dw; // D
         let zero = T::zero();
-        let two = T::one() + T::one();
         // h(0) = −D, h'(0) = p, h''(0) = q need no exponential (see `start`).
         let p = c - e * a;
         let q = e * a * a;
@@ -197,26 +196,8 @@ impl<T: Real> Backlash<T> {
             // Halley step) before building the bracket and entering the safeguarded `solve`,
             // which would start from the same point and accept it by the same tests.
             let x = start(a, p, q, d, zero, T::max_value().unwrap_or_else(T::one));
-            let m = one_minus_exp_neg(a * x);
-            let g = c * x - e * m - d;
-            if g.abs() <= T::default_epsilon() * (c * x + e.abs() + d.abs()) * two {
-                return Some(x);
-            }
-            // Otherwise one Halley step, accepted by `solve`'s tests (h' ≥ p > 0 here, so the
-            // step goes toward the one root); only what they reject goes the slow way.
-            let u = T::one() - m;
-            let slope = c - e * a * u;
-            let curv = e * a * a * u;
-            let den = two * slope * slope - g * curv;
-            if den > zero {
-                let next = x - two * g * slope / den;
-                let step = (next - x).abs();
-                if next >= zero
-                    && (step <= T::default_epsilon() * two * (T::one() + x)
-                        || lands(a, slope, curv, step, next, tau0))
-                {
-                    return Some(next);
-                }
+            if let Some(r) = self.try_at(e, d, x, tau0) {
+                return Some(r);
             }
         }
         self.first_root_slow(e, d, p, q, tau0)
@@ -245,6 +226,10 @@ impl<T: Real> Backlash<T> {
                 let y = s2 * (T::one() + s2 * (T::c(1.0 / 6.0) + s2 * T::c(1.0 / 36.0)));
                 let x0 = dt + y / a;
                 let x0 = if x0 > dt && x0 <= guess { x0 } else { guess };
+                // Past Δ* h increases: the start is usually confirmed as in the fast path.
+                if let Some(r) = self.try_at(e, d, x0, tau0) {
+                    return Some(r);
+                }
                 Some(self.solve(e, d, dt, guess, x0, true, tau0))
             } else if e >= zero {
                 // Convex and increasing: the Newton step from 0 overshoots, another upper bound.
@@ -269,6 +254,36 @@ impl<T: Real> Backlash<T> {
         } else {
             None
         }
+    }
+
+    /// One evaluation of h at `x` and at most one Halley step from it, accepted only by
+    /// `solve`'s tests: h within its rounding noise at `x`, or a Halley step that `lands`.
+    /// The step is taken only where h' > 0 at `x` (past any turning point: h' grows with Δ
+    /// wherever there is one), so it goes toward the one root beyond. `None`: the caller
+    /// searches with a bracket.
+    #[inline(always)]
+    fn try_at(&self, e: T, d: T, x: T, tau0: T) -> Option<T> {
+        let (a, c) = (self.a, self.c);
+        let zero = T::zero();
+        let two = T::one() + T::one();
+        let m = one_minus_exp_neg(a * x);
+        let g = c * x - e * m - d;
+        if g.abs() <= T::default_epsilon() * (c * x + e.abs() + d.abs()) * two {
+            return Some(x);
+        }
+        let u = T::one() - m;
+        let slope = c - e * a * u;
+        let curv = e * a * a * u;
+        let den = two * slope * slope - g * curv;
+        if !(slope > zero && den > zero) {
+            return None;
+        }
+        let next = x - two * g * slope / den;
+        let step = (next - x).abs();
+        let accept = next >= zero
+            && (step <= T::default_epsilon() * two * (T::one() + x)
+                || lands(a, slope, curv, step, next, tau0));
+        accept.then_some(next)
     }
 
     /// Root of the monotone h(Δ) = c·Δ − E'·(1 − e^{−aΔ}) − D (`e` = E', `d` = D) on
