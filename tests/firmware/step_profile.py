@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Where the firmware's instructions go: attributes a QEMU instruction trace to functions.
 
-Usage: step_profile.py TRACE ELF [--top N] [--callers NAME]...
+Usage: step_profile.py TRACE ELF [--top N] [--callers NAME]... [--worst N]
 
 TRACE is a `qemu-system-arm -singlestep -d exec,nochain -D TRACE` log of the QEMU image (one
 line per executed instruction; tests/firmware/profile-step.sh records one from a HIL session).
@@ -16,7 +16,8 @@ instruction itself (llvm-symbolizer --inlining). Two views:
   `mark_step_begin` and `mark_step_end` (firmware/src/profile.rs) in `App::poll`
   (firmware/src/app.rs) whenever the node ran `Controller::step` in between: what
   `step mean=... max=...` of the firmware's log counts;
-- the costliest tenth of the measured steps, the same way (what drives the maximum);
+- the costliest tenth of the measured steps (or the costliest N, --worst N), the same way (what
+  drives the maximum);
 - the whole 1 ms cycle: every instruction of the session divided by the number of steps
   (includes decoding the other frames of a cycle, the UART, the idle loop's wake-ups).
 
@@ -85,6 +86,11 @@ def main():
     args = sys.argv[1:]
     top = 40
     callers_of = []
+    worst_n = 0
+    if "--worst" in args:
+        i = args.index("--worst")
+        worst_n = int(args[i + 1])
+        del args[i:i + 2]
     while "--callers" in args:
         i = args.index("--callers")
         callers_of.append(args[i + 1])
@@ -217,7 +223,7 @@ def main():
     report("measured control step", steps, n)
     # What the most expensive tenth of the steps spend their instructions on.
     costly.sort(key=lambda w: -w[0])
-    top_tenth = costly[:max(1, n // 10)]
+    top_tenth = costly[:max(1, worst_n or n // 10)]
     worst = collections.Counter()
     for _, w in top_tenth:
         worst.update(w)
