@@ -59,6 +59,26 @@ pub struct Gains {
     pub p_tau_phi_nm_s: f32,
     /// Natural frequency of the τ_d command filter, rad/s.
     pub cmd_filter_rad_s: f32,
+    /// Bound A on the command filter's τ̈_c, N·m/s² (0: the linear filter alone). Small moves
+    /// see the linear filter; a backlash crossing (τ_d jumping ~1 N·m past a turning point)
+    /// accelerates at most A, so J̄_m·A = 0.055 × 2 500 ≈ 140 N·m of the 200 N·m limit go into
+    /// it. 2 500 from the scan in docs/results.md ("effort"): 3 000 saturates u in some draws,
+    /// 2 000 loses contact in draws with a stiff joint (K_m × 1.26). Missing from a config
+    /// file: 0 (the configuration before this term existed).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub cmd_accel_max_nm_s2: f32,
+    /// Reversal rule of the inverse, N·m/s: τ_d reverses its direction only when the command's
+    /// own rate ẇ_d (filtered over `wd_rate_tau_s`) points against it by more than this; while
+    /// w_d lies behind ŵ without such a reversal, τ_d holds. 0: the direction follows the sign
+    /// of w_d − ŵ (with `reversal_band_nm`), which reverses on every wiggle of w_d and crossed
+    /// the backlash ~30 times a second per joint in the default run. 0.5 from the scan in
+    /// docs/results.md (0.5–2 equal within noise; above 5 the hold costs accuracy). Missing
+    /// from a config file: 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub reversal_rate_nm_s: f32,
+    /// Time constant of the ẇ_d filter of the reversal rule, s (10 ms: 0.03 was no better).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub wd_rate_tau_s: f32,
     /// Reversal band of the hysteresis inverse, N·m: τ_d keeps its direction of motion and a
     /// reversal is commanded only when w_d lies more than this beyond ŵ against it. Without it
     /// the exact inverse flips between a small move and a jump past the turning point whenever
@@ -70,6 +90,27 @@ pub struct Gains {
     pub kappa: f32,
     /// Boundary layer φ of ρ̂ and dead zone of the adaptation, m/s.
     pub phi_m_s: f32,
+    /// Conditional integration, N·m: while any joint's command filter lags τ_d by more than
+    /// this (a backlash crossing in progress: its wrong-way dip of w is the model's, not an
+    /// error the loops can fix), the position, force and disturbance integrators hold. 0:
+    /// never. 0.2 from the scan in docs/results.md (0.1 holds too often, 0.3 is equal).
+    /// Missing from a config file: 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub freeze_cross_nm: f32,
+    /// Time constant of the link-torque disturbance observer, s (0: off). The observer
+    /// estimates, per joint, f̂ = ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) from the measured wrist forces
+    /// (nominal D, C, G; q̈ from a filtered derivative of ẋ1) and adds it to w_d under
+    /// compensation: it lumps the joint disturbance, the mass error and the hysteresis
+    /// observer's own error. 30 ms from the scan in docs/results.md (50 ms: 2 more failing
+    /// draws in 50; 20 ms: equal). Missing from a config file: 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub dob_tau_s: f32,
+    /// Dead zone of the adaptation (42), m/s (0: the boundary layer φ, as the paper). Apart
+    /// from φ so that the adaptive term acts against a disturbance the boundary layer would
+    /// hide: with both at 30 mm/s the gains never left 0 with an exact model. 5 mm/s from the
+    /// scan in docs/results.md. Missing from a config file: 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub adapt_deadzone_m_s: f32,
     /// Projection bounds of â0 [m/s²], â1 [1/s²], â2 [1/m].
     pub a_max: [f32; 3],
 }
@@ -122,10 +163,16 @@ impl Default for Gains {
             p_tau_nm: 0.5,
             p_tau_phi_nm_s: 20.0,
             cmd_filter_rad_s: 150.0,
+            cmd_accel_max_nm_s2: 2500.0,
+            reversal_rate_nm_s: 0.5,
+            wd_rate_tau_s: 0.01,
             reversal_band_nm: 0.0,
             kappa: 100.0,
-            phi_m_s: 0.03,
+            phi_m_s: 0.1,
             a_max: [2.0, 2.0, 10.0],
+            adapt_deadzone_m_s: 0.005,
+            dob_tau_s: 0.03,
+            freeze_cross_nm: 0.2,
         }
     }
 }
@@ -239,6 +286,12 @@ struct Derived {
     jm_bar: f32,
     ramp: f32,
     con: Constraint<f32>,
+    inv_dt: f32,
+    adapt_deadzone: f32,
+    a_wd_rate: f32,
+    a_dob: f32,
+    inv_dob_tau: f32,
+    brake_gap_nm: f32,
 }
 
 impl Derived {
@@ -255,6 +308,17 @@ impl Derived {
                 1.0
             },
             con: cfg.object.constraint(),
+            inv_dt: 1.0 / cfg.dt_s,
+            adapt_deadzone: if g.adapt_deadzone_m_s > 0.0 {
+                g.adapt_deadzone_m_s
+            } else {
+                g.phi_m_s
+            },
+            a_wd_rate: cfg.dt_s / (g.wd_rate_tau_s + cfg.dt_s),
+            a_dob: cfg.dt_s / (g.dob_tau_s + cfg.dt_s),
+            inv_dob_tau: 1.0 / (g.dob_tau_s + cfg.dt_s),
+            // Where √(A·|d|) falls below the linear target ω/2·|d|.
+            brake_gap_nm: 4.0 * g.cmd_accel_max_nm_s2 / (g.cmd_filter_rad_s * g.cmd_filter_rad_s),
         }
     }
 }
@@ -289,6 +353,16 @@ pub struct Controller {
     tau_c_dot_nm_s: [f32; 4],
     /// Direction (+1/−1) in which the inverse last moved τ_d, per joint.
     tau_dir: [f32; 4],
+    /// Previous w_d and its filtered rate, per joint.
+    w_d_prev_nm: [f32; 4],
+    w_d_rate_nm_s: [f32; 4],
+    /// Last inverse result per joint (held while w_d lies behind ŵ).
+    tau_inv_nm: [f32; 4],
+    /// Disturbance observer: filtered ẋ1 and the lumped link-torque estimate per joint.
+    dob_v_m_s: f32,
+    dob_f_nm: [f32; 4],
+    /// A crossing was in progress at the end of the last step.
+    crossing: bool,
 }
 
 impl Controller {
@@ -311,6 +385,12 @@ impl Controller {
             tau_c_nm: [0.0; 4],
             tau_c_dot_nm_s: [0.0; 4],
             tau_dir: [1.0; 4],
+            w_d_prev_nm: [f32::NAN; 4],
+            w_d_rate_nm_s: [0.0; 4],
+            tau_inv_nm: [0.0; 4],
+            dob_v_m_s: f32::NAN,
+            dob_f_nm: [0.0; 4],
+            crossing: false,
         }
     }
 
@@ -354,11 +434,26 @@ impl Controller {
         for k in 0..2 {
             let fe = Vector2::new(m.fe_n[2 * k], m.fe_n[2 * k + 1]);
             let w = arms[k].g + arms[k].j.transpose() * fe;
-            self.w_hat_nm[2 * k] = w[0];
-            self.w_hat_nm[2 * k + 1] = w[1];
+            for i in 0..2 {
+                let j = 2 * k + i;
+                let h = &self.cfg.hysteresis;
+                let mut w_hat = w[i];
+                if self.cfg.gains.dob_tau_s > 0.0 {
+                    // A static w that the model cannot reach from the measured τ (|w − cτ|
+                    // beyond the loop's bound (c − b)/a: a K_m or c unlike the model's)
+                    // is brought onto the loop; the disturbance observer starts with the
+                    // difference, so w_d starts where it was.
+                    let bound = h.delta_bound();
+                    let delta = clamp(w_hat - h.c * tau[j], -bound, bound);
+                    w_hat = h.c * tau[j] + delta;
+                    self.dob_f_nm[j] = w_hat - w[i];
+                }
+                self.w_hat_nm[j] = w_hat;
+            }
         }
         self.tau_obs_nm = *tau;
         self.tau_c_nm = *tau;
+        self.tau_inv_nm = *tau;
         self.tau_c_dot_nm_s = [0.0; 4];
     }
 
@@ -387,6 +482,99 @@ impl Controller {
             *tau_dir = if tau_d > tau { 1.0 } else { -1.0 };
         }
         tau_d
+    }
+
+    /// τ_d for joint `j` by the reversal rule of `Gains::reversal_rate_nm_s`: the direction of
+    /// τ_d reverses only when the filtered command rate ẇ_d points against it by more than
+    /// the threshold; along the direction the exact inverse, and while w_d lies behind ŵ
+    /// without such a reversal, the last result held.
+    fn invert_by_command_rate(&mut self, j: usize, tau: f32, w_d: f32) -> f32 {
+        let g = &self.cfg.gains;
+        let prev = self.w_d_prev_nm[j];
+        self.w_d_prev_nm[j] = w_d;
+        if prev.is_finite() {
+            let raw = (w_d - prev) * self.k.inv_dt;
+            self.w_d_rate_nm_s[j] += self.k.a_wd_rate * (raw - self.w_d_rate_nm_s[j]);
+        }
+        if self.w_d_rate_nm_s[j] * self.tau_dir[j] < -g.reversal_rate_nm_s {
+            self.tau_dir[j] = -self.tau_dir[j];
+        }
+        let dir = self.tau_dir[j];
+        let w_hat = self.w_hat_nm[j];
+        if (w_d - w_hat) * dir >= 0.0 {
+            self.tau_inv_nm[j] = self
+                .cfg
+                .hysteresis
+                .inverse_along(w_hat, tau, w_d, dir)
+                .unwrap_or(tau);
+        }
+        self.tau_inv_nm[j]
+    }
+
+    /// The link-torque disturbance observer (`Gains::dob_tau_s`): per joint
+    /// f̂ ← f̂ + a·(ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) − f̂), with the measured wrist forces and q̈
+    /// from a filtered derivative of ẋ1, added to w_d in proportion to the compensation level.
+    /// `update` false holds f̂ (conditional integration).
+    fn disturbance_observer(
+        &mut self,
+        arms: &[ArmTerms<f32>; 2],
+        fe: &[Vector2<f32>; 2],
+        x1d_m_s: f32,
+        update: bool,
+        w_d: &mut [Vector2<f32>; 2],
+    ) {
+        if !self.dob_v_m_s.is_finite() {
+            self.dob_v_m_s = x1d_m_s;
+        }
+        let a = self.k.a_dob;
+        let x1dd_est = (x1d_m_s - self.dob_v_m_s) * self.k.inv_dob_tau;
+        self.dob_v_m_s += a * (x1d_m_s - self.dob_v_m_s);
+        let h = self.k.con.h;
+        for k in 0..2 {
+            let t = &arms[k];
+            let qdd = t.j_inv * (h * x1dd_est - t.jd_qd);
+            let model = t.d * qdd + t.c_qd + t.g + t.j.transpose() * fe[k];
+            for i in 0..2 {
+                let j = 2 * k + i;
+                if update {
+                    let r = self.w_hat_nm[j] - model[i];
+                    self.dob_f_nm[j] += a * (r - self.dob_f_nm[j]);
+                }
+                w_d[k][i] += self.comp_level * self.dob_f_nm[j];
+            }
+        }
+    }
+
+    /// The τ_d command filter of joint `j`: advances (τ_c, τ̇_c) and returns τ̈_c. Critically
+    /// damped at ω_f (semi-implicit Euler; ω·dt = 0.15). With `Gains::cmd_accel_max_nm_s2` = A
+    /// > 0 it is the same filter for small moves (velocity target ω/2·d toward the gap d,
+    /// tracked with gain 2ω), while a large move follows the braking curve √(A·|d|) (half of A
+    /// kept for braking) with |τ̈_c| ≤ A, so it never overshoots; the curve takes over from
+    /// |d| > 4A/ω², so the square root is only taken there.
+    fn command_filter(&mut self, j: usize, tau_d: f32) -> f32 {
+        let g = &self.cfg.gains;
+        let wf = g.cmd_filter_rad_s;
+        let d = tau_d - self.tau_c_nm[j];
+        let v = self.tau_c_dot_nm_s[j];
+        let tau_c_dd = if g.cmd_accel_max_nm_s2 > 0.0 {
+            let am = g.cmd_accel_max_nm_s2;
+            let v_star = if d.abs() > self.k.brake_gap_nm {
+                let b = (am * d.abs()).sqrt_l();
+                if d < 0.0 {
+                    -b
+                } else {
+                    b
+                }
+            } else {
+                0.5 * wf * d
+            };
+            clamp(2.0 * wf * (v_star - v), -am, am)
+        } else {
+            wf * wf * d - 2.0 * wf * v
+        };
+        self.tau_c_dot_nm_s[j] += tau_c_dd * self.cfg.dt_s;
+        self.tau_c_nm[j] += self.tau_c_dot_nm_s[j] * self.cfg.dt_s;
+        tau_c_dd
     }
 
     /// One control period. No allocation; all state in `self`.
@@ -454,16 +642,21 @@ impl Controller {
         let e = x[0] - r.x_m;
         let e_dot = xd[0] - r.xd_m_s;
         let s = e_dot + g.lambda1_per_s * e + g.ki_per_s2 * self.e_int_m_s;
-        self.e_int_m_s += e * dt;
+        // Conditional integration: the integrators hold while a backlash crossing is under way.
+        let integrate = !self.crossing;
+        if integrate {
+            self.e_int_m_s += e * dt;
+        }
 
-        // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone inside the boundary layer.
+        // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone `adapt_deadzone_m_s`.
         let reg = [1.0, x.norm_squared().sqrt_l(), xd.norm_squared()];
         let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2])
             * sat(s * self.k.inv_phi);
-        if s.abs() > g.phi_m_s {
+        let dz = self.k.adapt_deadzone;
+        if s.abs() > dz {
             for k in 0..3 {
                 self.a_hat[k] = clamp(
-                    self.a_hat[k] + g.kappa * reg[k] * (s.abs() - g.phi_m_s) * dt,
+                    self.a_hat[k] + g.kappa * reg[k] * (s.abs() - dz) * dt,
                     0.0,
                     g.a_max[k],
                 );
@@ -480,17 +673,31 @@ impl Controller {
         let f_d = Vector2::new(cfg.f_internal_d_n[0], cfg.f_internal_d_n[1]);
         let e_f = f_meas - f_d;
         let e_lambda = m.lambda_n - cfg.lambda_d_n;
-        self.lambda_int_n_s += e_lambda * dt;
-        self.fi_int_n_s[0] += e_f[0] * dt;
-        self.fi_int_n_s[1] += e_f[1] * dt;
+        if integrate {
+            self.lambda_int_n_s += e_lambda * dt;
+            self.fi_int_n_s[0] += e_f[0] * dt;
+            self.fi_int_n_s[1] += e_f[1] * dt;
+        }
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let w_d = chain_inverse_with(obj, &self.k.con, &arms, x1dd_c, lambda_c, f_c);
+        let mut w_d = chain_inverse_with(obj, &self.k.con, &arms, x1dd_c, lambda_c, f_c);
 
-        // ---- Step 2: desired transmission torque τ_d ----
+        // Scalars of steps 2 and 3, copied so that no borrow of the configuration is held
+        // across the per-joint helpers (which take `&mut self`).
+        let hyst = cfg.hysteresis;
+        let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
+        let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
+        let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
+        let dob_on = g.dob_tau_s > 0.0;
+        // Compensation level, ramped over comp_ramp_s on every switch.
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
         self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
+        if dob_on {
+            self.disturbance_observer(&arms, &fe, xd[0], integrate, &mut w_d);
+        }
+
+        // ---- Step 2: desired transmission torque τ_d ----
         let h = self.k.con.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
@@ -498,46 +705,48 @@ impl Controller {
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = w_d[k][i];
-                let comp = Self::invert_hysteresis(
-                    &cfg.hysteresis,
-                    self.w_hat_nm[j],
-                    &mut self.tau_dir[j],
-                    tau[j],
-                    wd,
-                    g.reversal_band_nm,
-                ) - g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
+                let inv = if rev_rate > 0.0 {
+                    self.invert_by_command_rate(j, tau[j], wd)
+                } else {
+                    Self::invert_hysteresis(
+                        &hyst,
+                        self.w_hat_nm[j],
+                        &mut self.tau_dir[j],
+                        tau[j],
+                        wd,
+                        band,
+                    )
+                };
+                let comp = inv - gamma * sat(sigma[i] * self.k.inv_gamma_phi);
                 tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
             }
         }
 
         // ---- Step 3: motor torque u ----
-        let wf = g.cmd_filter_rad_s;
         let mut u = [0.0f32; 4];
         let mut limited = false;
+        let mut crossing = false;
         for k in 0..2 {
             let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
             for i in 0..2 {
                 let j = 2 * k + i;
-                // Critically damped command filter (semi-implicit Euler; ω·dt = 0.15 here).
-                let tau_c_dd =
-                    wf * wf * (tau_d[j] - self.tau_c_nm[j]) - 2.0 * wf * self.tau_c_dot_nm_s[j];
-                self.tau_c_dot_nm_s[j] += tau_c_dd * dt;
-                self.tau_c_nm[j] += self.tau_c_dot_nm_s[j] * dt;
+                let tau_c_dd = self.command_filter(j, tau_d[j]);
                 let e_tau = tau[j] - self.tau_c_nm[j];
                 let e_tau_dot = tau_dot[j] - self.tau_c_dot_nm_s[j];
-                let s_tau = e_tau_dot + g.lambda_tau_per_s * e_tau;
-                let v_tau_dot = tau_c_dd - g.lambda_tau_per_s * e_tau_dot;
+                let s_tau = e_tau_dot + lambda_tau * e_tau;
+                let v_tau_dot = tau_c_dd - lambda_tau * e_tau_dot;
                 let jm_bar = self.k.jm_bar;
-                let h_m = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
+                let h_m = jm * qdd_hat[i] + tau[j];
                 let raw = jm_bar * v_tau_dot + h_m
-                    - g.k_tau * s_tau
-                    - g.p_tau_nm * sat(s_tau * self.k.inv_p_tau_phi);
-                let clamped = clamp(raw, -cfg.u_max_nm, cfg.u_max_nm);
+                    - k_tau * s_tau
+                    - p_tau * sat(s_tau * self.k.inv_p_tau_phi);
+                let clamped = clamp(raw, -u_max, u_max);
                 limited |= clamped != raw;
+                crossing |= (tau_d[j] - self.tau_c_nm[j]).abs() > freeze_cross;
                 u[j] = clamped;
             }
         }
-
+        self.crossing = crossing && freeze_cross > 0.0;
         let true_ref = target;
         *out = ControlOutput {
             u_nm: u,
