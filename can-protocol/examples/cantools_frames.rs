@@ -135,6 +135,7 @@ fn build(kind: FrameKind, v: &[f64]) -> Message {
             last_reject: RejectReason::from_code(v[10] as u8),
             reject_count: v[11] as u16,
             lost_count: v[12] as u16,
+            supervisor_trips: v[13] as u8,
         }),
         FrameKind::Command => Message::Command(Command {
             command: CommandKind::from_code(v[2] as u8).unwrap(),

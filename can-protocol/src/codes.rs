@@ -12,6 +12,9 @@ macro_rules! wire_enum {
         impl $name {
             /// Every variant, in code order.
             pub const ALL: &'static [$name] = &[$($name::$v,)+];
+            /// The largest code in use (the signal's maximum on the wire; variants are listed
+            /// in code order, so it is the last one's).
+            pub const MAX_CODE: u8 = Self::ALL[Self::ALL.len() - 1] as u8;
             /// The fixed code that goes on the wire.
             pub const fn code(self) -> u8 {
                 self as u8
@@ -70,6 +73,24 @@ wire_enum! {
         BusOff = 3,
         /// The control step overran its cycle (reported by the firmware).
         CycleOverrun = 4,
+        /// Supervisor: the object's position error against the reference the law tracks stayed
+        /// beyond `SupervisorConfig::pos_err_bound_m` for `pos_err_time_s`.
+        TrackingDiverged = 5,
+        /// Supervisor: the contact-force error |λ − λ_d| stayed beyond
+        /// `SupervisorConfig::lambda_err_bound_n` for `lambda_err_time_s`.
+        ContactForceDiverged = 6,
+        /// Supervisor: the measured contact force λ stayed below
+        /// `SupervisorConfig::lambda_min_safe_n` for `lambda_low_time_s` (the object lifting off).
+        ContactLost = 7,
+        /// Supervisor: a motor torque stayed at its limit for `torque_limit_time_s` (a short
+        /// "limit active" is the Status flag `torque_limited`, not a fault).
+        TorqueSaturated = 8,
+        /// The control law reported a singular model term (an arm's Jacobian is singular:
+        /// the task-space law cannot be evaluated).
+        ModelSingular = 9,
+        /// The control law reported a non-finite intermediate result (NaN or ±∞ in w_d, τ_d or
+        /// the command filter), even where the saturated torque itself looked finite.
+        ModelNonFinite = 10,
     }
 }
 
@@ -173,6 +194,14 @@ mod tests {
         assert_eq!(RejectReason::from_code(0), None);
         // Wire codes are part of the protocol (docs/protocol.md); pin a few.
         assert_eq!(FaultCode::SensorTimeout.code(), 1);
+        assert_eq!(FaultCode::CycleOverrun.code(), 4);
+        assert_eq!(FaultCode::TrackingDiverged.code(), 5);
+        assert_eq!(FaultCode::ContactForceDiverged.code(), 6);
+        assert_eq!(FaultCode::ContactLost.code(), 7);
+        assert_eq!(FaultCode::TorqueSaturated.code(), 8);
+        assert_eq!(FaultCode::ModelSingular.code(), 9);
+        assert_eq!(FaultCode::ModelNonFinite.code(), 10);
+        assert_eq!(FaultCode::from_code(11), None);
         assert_eq!(RejectReason::BadCrc.code(), 3);
         assert_eq!(RejectReason::CommandRejected.code(), 12);
     }

@@ -157,7 +157,7 @@ const STATUS_SIGS: &[Signal] = &[
     crc_sig("crc"),
     counter_sig("alive_counter"),
     uint("state", 16, 8, 3, ""),
-    uint("fault_code", 24, 8, 4, ""),
+    uint("fault_code", 24, 8, FaultCode::MAX_CODE as u32, ""),
     uint("compensation_on", 32, 1, 1, ""),
     uint("torque_limited", 33, 1, 1, ""),
     uint("synced", 34, 1, 1, ""),
@@ -167,6 +167,7 @@ const STATUS_SIGS: &[Signal] = &[
     uint("last_reject", 112, 8, 12, ""),
     uint("reject_count", 120, 16, 65535, ""),
     uint("lost_count", 136, 16, 65535, ""),
+    uint("supervisor_trips", 152, 8, 255, ""),
 ];
 
 const COMMAND_SIGS: &[Signal] = &[
@@ -178,7 +179,7 @@ const COMMAND_SIGS: &[Signal] = &[
 const FAULT_SIGS: &[Signal] = &[
     crc_sig("crc"),
     counter_sig("alive_counter"),
-    uint("fault_code", 16, 8, 4, ""),
+    uint("fault_code", 16, 8, FaultCode::MAX_CODE as u32, ""),
     uint("cycle", 24, 32, u32::MAX, ""),
 ];
 
@@ -427,6 +428,10 @@ pub struct Status {
     pub reject_count: u16,
     /// Frames detected lost by the alive counters since start (saturating).
     pub lost_count: u16,
+    /// Faults the node's supervisor latched since power-up (divergence, contact lost, torque
+    /// at its limit too long, model faults; saturating at 255). Fits the 8 bits that were
+    /// spare in the 20-byte frame, so the frame length and the bus load are unchanged.
+    pub supervisor_trips: u8,
 }
 
 /// A command (HIL → controller).
@@ -770,6 +775,7 @@ impl Message {
                 w.int(sigs, 10, m.last_reject.map_or(0, |r| r.code() as u32));
                 w.int(sigs, 11, m.reject_count as u32);
                 w.int(sigs, 12, m.lost_count as u32);
+                w.int(sigs, 13, m.supervisor_trips as u32);
                 w.finish(counter)
             }
             Message::Command(m) => {
@@ -942,6 +948,7 @@ impl<'a> FrameView<'a> {
                     },
                     reject_count: r.int(11)? as u16,
                     lost_count: r.int(12)? as u16,
+                    supervisor_trips: r.int(13)? as u8,
                 })
             }
             FrameKind::Command => {
@@ -1026,6 +1033,7 @@ mod tests {
                 last_reject: Some(RejectReason::Repeated),
                 reject_count: 65535,
                 lost_count: 3,
+                supervisor_trips: 7,
             }),
             Message::Telemetry(Telemetry {
                 e_m: 0.000123,
@@ -1251,8 +1259,8 @@ mod tests {
                     )
                 );
                 assert_eq!(
-                    (x.last_reject, x.reject_count, x.lost_count),
-                    (y.last_reject, y.reject_count, y.lost_count)
+                    (x.last_reject, x.reject_count, x.lost_count, x.supervisor_trips),
+                    (y.last_reject, y.reject_count, y.lost_count, y.supervisor_trips)
                 );
             }
             (Message::TorqueCmd(x), Message::TorqueCmd(y)) => assert_eq!(x.cycle, y.cycle),
@@ -1458,7 +1466,7 @@ mod tests {
             "state"
         );
         assert_eq!(
-            Message::decode(&tamper(&status, |d| d[3] = 5)),
+            Message::decode(&tamper(&status, |d| d[3] = FaultCode::MAX_CODE + 1)),
             Err(DecodeError::BadEnum),
             "fault code"
         );

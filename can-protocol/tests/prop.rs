@@ -70,10 +70,10 @@ fn message() -> impl Strategy<Value = Message> {
             [f(838.0), f(838.0), f(838.0)],
             prop::option::of(prop::sample::select(RejectReason::ALL)),
             any::<u16>(),
-            any::<u16>()
+            (any::<u16>(), any::<u8>())
         )
             .prop_map(
-                |(state, fault, b, gains, last_reject, reject_count, lost_count)| Message::Status(
+                |(state, fault, b, gains, last_reject, reject_count, (lost_count, supervisor_trips))| Message::Status(
                     Status {
                         state,
                         fault,
@@ -83,7 +83,8 @@ fn message() -> impl Strategy<Value = Message> {
                         gains,
                         last_reject,
                         reject_count,
-                        lost_count
+                        lost_count,
+                        supervisor_trips
                     }
                 )
             ),
