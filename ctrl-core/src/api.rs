@@ -35,6 +35,23 @@ pub struct Telemetry {
     pub e_fi_n: [f32; 4],
 }
 
+/// A model term the law could not evaluate in one step ([`ControlOutput::model_fault`]).
+/// Reported instead of a silent zero or saturated torque, so the node can latch a fault.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(u8)]
+pub enum ModelFault {
+    /// Every model term was regular and finite.
+    #[default]
+    None = 0,
+    /// An arm's Jacobian is singular (e.g. an elbow straight, q_i2 = 0): the task-space law
+    /// cannot be evaluated; the output's torques are zero and MUST NOT be applied as a command.
+    Singular = 1,
+    /// An intermediate result (x1dd_c, w_d, τ_d, the command filter's τ_c or τ̇_c) is NaN or ±∞;
+    /// the saturated torque may still look finite, and MUST NOT be applied.
+    NonFinite = 2,
+}
+
 /// What the controller commands in one step.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct ControlOutput {
@@ -53,4 +70,10 @@ pub struct ControlOutput {
     /// True when any motor torque hit its saturation limit this step ("limit active",
     /// a status, not a fault).
     pub torque_limited: bool,
+    /// Object position error against the reference the law tracks this step: the blended
+    /// smooth-start reference from the measured start during the first `t_blend_s`, x1d(t)
+    /// after (then equal to `telemetry.e_m`). What the node's supervisor bounds.
+    pub e_track_m: f32,
+    /// A singular or non-finite model term this step (`None` when the output is usable).
+    pub model_fault: ModelFault,
 }

@@ -17,7 +17,7 @@
 // joint i); iterator zips over four arrays would hide that.
 #![allow(clippy::needless_range_loop)]
 
-use crate::api::{ControlOutput, Measurement, Telemetry};
+use crate::api::{ControlOutput, Measurement, ModelFault, Telemetry};
 use crate::hysteresis::Backlash;
 use crate::model::{
     chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint, ObjectParams,
@@ -421,9 +421,14 @@ impl Controller {
             self.cfg.arms[1].terms(&q[1], &qd[1], gravity),
         ) {
             (Some(a), Some(b)) => [a, b],
-            // A singular Jacobian cannot be controlled through the task space: safe torque.
+            // A singular Jacobian cannot be controlled through the task space: zero torque,
+            // reported as a model fault (the node latches ModelSingular instead of sending
+            // the zeros as a valid command).
             _ => {
-                *out = ControlOutput::default();
+                *out = ControlOutput {
+                    model_fault: ModelFault::Singular,
+                    ..ControlOutput::default()
+                };
                 return;
             }
         };
@@ -539,6 +544,12 @@ impl Controller {
         }
 
         let true_ref = target;
+        // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
+        // is built from (a saturated u can look finite when its input is not).
+        let mut probe = x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
+        for j in 0..4 {
+            probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
+        }
         *out = ControlOutput {
             u_nm: u,
             telemetry: Telemetry {
@@ -552,6 +563,12 @@ impl Controller {
             w_hat_nm: self.w_hat_nm,
             gains: self.a_hat,
             torque_limited: limited,
+            e_track_m: e,
+            model_fault: if probe.is_finite() {
+                ModelFault::None
+            } else {
+                ModelFault::NonFinite
+            },
         };
     }
 }
