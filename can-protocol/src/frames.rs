@@ -1259,8 +1259,18 @@ mod tests {
                     )
                 );
                 assert_eq!(
-                    (x.last_reject, x.reject_count, x.lost_count, x.supervisor_trips),
-                    (y.last_reject, y.reject_count, y.lost_count, y.supervisor_trips)
+                    (
+                        x.last_reject,
+                        x.reject_count,
+                        x.lost_count,
+                        x.supervisor_trips
+                    ),
+                    (
+                        y.last_reject,
+                        y.reject_count,
+                        y.lost_count,
+                        y.supervisor_trips
+                    )
                 );
             }
             (Message::TorqueCmd(x), Message::TorqueCmd(y)) => assert_eq!(x.cycle, y.cycle),

@@ -73,20 +73,26 @@ fn message() -> impl Strategy<Value = Message> {
             (any::<u16>(), any::<u8>())
         )
             .prop_map(
-                |(state, fault, b, gains, last_reject, reject_count, (lost_count, supervisor_trips))| Message::Status(
-                    Status {
-                        state,
-                        fault,
-                        compensation_on: b[0],
-                        torque_limited: b[1],
-                        synced: b[2],
-                        gains,
-                        last_reject,
-                        reject_count,
-                        lost_count,
-                        supervisor_trips
-                    }
-                )
+                |(
+                    state,
+                    fault,
+                    b,
+                    gains,
+                    last_reject,
+                    reject_count,
+                    (lost_count, supervisor_trips),
+                )| Message::Status(Status {
+                    state,
+                    fault,
+                    compensation_on: b[0],
+                    torque_limited: b[1],
+                    synced: b[2],
+                    gains,
+                    last_reject,
+                    reject_count,
+                    lost_count,
+                    supervisor_trips
+                })
             ),
         command().prop_map(|command| Message::Command(Command { command })),
         (fault(), any::<u32>()).prop_map(|(code, cycle)| Message::Fault(Fault { code, cycle })),
