@@ -7,6 +7,7 @@
 //! - [`node`]: E2E checks, reject counting, watchdog, scheduling of the output frames.
 //! - [`clock`]: the node's time (wall clock, or the plant's time in lockstep sessions).
 //! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
+//! - [`supervisor`]: the loop supervisor (divergence, lift-off, long torque saturation).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -17,6 +18,7 @@ pub mod law;
 pub mod node;
 pub mod sink;
 pub mod state;
+pub mod supervisor;
 
 pub use assembler::SensorSet;
 pub use clock::{ClockMode, NodeClock};
@@ -24,3 +26,4 @@ pub use law::ControlLaw;
 pub use node::{Counters, Node, NodeConfig, DEFAULT_WATCHDOG_CYCLES};
 pub use sink::{FrameBuf, FrameSink};
 pub use state::StateMachine;
+pub use supervisor::{Supervisor, SupervisorConfig};

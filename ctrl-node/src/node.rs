@@ -21,12 +21,13 @@ use can_protocol::{
     NodeState, RawFrame, RejectReason, Sender, Status, Telemetry, TorqueCmd, TxCounter, CYCLE_US,
     LOW_RATE_PERIOD,
 };
-use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement};
+use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement, ModelFault};
 
 use crate::assembler::{Assembler, Offer, Part};
 use crate::law::ControlLaw;
 use crate::sink::FrameSink;
 use crate::state::{Effect, StateMachine};
+use crate::supervisor::{Sample, Supervisor, SupervisorConfig};
 
 /// Default watchdog: 5 cycles (5 ms) without a complete, valid sensor set. Long enough to ride
 /// out a few lost or late frames of a non-real-time host in the loop, short compared with the
@@ -35,7 +36,7 @@ use crate::state::{Effect, StateMachine};
 pub const DEFAULT_WATCHDOG_CYCLES: u32 = 5;
 
 /// Node configuration.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NodeConfig {
     /// Watchdog: this many cycles without a complete, valid sensor set → `SensorTimeout` fault.
     pub watchdog_cycles: u32,
@@ -43,6 +44,8 @@ pub struct NodeConfig {
     pub cycle_us: u32,
     /// Largest alive-counter advance accepted as `Lost(n)` by the receive checkers.
     pub max_delta: u8,
+    /// Bounds and times of the loop supervisor ([`crate::supervisor`]).
+    pub supervisor: SupervisorConfig,
 }
 
 impl Default for NodeConfig {
@@ -51,6 +54,7 @@ impl Default for NodeConfig {
             watchdog_cycles: DEFAULT_WATCHDOG_CYCLES,
             cycle_us: CYCLE_US,
             max_delta: can_protocol::e2e::DEFAULT_MAX_DELTA,
+            supervisor: SupervisorConfig::default(),
         }
     }
 }
@@ -74,6 +78,9 @@ pub struct Counters {
     pub control_steps: u32,
     /// Accepted commands.
     pub commands: u32,
+    /// Faults latched by the loop supervisor and the law's model checks since power-up
+    /// (`TrackingDiverged` … `ModelNonFinite`; Status carries it saturated to 255).
+    pub supervisor_trips: u32,
 }
 
 impl Counters {
@@ -172,6 +179,7 @@ pub struct Node<L: ControlLaw = Controller> {
     heartbeats: u32,
     hil_state: Option<NodeState>,
     deferred: Option<Deferred>,
+    supervisor: Supervisor,
 }
 
 /// The frames of a completed sensor set that follow its `TorqueCmd`.
@@ -214,6 +222,7 @@ impl<L: ControlLaw> Node<L> {
             heartbeats: 0,
             hil_state: None,
             deferred: None,
+            supervisor: Supervisor::new(cfg.supervisor, cfg.cycle_us),
         }
     }
 
@@ -258,6 +267,10 @@ impl<L: ControlLaw> Node<L> {
         self.last_set_us
             .is_some_and(|t| self.now_us.saturating_sub(t) <= self.watchdog_us())
     }
+    /// The loop supervisor.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
     /// The configuration.
     pub fn config(&self) -> &NodeConfig {
         &self.cfg
@@ -295,13 +308,18 @@ impl<L: ControlLaw> Node<L> {
         self.deferred.is_some()
     }
 
-    /// The frames due after the last `TorqueCmd` (Telemetry, Heartbeat, Status of its cycle),
-    /// if [`Node::receive`] left any; nothing otherwise.
+    /// The work due after the last `TorqueCmd`, if [`Node::receive`] left any; nothing
+    /// otherwise: the loop supervisor's timed checks of that step (a trip latches its fault
+    /// here, so the torque is zero from the next cycle on; the Fault frame goes first), then
+    /// the Telemetry, Heartbeat and Status of its cycle.
     pub fn send_deferred(&mut self, out: &mut impl FrameSink) {
         let Some(d) = self.deferred.take() else {
             return;
         };
         let k = d.cycle;
+        if d.telemetry {
+            self.supervise(k, out);
+        }
         if d.telemetry && FrameKind::Telemetry.def().schedule.due(k) {
             if let Some(o) = self.last_output() {
                 let t = o.telemetry;
@@ -399,8 +417,27 @@ impl<L: ControlLaw> Node<L> {
         self.latch(code, out);
     }
 
+    /// The supervisor's check of the step of cycle `k` (its output was used).
+    fn supervise(&mut self, k: u32, out: &mut impl FrameSink) {
+        let (Some(o), Some(m)) = (self.last_output(), self.last_measurement.as_ref()) else {
+            return;
+        };
+        let sample = Sample {
+            e_track_m: o.e_track_m,
+            e_lambda_n: o.telemetry.e_lambda_n,
+            lambda_n: m.lambda_n,
+            torque_limited: self.torque_limited,
+        };
+        if let Some(code) = self.supervisor.observe(k, &sample) {
+            self.latch(code, out);
+        }
+    }
+
     fn latch(&mut self, code: FaultCode, out: &mut impl FrameSink) {
         if self.sm.on_fault(code) {
+            if is_supervisor_fault(code) {
+                self.counters.supervisor_trips = self.counters.supervisor_trips.saturating_add(1);
+            }
             self.torque_nm = [0.0; 4];
             self.torque_limited = false;
             let f = Message::Fault(Fault {
@@ -418,8 +455,12 @@ impl<L: ControlLaw> Node<L> {
                 self.counters.commands = self.counters.commands.saturating_add(1);
                 match effect {
                     Effect::None => {}
-                    Effect::ResetLaw => self.law.reset(),
+                    Effect::ResetLaw => {
+                        self.law.reset();
+                        self.supervisor.reset();
+                    }
                     Effect::Resync => {
+                        self.supervisor.reset();
                         self.rx.resync();
                         self.asm.clear();
                         self.last_set_us = None;
@@ -449,14 +490,22 @@ impl<L: ControlLaw> Node<L> {
             let o = &mut self.outputs[next];
             self.law.step_into(m, o);
             self.counters.control_steps = self.counters.control_steps.saturating_add(1);
-            if o.u_nm.iter().all(|x| x.is_finite()) {
+            // The cheap checks, before the torque goes out: the law's own model fault (a
+            // singular Jacobian gives zeros that are no command) and a non-finite torque.
+            let model = o.model_fault;
+            if model == ModelFault::None && o.u_nm.iter().all(|x| x.is_finite()) {
                 u = o.u_nm;
                 telemetry = true;
                 self.torque_limited = o.torque_limited;
                 self.out_slot = next;
                 self.has_output = true;
             } else {
-                self.latch(FaultCode::ControlOutputInvalid, out);
+                let code = match model {
+                    ModelFault::Singular => FaultCode::ModelSingular,
+                    ModelFault::NonFinite => FaultCode::ModelNonFinite,
+                    ModelFault::None => FaultCode::ControlOutputInvalid,
+                };
+                self.latch(code, out);
             }
         }
         let cmd = Message::TorqueCmd(TorqueCmd { cycle: k, u_nm: u });
@@ -516,9 +565,24 @@ impl<L: ControlLaw> Node<L> {
             last_reject: c.last_reject,
             reject_count: sat16(c.rejected_total()),
             lost_count: sat16(c.lost_frames),
+            supervisor_trips: c.supervisor_trips.min(u8::MAX as u32) as u8,
         });
         out.send_message(&m, self.tx.status.next_counter());
     }
+}
+
+/// Faults found by the loop supervisor or the law's model checks (counted in
+/// `Counters::supervisor_trips`).
+fn is_supervisor_fault(code: FaultCode) -> bool {
+    matches!(
+        code,
+        FaultCode::TrackingDiverged
+            | FaultCode::ContactForceDiverged
+            | FaultCode::ContactLost
+            | FaultCode::TorqueSaturated
+            | FaultCode::ModelSingular
+            | FaultCode::ModelNonFinite
+    )
 }
 
 /// Clamp to the TorqueCmd signal range, so the torque in force equals what went on the bus.

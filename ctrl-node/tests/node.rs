@@ -11,6 +11,8 @@ struct Probe {
     resets: u32,
     compensation: bool,
     output: ControlOutput,
+    /// When not empty: `output.e_track_m` of step i is `e_track_pattern[i % len]`.
+    e_track_pattern: Vec<f32>,
 }
 
 impl ControlLaw for Probe {
@@ -24,6 +26,10 @@ impl ControlLaw for Probe {
             .chain(&m.fe_n)
             .all(|x| x.is_finite()));
         assert!(m.lambda_n.is_finite() && m.t_s.is_finite());
+        if !self.e_track_pattern.is_empty() {
+            let p = &self.e_track_pattern;
+            self.output.e_track_m = p[self.steps.len() % p.len()];
+        }
         self.steps.push(*m);
         self.output
     }
@@ -812,4 +818,288 @@ fn tick_is_idempotent_at_a_fixed_time() {
         assert_eq!((h.node.state(), h.node.counters(), h.node.synced()), before);
     }
     assert_eq!(h.node.fault(), FaultCode::SensorTimeout);
+}
+
+/// The sensor frames of cycle k with arm 1's elbow straight (q_12 = 0: its Jacobian is singular).
+fn singular_frames(k: u32) -> [RawFrame; 4] {
+    let forces = Forces {
+        fe_n: [10.0, 0.0, -10.0, 0.0],
+        lambda_n: 10.0,
+    };
+    let straight = JointState {
+        arm: Arm::Arm1,
+        q_rad: [0.3, 0.0],
+        qd_rad_s: [0.0, 0.0],
+        qm_rad: [0.31, 0.01],
+        qmd_rad_s: [0.0, 0.0],
+    };
+    encode_sensor_set(k, k * 1000, &[straight, joint(Arm::Arm2, k)], &forces).map(|e| e.frame)
+}
+
+/// A singular pose is a latched ModelSingular fault with zero torque, never a zero TorqueCmd in
+/// Running: the real controller in the node, its singular-Jacobian branch.
+#[test]
+fn singular_pose_latches_a_model_fault_not_a_silent_zero_torque() {
+    let mut node = Node::with_controller(
+        NodeConfig::default(),
+        ctrl_core::ControllerConfig::default(),
+    );
+    let mut out = vec![];
+    node.tick(0, &mut |f| out.push(f));
+    for f in sensor_frames(0) {
+        node.on_frame(&f, &mut |f| out.push(f));
+    }
+    let start = Message::Command(Command {
+        command: CommandKind::Start,
+    })
+    .encode(0)
+    .frame;
+    node.on_frame(&start, &mut |f| out.push(f));
+    for k in 1..5u32 {
+        node.tick(k as u64 * 1000, &mut |f| out.push(f));
+        for f in sensor_frames(k) {
+            node.on_frame(&f, &mut |f| out.push(f));
+        }
+    }
+    assert_eq!(node.state(), NodeState::Running);
+    out.clear();
+    for k in 5..20u32 {
+        node.tick(k as u64 * 1000, &mut |f| out.push(f));
+        for f in singular_frames(k) {
+            node.on_frame(&f, &mut |f| out.push(f));
+        }
+    }
+    assert_eq!(
+        (node.state(), node.fault()),
+        (NodeState::Fault, FaultCode::ModelSingular)
+    );
+    assert_eq!(node.torque_nm(), [0.0; 4]);
+    let msgs: Vec<Message> = out
+        .iter()
+        .map(|f| Message::decode(f).unwrap().message)
+        .collect();
+    // The Fault frame comes before the (zero) TorqueCmd of the singular cycle, and names it.
+    assert_eq!(
+        msgs[0],
+        Message::Fault(Fault {
+            code: FaultCode::ModelSingular,
+            cycle: 5
+        })
+    );
+    assert!(matches!(msgs[1], Message::TorqueCmd(TorqueCmd { cycle: 5, u_nm }) if u_nm == [0.0; 4]));
+    assert_eq!(
+        msgs.iter()
+            .filter(|m| matches!(m, Message::Fault(_)))
+            .count(),
+        1,
+        "latched: one Fault frame"
+    );
+    assert_eq!(node.counters().supervisor_trips, 1);
+    // Latched until FaultReset, also when the pose is regular again.
+    for k in 20..30u32 {
+        node.tick(k as u64 * 1000, &mut |f| out.push(f));
+        for f in sensor_frames(k) {
+            node.on_frame(&f, &mut |f| out.push(f));
+        }
+    }
+    assert_eq!(node.fault(), FaultCode::ModelSingular);
+    // The Status frames report the trip and the latched code.
+    let status = out
+        .iter()
+        .filter_map(|f| match Message::decode(f).unwrap().message {
+            Message::Status(s) => Some(s),
+            _ => None,
+        })
+        .last()
+        .expect("a status frame");
+    assert_eq!(
+        (status.state, status.fault, status.supervisor_trips),
+        (NodeState::Fault, FaultCode::ModelSingular, 1)
+    );
+}
+
+/// A node whose probe law reports `edit`ed outputs and measurements, with a short supervisor.
+fn supervised(edit: impl FnOnce(&mut Probe)) -> Hil {
+    let cfg = NodeConfig {
+        supervisor: ctrl_node::SupervisorConfig {
+            pos_err_time_s: 0.010, // 10 cycles
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut h = Hil::with(cfg);
+    let mut p = probe();
+    edit(&mut p);
+    h.node = Node::new(cfg, p);
+    h.cycle();
+    h.command(CommandKind::Start);
+    h
+}
+
+/// Diverging tracking error: N − 1 cycles beyond the bound run on, the N-th latches
+/// TrackingDiverged (after its TorqueCmd went out), the next cycle's torque is zero, the fault
+/// is latched until FaultReset and counted in Status.
+#[test]
+fn diverging_tracking_error_trips_after_its_time_and_zeroes_the_next_torque() {
+    let mut h = supervised(|p| p.output.e_track_m = 0.05);
+    let n = 10;
+    for i in 1..n {
+        h.cycle();
+        assert_eq!(h.node.state(), NodeState::Running, "cycle {i} of {n}");
+    }
+    assert!(h.sent(FrameKind::Fault).is_empty());
+    let k_trip = h.k;
+    h.cycle();
+    assert_eq!(
+        (h.node.state(), h.node.fault()),
+        (NodeState::Fault, FaultCode::TrackingDiverged)
+    );
+    assert_eq!(h.node.torque_nm(), [0.0; 4], "torque in force zeroed at the trip");
+    let faults = h.sent(FrameKind::Fault);
+    assert_eq!(
+        faults,
+        vec![(
+            k_trip,
+            Message::Fault(Fault {
+                code: FaultCode::TrackingDiverged,
+                cycle: k_trip
+            })
+        )]
+    );
+    // The tripping cycle's TorqueCmd had already gone out; from the next one on: zero.
+    let cmds = h.torque_cmds();
+    assert_eq!(cmds.last().unwrap().u_nm, U);
+    let steps = h.steps();
+    for _ in 0..150 {
+        h.cycle();
+    }
+    let cmds = h.torque_cmds();
+    let after: Vec<_> = cmds.iter().filter(|c| c.cycle > k_trip).collect();
+    assert_eq!(after.len(), 150);
+    assert!(after.iter().all(|c| c.u_nm == [0.0; 4]));
+    assert_eq!(h.steps(), steps, "the law is not called in Fault");
+    assert_eq!(h.sent(FrameKind::Fault).len(), 1);
+    let Some((_, Message::Status(s))) = h.sent(FrameKind::Status).last().copied() else {
+        panic!("no status")
+    };
+    assert_eq!(
+        (s.state, s.fault, s.supervisor_trips),
+        (NodeState::Fault, FaultCode::TrackingDiverged, 1)
+    );
+    // FaultReset → Init → Ready → Start: the timers start from zero again.
+    h.command(CommandKind::FaultReset);
+    h.cycle();
+    h.command(CommandKind::Start);
+    for _ in 1..n {
+        h.cycle();
+    }
+    assert_eq!(h.node.state(), NodeState::Running, "timer was reset");
+    h.cycle();
+    assert_eq!(h.node.fault(), FaultCode::TrackingDiverged);
+    assert_eq!(h.node.counters().supervisor_trips, 2);
+}
+
+/// Recovery inside the bound resets the timer: an error beyond the bound for N − 1 cycles out
+/// of every N never trips.
+#[test]
+fn tracking_error_that_recovers_in_time_never_trips() {
+    let mut pattern = vec![0.05f32; 9];
+    pattern.push(1e-4);
+    let mut h = supervised(|p| p.e_track_pattern = pattern);
+    for _ in 0..200 {
+        h.cycle();
+    }
+    assert_eq!(h.steps(), 200);
+    assert_eq!(h.node.state(), NodeState::Running);
+    assert_eq!(h.node.counters().supervisor_trips, 0);
+    // The same law with the good step one place later: 10 in a row beyond the bound trip.
+    let mut pattern = vec![0.05f32; 10];
+    pattern.push(1e-4);
+    let mut h = supervised(|p| p.e_track_pattern = pattern);
+    for _ in 0..200 {
+        h.cycle();
+    }
+    assert_eq!(h.node.fault(), FaultCode::TrackingDiverged);
+}
+
+/// Contact lost, contact-force error and long saturation each latch their own code.
+#[test]
+fn each_envelope_check_latches_its_code_through_the_node() {
+    type Edit = fn(&mut Probe);
+    let cases: [(Edit, FaultCode, u32); 3] = [
+        (
+            |p| p.output.telemetry.e_lambda_n = -25.0,
+            FaultCode::ContactForceDiverged,
+            (ctrl_node::supervisor::DEFAULT_LAMBDA_ERR_TIME_S * 1000.0).round() as u32,
+        ),
+        (
+            |p| p.output.u_nm = [900.0, 0.0, 0.0, 0.0], // clamped by the TorqueCmd range
+            FaultCode::TorqueSaturated,
+            (ctrl_node::supervisor::DEFAULT_TORQUE_LIMIT_TIME_S * 1000.0).round() as u32,
+        ),
+        (
+            |p| p.output.torque_limited = true, // the law's own saturation
+            FaultCode::TorqueSaturated,
+            (ctrl_node::supervisor::DEFAULT_TORQUE_LIMIT_TIME_S * 1000.0).round() as u32,
+        ),
+    ];
+    for (edit, code, n) in cases {
+        let mut h = supervised(edit);
+        for _ in 1..n {
+            h.cycle();
+        }
+        assert_eq!(h.node.state(), NodeState::Running, "{code:?} before {n}");
+        h.cycle();
+        assert_eq!(h.node.fault(), code);
+    }
+}
+
+/// λ below the safe minimum (the measured contact force, not the law's output) trips
+/// ContactLost after its time.
+#[test]
+fn lift_off_latches_contact_lost() {
+    let n = (ctrl_node::supervisor::DEFAULT_LAMBDA_LOW_TIME_S * 1000.0).round() as u32;
+    let mut h = supervised(|_| {});
+    let low = |k: u32| {
+        let forces = Forces {
+            fe_n: [10.0, 0.0, -10.0, 0.0],
+            lambda_n: 0.5,
+        };
+        encode_sensor_set(
+            k,
+            k * 1000,
+            &[joint(Arm::Arm1, k), joint(Arm::Arm2, k)],
+            &forces,
+        )
+        .map(|e| e.frame)
+    };
+    for _ in 1..n {
+        h.cycle_with(|k, frames| *frames = low(k).to_vec());
+    }
+    assert_eq!(h.node.state(), NodeState::Running);
+    h.cycle_with(|k, frames| *frames = low(k).to_vec());
+    assert_eq!(h.node.fault(), FaultCode::ContactLost);
+}
+
+/// A disabled supervisor never trips (the node as before it; for measuring blow-ups).
+#[test]
+fn disabled_supervisor_never_trips() {
+    let cfg = NodeConfig {
+        supervisor: ctrl_node::SupervisorConfig {
+            enabled: false,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut h = Hil::with(cfg);
+    let mut p = probe();
+    p.output.e_track_m = 1.0;
+    p.output.torque_limited = true;
+    h.node = Node::new(cfg, p);
+    h.cycle();
+    h.command(CommandKind::Start);
+    for _ in 0..1000 {
+        h.cycle();
+    }
+    assert_eq!(h.node.state(), NodeState::Running);
 }
