@@ -221,11 +221,12 @@ impl Supervisor {
             return None;
         }
         let c = &self.cfg;
-        // Written as !(x <= bound) so that NaN counts as outside.
+        // NaN counts as outside every bound.
+        let beyond = |x: f32, bound: f32| x.abs() > bound || x.is_nan();
         let mut held = [false; CHECKS];
-        held[CONTACT_LOST] = !(s.lambda_n >= c.lambda_min_safe_n);
-        held[FORCE] = !(s.e_lambda_n.abs() <= c.lambda_err_bound_n);
-        held[TRACKING] = !(s.e_track_m.abs() <= c.pos_err_bound_m);
+        held[CONTACT_LOST] = s.lambda_n < c.lambda_min_safe_n || s.lambda_n.is_nan();
+        held[FORCE] = beyond(s.e_lambda_n, c.lambda_err_bound_n);
+        held[TRACKING] = beyond(s.e_track_m, c.pos_err_bound_m);
         held[TORQUE] = s.torque_limited;
         let mut trip = None;
         for i in 0..CHECKS {

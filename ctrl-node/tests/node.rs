@@ -886,7 +886,9 @@ fn singular_pose_latches_a_model_fault_not_a_silent_zero_torque() {
             cycle: 5
         })
     );
-    assert!(matches!(msgs[1], Message::TorqueCmd(TorqueCmd { cycle: 5, u_nm }) if u_nm == [0.0; 4]));
+    assert!(
+        matches!(msgs[1], Message::TorqueCmd(TorqueCmd { cycle: 5, u_nm }) if u_nm == [0.0; 4])
+    );
     assert_eq!(
         msgs.iter()
             .filter(|m| matches!(m, Message::Fault(_)))
@@ -906,11 +908,11 @@ fn singular_pose_latches_a_model_fault_not_a_silent_zero_torque() {
     // The Status frames report the trip and the latched code.
     let status = out
         .iter()
-        .filter_map(|f| match Message::decode(f).unwrap().message {
+        .rev()
+        .find_map(|f| match Message::decode(f).unwrap().message {
             Message::Status(s) => Some(s),
             _ => None,
         })
-        .last()
         .expect("a status frame");
     assert_eq!(
         (status.state, status.fault, status.supervisor_trips),
@@ -954,7 +956,11 @@ fn diverging_tracking_error_trips_after_its_time_and_zeroes_the_next_torque() {
         (h.node.state(), h.node.fault()),
         (NodeState::Fault, FaultCode::TrackingDiverged)
     );
-    assert_eq!(h.node.torque_nm(), [0.0; 4], "torque in force zeroed at the trip");
+    assert_eq!(
+        h.node.torque_nm(),
+        [0.0; 4],
+        "torque in force zeroed at the trip"
+    );
     let faults = h.sent(FrameKind::Fault);
     assert_eq!(
         faults,
