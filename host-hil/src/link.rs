@@ -113,6 +113,8 @@ pub struct LinkStats {
     pub plant_overruns: u64,
     /// Status frames that reported an active torque limit.
     pub status_torque_limited: u64,
+    /// The controller's supervisor trips from its last Status frame.
+    pub controller_supervisor_trips: u8,
     /// Frames sent with a saturated or NaN signal, by frame name.
     pub tx_flagged: BTreeMap<String, u64>,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
@@ -271,6 +273,7 @@ impl CanLink {
                 self.last.output.gains = s.gains;
                 self.last.output.torque_limited = s.torque_limited;
                 self.stats.status_torque_limited += u64::from(s.torque_limited);
+                self.stats.controller_supervisor_trips = s.supervisor_trips;
                 self.stats.controller_rejects = (
                     s.reject_count,
                     s.lost_count,
@@ -546,6 +549,10 @@ impl Endpoint for CanLink {
         m.insert(
             "controller_rejected".into(),
             json!({"total": s.controller_rejects.0, "lost": s.controller_rejects.1, "last_reason": s.controller_rejects.2}),
+        );
+        m.insert(
+            "controller_supervisor_trips".into(),
+            json!(s.controller_supervisor_trips),
         );
         m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
         m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));

@@ -97,6 +97,10 @@ struct RunArgs {
     /// `--timing realtime` may need more).
     #[arg(long, default_value_t = ctrl_node::DEFAULT_WATCHDOG_CYCLES)]
     watchdog_cycles: u32,
+    /// The controller node's loop supervisor on or off (default: the scenario's, on; its
+    /// bounds and times are the `supervisor` section of a --config file).
+    #[arg(long, value_enum)]
+    supervisor: Option<OnOff>,
     /// Firmware image for --controller qemu (default: target/firmware/qemu.elf, built by
     /// scripts/firmware-build).
     #[arg(long)]
@@ -197,6 +201,9 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
     };
+    if let Some(s) = a.supervisor {
+        scn.supervisor.enabled = s == OnOff::On;
+    }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be a positive number of seconds, got {d}");
@@ -259,6 +266,7 @@ fn cmd_controller(a: ControllerArgs) -> Result<()> {
         scn.controller,
         ctrl_node::NodeConfig {
             watchdog_cycles: a.watchdog_cycles,
+            supervisor: scn.supervisor,
             ..Default::default()
         },
         node_clock(a.timing),

@@ -25,6 +25,9 @@ pub fn read_scenario(path: &Path) -> Result<Scenario> {
     scn.controller
         .check()
         .map_err(|why| anyhow::anyhow!("invalid config {}: controller.{why}", path.display()))?;
+    scn.supervisor
+        .check()
+        .map_err(|why| anyhow::anyhow!("invalid config {}: supervisor.{why}", path.display()))?;
     Ok(scn)
 }
 

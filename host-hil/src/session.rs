@@ -19,6 +19,10 @@ pub struct Scenario {
     pub compensation: bool,
     /// Start of the settled window over which tracking metrics are computed, s.
     pub settle_s: f64,
+    /// The controller node's loop supervisor (bounds and times; `enabled: false` turns it
+    /// off). Missing in a file: the defaults, so config.json files written before it load.
+    #[serde(default)]
+    pub supervisor: ctrl_node::SupervisorConfig,
 }
 
 impl Default for Scenario {
@@ -29,6 +33,7 @@ impl Default for Scenario {
             duration_s: 20.0,
             compensation: true,
             settle_s: 5.0,
+            supervisor: ctrl_node::SupervisorConfig::default(),
         }
     }
 }

@@ -56,10 +56,11 @@ pub struct Transport {
 }
 
 impl Transport {
-    /// The node configuration of a host node.
-    pub fn node_config(&self) -> ctrl_node::NodeConfig {
+    /// The node configuration of a host node running `scn` (its supervisor section).
+    pub fn node_config(&self, scn: &Scenario) -> ctrl_node::NodeConfig {
         ctrl_node::NodeConfig {
             watchdog_cycles: self.watchdog_cycles,
+            supervisor: scn.supervisor,
             ..Default::default()
         }
     }
@@ -194,7 +195,7 @@ pub fn start_peer(
         let s2 = stop.clone();
         let cfg = scn.controller;
         let clock = node_clock(tr.timing);
-        let node_cfg = tr.node_config();
+        let node_cfg = tr.node_config(scn);
         let h = std::thread::spawn(move || {
             if let Err(e) = run_node(bus.as_mut(), cfg, node_cfg, clock, &s2) {
                 eprintln!("controller node stopped: {e}");
@@ -205,7 +206,7 @@ pub fn start_peer(
     match (tr.controller, &tr.iface) {
         (ControllerKind::Inproc, None) if tr.timing == TimingKind::Lockstep => {
             // Lockstep: the node runs inline, on the plant's thread (deterministic and fast).
-            let node = crate::sil::InlineNode::new(scn.controller, tr.node_config());
+            let node = crate::sil::InlineNode::new(scn.controller, tr.node_config(scn));
             Ok((Box::new(node), Peer::None))
         }
         (ControllerKind::Inproc, None) => {

@@ -124,3 +124,114 @@ fn sensor_frames_stop_then_the_watchdog_latches_a_sensor_timeout() {
     // No command after the sensors stopped: the node never steps without a valid set.
     assert_eq!(r.extra["frames_rx"]["TorqueCmd"], 2001);
 }
+
+/// A session of `scn` through the in-process node (lockstep), no injected faults.
+fn supervised_session(scn: &Scenario) -> RunResult {
+    let dir = std::env::temp_dir().join(format!(
+        "hil-supervisor-{}-{}-{}",
+        std::process::id(),
+        scn.compensation,
+        scn.supervisor.enabled
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let r = run_session(scn, &Transport::default(), Some(&dir), |_, _| {}).expect("session starts");
+    let _ = std::fs::remove_dir_all(&dir);
+    r
+}
+
+fn faults(r: &RunResult) -> Vec<(u64, String)> {
+    r.extra["controller_faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["cycle"].as_u64().unwrap(),
+                f["code"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect()
+}
+
+/// The default scenario, 20 s, compensation on and off: the supervisor's defaults never trip.
+#[test]
+fn supervisor_never_trips_in_the_default_scenario() {
+    for compensation in [true, false] {
+        let scn = Scenario {
+            compensation,
+            ..Scenario::default()
+        };
+        assert!(scn.supervisor.enabled);
+        let r = supervised_session(&scn);
+        assert!(r.error.is_none(), "comp {compensation}: {:?}", r.error);
+        assert_eq!(r.metrics.steps, 20_000);
+        assert!(
+            faults(&r).is_empty(),
+            "comp {compensation}: {:?}",
+            faults(&r)
+        );
+        assert_eq!(r.extra["controller_supervisor_trips"], 0);
+    }
+}
+
+/// Plant J_m ×3.5 (17.5 kg·m²): without the supervisor the loop blows up until the object is out
+/// of the arms' reach; with it, a supervisor fault is latched well before that, and the
+/// controller commands zero torque from the next cycle on.
+#[test]
+fn blow_up_ends_in_a_supervisor_fault_before_the_plant_leaves_its_reach() {
+    for compensation in [true, false] {
+        let mut scn = Scenario {
+            compensation,
+            duration_s: 5.0,
+            ..Scenario::default()
+        };
+        scn.plant.jm_kg_m2 = 17.5;
+        scn.supervisor.enabled = false;
+        let free = supervised_session(&scn);
+        let err = free
+            .error
+            .as_ref()
+            .unwrap_or_else(|| panic!("comp {compensation}: J_m x3.5 must blow up"))
+            .to_string();
+        assert!(err.contains("reach"), "comp {compensation}: {err}");
+        assert!(faults(&free).is_empty(), "{:?}", faults(&free));
+        // Plant period k is wire cycle k + 1.
+        let exit_cycle = free.metrics.steps;
+
+        scn.supervisor.enabled = true;
+        let sup = supervised_session(&scn);
+        let f = faults(&sup);
+        assert_eq!(f.len(), 1, "comp {compensation}: one latched fault: {f:?}");
+        let (cycle, code) = &f[0];
+        assert!(
+            [
+                "TrackingDiverged",
+                "ContactForceDiverged",
+                "ContactLost",
+                "TorqueSaturated"
+            ]
+            .contains(&code.as_str()),
+            "{code}"
+        );
+        assert!(
+            cycle + 500 < exit_cycle,
+            "comp {compensation}: {code} at cycle {cycle}, plant out of reach at {exit_cycle}"
+        );
+        // Up to the trip both runs are the same loop; after it every command is zero.
+        let trip_row = *cycle as usize; // row k answers wire cycle k + 1
+        assert_eq!(
+            sup.trace[..trip_row - 1]
+                .iter()
+                .map(|r| r.reply.u_nm)
+                .collect::<Vec<_>>(),
+            free.trace[..trip_row - 1]
+                .iter()
+                .map(|r| r.reply.u_nm)
+                .collect::<Vec<_>>()
+        );
+        assert!(sup.trace[trip_row - 1].reply.u_nm.iter().any(|&u| u != 0.0));
+        for row in &sup.trace[trip_row..] {
+            assert_eq!(row.reply.u_nm, [0.0; 4], "t = {}", row.o.t_s);
+        }
+    }
+}
