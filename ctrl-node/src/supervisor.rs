@@ -53,10 +53,11 @@ pub struct SupervisorConfig {
 }
 
 // Where the defaults come from: `cargo run --release -p host-hil --example envelope` runs the
-// default plant and 22 perturbed ones (J_m ×0.7…3.5, K_m ×0.7…1.55, disturbance ×2…9.9,
-// hysteresis c ×0.9…1.2), 20 s, compensation on and off: 12 runs pass the acceptance thresholds,
-// 24 do not but stay in the plant's domain ("survivors"), 10 blow up (the plant leaves its domain
-// at 1.7–19.1 s). docs/protocol.md, "Loop supervisor", has the table.
+// default plant and 20 perturbed ones (J_m ×0.7…3.5, K_m ×0.7…1.55, disturbance ×2…9.9,
+// hysteresis c ×0.9…1.2), 20 s, compensation on and off (42 runs): 9 pass the acceptance
+// thresholds ("passing"), 26 do not but stay in the plant's domain ("survivors", among them the
+// default scenario without compensation), 7 blow up (the plant leaves its domain at
+// 1.7–19.1 s). docs/protocol.md, "Loop supervisor", has the table.
 
 /// Default `pos_err_bound_m`: 0.03 m. Measured max |e_track| over the whole run: default scenario
 /// 4.5 mm on / 6.6 mm off, worst passing run 12.4 mm (K_m ×0.8, on, at t = 0.24 s in the smooth
@@ -67,7 +68,8 @@ pub const DEFAULT_POS_ERR_BOUND_M: f32 = 0.03;
 /// 0.87–0.96 s in the five fast ones, which exit at 1.73–2.73 s; 1.1 s before in the others).
 pub const DEFAULT_POS_ERR_TIME_S: f32 = 0.05;
 /// Default `lambda_err_bound_n`: 20 N (λ_d = 10 N). Measured max |λ − λ_d| over the whole run
-/// (all in the first 0.15 s, while the force loop settles): default scenario 4.5 N on / 3.5 N off,
+/// (in every passing run within the first 0.1 s, while the force loop settles): default scenario
+/// 4.5 N on / 3.5 N off,
 /// worst passing run 9.9 N (K_m ×0.8, on), worst survivor 13.5 N (K_m ×0.7, on); blow-ups reach
 /// 200 N to 3e7 N.
 pub const DEFAULT_LAMBDA_ERR_BOUND_N: f32 = 20.0;
