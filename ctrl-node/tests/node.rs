@@ -1109,3 +1109,28 @@ fn disabled_supervisor_never_trips() {
     }
     assert_eq!(h.node.state(), NodeState::Running);
 }
+
+/// A law that reports a non-finite intermediate latches ModelNonFinite before its torque goes
+/// out, even though the torque it returned is finite (a saturated u can hide a NaN input).
+#[test]
+fn non_finite_model_term_latches_its_code_before_the_torque_goes_out() {
+    let mut h = Hil::running();
+    let mut p = probe();
+    p.output.model_fault = ctrl_core::ModelFault::NonFinite;
+    assert!(p.output.u_nm.iter().all(|u| u.is_finite()));
+    h.node = Node::new(NodeConfig::default(), p);
+    h.out.clear();
+    h.cycle();
+    h.command(CommandKind::Start);
+    h.cycle();
+    assert_eq!(
+        (h.node.state(), h.node.fault()),
+        (NodeState::Fault, FaultCode::ModelNonFinite)
+    );
+    assert_eq!(h.node.torque_nm(), [0.0; 4]);
+    assert_eq!(h.torque_cmds().last().unwrap().u_nm, [0.0; 4]);
+    assert!(h.torque_cmds().iter().all(|c| c.u_nm == [0.0; 4]));
+    assert_eq!(h.sent(FrameKind::Fault).len(), 1);
+    assert!(h.node.last_output().is_none());
+    assert_eq!(h.node.counters().supervisor_trips, 1);
+}
