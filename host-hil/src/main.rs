@@ -204,6 +204,16 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     if let Some(s) = a.supervisor {
         scn.supervisor.enabled = s == OnOff::On;
     }
+    if matches!(
+        a.controller,
+        ControllerKind::Qemu | ControllerKind::External
+    ) && scn.supervisor != ctrl_node::SupervisorConfig::default()
+    {
+        eprintln!(
+            "hil: note: the supervisor section (or --supervisor) configures host nodes only; \
+             a firmware controller runs its built-in defaults"
+        );
+    }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be a positive number of seconds, got {d}");
