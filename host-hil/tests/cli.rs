@@ -178,3 +178,110 @@ fn bus_load_prints_every_frame_and_the_worst_cycle() {
     }
     assert!(out.contains("worst cycle"), "{out}");
 }
+
+/// The scenario's `supervisor` section configures the node; a file without it (written before
+/// the supervisor) loads with the defaults; `--supervisor off` overrides `enabled`; bad values
+/// are named.
+#[test]
+fn the_supervisor_section_configures_the_node() {
+    let a = tmp("sup-a");
+    let o = hil(&[
+        "run",
+        "--compensation",
+        "on",
+        "--duration",
+        "0.3",
+        "--quiet",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(a.join("config.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["supervisor"]["enabled"], true);
+    let faults = |dir: &PathBuf| -> serde_json::Value {
+        let m = std::fs::read_to_string(dir.join("metrics.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&m).unwrap()["controller_faults"].clone()
+    };
+    assert_eq!(faults(&a), serde_json::json!([]));
+
+    // Without the section: the defaults, the same run.
+    let mut old = v.clone();
+    old.as_object_mut().unwrap().remove("supervisor");
+    let old_path = a.join("old.json");
+    std::fs::write(&old_path, old.to_string()).unwrap();
+    let b = tmp("sup-b");
+    let o = hil(&[
+        "run",
+        "--config",
+        old_path.to_str().unwrap(),
+        "--compensation",
+        "on",
+        "--quiet",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(a.join("trace.csv")).unwrap(),
+        std::fs::read_to_string(b.join("trace.csv")).unwrap()
+    );
+
+    // A 0.1 mm bound for 10 ms: the smooth start's few millimetres trip it.
+    let mut tight = v.clone();
+    tight["supervisor"] = serde_json::json!({"pos_err_bound_m": 1e-4, "pos_err_time_s": 0.01});
+    let tight_path = a.join("tight.json");
+    std::fs::write(&tight_path, tight.to_string()).unwrap();
+    let c = tmp("sup-c");
+    hil(&[
+        "run",
+        "--config",
+        tight_path.to_str().unwrap(),
+        "--compensation",
+        "on",
+        "--quiet",
+        "--out",
+        c.to_str().unwrap(),
+    ]);
+    let f = faults(&c);
+    assert_eq!(f.as_array().unwrap().len(), 1, "{f}");
+    assert_eq!(f[0]["code"], "TrackingDiverged");
+    // The same file with --supervisor off: no fault.
+    let d = tmp("sup-d");
+    let o = hil(&[
+        "run",
+        "--config",
+        tight_path.to_str().unwrap(),
+        "--supervisor",
+        "off",
+        "--compensation",
+        "on",
+        "--quiet",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(faults(&d), serde_json::json!([]));
+
+    let mut bad = v.clone();
+    bad["supervisor"]["lambda_low_time_s"] = serde_json::json!(-1.0);
+    let bad_path = a.join("bad.json");
+    std::fs::write(&bad_path, bad.to_string()).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        bad_path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        tmp("sup-e").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("supervisor.lambda_low_time_s"),
+        "{}",
+        stderr(&o)
+    );
+    for dir in [a, b, c, d] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
