@@ -37,7 +37,13 @@ fn declared_floor(manifest: &Path) -> (u32, u32, u32) {
 /// The highest `rust-version` among the locked third-party packages of a manifest, and its name.
 fn highest_locked(manifest: &Path) -> ((u32, u32, u32), String) {
     let out = Command::new(env!("CARGO"))
-        .args(["metadata", "--format-version", "1", "--locked", "--manifest-path"])
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--locked",
+            "--manifest-path",
+        ])
         .arg(manifest)
         .output()
         .expect("run cargo metadata");
