@@ -146,6 +146,7 @@ pub struct CanLink {
     consecutive_misses: u32,
     t0: Instant,
     hb_count: u32,
+    stop_on_fault: bool,
 }
 
 impl CanLink {
@@ -181,7 +182,15 @@ impl CanLink {
             consecutive_misses: 0,
             t0: Instant::now(),
             hb_count: 0,
+            stop_on_fault: false,
         }
+    }
+
+    /// End the session at the first `Fault` frame from the controller, with
+    /// [`SessionError::ControllerFault`] naming its code (off by default: `hil run` keeps
+    /// running and records the fault).
+    pub fn set_stop_on_fault(&mut self, on: bool) {
+        self.stop_on_fault = on;
     }
 
     /// The link's counters.
@@ -449,6 +458,17 @@ impl CanLink {
         }
     }
 
+    /// With stop-on-fault: the first fault frame received ends the session.
+    fn check_fault(&self) -> Result<(), SessionError> {
+        match self.stats.faults.first() {
+            Some((cycle, code)) if self.stop_on_fault => Err(SessionError::ControllerFault {
+                cycle: *cycle,
+                code: code.clone(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     /// End of session: command Stop (torque off) and flush the frame log.
     pub fn stop(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
         self.command(CommandKind::Stop, sim_t_s)?;
@@ -493,6 +513,7 @@ impl Endpoint for CanLink {
             }
         };
         let got = self.await_command(cycle, deadline, t)?;
+        self.check_fault()?;
         if got {
             self.stats
                 .latency_us
@@ -515,6 +536,7 @@ impl Endpoint for CanLink {
                 )));
             }
         }
+        self.check_fault()?;
         Ok(self.last)
     }
 

@@ -47,6 +47,14 @@ pub enum SessionError {
     Plant(PlantError),
     /// The controller endpoint failed (bus error, timeout policy, dead process...).
     Endpoint(String),
+    /// The controller latched a fault and said so in a `Fault` frame (only when the link is
+    /// asked to stop on one, as `hil campaign` does).
+    ControllerFault {
+        /// The wire cycle the fault frame names.
+        cycle: u32,
+        /// The fault code's name as decoded from the frame.
+        code: String,
+    },
 }
 
 impl std::fmt::Display for SessionError {
@@ -54,6 +62,9 @@ impl std::fmt::Display for SessionError {
         match self {
             SessionError::Plant(e) => write!(f, "plant: {e}"),
             SessionError::Endpoint(e) => write!(f, "controller: {e}"),
+            SessionError::ControllerFault { cycle, code } => {
+                write!(f, "controller fault {code} at cycle {cycle}")
+            }
         }
     }
 }
@@ -204,27 +215,140 @@ pub struct Metrics {
     pub wall_time_s: f64,
     /// Hysteresis compensation on.
     pub compensation: bool,
+    /// Fraction of joint-samples over t ≥ settle_s whose motor torque is at the torque limit
+    /// `controller.u_max_nm` (within one TorqueCmd resolution step, [`U_LIMIT_TOL_NM`]).
+    #[serde(default)]
+    pub u_limited_frac: f64,
+    /// Total variation Σ|u_k − u_{k−1}| of the motor torque over t ≥ settle_s divided by the
+    /// window's duration, worst joint, N·m/s.
+    #[serde(default)]
+    pub u_tv_nm_per_s: f64,
+    /// Largest one-step change |u_k − u_{k−1}| of any joint over t ≥ settle_s, N·m.
+    #[serde(default)]
+    pub du_max_nm: f64,
+    /// RMS of the motor torque over joints and t ≥ settle_s, N·m.
+    #[serde(default)]
+    pub u_rms_nm: f64,
+    /// The run ran its whole duration (false: it stopped early, see `stop_cause`).
+    #[serde(default)]
+    pub completed: bool,
+    /// Simulated time at which an incomplete run stopped, s.
+    #[serde(default)]
+    pub stop_time_s: Option<f64>,
+    /// Why an incomplete run stopped (plant domain, controller fault, endpoint error).
+    #[serde(default)]
+    pub stop_cause: Option<String>,
+}
+
+/// Tolerance for "at the torque limit": one step of the TorqueCmd torque signal (0.001 N·m),
+/// since the plant receives the torques quantised through the frame.
+pub const U_LIMIT_TOL_NM: f64 = 1e-3;
+
+/// The torque-effort metrics of [`Metrics`] over a window of motor-torque samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Effort {
+    /// Fraction of joint-samples at the torque limit.
+    pub u_limited_frac: f64,
+    /// Total variation per second, worst joint, N·m/s.
+    pub u_tv_nm_per_s: f64,
+    /// Largest one-step change over all joints, N·m.
+    pub du_max_nm: f64,
+    /// RMS over joints and time, N·m.
+    pub u_rms_nm: f64,
+}
+
+/// Running accumulation of [`Effort`]: feed the samples of the window in time order.
+#[derive(Clone, Debug)]
+pub struct EffortAcc {
+    u_max_nm: f64,
+    n: u64,
+    n_limited: u64,
+    sum_sq: f64,
+    tv_nm: [f64; 4],
+    du_max_nm: f64,
+    prev: Option<[f64; 4]>,
+    t_first_s: f64,
+    t_last_s: f64,
+}
+
+impl EffortAcc {
+    /// An empty window for a torque limit of `u_max_nm`.
+    pub fn new(u_max_nm: f64) -> Self {
+        Self {
+            u_max_nm,
+            n: 0,
+            n_limited: 0,
+            sum_sq: 0.0,
+            tv_nm: [0.0; 4],
+            du_max_nm: 0.0,
+            prev: None,
+            t_first_s: 0.0,
+            t_last_s: 0.0,
+        }
+    }
+
+    /// One sample: the torques `u_nm` the plant received at time `t_s`.
+    pub fn add(&mut self, t_s: f64, u_nm: &[f64; 4]) {
+        if self.prev.is_none() {
+            self.t_first_s = t_s;
+        }
+        self.t_last_s = t_s;
+        self.n += 1;
+        for (j, &u) in u_nm.iter().enumerate() {
+            self.sum_sq += u * u;
+            if u.abs() >= self.u_max_nm - U_LIMIT_TOL_NM {
+                self.n_limited += 1;
+            }
+            if let Some(p) = self.prev {
+                let du = (u - p[j]).abs();
+                self.tv_nm[j] += du;
+                self.du_max_nm = self.du_max_nm.max(du);
+            }
+        }
+        self.prev = Some(*u_nm);
+    }
+
+    /// The metrics of the samples so far (all zero for an empty window; the total variation
+    /// is zero for a window of one sample).
+    pub fn finish(&self) -> Effort {
+        if self.n == 0 {
+            return Effort::default();
+        }
+        let joint_samples = (4 * self.n) as f64;
+        let span_s = self.t_last_s - self.t_first_s;
+        let tv_max = self.tv_nm.iter().copied().fold(0.0, f64::max);
+        Effort {
+            u_limited_frac: self.n_limited as f64 / joint_samples,
+            u_tv_nm_per_s: if span_s > 0.0 { tv_max / span_s } else { 0.0 },
+            du_max_nm: self.du_max_nm,
+            u_rms_nm: (self.sum_sq / joint_samples).sqrt(),
+        }
+    }
 }
 
 /// Running accumulation of [`Metrics`].
-#[derive(Default)]
 struct Acc {
     m: Metrics,
     n_settled: u64,
     pos_sq: f64,
     lam_sq: f64,
     fi_sq: f64,
+    effort: EffortAcc,
 }
 
 impl Acc {
-    fn new(compensation: bool) -> Self {
+    fn new(scn: &Scenario) -> Self {
         Self {
             m: Metrics {
                 lambda_min_n: f64::INFINITY,
-                compensation,
+                compensation: scn.compensation,
                 ..Default::default()
             },
-            ..Default::default()
+            n_settled: 0,
+            pos_sq: 0.0,
+            lam_sq: 0.0,
+            fi_sq: 0.0,
+            effort: EffortAcc::new(f64::from(scn.controller.u_max_nm)),
         }
     }
 
@@ -248,6 +372,7 @@ impl Acc {
                 m.internal_force_err_max_n = m.internal_force_err_max_n.max(ef.abs());
                 self.fi_sq += ef * ef / 4.0;
             }
+            self.effort.add(o.t_s, &row.reply.u_nm);
             self.n_settled += 1;
         }
     }
@@ -260,13 +385,18 @@ impl Acc {
         self.m.steps = steps;
         self.m.sim_time_s = sim_time_s;
         self.m.wall_time_s = wall_time_s;
+        let e = self.effort.finish();
+        self.m.u_limited_frac = e.u_limited_frac;
+        self.m.u_tv_nm_per_s = e.u_tv_nm_per_s;
+        self.m.du_max_nm = e.du_max_nm;
+        self.m.u_rms_nm = e.u_rms_nm;
         self.m
     }
 }
 
 /// The result of a run: every row and the metrics (plus the endpoint's own counters).
 pub struct RunResult {
-    /// One row per control period.
+    /// One row per control period (empty from [`run_with`], whose sink saw the rows).
     pub trace: Vec<TraceRow>,
     /// Metrics over the run.
     pub metrics: Metrics,
@@ -276,17 +406,39 @@ pub struct RunResult {
     pub error: Option<SessionError>,
 }
 
-/// Run a scenario against an endpoint; `progress(k, n)` is called every 100 periods.
+/// Run a scenario against an endpoint and keep every row in `RunResult::trace`;
+/// `progress(k, n)` is called every 100 periods.
 pub fn run(
     scn: &Scenario,
     endpoint: &mut dyn Endpoint,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult, SessionError> {
+    let mut trace = Vec::with_capacity(scn.steps() as usize);
+    let mut res = run_with(
+        scn,
+        endpoint,
+        &mut |row: &TraceRow| trace.push(*row),
+        progress,
+    )?;
+    res.trace = trace;
+    Ok(res)
+}
+
+/// Run a scenario against an endpoint, handing every row to `sink` as it is made instead of
+/// keeping it (`RunResult::trace` stays empty): the metrics-only path of `hil campaign` passes
+/// a sink that does nothing. A plant that leaves its domain or an endpoint error ends the run
+/// early with `error` set and `metrics.completed == false`; only a plant that cannot start is
+/// an `Err`.
+pub fn run_with(
+    scn: &Scenario,
+    endpoint: &mut dyn Endpoint,
+    sink: &mut dyn FnMut(&TraceRow),
     mut progress: impl FnMut(u64, u64),
 ) -> Result<RunResult, SessionError> {
     let start = std::time::Instant::now();
     let mut plant = Plant::new(scn.plant)?;
     let n = scn.steps();
-    let mut trace = Vec::with_capacity(n as usize);
-    let mut acc = Acc::new(scn.compensation);
+    let mut acc = Acc::new(scn);
     let traj = scn.controller.trajectory;
     let traj = ctrl_core::trajectory::Sinusoid {
         amp_m: f64::from(traj.amp_m),
@@ -294,8 +446,15 @@ pub fn run(
         offset_m: f64::from(traj.offset_m),
     };
     let mut error = None;
+    let mut steps = 0u64;
     for k in 0..n {
-        let o = plant.outputs()?;
+        let o = match plant.outputs() {
+            Ok(o) => o,
+            Err(e) => {
+                error = Some(e.into());
+                break;
+            }
+        };
         let reply = match endpoint.cycle(k, &o) {
             Ok(r) => r,
             Err(e) => {
@@ -316,7 +475,8 @@ pub fn run(
             reply,
         };
         acc.add(scn, &row);
-        trace.push(row);
+        sink(&row);
+        steps += 1;
         if let Err(e) = plant.step(&reply.u_nm) {
             error = Some(e.into());
             break;
@@ -326,14 +486,15 @@ pub fn run(
         }
     }
     progress(n, n);
-    let steps = trace.len() as u64;
-    let metrics = acc.finish(
-        steps,
-        steps as f64 * scn.plant.dt_s,
-        start.elapsed().as_secs_f64(),
-    );
+    let sim_time_s = steps as f64 * scn.plant.dt_s;
+    let mut metrics = acc.finish(steps, sim_time_s, start.elapsed().as_secs_f64());
+    metrics.completed = error.is_none();
+    if let Some(e) = &error {
+        metrics.stop_time_s = Some(sim_time_s);
+        metrics.stop_cause = Some(e.to_string());
+    }
     Ok(RunResult {
-        trace,
+        trace: Vec::new(),
         metrics,
         extra: endpoint.extra_metrics(),
         error,

@@ -53,6 +53,9 @@ pub struct Transport {
     pub qemu_args: Vec<String>,
     /// Watchdog of the host node (in-process or SIL), in cycles without a valid sensor set.
     pub watchdog_cycles: u32,
+    /// End the session at the first controller `Fault` frame (`hil campaign`); otherwise the
+    /// fault is recorded and the run goes on.
+    pub stop_on_fault: bool,
 }
 
 impl Transport {
@@ -77,6 +80,7 @@ impl Default for Transport {
             firmware: None,
             qemu_args: Vec::new(),
             watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
+            stop_on_fault: false,
         }
     }
 }
@@ -275,12 +279,38 @@ pub fn start_peer(
     }
 }
 
-/// Run a scenario through frames over the transport; writes `frames.log` (and the SIL
-/// controller's config) into `dir` when given. `--controller sil` needs a `dir`.
+/// Run a scenario through frames over the transport, keeping every row in the result's trace;
+/// writes `frames.log` (and the SIL controller's config) into `dir` when given.
+/// `--controller sil` needs a `dir`.
 pub fn run_session(
     scn: &Scenario,
     tr: &Transport,
     dir: Option<&Path>,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
+    let mut trace = Vec::with_capacity(scn.steps() as usize);
+    let mut res = run_session_with(scn, tr, dir, &mut |r| trace.push(*r), progress)?;
+    res.trace = trace;
+    Ok(res)
+}
+
+/// Run a scenario through frames without keeping a trace (metrics only, as `hil campaign`
+/// does): no `dir`, so no frames.log, and the rows are dropped as they are made.
+pub fn run_session_metrics(
+    scn: &Scenario,
+    tr: &Transport,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
+    run_session_with(scn, tr, None, &mut |_| {}, progress)
+}
+
+/// Run a scenario through frames over the transport, handing every row to `sink`
+/// (see [`session::run_with`]); writes `frames.log` into `dir` when given.
+pub fn run_session_with(
+    scn: &Scenario,
+    tr: &Transport,
+    dir: Option<&Path>,
+    sink: &mut dyn FnMut(&session::TraceRow),
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
     let (bus, peer) = start_peer(tr, scn, dir)?;
@@ -299,7 +329,8 @@ pub fn run_session(
     let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
         .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
-    let res = session::run(scn, &mut link, progress);
+    link.set_stop_on_fault(tr.stop_on_fault);
+    let res = session::run_with(scn, &mut link, sink, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
     link.stop(res.metrics.sim_time_s)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
