@@ -1,5 +1,7 @@
 //! `host-hil`: the plant simulator and the HIL session.
+pub mod acceptance;
 pub mod bus;
+pub mod campaign;
 pub mod inject;
 pub mod link;
 pub mod output;

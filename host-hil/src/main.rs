@@ -37,6 +37,63 @@ enum Cmd {
     Controller(ControllerArgs),
     /// Print the worst-case CAN FD bus load of one 1 ms cycle, computed from the frame table.
     BusLoad,
+    /// Robustness study: N draws of the true plant from a spread, each run with compensation
+    /// on and off (metrics only), into OUT/campaign.csv, summary.json and figures
+    /// (docs/campaign.md). `hil campaign merge SHARD_DIR... --out DIR` combines shards.
+    Campaign(CampaignArgs),
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct CampaignArgs {
+    #[command(subcommand)]
+    sub: Option<CampaignSub>,
+    /// Spread file (TOML, or JSON when it ends in .json); default: the built-in spread,
+    /// written to OUT/spread.toml.
+    #[arg(long)]
+    spread: Option<PathBuf>,
+    /// Number of draws.
+    #[arg(long, default_value_t = host_hil::campaign::DEFAULT_DRAWS)]
+    draws: u64,
+    /// Seed; each draw's random numbers follow from (seed, draw index).
+    #[arg(long, default_value_t = host_hil::campaign::DEFAULT_SEED)]
+    seed: u64,
+    /// Worker threads (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "results/campaign")]
+    out: PathBuf,
+    /// Run only shard K of N (draws with index mod N = K − 1), e.g. 2/8; combine the shard
+    /// folders with `hil campaign merge`.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Write draw I as an ordinary `hil run` folder (OUT/compensation_{on,off}) to debug it.
+    #[arg(long)]
+    draw: Option<u64>,
+    /// Base scenario (a config.json as `hil run --config` takes): the controller's
+    /// configuration, duration, settle time and the nominal true plant the spread varies.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Length of each run in seconds (default: the base scenario's).
+    #[arg(long, allow_hyphen_values = true)]
+    duration: Option<f64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum CampaignSub {
+    /// Combine shard folders into one campaign (byte-identical to an unsharded run).
+    Merge {
+        /// The shard folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(clap::Args)]
@@ -123,6 +180,24 @@ fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
 }
 
 fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
+    let res = run_one_allow_stop(scn, dir, quiet, tr)?;
+    if let Some(e) = &res.error {
+        bail!(
+            "run stopped at t = {:.3} s: {e} (partial results in {})",
+            res.metrics.sim_time_s,
+            dir.display()
+        );
+    }
+    Ok(res)
+}
+
+/// Run and write one case; a run that stops early is written and returned, not an error.
+fn run_one_allow_stop(
+    scn: &Scenario,
+    dir: &Path,
+    quiet: bool,
+    tr: &Transport,
+) -> Result<RunResult> {
     output::prepare_dir(dir)?;
     let label = if scn.compensation {
         "compensation on"
@@ -138,14 +213,42 @@ fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<Ru
     pb.finish();
     let res = res?;
     output::write_run(dir, scn, &res)?;
-    if let Some(e) = &res.error {
-        bail!(
-            "run stopped at t = {:.3} s: {e} (partial results in {})",
-            res.metrics.sim_time_s,
-            dir.display()
-        );
-    }
     Ok(res)
+}
+
+/// Both cases of a scenario into OUT/compensation_{on,off} and OUT/comparison.svg, as
+/// `hil run` without --compensation writes them.
+fn run_pair(
+    scn: &Scenario,
+    out: &Path,
+    quiet: bool,
+    tr: &Transport,
+    allow_stop: bool,
+) -> Result<(RunResult, RunResult)> {
+    let on = Scenario {
+        compensation: true,
+        ..*scn
+    };
+    let off = Scenario {
+        compensation: false,
+        ..*scn
+    };
+    let one = if allow_stop {
+        run_one_allow_stop
+    } else {
+        run_one
+    };
+    let r_on = one(&on, &out.join("compensation_on"), quiet, tr)?;
+    let r_off = one(&off, &out.join("compensation_off"), quiet, tr)?;
+    host_hil::plots::write_comparison(
+        &out.join("comparison.svg"),
+        &r_on.trace,
+        &r_off.trace,
+        f64::from(scn.controller.lambda_d_n),
+        scn.settle_s,
+    )
+    .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
+    Ok((r_on, r_off))
 }
 
 fn print_table(rows: &[(&str, &RunResult)]) {
@@ -211,24 +314,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             println!("\nwrote {}", a.out.display());
         }
         None => {
-            let on = Scenario {
-                compensation: true,
-                ..scn
-            };
-            let off = Scenario {
-                compensation: false,
-                ..scn
-            };
-            let r_on = run_one(&on, &a.out.join("compensation_on"), a.quiet, &tr)?;
-            let r_off = run_one(&off, &a.out.join("compensation_off"), a.quiet, &tr)?;
-            host_hil::plots::write_comparison(
-                &a.out.join("comparison.svg"),
-                &r_on.trace,
-                &r_off.trace,
-                f64::from(scn.controller.lambda_d_n),
-                scn.settle_s,
-            )
-            .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
+            let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &tr, false)?;
             print_table(&[("on", &r_on), ("off", &r_off)]);
             let ratio =
                 |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
@@ -280,12 +366,171 @@ fn cmd_bus_load() -> Result<()> {
     Ok(())
 }
 
+fn cmd_campaign(a: CampaignArgs) -> Result<()> {
+    use host_hil::campaign::{self, Campaign};
+    if let Some(CampaignSub::Merge { dirs, out }) = &a.sub {
+        let dirs: Vec<&Path> = dirs.iter().map(PathBuf::as_path).collect();
+        let (c, recs) = campaign::merge(&dirs, out)?;
+        print_campaign(&c, &recs);
+        println!(
+            "\nmerged {} shard folders into {}",
+            dirs.len(),
+            out.display()
+        );
+        return Ok(());
+    }
+    if a.draws == 0 {
+        bail!("--draws must be at least 1");
+    }
+    let jobs = match a.jobs {
+        Some(0) => bail!("--jobs must be at least 1"),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let mut base = match &a.config {
+        Some(p) => output::read_scenario(p)?,
+        None => Scenario::default(),
+    };
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration must be a positive number of seconds, got {d}");
+        }
+        base.duration_s = d;
+    }
+    let spread = match &a.spread {
+        Some(p) => campaign::spread::Spread::read(p)?,
+        None => campaign::spread::Spread::default(),
+    };
+    let c = Campaign {
+        base,
+        spread,
+        draws: a.draws,
+        seed: a.seed,
+    };
+    if let Some(i) = a.draw {
+        if i >= c.draws {
+            bail!("--draw {i}: the campaign has draws 0..{}", c.draws - 1);
+        }
+        if a.shard.is_some() {
+            bail!("--draw and --shard do not go together");
+        }
+        output::prepare_dir(&a.out)?;
+        let (scn, factors) = c.scenario(i, true);
+        let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &campaign::campaign_transport(), true)?;
+        let f: serde_json::Map<String, serde_json::Value> = campaign::spread::FACTORS
+            .iter()
+            .zip(&factors)
+            .map(|(f, &x)| (f.name.to_string(), serde_json::json!(x)))
+            .collect();
+        let info = serde_json::json!({"draw": i, "seed": c.seed, "draws": c.draws, "factors": f});
+        std::fs::write(
+            a.out.join("draw.json"),
+            serde_json::to_string_pretty(&info)? + "\n",
+        )
+        .context("writing draw.json")?;
+        print_table(&[("on", &r_on), ("off", &r_off)]);
+        for (name, r) in [("on", &r_on), ("off", &r_off)] {
+            let fails = host_hil::acceptance::failures(&r.metrics);
+            if fails.is_empty() {
+                println!("compensation {name}: passes every threshold");
+            } else {
+                println!("compensation {name}: fails {}", fails.join("; "));
+            }
+        }
+        println!("\nwrote draw {i} to {}", a.out.display());
+        return Ok(());
+    }
+    let shard = a.shard.as_deref().map(campaign::parse_shard).transpose()?;
+    let indices: Vec<u64> = match shard {
+        Some((k, n)) => campaign::shard_indices(c.draws, k, n),
+        None => (0..c.draws).collect(),
+    };
+    output::prepare_dir(&a.out)?;
+    let runs = 2 * indices.len() as u64;
+    let pb = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        let pb = ProgressBar::new(runs);
+        pb.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>10} [{bar:40}] {pos}/{len} runs ({elapsed}, eta {eta})",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        pb.set_prefix("campaign");
+        pb
+    };
+    let start = std::time::Instant::now();
+    let recs = c.run(&indices, jobs, &|| pb.inc(1))?;
+    pb.finish();
+    let wall_s = start.elapsed().as_secs_f64();
+    campaign::write_outputs(&a.out, &c, &recs, shard)?;
+    let sim_s: f64 = recs.iter().map(|r| r.metric("sim_time_s")).sum();
+    let run_info = serde_json::json!({"wall_time_s": wall_s, "jobs": jobs, "runs": recs.len(),
+        "sim_time_s": sim_s, "real_time_factor_per_job": sim_s / wall_s / jobs as f64});
+    std::fs::write(
+        a.out.join("run.json"),
+        serde_json::to_string_pretty(&run_info)? + "\n",
+    )
+    .context("writing run.json")?;
+    if shard.is_none() {
+        print_campaign(&c, &recs);
+    }
+    println!(
+        "\n{} runs ({:.0} s simulated) in {:.1} s wall on {jobs} threads ({:.0}× real time per thread); wrote {}",
+        recs.len(),
+        sim_s,
+        wall_s,
+        sim_s / wall_s / jobs as f64,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::Record]) {
+    let s = host_hil::campaign::summary(c, recs);
+    let pct = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or("-".to_string(), |x| format!("{:.1} %", 100.0 * x))
+    };
+    println!("\n{} draws, seed {}", c.draws, c.seed);
+    println!("{:<28}{:>12}{:>12}", "pass rate", "on", "off");
+    println!(
+        "{:<28}{:>12}{:>12}",
+        "overall",
+        pct(&s["on"]["pass_rate"]),
+        pct(&s["off"]["pass_rate"])
+    );
+    for t in host_hil::acceptance::THRESHOLDS {
+        println!(
+            "{:<28}{:>12}{:>12}",
+            t.metric,
+            pct(&s["on"]["pass_rate_per_threshold"][t.metric]),
+            pct(&s["off"]["pass_rate_per_threshold"][t.metric])
+        );
+    }
+    println!(
+        "{:<28}{:>12}{:>12}",
+        "completed", s["on"]["completed"], s["off"]["completed"]
+    );
+    println!(
+        "on beats off in position RMS: {}",
+        pct(&s["on_beats_off_pos_err_rms_rate"])
+    );
+    println!(
+        "faults on: {}  off: {}",
+        s["on"]["fault_counts"], s["off"]["fault_counts"]
+    );
+}
+
 fn main() {
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Run(a) => cmd_run(a),
         Cmd::Controller(a) => cmd_controller(a),
         Cmd::BusLoad => cmd_bus_load(),
+        Cmd::Campaign(a) => cmd_campaign(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

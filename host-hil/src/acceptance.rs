@@ -1,0 +1,189 @@
+//! The acceptance thresholds of a run, defined once: the closed-loop tests, the fault tests and
+//! `hil campaign` all judge metrics (over the settled window t ≥ 5 s of a 20 s run) with these.
+
+use crate::session::Metrics;
+
+/// Which side of the bound passes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Bound {
+    /// metric ≤ limit passes.
+    AtMost,
+    /// metric > limit passes (strictly).
+    Above,
+}
+
+/// One acceptance threshold on one metric.
+#[derive(Clone, Copy, Debug)]
+pub struct Threshold {
+    /// The metric's name, as in metrics.json.
+    pub metric: &'static str,
+    /// Which side passes.
+    pub bound: Bound,
+    /// The limit, in the metric's unit.
+    pub limit: f64,
+    /// Reads the metric.
+    pub get: fn(&Metrics) -> f64,
+}
+
+/// Every acceptance threshold, in report order.
+pub const THRESHOLDS: [Threshold; 5] = [
+    Threshold {
+        metric: "pos_err_max_m",
+        bound: Bound::AtMost,
+        limit: 1e-3,
+        get: |m| m.pos_err_max_m,
+    },
+    Threshold {
+        metric: "contact_force_err_rms_n",
+        bound: Bound::AtMost,
+        limit: 0.1,
+        get: |m| m.contact_force_err_rms_n,
+    },
+    Threshold {
+        metric: "contact_force_err_max_n",
+        bound: Bound::AtMost,
+        limit: 1.0,
+        get: |m| m.contact_force_err_max_n,
+    },
+    Threshold {
+        metric: "internal_force_err_max_n",
+        bound: Bound::AtMost,
+        limit: 1.0,
+        get: |m| m.internal_force_err_max_n,
+    },
+    Threshold {
+        metric: "lambda_min_n",
+        bound: Bound::Above,
+        limit: 0.0,
+        get: |m| m.lambda_min_n,
+    },
+];
+
+/// The contact force the lower bound on λ is measured against in [`Threshold::ratio`], N
+/// (the scenario's λ_d).
+pub const LAMBDA_REF_N: f64 = 10.0;
+
+impl Threshold {
+    /// The metric passes this threshold (NaN fails).
+    pub fn passes_value(&self, v: f64) -> bool {
+        match self.bound {
+            Bound::AtMost => v <= self.limit,
+            Bound::Above => v > self.limit,
+        }
+    }
+
+    /// The run's metric passes this threshold.
+    pub fn passes(&self, m: &Metrics) -> bool {
+        self.passes_value((self.get)(m))
+    }
+
+    /// How much of the allowance the value uses: for `≤ limit`, value / limit; for `> limit`,
+    /// (λ_ref − value) / (λ_ref − limit) with λ_ref = [`LAMBDA_REF_N`] (0 at λ_ref, 1 at the
+    /// limit). Below 1 passes; exactly 1 passes a `≤` bound and fails the strict `>` bound.
+    pub fn ratio_value(&self, v: f64) -> f64 {
+        match self.bound {
+            Bound::AtMost => v / self.limit,
+            Bound::Above => (LAMBDA_REF_N - v) / (LAMBDA_REF_N - self.limit),
+        }
+    }
+}
+
+/// The verdict on one run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    /// Pass per threshold, in [`THRESHOLDS`] order.
+    pub per_threshold: [bool; 5],
+    /// Ratio per threshold ([`Threshold::ratio_value`]).
+    pub ratios: [f64; 5],
+    /// The largest ratio (NaN when a metric is NaN).
+    pub worst_ratio: f64,
+    /// Every threshold passed and the run completed.
+    pub pass: bool,
+}
+
+/// Judge a run from its metrics; a run that did not complete fails whatever its metrics say.
+pub fn judge(m: &Metrics) -> Verdict {
+    judge_values(&THRESHOLDS.map(|t| (t.get)(m)), m.completed)
+}
+
+/// Judge from the threshold metrics' values (in [`THRESHOLDS`] order) and completion.
+pub fn judge_values(values: &[f64; 5], completed: bool) -> Verdict {
+    let per_threshold = core::array::from_fn(|i| THRESHOLDS[i].passes_value(values[i]));
+    let ratios = core::array::from_fn(|i| THRESHOLDS[i].ratio_value(values[i]));
+    let worst_ratio = ratios.iter().copied().fold(f64::NEG_INFINITY, |a, r| {
+        if a.is_nan() || r.is_nan() {
+            f64::NAN
+        } else {
+            a.max(r)
+        }
+    });
+    Verdict {
+        per_threshold,
+        ratios,
+        worst_ratio,
+        pass: completed && per_threshold.iter().all(|&p| p),
+    }
+}
+
+/// Check the thresholds, returning the failed ones as "metric value (limit)" for a message.
+pub fn failures(m: &Metrics) -> Vec<String> {
+    let mut out: Vec<String> = THRESHOLDS
+        .iter()
+        .filter(|t| !t.passes(m))
+        .map(|t| {
+            let op = match t.bound {
+                Bound::AtMost => "≤",
+                Bound::Above => ">",
+            };
+            format!("{} = {} (needs {op} {})", t.metric, (t.get)(m), t.limit)
+        })
+        .collect();
+    if !m.completed {
+        out.push(format!(
+            "run did not complete: {}",
+            m.stop_cause.as_deref().unwrap_or("unknown cause")
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thresholds_and_ratios() {
+        let m = Metrics {
+            pos_err_max_m: 0.5e-3,
+            contact_force_err_rms_n: 0.1,
+            contact_force_err_max_n: 0.2,
+            internal_force_err_max_n: 0.3,
+            lambda_min_n: 5.0,
+            completed: true,
+            ..Default::default()
+        };
+        let v = judge(&m);
+        assert!(v.pass);
+        assert_eq!(v.ratios, [0.5, 1.0, 0.2, 0.3, 0.5]);
+        assert_eq!(v.worst_ratio, 1.0);
+        let lifted = Metrics {
+            lambda_min_n: 0.0,
+            ..m.clone()
+        };
+        let v = judge(&lifted);
+        assert!(!v.pass && !v.per_threshold[4] && v.per_threshold[0]);
+        assert_eq!(failures(&lifted).len(), 1);
+        let stopped = Metrics {
+            completed: false,
+            ..m
+        };
+        assert!(!judge(&stopped).pass);
+        assert!(judge(&stopped).per_threshold.iter().all(|&p| p));
+    }
+
+    #[test]
+    fn nan_fails() {
+        let v = judge_values(&[f64::NAN, 0.0, 0.0, 0.0, 5.0], true);
+        assert!(!v.pass && v.worst_ratio.is_nan());
+    }
+}
