@@ -120,7 +120,13 @@ pub struct LinkStats {
 }
 
 fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
-    *m.entry(k.to_string()).or_default() += 1;
+    // Look up before inserting: `entry` would allocate the key on every frame.
+    match m.get_mut(k) {
+        Some(n) => *n += 1,
+        None => {
+            m.insert(k.to_string(), 1);
+        }
+    }
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -418,28 +424,32 @@ impl CanLink {
         if !self.stats.faults.is_empty() {
             return Ok(());
         }
-        let due: Vec<&'static str> = [
+        // The frames due in this cycle and how many of each had arrived before (fixed-size:
+        // this runs every cycle, so no allocation).
+        let mut due: [(&'static str, u64); 3] = [("", 0); 3];
+        let mut n_due = 0;
+        for k in [
             FrameKind::Telemetry,
             FrameKind::HeartbeatCtrl,
             FrameKind::Status,
-        ]
-        .into_iter()
-        .filter(|k| k.def().schedule.due(cycle))
-        .map(|k| k.def().name)
-        .collect();
-        let before: Vec<u64> = due
-            .iter()
-            .map(|n| self.stats.rx.get(*n).copied().unwrap_or(0))
-            .collect();
-        let deadline = Instant::now() + Duration::from_millis(200);
+        ] {
+            if k.def().schedule.due(cycle) {
+                let name = k.def().name;
+                due[n_due] = (name, self.stats.rx.get(name).copied().unwrap_or(0));
+                n_due += 1;
+            }
+        }
+        let due = &due[..n_due];
+        let mut deadline = None;
         loop {
             let missing = due
                 .iter()
-                .zip(&before)
                 .any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
             if !missing {
                 return Ok(());
             }
+            let deadline =
+                *deadline.get_or_insert_with(|| Instant::now() + Duration::from_millis(200));
             let now = Instant::now();
             if now >= deadline {
                 self.stats.due_frames_missing += 1;

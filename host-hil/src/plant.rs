@@ -179,6 +179,7 @@ impl std::fmt::Display for PlantError {
 impl std::error::Error for PlantError {}
 
 /// The link side at one state: kinematics, arm terms and the closed-chain solution.
+#[derive(Clone, Copy, Debug)]
 struct LinkSide {
     q: [Vector2<f64>; 2],
     qd: [Vector2<f64>; 2],
@@ -189,6 +190,7 @@ struct LinkSide {
 type ArmState = (Vector2<f64>, Vector2<f64>, ArmTerms<f64>);
 
 /// Everything derived from one state: link side, τ, τ̇, w and the chain solution.
+#[derive(Clone, Copy, Debug)]
 struct Solved {
     link: LinkSide,
     tau: [f64; 4],
@@ -203,6 +205,10 @@ pub struct Plant {
     cfg: PlantConfig,
     state: PlantState,
     t_s: f64,
+    /// The last solve of `outputs()`, keyed by its state and time: the next step's first RK4
+    /// stage solves exactly the same point, so it reuses the result (bit-identical; saves one
+    /// of the nine closed-chain solves of a period).
+    last_solve: std::cell::Cell<Option<(PlantState, f64, Solved)>>,
 }
 
 fn v2(a: &[f64; 4], k: usize) -> Vector2<f64> {
@@ -220,6 +226,7 @@ impl Plant {
                 ..Default::default()
             },
             t_s: 0.0,
+            last_solve: std::cell::Cell::new(None),
         };
         let link = plant.link_side(cfg.x1_0_m, 0.0)?;
         let f0 = Vector2::new(cfg.f_internal_0_n[0], cfg.f_internal_0_n[1]);
@@ -320,7 +327,10 @@ impl Plant {
             w,
             acc,
             ..
-        } = self.solve(s, t_s)?;
+        } = match self.last_solve.get() {
+            Some((s_c, t_c, solved)) if s_c == *s && t_c == t_s => solved,
+            _ => self.solve(s, t_s)?,
+        };
         let mut d = PlantState {
             x1_m: s.x1d_m_s,
             x1d_m_s: acc.x1dd_m_s2,
@@ -374,9 +384,11 @@ impl Plant {
     /// Sensors and internal quantities at the current state.
     pub fn outputs(&self) -> Result<PlantOutputs, PlantError> {
         let s = &self.state;
+        let solved = self.solve(s, self.t_s)?;
+        self.last_solve.set(Some((*s, self.t_s, solved)));
         let Solved {
             link, tau, w, acc, ..
-        } = self.solve(s, self.t_s)?;
+        } = solved;
         let x = self.cfg.object.position(s.x1_m);
         let mut o = PlantOutputs {
             t_s: self.t_s,
