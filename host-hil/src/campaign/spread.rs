@@ -222,38 +222,13 @@ impl Spread {
             let dist_name = get("dist")?
                 .as_str()
                 .with_context(|| format!("`{}` must be a string", key("dist")))?;
-            let (dist, allowed): (Dist, &[&str]) = match dist_name {
-                "uniform" => {
-                    let lo = num(get("lo")?, &key("lo"))?;
-                    let hi = num(get("hi")?, &key("hi"))?;
-                    if lo > hi {
-                        bail!("`{}` = {lo} is above `{}` = {hi}", key("lo"), key("hi"));
-                    }
-                    (Dist::Uniform { lo, hi }, &["dist", "mode", "lo", "hi"])
-                }
-                "normal" => {
-                    let mean = num(get("mean")?, &key("mean"))?;
-                    let sd = num(get("sd")?, &key("sd"))?;
-                    if sd < 0.0 {
-                        bail!("`{}` must be ≥ 0, got {sd}", key("sd"));
-                    }
-                    (Dist::Normal { mean, sd }, &["dist", "mode", "mean", "sd"])
-                }
-                "fixed" => {
-                    let value = num(get("value")?, &key("value"))?;
-                    (Dist::Fixed { value }, &["dist", "mode", "value"])
-                }
+            let allowed: &[&str] = match dist_name {
+                "uniform" => &["dist", "mode", "lo", "hi"],
+                "normal" => &["dist", "mode", "mean", "sd"],
+                "fixed" => &["dist", "mode", "value"],
                 other => bail!(
                     "`{}` = \"{other}\": expected \"uniform\", \"normal\" or \"fixed\"",
                     key("dist")
-                ),
-            };
-            let mode = match get("mode")?.as_str() {
-                Some("scale") => Mode::Scale,
-                Some("absolute") => Mode::Absolute,
-                _ => bail!(
-                    "`{}` must be \"scale\" (multiplier of the base value) or \"absolute\"",
-                    key("mode")
                 ),
             };
             for k in s.keys() {
@@ -265,6 +240,35 @@ impl Spread {
                     );
                 }
             }
+            let dist = match dist_name {
+                "uniform" => {
+                    let lo = num(get("lo")?, &key("lo"))?;
+                    let hi = num(get("hi")?, &key("hi"))?;
+                    if lo > hi {
+                        bail!("`{}` = {lo} is above `{}` = {hi}", key("lo"), key("hi"));
+                    }
+                    Dist::Uniform { lo, hi }
+                }
+                "normal" => {
+                    let mean = num(get("mean")?, &key("mean"))?;
+                    let sd = num(get("sd")?, &key("sd"))?;
+                    if sd < 0.0 {
+                        bail!("`{}` must be ≥ 0, got {sd}", key("sd"));
+                    }
+                    Dist::Normal { mean, sd }
+                }
+                _ => Dist::Fixed {
+                    value: num(get("value")?, &key("value"))?,
+                },
+            };
+            let mode = match get("mode")?.as_str() {
+                Some("scale") => Mode::Scale,
+                Some("absolute") => Mode::Absolute,
+                _ => bail!(
+                    "`{}` must be \"scale\" (multiplier of the base value) or \"absolute\"",
+                    key("mode")
+                ),
+            };
             factors.insert(name.clone(), FactorSpec { dist, mode });
         }
         Ok(Self { factors })
