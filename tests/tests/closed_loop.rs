@@ -19,23 +19,9 @@ fn via_frames(compensation: bool) -> (RunResult, tempdir::Dir) {
 
 fn assert_thresholds(m: &Metrics) {
     assert_eq!(m.steps, 20_000);
-    assert!(m.pos_err_max_m <= 1e-3, "pos_err_max_m {}", m.pos_err_max_m);
-    assert!(
-        m.contact_force_err_rms_n <= 0.1,
-        "contact_force_err_rms_n {}",
-        m.contact_force_err_rms_n
-    );
-    assert!(
-        m.contact_force_err_max_n <= 1.0,
-        "contact_force_err_max_n {}",
-        m.contact_force_err_max_n
-    );
-    assert!(
-        m.internal_force_err_max_n <= 1.0,
-        "internal_force_err_max_n {}",
-        m.internal_force_err_max_n
-    );
-    assert!(m.lambda_min_n > 0.0, "lambda_min_n {}", m.lambda_min_n);
+    // The acceptance thresholds, as defined once in host_hil::acceptance.
+    let failed = host_hil::acceptance::failures(m);
+    assert!(failed.is_empty(), "acceptance: {}", failed.join("; "));
     assert!(
         m.constraint_residual_max_m <= 1e-9,
         "constraint_residual_max_m {}",

@@ -49,15 +49,10 @@ fn rare_frame_faults_are_rejected_and_counted_and_the_loop_holds() {
     // Every cycle whose sensor set was damaged got no command (a miss) and nothing else did.
     let misses = x["deadline_misses"].as_u64().unwrap();
     assert!(misses > 50 && misses < 1000, "deadline misses {misses}");
-    // Holding the last torque over a missed cycle keeps the closed loop within its thresholds.
-    let m = &r.metrics;
-    assert!(m.pos_err_max_m <= 1e-3, "pos_err_max_m {}", m.pos_err_max_m);
-    assert!(
-        m.contact_force_err_rms_n <= 0.1,
-        "contact_force_err_rms_n {}",
-        m.contact_force_err_rms_n
-    );
-    assert!(m.lambda_min_n > 0.0);
+    // Holding the last torque over a missed cycle keeps the closed loop within its thresholds
+    // (the acceptance thresholds of host_hil::acceptance, all of them).
+    let failed = host_hil::acceptance::failures(&r.metrics);
+    assert!(failed.is_empty(), "acceptance: {}", failed.join("; "));
 }
 
 #[test]
