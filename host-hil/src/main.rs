@@ -512,7 +512,9 @@ fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::
     }
     println!(
         "{:<28}{:>12}{:>12}",
-        "completed", s["on"]["completed"], s["off"]["completed"]
+        "completed",
+        s["on"]["completed"].as_u64().unwrap_or(0),
+        s["off"]["completed"].as_u64().unwrap_or(0)
     );
     println!(
         "on beats off in position RMS: {}",

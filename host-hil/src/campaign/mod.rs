@@ -460,6 +460,24 @@ pub fn factor_ranking(recs: &[Record]) -> Vec<(&'static str, f64)> {
     out
 }
 
+/// A stop cause without its numbers (`#` for each), so equal causes group in summary.json:
+/// "plant: object at x1 = # m is out of the arms' reach", "controller fault SensorTimeout at
+/// cycle #".
+pub fn cause_kind(cause: &str) -> String {
+    cause
+        .split(' ')
+        .map(|w| {
+            let core = w.trim_end_matches([',', ';', ')', ':']);
+            if !core.is_empty() && core.parse::<f64>().is_ok() {
+                format!("#{}", &w[core.len()..])
+            } else {
+                w.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn case_summary(recs: &[&Record]) -> Value {
     let n = recs.len();
     let rate = |k: usize| {
@@ -488,9 +506,7 @@ fn case_summary(recs: &[&Record]) -> Value {
         }
         if !r.completed {
             let c = r.stop_cause.as_deref().unwrap_or("unknown");
-            // Group by kind: the text before the first detail (fault code names stay).
-            let kind = c.split(" at ").next().unwrap_or(c);
-            *causes.entry(kind.to_string()).or_default() += 1;
+            *causes.entry(cause_kind(c)).or_default() += 1;
         }
     }
     let mut metrics = serde_json::Map::new();
@@ -707,4 +723,41 @@ pub fn merge(dirs: &[&Path], out: &Path) -> Result<(Campaign, Vec<Record>)> {
     crate::output::prepare_dir(out)?;
     write_outputs(out, &c, &recs, None)?;
     Ok((c, recs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn causes_group_without_their_numbers() {
+        assert_eq!(
+            cause_kind("plant: object at x1 = -0.7014 m is out of the arms' reach"),
+            "plant: object at x1 = # m is out of the arms' reach"
+        );
+        assert_eq!(
+            cause_kind("controller fault SensorTimeout at cycle 2000"),
+            "controller fault SensorTimeout at cycle #"
+        );
+    }
+
+    #[test]
+    fn spearman_of_monotone_data_is_one_and_ties_share_ranks() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert!((spearman(&x, &[10.0, 20.0, 30.0, f64::INFINITY]) - 1.0).abs() < 1e-12);
+        assert!((spearman(&x, &[4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+        assert_eq!(ranks(&[5.0, 1.0, 5.0]), vec![2.5, 1.0, 2.5]);
+        assert!(spearman(&x, &[1.0; 4]).is_nan());
+    }
+
+    #[test]
+    fn shards_partition_the_draws() {
+        let mut all: Vec<u64> = (1..=3).flat_map(|k| shard_indices(10, k, 3)).collect();
+        all.sort();
+        assert_eq!(all, (0..10).collect::<Vec<_>>());
+        assert_eq!(parse_shard("2/3").unwrap(), (2, 3));
+        assert!(
+            parse_shard("0/3").is_err() && parse_shard("4/3").is_err() && parse_shard("x").is_err()
+        );
+    }
 }
