@@ -209,6 +209,9 @@ pub struct Plant {
     /// stage solves exactly the same point, so it reuses the result (bit-identical; saves one
     /// of the nine closed-chain solves of a period).
     last_solve: std::cell::Cell<Option<(PlantState, f64, Solved)>>,
+    /// The last disturbance f(t) evaluated, keyed by t: RK4's second and third stages share
+    /// their time, as do a sub-step's last stage and the next one's first (bit-identical).
+    last_disturbance: std::cell::Cell<Option<(f64, [f64; 4])>>,
 }
 
 fn v2(a: &[f64; 4], k: usize) -> Vector2<f64> {
@@ -227,6 +230,7 @@ impl Plant {
             },
             t_s: 0.0,
             last_solve: std::cell::Cell::new(None),
+            last_disturbance: std::cell::Cell::new(None),
         };
         let link = plant.link_side(cfg.x1_0_m, 0.0)?;
         let f0 = Vector2::new(cfg.f_internal_0_n[0], cfg.f_internal_0_n[1]);
@@ -258,6 +262,7 @@ impl Plant {
         self.t_s
     }
 
+    #[inline(always)]
     fn link_side(&self, x1: f64, x1d: f64) -> Result<LinkSide, PlantError> {
         let obj = &self.cfg.object;
         let x = obj.position(x1);
@@ -301,10 +306,18 @@ impl Plant {
         (tau, tau_dot, w)
     }
 
+    #[inline(always)]
     fn solve(&self, s: &PlantState, t_s: f64) -> Result<Solved, PlantError> {
         let link = self.link_side(s.x1_m, s.x1d_m_s)?;
         let (tau, tau_dot, w) = self.torques(s, &link);
-        let f = self.cfg.disturbance.at(t_s);
+        let f = match self.last_disturbance.get() {
+            Some((t_c, f)) if t_c == t_s => f,
+            _ => {
+                let f = self.cfg.disturbance.at(t_s);
+                self.last_disturbance.set(Some((t_s, f)));
+                f
+            }
+        };
         let acc = chain_forward(
             &self.cfg.object,
             &link.terms,
