@@ -41,6 +41,19 @@ enum Cmd {
     /// on and off (metrics only), into OUT/campaign.csv, summary.json and figures
     /// (docs/campaign.md). `hil campaign merge SHARD_DIR... --out DIR` combines shards.
     Campaign(CampaignArgs),
+    /// Throughput of the campaign's metrics-only path: N runs of the default scenario through
+    /// the frames on one thread; prints the median real-time factor by wall and by on-CPU time.
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Number of runs.
+    #[arg(long, default_value_t = 15)]
+    runs: u32,
+    /// Compensation of the runs.
+    #[arg(long, value_enum, default_value = "on")]
+    compensation: OnOff,
 }
 
 #[derive(clap::Args)]
@@ -488,6 +501,72 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
     Ok(())
 }
 
+/// On-CPU time of the calling thread (Linux `/proc/thread-self/schedstat`), s.
+fn thread_cpu_s() -> Option<f64> {
+    let t = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = t.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+fn cmd_bench(a: BenchArgs) -> Result<()> {
+    if a.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let scn = Scenario {
+        compensation: a.compensation == OnOff::On,
+        ..Scenario::default()
+    };
+    let tr = host_hil::campaign::campaign_transport();
+    let (mut wall, mut cpu, mut direct_cpu) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..a.runs {
+        // Reference under the same load: the same scenario with the controller called directly
+        // (no frames, no node), as `benches/loop.rs` scenario_20s_direct.
+        let c0 = thread_cpu_s();
+        let mut ep = session::Direct::new(scn.controller, scn.compensation);
+        session::run_with(&scn, &mut ep, &mut |_| {}, |_, _| {})
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if let (Some(c0), Some(c1)) = (c0, thread_cpu_s()) {
+            direct_cpu.push(c1 - c0);
+        }
+        let (w0, c0) = (std::time::Instant::now(), thread_cpu_s());
+        let r = host_hil::transport::run_session_metrics(&scn, &tr, |_, _| {})?;
+        if !r.metrics.completed {
+            bail!("bench run stopped: {:?}", r.metrics.stop_cause);
+        }
+        wall.push(w0.elapsed().as_secs_f64());
+        if let (Some(c0), Some(c1)) = (c0, thread_cpu_s()) {
+            cpu.push(c1 - c0);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let w = median(&mut wall);
+    println!(
+        "{} runs of {} s (metrics only, through the frames, one thread): median wall {:.1} ms = {:.0}× real time",
+        a.runs,
+        scn.duration_s,
+        w * 1e3,
+        scn.duration_s / w
+    );
+    if !cpu.is_empty() {
+        let c = median(&mut cpu);
+        println!(
+            "median on-CPU time {:.1} ms = {:.0}× real time per core (wall includes waiting for a core on a loaded host)",
+            c * 1e3,
+            scn.duration_s / c
+        );
+        let d = median(&mut direct_cpu);
+        println!(
+            "reference, controller called directly (no frames): median on-CPU {:.1} ms = {:.0}× real time per core",
+            d * 1e3,
+            scn.duration_s / d
+        );
+    }
+    Ok(())
+}
+
 fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::Record]) {
     let s = host_hil::campaign::summary(c, recs);
     let pct = |v: &serde_json::Value| {
@@ -533,6 +612,7 @@ fn main() {
         Cmd::Controller(a) => cmd_controller(a),
         Cmd::BusLoad => cmd_bus_load(),
         Cmd::Campaign(a) => cmd_campaign(a),
+        Cmd::Bench(a) => cmd_bench(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");
