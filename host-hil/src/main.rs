@@ -176,6 +176,10 @@ struct RunArgs {
     /// (tests/firmware/profile-step.sh).
     #[arg(long = "qemu-arg", allow_hyphen_values = true)]
     qemu_args: Vec<String>,
+    /// End the run at the first controller Fault frame (as `hil campaign` does), instead of
+    /// recording it and running on.
+    #[arg(long)]
+    stop_on_fault: bool,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -307,6 +311,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         firmware: a.firmware.clone(),
         qemu_args: a.qemu_args.clone(),
         watchdog_cycles: a.watchdog_cycles,
+        stop_on_fault: a.stop_on_fault,
         ..Transport::default()
     };
     let mut scn = match &a.config {

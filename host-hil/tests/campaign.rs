@@ -365,3 +365,30 @@ fn a_controller_fault_ends_a_campaign_run_as_not_completed() {
     assert!(r.trace.is_empty(), "metrics-only keeps no rows");
     assert_eq!(host_hil::campaign::fault_number("SensorTimeout"), Some(1));
 }
+
+#[test]
+fn hil_run_stop_on_fault_ends_where_the_campaign_would() {
+    let dir = tmp("sof");
+    let o = hil(&[
+        "run",
+        "--compensation",
+        "on",
+        "--duration",
+        "1.5",
+        "--inject",
+        "sensors_stop_s=0.5,seed=2",
+        "--lockstep-timeout-s",
+        "0.02",
+        "--stop-on-fault",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("controller fault SensorTimeout"), "{err}");
+    let m: serde_json::Value = serde_json::from_str(&read(&dir.join("metrics.json"))).unwrap();
+    assert_eq!(m["completed"], false);
+    assert!(m["stop_time_s"].as_f64().unwrap() < 0.6);
+    let _ = std::fs::remove_dir_all(&dir);
+}

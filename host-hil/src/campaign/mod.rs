@@ -449,6 +449,10 @@ pub fn factor_ranking(recs: &[Record]) -> Vec<(&'static str, f64)> {
         .enumerate()
         .map(|(i, f)| {
             let x: Vec<f64> = on.iter().map(|r| r.factors[i]).collect();
+            // A factor the plant lacks (NaN, e.g. no hysteresis) has no correlation.
+            if x.iter().any(|v| v.is_nan()) {
+                return (f.name, f64::NAN);
+            }
             (f.name, spearman(&x, &y))
         })
         .collect();
