@@ -122,7 +122,13 @@ pub struct LinkStats {
 }
 
 fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
-    *m.entry(k.to_string()).or_default() += 1;
+    // Look up before inserting: `entry` would allocate the key on every frame.
+    match m.get_mut(k) {
+        Some(n) => *n += 1,
+        None => {
+            m.insert(k.to_string(), 1);
+        }
+    }
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -148,6 +154,7 @@ pub struct CanLink {
     consecutive_misses: u32,
     t0: Instant,
     hb_count: u32,
+    stop_on_fault: bool,
 }
 
 impl CanLink {
@@ -183,7 +190,15 @@ impl CanLink {
             consecutive_misses: 0,
             t0: Instant::now(),
             hb_count: 0,
+            stop_on_fault: false,
         }
+    }
+
+    /// End the session at the first `Fault` frame from the controller, with
+    /// [`SessionError::ControllerFault`] naming its code (off by default: `hil run` keeps
+    /// running and records the fault).
+    pub fn set_stop_on_fault(&mut self, on: bool) {
+        self.stop_on_fault = on;
     }
 
     /// The link's counters.
@@ -412,28 +427,32 @@ impl CanLink {
         if !self.stats.faults.is_empty() {
             return Ok(());
         }
-        let due: Vec<&'static str> = [
+        // The frames due in this cycle and how many of each had arrived before (fixed-size:
+        // this runs every cycle, so no allocation).
+        let mut due: [(&'static str, u64); 3] = [("", 0); 3];
+        let mut n_due = 0;
+        for k in [
             FrameKind::Telemetry,
             FrameKind::HeartbeatCtrl,
             FrameKind::Status,
-        ]
-        .into_iter()
-        .filter(|k| k.def().schedule.due(cycle))
-        .map(|k| k.def().name)
-        .collect();
-        let before: Vec<u64> = due
-            .iter()
-            .map(|n| self.stats.rx.get(*n).copied().unwrap_or(0))
-            .collect();
-        let deadline = Instant::now() + Duration::from_millis(200);
+        ] {
+            if k.def().schedule.due(cycle) {
+                let name = k.def().name;
+                due[n_due] = (name, self.stats.rx.get(name).copied().unwrap_or(0));
+                n_due += 1;
+            }
+        }
+        let due = &due[..n_due];
+        let mut deadline = None;
         loop {
             let missing = due
                 .iter()
-                .zip(&before)
                 .any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
             if !missing {
                 return Ok(());
             }
+            let deadline =
+                *deadline.get_or_insert_with(|| Instant::now() + Duration::from_millis(200));
             let now = Instant::now();
             if now >= deadline {
                 self.stats.due_frames_missing += 1;
@@ -449,6 +468,17 @@ impl CanLink {
                 }
                 Err(e) => return Err(SessionError::Endpoint(e.to_string())),
             }
+        }
+    }
+
+    /// With stop-on-fault: the first fault frame received ends the session.
+    fn check_fault(&self) -> Result<(), SessionError> {
+        match self.stats.faults.first() {
+            Some((cycle, code)) if self.stop_on_fault => Err(SessionError::ControllerFault {
+                cycle: *cycle,
+                code: code.clone(),
+            }),
+            _ => Ok(()),
         }
     }
 
@@ -496,6 +526,7 @@ impl Endpoint for CanLink {
             }
         };
         let got = self.await_command(cycle, deadline, t)?;
+        self.check_fault()?;
         if got {
             self.stats
                 .latency_us
@@ -518,6 +549,7 @@ impl Endpoint for CanLink {
                 )));
             }
         }
+        self.check_fault()?;
         Ok(self.last)
     }
 

@@ -179,6 +179,7 @@ impl std::fmt::Display for PlantError {
 impl std::error::Error for PlantError {}
 
 /// The link side at one state: kinematics, arm terms and the closed-chain solution.
+#[derive(Clone, Copy, Debug)]
 struct LinkSide {
     q: [Vector2<f64>; 2],
     qd: [Vector2<f64>; 2],
@@ -189,6 +190,7 @@ struct LinkSide {
 type ArmState = (Vector2<f64>, Vector2<f64>, ArmTerms<f64>);
 
 /// Everything derived from one state: link side, τ, τ̇, w and the chain solution.
+#[derive(Clone, Copy, Debug)]
 struct Solved {
     link: LinkSide,
     tau: [f64; 4],
@@ -203,6 +205,13 @@ pub struct Plant {
     cfg: PlantConfig,
     state: PlantState,
     t_s: f64,
+    /// The last solve of `outputs()`, keyed by its state and time: the next step's first RK4
+    /// stage solves exactly the same point, so it reuses the result (bit-identical; saves one
+    /// of the nine closed-chain solves of a period).
+    last_solve: std::cell::Cell<Option<(PlantState, f64, Solved)>>,
+    /// The last disturbance f(t) evaluated, keyed by t: RK4's second and third stages share
+    /// their time, as do a sub-step's last stage and the next one's first (bit-identical).
+    last_disturbance: std::cell::Cell<Option<(f64, [f64; 4])>>,
 }
 
 fn v2(a: &[f64; 4], k: usize) -> Vector2<f64> {
@@ -220,6 +229,8 @@ impl Plant {
                 ..Default::default()
             },
             t_s: 0.0,
+            last_solve: std::cell::Cell::new(None),
+            last_disturbance: std::cell::Cell::new(None),
         };
         let link = plant.link_side(cfg.x1_0_m, 0.0)?;
         let f0 = Vector2::new(cfg.f_internal_0_n[0], cfg.f_internal_0_n[1]);
@@ -251,6 +262,7 @@ impl Plant {
         self.t_s
     }
 
+    #[inline(always)]
     fn link_side(&self, x1: f64, x1d: f64) -> Result<LinkSide, PlantError> {
         let obj = &self.cfg.object;
         let x = obj.position(x1);
@@ -294,10 +306,18 @@ impl Plant {
         (tau, tau_dot, w)
     }
 
+    #[inline(always)]
     fn solve(&self, s: &PlantState, t_s: f64) -> Result<Solved, PlantError> {
         let link = self.link_side(s.x1_m, s.x1d_m_s)?;
         let (tau, tau_dot, w) = self.torques(s, &link);
-        let f = self.cfg.disturbance.at(t_s);
+        let f = match self.last_disturbance.get() {
+            Some((t_c, f)) if t_c == t_s => f,
+            _ => {
+                let f = self.cfg.disturbance.at(t_s);
+                self.last_disturbance.set(Some((t_s, f)));
+                f
+            }
+        };
         let acc = chain_forward(
             &self.cfg.object,
             &link.terms,
@@ -320,7 +340,10 @@ impl Plant {
             w,
             acc,
             ..
-        } = self.solve(s, t_s)?;
+        } = match self.last_solve.get() {
+            Some((s_c, t_c, solved)) if s_c == *s && t_c == t_s => solved,
+            _ => self.solve(s, t_s)?,
+        };
         let mut d = PlantState {
             x1_m: s.x1d_m_s,
             x1d_m_s: acc.x1dd_m_s2,
@@ -374,9 +397,11 @@ impl Plant {
     /// Sensors and internal quantities at the current state.
     pub fn outputs(&self) -> Result<PlantOutputs, PlantError> {
         let s = &self.state;
+        let solved = self.solve(s, self.t_s)?;
+        self.last_solve.set(Some((*s, self.t_s, solved)));
         let Solved {
             link, tau, w, acc, ..
-        } = self.solve(s, self.t_s)?;
+        } = solved;
         let x = self.cfg.object.position(s.x1_m);
         let mut o = PlantOutputs {
             t_s: self.t_s,
