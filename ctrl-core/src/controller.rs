@@ -754,8 +754,10 @@ impl Controller {
         self.crossing = crossing && freeze_cross > 0.0;
         let true_ref = target;
         // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
-        // is built from (a saturated u can look finite when its input is not).
+        // is built from (a saturated u can look finite when its input is not), and the measured
+        // force errors, which the integrators ignore while a crossing holds them.
         let mut probe = x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
+        probe += e_lambda + e_f[0] + e_f[1];
         for j in 0..4 {
             probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
         }

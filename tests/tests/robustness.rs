@@ -1,0 +1,112 @@
+//! The controller beyond the one default scenario: the exact-model case (the adaptive and
+//! robust terms must act against the disturbance on their own), torque a real drive accepts,
+//! and single parameters pushed to the edges of the campaign's spread. Thresholds are the
+//! acceptance thresholds of `host_hil::acceptance`, unchanged.
+
+use host_hil::session::{Direct, Metrics, Scenario};
+use host_hil::transport::{run_session, Transport};
+
+fn run(scn: &Scenario) -> (Metrics, Option<String>) {
+    let r = run_session(scn, &Transport::default(), None, |_, _| {}).expect("session runs");
+    (r.metrics, r.error.map(|e| e.to_string()))
+}
+
+fn with_comp(scn: Scenario, compensation: bool) -> Scenario {
+    Scenario {
+        compensation,
+        ..scn
+    }
+}
+
+fn assert_passes(m: &Metrics, err: &Option<String>, what: &str) {
+    assert!(err.is_none(), "{what}: stopped early: {err:?}");
+    let failed = host_hil::acceptance::failures(m);
+    assert!(failed.is_empty(), "{what}: {}", failed.join("; "));
+}
+
+/// The controller's nominal model set to the plant's true values (the disturbance stays).
+fn exact_model() -> Scenario {
+    let mut s = Scenario::default();
+    let p = s.plant;
+    for k in 0..2 {
+        s.controller.arms[k].m1_kg = p.arms[k].m1_kg as f32;
+        s.controller.arms[k].m2_kg = p.arms[k].m2_kg as f32;
+    }
+    s.controller.object.m0_kg = p.object.m0_kg as f32;
+    s.controller.jm_kg_m2 = p.jm_kg_m2 as f32;
+    s
+}
+
+#[test]
+fn exact_nominal_model_with_the_disturbance_meets_the_thresholds() {
+    // With the adaptation's dead zone at the boundary layer (the first design) this case
+    // failed (pos max 1.23 mm): no mass error drove the gains up, and nothing acted against the
+    // 0.3–0.5 N·m disturbance.
+    let (m, err) = run(&exact_model());
+    assert_passes(&m, &err, "exact model");
+}
+
+#[test]
+fn adaptive_gains_act_against_the_disturbance_when_the_model_is_exact() {
+    // The controller called directly, so the gains are read unquantised.
+    let scn = exact_model();
+    let mut ep = Direct::new(scn.controller, true);
+    let r = host_hil::session::run(&scn, &mut ep, |_, _| {}).unwrap();
+    let settled = |row: &&host_hil::session::TraceRow| row.o.t_s >= scn.settle_s;
+    let a0_max = r
+        .trace
+        .iter()
+        .filter(settled)
+        .map(|row| row.reply.output.gains[0])
+        .fold(0.0f32, f32::max);
+    // With the dead zone at the boundary layer (30 mm/s) â stayed exactly 0 here.
+    assert!(a0_max > 0.0, "â0 never left 0 after the smooth start");
+    let (m, err) = run(&scn);
+    assert_passes(&m, &err, "exact model");
+}
+
+#[test]
+fn compensated_torque_stays_off_its_limit_and_varies_at_most_three_times_the_uncompensated() {
+    let (on, e1) = run(&with_comp(Scenario::default(), true));
+    let (off, e2) = run(&with_comp(Scenario::default(), false));
+    assert!(e1.is_none() && e2.is_none());
+    assert_eq!(
+        on.u_limited_frac, 0.0,
+        "compensated u at its limit in {} of the samples",
+        on.u_limited_frac
+    );
+    let ratio = on.u_tv_nm_per_s / off.u_tv_nm_per_s;
+    assert!(
+        ratio <= 3.0,
+        "u total variation on/off = {:.0}/{:.0} = {ratio:.2}",
+        on.u_tv_nm_per_s,
+        off.u_tv_nm_per_s
+    );
+}
+
+#[test]
+fn compensated_loop_holds_at_the_edges_of_the_spread_one_factor_at_a_time() {
+    // The campaign's spread bounds, one factor at a time (the combined corner is the campaign's
+    // business): stiffness and motor inertia ±30 %, hysteresis c ±20 %, twice the disturbance.
+    let cases: [(&str, fn(&mut Scenario)); 7] = [
+        ("K_m x0.7", |s| s.plant.km_nm_rad *= 0.7),
+        ("K_m x1.3", |s| s.plant.km_nm_rad *= 1.3),
+        ("J_m x0.7", |s| s.plant.jm_kg_m2 *= 0.7),
+        ("J_m x1.3", |s| s.plant.jm_kg_m2 *= 1.3),
+        ("c x0.8", |s| s.plant.hysteresis.as_mut().unwrap().c *= 0.8),
+        ("c x1.2", |s| s.plant.hysteresis.as_mut().unwrap().c *= 1.2),
+        ("disturbance x2", |s| {
+            s.plant
+                .disturbance
+                .amp_nm
+                .iter_mut()
+                .for_each(|a| *a *= 2.0)
+        }),
+    ];
+    for (what, f) in cases {
+        let mut s = Scenario::default();
+        f(&mut s);
+        let (m, err) = run(&s);
+        assert_passes(&m, &err, what);
+    }
+}
