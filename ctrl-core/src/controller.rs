@@ -61,10 +61,11 @@ pub struct Gains {
     pub cmd_filter_rad_s: f32,
     /// Bound A on the command filter's τ̈_c, N·m/s² (0: the linear filter alone). Small moves
     /// see the linear filter; a backlash crossing (τ_d jumping ~1 N·m past a turning point)
-    /// accelerates at most A, so J̄_m·A = 0.055 × 2 500 ≈ 140 N·m of the 200 N·m limit go into
-    /// it. 2 500 from the scan in docs/results.md ("effort"): 3 000 saturates u in some draws,
-    /// 2 000 loses contact in draws with a stiff joint (K_m × 1.26). Missing from a config
-    /// file: 0 (the configuration before this term existed).
+    /// accelerates at most A and brakes along √(A·|d|), so it never overshoots. 5 000 with the
+    /// torque headroom below, from the scan in docs/results.md ("Effort"): without a headroom
+    /// bound, 2 500 was the largest A that kept u off its limit (J̄_m·A ≈ 140 N·m) and 2 000
+    /// lost contact in draws with a stiff joint. Missing from a config file: 0 (the
+    /// configuration before this term existed).
     #[cfg_attr(feature = "serde", serde(default))]
     pub cmd_accel_max_nm_s2: f32,
     /// Reversal rule of the inverse, N·m/s: τ_d reverses its direction only when the command's
@@ -76,6 +77,13 @@ pub struct Gains {
     /// from a config file: 0.
     #[cfg_attr(feature = "serde", serde(default))]
     pub reversal_rate_nm_s: f32,
+    /// Torque headroom of the command filter: its acceleration is also bounded, per joint and
+    /// step, so that the motor torque stays within this fraction of `u_max_nm` (u is affine in
+    /// τ̈_c, so the bound is exact up to the P_τ term's small slope). 0: no such bound. 0.9 from
+    /// the scan in docs/results.md (0.95 equal within a draw; it is what lets A be 5 000 with
+    /// u off its limit). Missing from a config file: 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub u_headroom_frac: f32,
     /// Time constant of the ẇ_d filter of the reversal rule, s (10 ms: 0.03 was no better).
     #[cfg_attr(feature = "serde", serde(default))]
     pub wd_rate_tau_s: f32,
@@ -163,9 +171,10 @@ impl Default for Gains {
             p_tau_nm: 0.5,
             p_tau_phi_nm_s: 20.0,
             cmd_filter_rad_s: 150.0,
-            cmd_accel_max_nm_s2: 2500.0,
+            cmd_accel_max_nm_s2: 5000.0,
             reversal_rate_nm_s: 0.5,
             wd_rate_tau_s: 0.01,
+            u_headroom_frac: 0.9,
             reversal_band_nm: 0.0,
             kappa: 100.0,
             phi_m_s: 0.1,
@@ -287,6 +296,7 @@ struct Derived {
     ramp: f32,
     con: Constraint<f32>,
     inv_dt: f32,
+    inv_c_u: f32,
     adapt_deadzone: f32,
     a_wd_rate: f32,
     a_dob: f32,
@@ -309,6 +319,15 @@ impl Derived {
             },
             con: cfg.object.constraint(),
             inv_dt: 1.0 / cfg.dt_s,
+            // ∂u/∂τ̈_c of step 3: J̄_m directly, (K_τ + J̄_m·Λ_τ)·dt through τ̇_c and K_τ·Λ_τ·dt²
+            // through τ_c.
+            inv_c_u: {
+                let jm_bar = cfg.jm_kg_m2 / cfg.km_nm_rad;
+                let dt = cfg.dt_s;
+                1.0 / (jm_bar
+                    + (g.k_tau + jm_bar * g.lambda_tau_per_s) * dt
+                    + g.k_tau * g.lambda_tau_per_s * dt * dt)
+            },
             adapt_deadzone: if g.adapt_deadzone_m_s > 0.0 {
                 g.adapt_deadzone_m_s
             } else {
@@ -551,7 +570,7 @@ impl Controller {
     /// tracked with gain 2ω), while a large move follows the braking curve √(A·|d|) (half of A
     /// kept for braking) with |τ̈_c| ≤ A, so it never overshoots; the curve takes over from
     /// |d| > 4A/ω², so the square root is only taken there.
-    fn command_filter(&mut self, j: usize, tau_d: f32) -> f32 {
+    fn command_filter(&mut self, j: usize, tau_d: f32, lo: f32, hi: f32) -> f32 {
         let g = &self.cfg.gains;
         let wf = g.cmd_filter_rad_s;
         let d = tau_d - self.tau_c_nm[j];
@@ -568,7 +587,12 @@ impl Controller {
             } else {
                 0.5 * wf * d
             };
-            clamp(2.0 * wf * (v_star - v), -am, am)
+            let a = clamp(2.0 * wf * (v_star - v), -am, am);
+            if lo <= hi {
+                clamp(a, lo, hi)
+            } else {
+                a
+            }
         } else {
             wf * wf * d - 2.0 * wf * v
         };
@@ -694,6 +718,7 @@ impl Controller {
         let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
         let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
         let dob_on = g.dob_tau_s > 0.0;
+        let headroom = g.u_headroom_frac;
         // Compensation level, ramped over comp_ramp_s on every switch.
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
@@ -735,13 +760,29 @@ impl Controller {
             let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
             for i in 0..2 {
                 let j = 2 * k + i;
-                let tau_c_dd = self.command_filter(j, tau_d[j]);
+                let jm_bar = self.k.jm_bar;
+                let h_m = jm * qdd_hat[i] + tau[j];
+                // Torque headroom of the filter's acceleration: u is affine in τ̈_c,
+                // u = u₀ + c_u·τ̈_c (the P_τ term's slope left out, covered by the margin), so
+                // |u| ≤ f·u_max bounds τ̈_c to [lo, hi].
+                let (lo, hi) = if headroom > 0.0 {
+                    let e0 = tau[j] - (self.tau_c_nm[j] + self.tau_c_dot_nm_s[j] * dt);
+                    let ed0 = tau_dot[j] - self.tau_c_dot_nm_s[j];
+                    let s0 = ed0 + lambda_tau * e0;
+                    let u0 = h_m
+                        - jm_bar * lambda_tau * ed0
+                        - k_tau * s0
+                        - p_tau * sat(s0 * self.k.inv_p_tau_phi);
+                    let lim = headroom * u_max;
+                    ((-lim - u0) * self.k.inv_c_u, (lim - u0) * self.k.inv_c_u)
+                } else {
+                    (1.0, -1.0)
+                };
+                let tau_c_dd = self.command_filter(j, tau_d[j], lo, hi);
                 let e_tau = tau[j] - self.tau_c_nm[j];
                 let e_tau_dot = tau_dot[j] - self.tau_c_dot_nm_s[j];
                 let s_tau = e_tau_dot + lambda_tau * e_tau;
                 let v_tau_dot = tau_c_dd - lambda_tau * e_tau_dot;
-                let jm_bar = self.k.jm_bar;
-                let h_m = jm * qdd_hat[i] + tau[j];
                 let raw = jm_bar * v_tau_dot + h_m
                     - k_tau * s_tau
                     - p_tau * sat(s_tau * self.k.inv_p_tau_phi);

@@ -33,6 +33,7 @@ fn before(mut s: Scenario) -> Scenario {
     g.cmd_accel_max_nm_s2 = 0.0;
     g.reversal_rate_nm_s = 0.0;
     g.freeze_cross_nm = 0.0;
+    g.u_headroom_frac = 0.0;
     s
 }
 
@@ -98,38 +99,76 @@ fn study(v: &Variant, draws: u64, seed: u64) -> Result<Row> {
     })
 }
 
+/// Short x-axis label of a variant.
+fn short(label: &str) -> String {
+    label
+        .replace("A unbounded", "A = inf")
+        .replace(", no headroom bound", "")
+        .replace(", headroom ", " / hr ")
+        .replace(" (default)", " *")
+}
+
 fn figure(path: &std::path::Path, rows: &[Row]) -> Result<(), Box<dyn std::error::Error>> {
-    let root = SVGBackend::new(path, (900, 520)).into_drawing_area();
+    let root = SVGBackend::new(path, (1000, 620)).into_drawing_area();
     root.fill(&WHITE)?;
-    let tv_max = rows.iter().map(|r| r.tv_med).fold(0.0, f64::max) * 1.15;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "accuracy vs torque effort (default campaign, compensation on)",
-            ("sans-serif", 20),
-        )
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..tv_max, 0.0..1.05)?;
-    chart
-        .configure_mesh()
-        .x_desc("median total variation of u, worst joint [N·m/s]")
-        .y_desc("fraction of draws passing")
-        .draw()?;
-    chart.draw_series(rows.iter().map(|r| {
-        let c = if r.label.starts_with("before") {
-            RED
-        } else {
-            BLUE
-        };
-        EmptyElement::at((r.tv_med, r.pass))
-            + Circle::new((0, 0), 6, c.filled())
-            + Text::new(
-                format!("{} (u at limit {:.2} %)", r.label, 100.0 * r.ulim_med),
-                (8, -14),
-                ("sans-serif", 13),
+    let (top, bottom) = root.split_vertically(330);
+    let n = rows.len();
+    let labels: Vec<String> = rows.iter().map(|r| short(&r.label)).collect();
+    let panel = |area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+                 title: &str,
+                 y_desc: &str,
+                 y_max: f64,
+                 value: &dyn Fn(&Row) -> f64|
+     -> Result<(), Box<dyn std::error::Error>> {
+        let lab = labels.clone();
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 17))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..n as f64, 0.0..y_max)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(2 * n + 1)
+            .x_label_formatter(&move |x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.01 && i < lab.len() {
+                    lab[i].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc(y_desc)
+            .draw()?;
+        chart.draw_series(rows.iter().enumerate().map(|(i, r)| {
+            let c = if r.label.starts_with("before") {
+                RED
+            } else {
+                BLUE
+            };
+            Rectangle::new(
+                [(i as f64 + 0.2, 0.0), (i as f64 + 0.8, value(r))],
+                c.mix(0.7).filled(),
             )
-    }))?;
+        }))?;
+        Ok(())
+    };
+    panel(
+        &top,
+        "default campaign, compensation on: fraction of draws passing (* = default)",
+        "pass rate",
+        1.05,
+        &|r| r.pass,
+    )?;
+    let ulim_max = rows.iter().map(|r| 100.0 * r.ulim_med).fold(0.5, f64::max) * 1.2;
+    panel(
+        &bottom,
+        "median share of motor-torque samples at the ±200 N·m limit, %",
+        "u at limit, %",
+        ulim_max,
+        &|r| 100.0 * r.ulim_med,
+    )?;
     root.present()?;
     Ok(())
 }
@@ -146,16 +185,28 @@ fn main() -> Result<()> {
         label: "before".into(),
         scenario: before(base),
     }];
-    for a in [0.0, 5000.0, 3500.0, 2500.0, 1800.0, 1200.0] {
+    let d = base.controller.gains;
+    // (A, headroom): the command filter's acceleration bound and its torque-headroom bound.
+    for (a, hr) in [
+        (0.0, 0.0),
+        (2500.0, 0.0),
+        (1800.0, 0.0),
+        (5000.0, 1.0),
+        (5000.0, 0.9),
+        (5000.0, 0.8),
+        (2500.0, 0.9),
+    ] {
         let mut s = base;
         s.controller.gains.cmd_accel_max_nm_s2 = a;
-        let label = if a == 0.0 {
-            "A unbounded".to_string()
-        } else if a == base.controller.gains.cmd_accel_max_nm_s2 {
-            format!("A = {a:.0} (default)")
-        } else {
-            format!("A = {a:.0}")
+        s.controller.gains.u_headroom_frac = hr;
+        let mut label = match (a, hr) {
+            (a, _) if a == 0.0 => "A unbounded".to_string(),
+            (a, h) if h == 0.0 => format!("A = {a:.0}, no headroom bound"),
+            (a, h) => format!("A = {a:.0}, headroom {h}"),
         };
+        if a == d.cmd_accel_max_nm_s2 && hr == d.u_headroom_frac {
+            label += " (default)";
+        }
         variants.push(Variant { label, scenario: s });
     }
     println!(
@@ -179,6 +230,12 @@ fn main() -> Result<()> {
             r.tv_default_off,
             r.tv_default / r.tv_default_off
         );
+        if r.tv_default_off == 0.0 {
+            eprintln!(
+                "note: {}: the uncompensated default run did not complete",
+                r.label
+            );
+        }
         rows.push(r);
     }
     figure(std::path::Path::new(&out), &rows).map_err(|e| anyhow::anyhow!("figure: {e}"))?;

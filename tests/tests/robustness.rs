@@ -46,23 +46,36 @@ fn exact_nominal_model_with_the_disturbance_meets_the_thresholds() {
     assert_passes(&m, &err, "exact model");
 }
 
+/// With an exact model nothing but the disturbance is left, and the robust/adaptive parts must
+/// act against it. With the disturbance observer that is the observer (â stays in its dead
+/// zone); without it, the adaptive term (42) must do it on its own: it passes with adaptation
+/// and fails without, which is what the dead zone apart from the boundary layer buys (with the
+/// dead zone at the 30 mm/s boundary layer, â never left 0 and the case failed at 1.23 mm).
 #[test]
-fn adaptive_gains_act_against_the_disturbance_when_the_model_is_exact() {
+fn adaptive_term_alone_holds_the_exact_model_case_when_the_observer_is_off() {
+    let mut scn = exact_model();
+    scn.controller.gains.dob_tau_s = 0.0;
     // The controller called directly, so the gains are read unquantised.
-    let scn = exact_model();
     let mut ep = Direct::new(scn.controller, true);
     let r = host_hil::session::run(&scn, &mut ep, |_, _| {}).unwrap();
-    let settled = |row: &&host_hil::session::TraceRow| row.o.t_s >= scn.settle_s;
     let a0_max = r
         .trace
         .iter()
-        .filter(settled)
+        .filter(|row| row.o.t_s >= scn.settle_s)
         .map(|row| row.reply.output.gains[0])
         .fold(0.0f32, f32::max);
-    // With the dead zone at the boundary layer (30 mm/s) â stayed exactly 0 here.
     assert!(a0_max > 0.0, "â0 never left 0 after the smooth start");
     let (m, err) = run(&scn);
-    assert_passes(&m, &err, "exact model");
+    assert_passes(&m, &err, "exact model, observer off");
+    let mut no_adapt = scn;
+    no_adapt.controller.gains.kappa = 0.0;
+    let (m0, err0) = run(&no_adapt);
+    assert!(err0.is_none());
+    assert!(
+        m0.pos_err_max_m > 1e-3,
+        "without adaptation or observer the exact-model case should miss 1 mm: {}",
+        m0.pos_err_max_m
+    );
 }
 
 #[test]
