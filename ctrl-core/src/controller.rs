@@ -565,11 +565,12 @@ impl Controller {
     }
 
     /// The τ_d command filter of joint `j`: advances (τ_c, τ̇_c) and returns τ̈_c. Critically
-    /// damped at ω_f (semi-implicit Euler; ω·dt = 0.15). With `Gains::cmd_accel_max_nm_s2` = A
-    /// > 0 it is the same filter for small moves (velocity target ω/2·d toward the gap d,
-    /// tracked with gain 2ω), while a large move follows the braking curve √(A·|d|) (half of A
-    /// kept for braking) with |τ̈_c| ≤ A, so it never overshoots; the curve takes over from
-    /// |d| > 4A/ω², so the square root is only taken there.
+    /// damped at ω_f (semi-implicit Euler; ω·dt = 0.15). With a bound A =
+    /// `Gains::cmd_accel_max_nm_s2` it is the same filter for small moves (velocity target
+    /// ω/2·d toward the gap d, tracked with gain 2ω), while a large move follows the braking
+    /// curve √(A·|d|) (half of A kept for braking) with |τ̈_c| ≤ A, so it never overshoots;
+    /// the curve takes over from |d| > 4A/ω², so the square root is only taken there. `lo` ≤
+    /// `hi` bound τ̈_c further (the torque headroom); `lo` > `hi` means no such bound.
     fn command_filter(&mut self, j: usize, tau_d: f32, lo: f32, hi: f32) -> f32 {
         let g = &self.cfg.gains;
         let wf = g.cmd_filter_rad_s;

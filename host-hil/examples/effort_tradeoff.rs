@@ -199,10 +199,12 @@ fn main() -> Result<()> {
         let mut s = base;
         s.controller.gains.cmd_accel_max_nm_s2 = a;
         s.controller.gains.u_headroom_frac = hr;
-        let mut label = match (a, hr) {
-            (a, _) if a == 0.0 => "A unbounded".to_string(),
-            (a, h) if h == 0.0 => format!("A = {a:.0}, no headroom bound"),
-            (a, h) => format!("A = {a:.0}, headroom {h}"),
+        let mut label = if a == 0.0 {
+            "A unbounded".to_string()
+        } else if hr == 0.0 {
+            format!("A = {a:.0}, no headroom bound")
+        } else {
+            format!("A = {a:.0}, headroom {hr}")
         };
         if a == d.cmd_accel_max_nm_s2 && hr == d.u_headroom_frac {
             label += " (default)";

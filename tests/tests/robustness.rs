@@ -101,7 +101,8 @@ fn compensated_torque_stays_off_its_limit_and_varies_at_most_three_times_the_unc
 fn compensated_loop_holds_at_the_edges_of_the_spread_one_factor_at_a_time() {
     // The campaign's spread bounds, one factor at a time (the combined corner is the campaign's
     // business): stiffness and motor inertia ±30 %, hysteresis c ±20 %, twice the disturbance.
-    let cases: [(&str, fn(&mut Scenario)); 7] = [
+    type Case = (&'static str, fn(&mut Scenario));
+    let cases: [Case; 7] = [
         ("K_m x0.7", |s| s.plant.km_nm_rad *= 0.7),
         ("K_m x1.3", |s| s.plant.km_nm_rad *= 1.3),
         ("J_m x0.7", |s| s.plant.jm_kg_m2 *= 0.7),
