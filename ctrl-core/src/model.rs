@@ -64,20 +64,52 @@ pub struct ArmTerms<T: Real> {
     pub jd_qd: Vector2<T>,
 }
 
+/// sin/cos of q1, q2 and q1 + q2 at one pose: what J, J̇, D, C and G are built from.
+///
+/// The sum's pair comes from the angle-sum identities (six flops instead of a third `sincos`,
+/// ~45 instructions on the M4F, twice per control step). As accurate as `sincos(q1 + q2)`:
+/// the identities add about 2ε absolute, the rounding of q1 + q2 that they avoid is up to
+/// ε·|q1 + q2|. Built once per pose, it lets the plant share one set of `sincos` between its
+/// Jacobian inverse (for q̇) and the terms, which otherwise each take their own.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointTrig<T> {
+    /// (sin q1, cos q1).
+    pub sc1: (T, T),
+    /// (sin q2, cos q2).
+    pub sc2: (T, T),
+    /// (sin(q1 + q2), cos(q1 + q2)).
+    pub sc12: (T, T),
+}
+
+impl<T: Real> JointTrig<T> {
+    /// From the two angles (two `sincos`).
+    #[inline(always)]
+    pub fn new(q: &Vector2<T>) -> Self {
+        Self::from_pairs(q[0].sincos(), q[1].sincos())
+    }
+
+    /// From (sin q1, cos q1) and (sin q2, cos q2) computed elsewhere (MUST be `sincos` of
+    /// the same angles for the terms to be those of [`ArmParams::terms`]).
+    #[inline(always)]
+    pub fn from_pairs(sc1: (T, T), sc2: (T, T)) -> Self {
+        let ((s1, c1), (s2, c2)) = (sc1, sc2);
+        Self {
+            sc1,
+            sc2,
+            sc12: (s1 * c2 + c1 * s2, c1 * c2 - s1 * s2),
+        }
+    }
+}
+
 impl<T: Real> ArmParams<T> {
     fn trig(q: &Vector2<T>) -> (T, T, T, T) {
         let (s1, c1, _, _, s12, c12) = Self::trig6(q);
         (s1, c1, s12, c12)
     }
 
-    /// sin/cos of q1, q2 and q1 + q2 from two `sincos` and the angle-sum identities (six flops
-    /// instead of a third `sincos`, ~45 instructions on the M4F, twice per control step). As
-    /// accurate as `sincos(q1 + q2)`: the identities add about 2ε absolute, the rounding of
-    /// q1 + q2 that they avoid is up to ε·|q1 + q2|.
     fn trig6(q: &Vector2<T>) -> (T, T, T, T, T, T) {
-        let (s1, c1) = q[0].sincos();
-        let (s2, c2) = q[1].sincos();
-        (s1, c1, s2, c2, s1 * c2 + c1 * s2, c1 * c2 - s1 * s2)
+        let t = JointTrig::new(q);
+        (t.sc1.0, t.sc1.1, t.sc2.0, t.sc2.1, t.sc12.0, t.sc12.1)
     }
 
     /// Forward kinematics: wrist position in the world frame.
@@ -100,7 +132,13 @@ impl<T: Real> ArmParams<T> {
 
     /// Jacobian J_e(q) of eq. (57).
     pub fn jacobian(&self, q: &Vector2<T>) -> Matrix2<T> {
-        let (s1, c1, s12, c12) = Self::trig(q);
+        self.jacobian_at(&JointTrig::new(q))
+    }
+
+    /// [`ArmParams::jacobian`] from the pose's sines and cosines.
+    #[inline(always)]
+    pub fn jacobian_at(&self, t: &JointTrig<T>) -> Matrix2<T> {
+        let ((s1, c1), (s12, c12)) = (t.sc1, t.sc12);
         Matrix2::new(
             -self.l1_m * s1 - self.l2_m * s12,
             -self.l2_m * s12,
@@ -155,6 +193,12 @@ impl<T: Real> ArmParams<T> {
 
     /// Inverse kinematics on the arm's fixed elbow branch; `None` when `p` is out of reach.
     pub fn ik(&self, p: &Vector2<T>) -> Option<Vector2<T>> {
+        self.ik_trig(p).map(|(q, _)| q)
+    }
+
+    /// [`ArmParams::ik`] with the pose's sines and cosines, which it computes anyway (the
+    /// elbow's `sincos` is shared, only q1's is added).
+    pub fn ik_trig(&self, p: &Vector2<T>) -> Option<(Vector2<T>, JointTrig<T>)> {
         let dx = p[0] - self.base_m[0];
         let dy = p[1] - self.base_m[1];
         let two = T::one() + T::one();
@@ -164,9 +208,12 @@ impl<T: Real> ArmParams<T> {
             return None;
         }
         let q2 = self.elbow_sign * c2.acos_l();
-        let q1 = dy.atan2_l(dx)
-            - (self.l2_m * q2.sincos().0).atan2_l(self.l1_m + self.l2_m * q2.cos_l());
-        Some(Vector2::new(q1, q2))
+        let sc2 = q2.sincos();
+        let q1 = dy.atan2_l(dx) - (self.l2_m * sc2.0).atan2_l(self.l1_m + self.l2_m * sc2.1);
+        Some((
+            Vector2::new(q1, q2),
+            JointTrig::from_pairs(q1.sincos(), sc2),
+        ))
     }
 
     /// All the terms of eq. (1) at `(q, q̇)`; `None` when J_e is singular.
@@ -178,7 +225,13 @@ impl<T: Real> ArmParams<T> {
     // (~100 instructions per step on the M4F).
     #[inline(always)]
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
-        let (s1, c1, s2, c2, s12, c12) = Self::trig6(q);
+        self.terms_at(&JointTrig::new(q), qd, g_m_s2)
+    }
+
+    /// [`ArmParams::terms`] from the pose's sines and cosines.
+    #[inline(always)]
+    pub fn terms_at(&self, t: &JointTrig<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
+        let ((s1, c1), (s2, c2), (s12, c12)) = (t.sc1, t.sc2, t.sc12);
         let (l1, l2, m1, m2) = (self.l1_m, self.l2_m, self.m1_kg, self.m2_kg);
         let j = Matrix2::new(-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12);
         // 2×2 inverse with one division (nalgebra's `try_inverse` divides each of the four
@@ -225,8 +278,20 @@ impl<T: Real> ArmParams<T> {
 impl<T: Real> ObjectParams<T> {
     /// Ω(x1) of eq. (59): the height of the constraint line at `x1`.
     pub fn omega(&self, x1_m: T) -> T {
-        let (s, c) = self.alpha_rad.sincos();
-        self.r_m * c - self.alpha_rad.tan_l() * (self.l_m - (x1_m + self.r_m * s))
+        self.omega_with(&self.constraint(), x1_m)
+    }
+
+    /// [`ObjectParams::omega`] with the constraint directions `con` (MUST be
+    /// `self.constraint()`): tan α = h₂, (sin α, cos α) = (−n₁, n₂), no trigonometry.
+    pub fn omega_with(&self, con: &Constraint<T>, x1_m: T) -> T {
+        let (s, c) = (-con.n[0], con.n[1]);
+        self.r_m * c - con.h[1] * (self.l_m - (x1_m + self.r_m * s))
+    }
+
+    /// [`ObjectParams::position`] with the constraint directions `con` (MUST be
+    /// `self.constraint()`).
+    pub fn position_with(&self, con: &Constraint<T>, x1_m: T) -> Vector2<T> {
+        Vector2::new(x1_m, self.omega_with(con, x1_m))
     }
 
     /// Object centre at `x1` on the constraint.
@@ -276,8 +341,19 @@ pub fn chain_forward<T: Real>(
     w_nm: &[Vector2<T>; 2],
     f_nm: &[Vector2<T>; 2],
 ) -> ChainAccel<T> {
-    let h = obj.h();
-    let n = obj.normal();
+    chain_forward_with(obj, &obj.constraint(), arms, w_nm, f_nm)
+}
+
+/// [`chain_forward`] with the constraint directions `con` (MUST be `obj.constraint()`)
+/// computed by the caller once.
+pub fn chain_forward_with<T: Real>(
+    obj: &ObjectParams<T>,
+    con: &Constraint<T>,
+    arms: &[ArmTerms<T>; 2],
+    w_nm: &[Vector2<T>; 2],
+    f_nm: &[Vector2<T>; 2],
+) -> ChainAccel<T> {
+    let (h, n) = (con.h, con.n);
     let mut m_tot = Matrix2::identity() * obj.m0_kg;
     let mut b_tot = -obj.g_o();
     let mut m_i = [Matrix2::zeros(); 2];

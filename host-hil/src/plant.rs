@@ -8,7 +8,7 @@
 
 use ctrl_core::hysteresis::Backlash;
 use ctrl_core::model::{
-    chain_forward, chain_inverse, ArmParams, ArmTerms, ChainAccel, ObjectParams,
+    chain_forward_with, chain_inverse, ArmParams, ArmTerms, ChainAccel, Constraint, ObjectParams,
 };
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -56,7 +56,10 @@ pub struct PlantConfig {
     pub delta_0_nm: [f64; 4],
     /// Control period (zero-order hold of u), s.
     pub dt_s: f64,
-    /// RK4 sub-steps per control period.
+    /// RK4 sub-steps per control period. Default 1: against a 64-sub-step reference its error
+    /// is 100× below the sensor frames' quanta (tests/tests/plant_physics.rs,
+    /// `default_substeps_match_a_fine_reference`); 2 (the default before 2026-12-16) cost
+    /// twice the plant time for nothing the controller can see.
     pub substeps: u32,
 }
 
@@ -100,7 +103,7 @@ impl Default for PlantConfig {
             f_internal_0_n: [10.0, 10.0],
             delta_0_nm: [0.0; 4],
             dt_s: 1e-3,
-            substeps: 2,
+            substeps: 1,
         }
     }
 }
@@ -199,16 +202,43 @@ struct Solved {
     acc: ChainAccel<f64>,
 }
 
+/// The part of a [`Solved`] that the state derivative needs.
+#[derive(Clone, Copy, Debug, Default)]
+struct Rates {
+    tau: [f64; 4],
+    tau_dot: [f64; 4],
+    w: [f64; 4],
+    x1dd_m_s2: f64,
+}
+
+impl Rates {
+    #[inline(always)]
+    fn of(s: &Solved) -> Self {
+        Self {
+            tau: s.tau,
+            tau_dot: s.tau_dot,
+            w: s.w,
+            x1dd_m_s2: s.acc.x1dd_m_s2,
+        }
+    }
+}
+
 /// The simulated plant.
 #[derive(Clone, Debug)]
 pub struct Plant {
     cfg: PlantConfig,
+    /// The constraint's constant directions h and n, computed once (a `tan` and a `sincos`
+    /// that every stage would otherwise repeat three times).
+    con: Constraint<f64>,
     state: PlantState,
     t_s: f64,
     /// The last solve of `outputs()`, keyed by its state and time: the next step's first RK4
     /// stage solves exactly the same point, so it reuses the result (bit-identical; saves one
     /// of the nine closed-chain solves of a period).
-    last_solve: std::cell::Cell<Option<(PlantState, f64, Solved)>>,
+    last_solve: std::cell::Cell<Option<(PlantState, f64)>>,
+    /// What `derivative` needs of that solve (kept apart from its key so that a miss does
+    /// not copy the ~450-byte solve out of the cell).
+    last_rates: std::cell::Cell<Rates>,
     /// The last disturbance f(t) evaluated, keyed by t: RK4's second and third stages share
     /// their time, as do a sub-step's last stage and the next one's first (bit-identical).
     last_disturbance: std::cell::Cell<Option<(f64, [f64; 4])>>,
@@ -224,12 +254,14 @@ impl Plant {
     pub fn new(cfg: PlantConfig) -> Result<Self, PlantError> {
         let mut plant = Self {
             cfg,
+            con: cfg.object.constraint(),
             state: PlantState {
                 x1_m: cfg.x1_0_m,
                 ..Default::default()
             },
             t_s: 0.0,
             last_solve: std::cell::Cell::new(None),
+            last_rates: std::cell::Cell::new(Rates::default()),
             last_disturbance: std::cell::Cell::new(None),
         };
         let link = plant.link_side(cfg.x1_0_m, 0.0)?;
@@ -265,18 +297,19 @@ impl Plant {
     #[inline(always)]
     fn link_side(&self, x1: f64, x1d: f64) -> Result<LinkSide, PlantError> {
         let obj = &self.cfg.object;
-        let x = obj.position(x1);
-        let xd = obj.h() * x1d;
+        let x = obj.position_with(&self.con, x1);
+        let xd = self.con.h * x1d;
         let arm = |k: usize| -> Result<ArmState, PlantError> {
             let arm = &self.cfg.arms[k];
-            let q = arm.ik(&x).ok_or(PlantError::OutOfReach(x1))?;
+            // One set of sines and cosines per arm and stage, shared by q̇ and the terms.
+            let (q, trig) = arm.ik_trig(&x).ok_or(PlantError::OutOfReach(x1))?;
             let j_inv = arm
-                .jacobian(&q)
+                .jacobian_at(&trig)
                 .try_inverse()
                 .ok_or(PlantError::Singular(x1))?;
             let qd = j_inv * xd;
             let terms = arm
-                .terms(&q, &qd, obj.g_m_s2)
+                .terms_at(&trig, &qd, obj.g_m_s2)
                 .ok_or(PlantError::Singular(x1))?;
             Ok((q, qd, terms))
         };
@@ -318,8 +351,9 @@ impl Plant {
                 f
             }
         };
-        let acc = chain_forward(
+        let acc = chain_forward_with(
             &self.cfg.object,
+            &self.con,
             &link.terms,
             &[v2(&w, 0), v2(&w, 1)],
             &[v2(&f, 0), v2(&f, 1)],
@@ -334,19 +368,19 @@ impl Plant {
     }
 
     fn derivative(&self, s: &PlantState, t_s: f64, u: &[f64; 4]) -> Result<PlantState, PlantError> {
-        let Solved {
+        let Rates {
             tau,
             tau_dot,
             w,
-            acc,
-            ..
-        } = match self.last_solve.get() {
-            Some((s_c, t_c, solved)) if s_c == *s && t_c == t_s => solved,
-            _ => self.solve(s, t_s)?,
+            x1dd_m_s2,
+        } = if self.last_solve.get() == Some((*s, t_s)) {
+            self.last_rates.get()
+        } else {
+            Rates::of(&self.solve(s, t_s)?)
         };
         let mut d = PlantState {
             x1_m: s.x1d_m_s,
-            x1d_m_s: acc.x1dd_m_s2,
+            x1d_m_s: x1dd_m_s2,
             ..Default::default()
         };
         for j in 0..4 {
@@ -398,7 +432,8 @@ impl Plant {
     pub fn outputs(&self) -> Result<PlantOutputs, PlantError> {
         let s = &self.state;
         let solved = self.solve(s, self.t_s)?;
-        self.last_solve.set(Some((*s, self.t_s, solved)));
+        self.last_solve.set(Some((*s, self.t_s)));
+        self.last_rates.set(Rates::of(&solved));
         let Solved {
             link, tau, w, acc, ..
         } = solved;

@@ -14,8 +14,8 @@ fn ideal_transmission() -> PlantConfig {
 }
 
 /// With u = 0, no disturbance and w = τ (no hysteresis losses), the total mechanical energy of
-/// arms, object, motors and joint springs is conserved. Tolerance: RK4 at 0.5 ms sub-steps
-/// drifts by O(h⁴); 1e-7 relative to the energy swing is two orders above what we measure.
+/// arms, object, motors and joint springs is conserved. Tolerance: RK4 at the default 1 ms
+/// step drifts by O(h⁴); 1e-7 relative to the energy swing is two orders above what we measure.
 #[test]
 fn unforced_plant_conserves_energy() {
     let mut p = Plant::new(ideal_transmission()).unwrap();
@@ -77,4 +77,53 @@ fn initial_state_is_static_and_consistent() {
         assert!(((o.fe_n[1] - o.fe_n[3]) / 2.0 - 10.0).abs() < 1e-9);
         assert!(o.grasp_residual_m < 1e-12 && o.constraint_residual_m < 1e-12);
     }
+}
+
+/// The default integration is far inside what the controller can see. Under the holding
+/// torques plus a 2 N·m sinusoid on every motor (hysteresis and disturbance on, the default
+/// plant), 1 s with the default sub-steps stays within 1e-8 m of x1, 1e-6 N·m of τ and 1e-5
+/// N·m of w of a 64-sub-step reference. The sensor frames quantise angles to 1 µrad, i.e.
+/// ~1e-6 m at the wrist (1 m links) and K_m·1 µrad = 1e-4 N·m of τ: the bounds are 100× (x1,
+/// τ) and 10× (w, which is not sensed) below that. Measured on 2026-12-16, one sub-step:
+/// 4.7e-9 m, 7.5e-7 N·m, 6.5e-6 N·m; RK4 is not fourth order here because |τ̇| in the
+/// hysteresis has a kink at every reversal.
+#[test]
+fn default_substeps_match_a_fine_reference() {
+    let run = |substeps: u32| {
+        let cfg = PlantConfig {
+            substeps,
+            ..PlantConfig::default()
+        };
+        let mut p = Plant::new(cfg).unwrap();
+        let hold = p.outputs().unwrap().tau_nm;
+        let mut last = p.outputs().unwrap();
+        for k in 0..1000 {
+            let t = f64::from(k) * 1e-3;
+            let u: [f64; 4] = core::array::from_fn(|j| hold[j] + 2.0 * (7.0 * t + j as f64).sin());
+            p.step(&u).unwrap();
+            last = p.outputs().unwrap();
+        }
+        last
+    };
+    let fine = run(64);
+    let dflt = run(PlantConfig::default().substeps);
+    let start = Plant::new(PlantConfig::default())
+        .unwrap()
+        .outputs()
+        .unwrap();
+    assert!(
+        (fine.x_m[0] - start.x_m[0]).abs() > 1e-3,
+        "the input must move the object ({} m)",
+        fine.x_m[0] - start.x_m[0]
+    );
+    let dx = (dflt.x_m[0] - fine.x_m[0]).abs();
+    let dtau = (0..4)
+        .map(|j| (dflt.tau_nm[j] - fine.tau_nm[j]).abs())
+        .fold(0.0, f64::max);
+    let dw = (0..4)
+        .map(|j| (dflt.w_nm[j] - fine.w_nm[j]).abs())
+        .fold(0.0, f64::max);
+    assert!(dx < 1e-8, "x1 off by {dx} m");
+    assert!(dtau < 1e-6, "τ off by {dtau} N·m");
+    assert!(dw < 1e-5, "w off by {dw} N·m");
 }
