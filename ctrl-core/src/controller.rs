@@ -348,6 +348,26 @@ fn wrist(arm: &ArmParams<f32>, t: &ArmTerms<f32>) -> Vector2<f32> {
     Vector2::new(arm.base_m[0] + t.j[(1, 0)], arm.base_m[1] - t.j[(0, 0)])
 }
 
+/// What step 1 ([`Controller::link_torque`]) hands to steps 2 and 3 and the output.
+#[derive(Clone, Copy, Debug)]
+struct LinkTorque {
+    /// Object position and velocity (arm 1's wrist).
+    x: Vector2<f32>,
+    xd: Vector2<f32>,
+    /// The trajectory's own sample (the telemetry's error is against it, not the blend).
+    target: RefSample<f32>,
+    /// Position error against the blended reference and the sliding variable.
+    e: f32,
+    s: f32,
+    /// Commanded object acceleration.
+    x1dd_c: f32,
+    /// Force errors: λ − λ_d and arm 1's internal force minus F_Id.
+    e_lambda: f32,
+    e_f: Vector2<f32>,
+    /// Desired link torques per arm.
+    w_d: [Vector2<f32>; 2],
+}
+
 /// The controller: all its state lives here, owned by the caller.
 #[derive(Clone, Debug)]
 pub struct Controller {
@@ -564,19 +584,20 @@ impl Controller {
         }
     }
 
-    /// The τ_d command filter of joint `j`: advances (τ_c, τ̇_c) and returns τ̈_c. Critically
+    /// The τ_d command filter of joint `j`: its τ̈_c ([`Controller::command_filter_next`]
+    /// advances (τ_c, τ̇_c) with it). Critically
     /// damped at ω_f (semi-implicit Euler; ω·dt = 0.15). With a bound A =
     /// `Gains::cmd_accel_max_nm_s2` it is the same filter for small moves (velocity target
     /// ω/2·d toward the gap d, tracked with gain 2ω), while a large move follows the braking
     /// curve √(A·|d|) (half of A kept for braking) with |τ̈_c| ≤ A, so it never overshoots;
     /// the curve takes over from |d| > 4A/ω², so the square root is only taken there. `lo` ≤
     /// `hi` bound τ̈_c further (the torque headroom); `lo` > `hi` means no such bound.
-    fn command_filter(&mut self, j: usize, tau_d: f32, lo: f32, hi: f32) -> f32 {
+    fn command_filter_accel(&self, j: usize, tau_d: f32, lo: f32, hi: f32) -> f32 {
         let g = &self.cfg.gains;
         let wf = g.cmd_filter_rad_s;
         let d = tau_d - self.tau_c_nm[j];
         let v = self.tau_c_dot_nm_s[j];
-        let tau_c_dd = if g.cmd_accel_max_nm_s2 > 0.0 {
+        if g.cmd_accel_max_nm_s2 > 0.0 {
             let am = g.cmd_accel_max_nm_s2;
             let v_star = if d.abs() > self.k.brake_gap_nm {
                 let b = (am * d.abs()).sqrt_l();
@@ -596,10 +617,16 @@ impl Controller {
             }
         } else {
             wf * wf * d - 2.0 * wf * v
-        };
-        self.tau_c_dot_nm_s[j] += tau_c_dd * self.cfg.dt_s;
-        self.tau_c_nm[j] += self.tau_c_dot_nm_s[j] * self.cfg.dt_s;
-        tau_c_dd
+        }
+    }
+
+    /// (τ_c, τ̇_c) of joint `j` after one period at τ̈_c = `tau_c_dd` (semi-implicit Euler),
+    /// without storing them.
+    #[inline(always)]
+    fn command_filter_next(&self, j: usize, tau_c_dd: f32) -> (f32, f32) {
+        let dt = self.cfg.dt_s;
+        let v = self.tau_c_dot_nm_s[j] + tau_c_dd * dt;
+        (self.tau_c_nm[j] + v * dt, v)
     }
 
     /// One control period. No allocation; all state in `self`.
@@ -611,16 +638,13 @@ impl Controller {
 
     /// [`Controller::step`] writing its output into `out` (the firmware node's kept slot):
     /// no 108-byte return value to copy on the M4F.
+    ///
+    /// After τ, τ̇, the arms' terms and the hysteresis observer ([`Controller::observe`]), the
+    /// paper's three steps, each its own function (all inlined: one body on the M4F):
+    /// [`Controller::link_torque`] (step 1, w_d), [`Controller::transmission_torque`] (step 2,
+    /// τ_d) and [`Controller::motor_torque`] (step 3, u).
     #[inline(always)]
     pub fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
-        let q = [
-            Vector2::new(m.q_rad[0], m.q_rad[1]),
-            Vector2::new(m.q_rad[2], m.q_rad[3]),
-        ];
-        let qd = [
-            Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]),
-            Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
-        ];
         let mut tau = [0.0f32; 4];
         let mut tau_dot = [0.0f32; 4];
         let km = self.cfg.km_nm_rad;
@@ -628,10 +652,18 @@ impl Controller {
             tau[j] = km * (m.qm_rad[j] - m.q_rad[j]);
             tau_dot[j] = km * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
         }
+        let qd0 = Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]);
         let gravity = self.cfg.object.g_m_s2;
+        // Built in place here, not in a helper returning them: on the M4F an `Option` of the
+        // two arms' terms returned from a function cost ~200 instructions of copies per step
+        // (measured under QEMU on 2026-12-16).
         let arms = match (
-            self.cfg.arms[0].terms(&q[0], &qd[0], gravity),
-            self.cfg.arms[1].terms(&q[1], &qd[1], gravity),
+            self.cfg.arms[0].terms(&Vector2::new(m.q_rad[0], m.q_rad[1]), &qd0, gravity),
+            self.cfg.arms[1].terms(
+                &Vector2::new(m.q_rad[2], m.q_rad[3]),
+                &Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
+                gravity,
+            ),
         ) {
             (Some(a), Some(b)) => [a, b],
             // A singular Jacobian cannot be controlled through the task space: zero torque,
@@ -648,25 +680,72 @@ impl Controller {
         if !self.started {
             self.start(m, &arms, &tau);
         }
+        self.observe(&tau);
+        let lt = self.link_torque(m, &arms, qd0);
+        let tau_d = self.transmission_torque(&arms, &tau, &lt);
+        let (u, limited) = self.motor_torque(&arms, &tau, &tau_dot, &lt, &tau_d);
+        // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
+        // is built from (a saturated u can look finite when its input is not), and the measured
+        // force errors, which the integrators ignore while a crossing holds them.
+        let w_d = &lt.w_d;
+        let mut probe = lt.x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
+        probe += lt.e_lambda + lt.e_f[0] + lt.e_f[1];
+        for j in 0..4 {
+            probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
+        }
+        let (e_f, target) = (lt.e_f, lt.target);
+        *out = ControlOutput {
+            u_nm: u,
+            telemetry: Telemetry {
+                e_m: lt.x[0] - target.x_m,
+                ed_m_s: lt.xd[0] - target.xd_m_s,
+                e_lambda_n: lt.e_lambda,
+                e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
+            },
+            w_d_nm: [w_d[0][0], w_d[0][1], w_d[1][0], w_d[1][1]],
+            tau_d_nm: tau_d,
+            w_hat_nm: self.w_hat_nm,
+            gains: self.a_hat,
+            torque_limited: limited,
+            e_track_m: lt.e,
+            model_fault: if probe.is_finite() {
+                ModelFault::None
+            } else {
+                ModelFault::NonFinite
+            },
+        };
+    }
+
+    /// The hysteresis observer: ŵ advanced along the measured τ.
+    #[inline(always)]
+    fn observe(&mut self, tau: &[f32; 4]) {
+        for j in 0..4 {
+            self.w_hat_nm[j] =
+                self.cfg
+                    .hysteresis
+                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
+            self.tau_obs_nm[j] = tau[j];
+        }
+    }
+
+    /// Step 1: the desired link torque w_d (paper eqs. 11, 41–42): the sliding variable s of
+    /// the position loop, the adaptive robust term, the integral force loops, the closed
+    /// chain's inverse dynamics, and the disturbance observer's estimate on top.
+    #[inline(always)]
+    fn link_torque(
+        &mut self,
+        m: &Measurement,
+        arms: &[ArmTerms<f32>; 2],
+        qd0: Vector2<f32>,
+    ) -> LinkTorque {
         // Borrowed, not copied: the configuration is ~360 bytes, a memcpy of ~280 instructions
         // per step on the M4F.
         let cfg = &self.cfg;
         let g = &cfg.gains;
         let dt = cfg.dt_s;
-        let obj = &cfg.object;
-
-        // Hysteresis observer: advance the model along the measured τ.
-        for j in 0..4 {
-            self.w_hat_nm[j] = cfg
-                .hysteresis
-                .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
-            self.tau_obs_nm[j] = tau[j];
-        }
-
-        // ---- Step 1: desired link torque w_d ----
         let t = m.t_s - self.t0_s;
         let x = wrist(&cfg.arms[0], &arms[0]);
-        let xd = arms[0].j * qd[0];
+        let xd = arms[0].j * qd0;
         let target = cfg.trajectory.at(m.t_s);
         let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
         let e = x[0] - r.x_m;
@@ -710,32 +789,49 @@ impl Controller {
         }
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let mut w_d = chain_inverse_with(obj, &self.k.con, &arms, x1dd_c, lambda_c, f_c);
-
-        // Scalars of steps 2 and 3, copied so that no borrow of the configuration is held
-        // across the per-joint helpers (which take `&mut self`).
-        let hyst = cfg.hysteresis;
-        let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
-        let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
-        let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
+        let mut w_d = chain_inverse_with(&cfg.object, &self.k.con, arms, x1dd_c, lambda_c, f_c);
         let dob_on = g.dob_tau_s > 0.0;
-        let headroom = g.u_headroom_frac;
         // Compensation level, ramped over comp_ramp_s on every switch.
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
         self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
         if dob_on {
-            self.disturbance_observer(&arms, &fe, xd[0], integrate, &mut w_d);
+            self.disturbance_observer(arms, &fe, xd[0], integrate, &mut w_d);
         }
+        LinkTorque {
+            x,
+            xd,
+            target,
+            e,
+            s,
+            x1dd_c,
+            e_lambda,
+            e_f,
+            w_d,
+        }
+    }
 
-        // ---- Step 2: desired transmission torque τ_d ----
+    /// Step 2: the desired transmission torque τ_d (paper eq. 40): w_d through the inverse
+    /// of the hysteresis (the reversal rule of `Gains::reversal_rate_nm_s`, or the band rule
+    /// of `Gains::reversal_band_nm`), minus the robust term γ·sat(σ), blended with the
+    /// uncompensated τ_d = w_d by the compensation level.
+    #[inline(always)]
+    fn transmission_torque(
+        &mut self,
+        arms: &[ArmTerms<f32>; 2],
+        tau: &[f32; 4],
+        lt: &LinkTorque,
+    ) -> [f32; 4] {
+        let g = &self.cfg.gains;
+        let hyst = self.cfg.hysteresis;
+        let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
         let h = self.k.con.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
-            let sigma = arms[k].j_inv * h * s;
+            let sigma = arms[k].j_inv * h * lt.s;
             for i in 0..2 {
                 let j = 2 * k + i;
-                let wd = w_d[k][i];
+                let wd = lt.w_d[k][i];
                 let inv = if rev_rate > 0.0 {
                     self.invert_by_command_rate(j, tau[j], wd)
                 } else {
@@ -752,20 +848,52 @@ impl Controller {
                 tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
             }
         }
+        tau_d
+    }
 
-        // ---- Step 3: motor torque u ----
+    /// Step 3: the motor torque u (paper eqs. 43–45) that makes τ follow the command filter's
+    /// τ_c, with the filter's acceleration bounded by the torque headroom; u clamped to
+    /// ±u_max (`true`: a clamp was active). Also decides whether a backlash crossing is under
+    /// way (`Gains::freeze_cross_nm`), which holds step 1's integrators on the next step.
+    #[inline(always)]
+    fn motor_torque(
+        &mut self,
+        arms: &[ArmTerms<f32>; 2],
+        tau: &[f32; 4],
+        tau_dot: &[f32; 4],
+        lt: &LinkTorque,
+        tau_d: &[f32; 4],
+    ) -> ([f32; 4], bool) {
+        let cfg = &self.cfg;
+        let g = &cfg.gains;
+        let dt = cfg.dt_s;
+        let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
+        let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
+        let inv_p_tau_phi = self.k.inv_p_tau_phi;
+        let headroom = g.u_headroom_frac;
+        let h = self.k.con.h;
         let mut u = [0.0f32; 4];
         let mut limited = false;
         let mut crossing = false;
         for k in 0..2 {
-            let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+            let qdd_hat = arms[k].j_inv * (h * lt.x1dd_c - arms[k].jd_qd);
             for i in 0..2 {
                 let j = 2 * k + i;
                 let jm_bar = self.k.jm_bar;
                 let h_m = jm * qdd_hat[i] + tau[j];
+                // u of step 3 for a τ̈_c, with the filter state it gives.
+                let u_for = |a: f32, (tc, tcd): (f32, f32)| {
+                    let e_tau = tau[j] - tc;
+                    let e_tau_dot = tau_dot[j] - tcd;
+                    let s_tau = e_tau_dot + lambda_tau * e_tau;
+                    let v_tau_dot = a - lambda_tau * e_tau_dot;
+                    jm_bar * v_tau_dot + h_m - k_tau * s_tau - p_tau * sat(s_tau * inv_p_tau_phi)
+                };
                 // Torque headroom of the filter's acceleration: u is affine in τ̈_c,
                 // u = u₀ + c_u·τ̈_c (the P_τ term's slope left out, covered by the margin), so
-                // |u| ≤ f·u_max bounds τ̈_c to [lo, hi].
+                // |u| ≤ f·u_max bounds τ̈_c to [lo, hi]. (Computing the bound only where the
+                // unbounded u comes near it was measured on 2026-12-16 under QEMU: the mean step
+                // fell, the worst one, which the budget is about, rose by ~330 instructions.)
                 let (lo, hi) = if headroom > 0.0 {
                     let e0 = tau[j] - (self.tau_c_nm[j] + self.tau_c_dot_nm_s[j] * dt);
                     let ed0 = tau_dot[j] - self.tau_c_dot_nm_s[j];
@@ -773,20 +901,16 @@ impl Controller {
                     let u0 = h_m
                         - jm_bar * lambda_tau * ed0
                         - k_tau * s0
-                        - p_tau * sat(s0 * self.k.inv_p_tau_phi);
+                        - p_tau * sat(s0 * inv_p_tau_phi);
                     let lim = headroom * u_max;
                     ((-lim - u0) * self.k.inv_c_u, (lim - u0) * self.k.inv_c_u)
                 } else {
                     (1.0, -1.0)
                 };
-                let tau_c_dd = self.command_filter(j, tau_d[j], lo, hi);
-                let e_tau = tau[j] - self.tau_c_nm[j];
-                let e_tau_dot = tau_dot[j] - self.tau_c_dot_nm_s[j];
-                let s_tau = e_tau_dot + lambda_tau * e_tau;
-                let v_tau_dot = tau_c_dd - lambda_tau * e_tau_dot;
-                let raw = jm_bar * v_tau_dot + h_m
-                    - k_tau * s_tau
-                    - p_tau * sat(s_tau * self.k.inv_p_tau_phi);
+                let tau_c_dd = self.command_filter_accel(j, tau_d[j], lo, hi);
+                let next = self.command_filter_next(j, tau_c_dd);
+                let raw = u_for(tau_c_dd, next);
+                (self.tau_c_nm[j], self.tau_c_dot_nm_s[j]) = next;
                 let clamped = clamp(raw, -u_max, u_max);
                 limited |= clamped != raw;
                 crossing |= (tau_d[j] - self.tau_c_nm[j]).abs() > freeze_cross;
@@ -794,35 +918,7 @@ impl Controller {
             }
         }
         self.crossing = crossing && freeze_cross > 0.0;
-        let true_ref = target;
-        // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
-        // is built from (a saturated u can look finite when its input is not), and the measured
-        // force errors, which the integrators ignore while a crossing holds them.
-        let mut probe = x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
-        probe += e_lambda + e_f[0] + e_f[1];
-        for j in 0..4 {
-            probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
-        }
-        *out = ControlOutput {
-            u_nm: u,
-            telemetry: Telemetry {
-                e_m: x[0] - true_ref.x_m,
-                ed_m_s: xd[0] - true_ref.xd_m_s,
-                e_lambda_n: e_lambda,
-                e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
-            },
-            w_d_nm: [w_d[0][0], w_d[0][1], w_d[1][0], w_d[1][1]],
-            tau_d_nm: tau_d,
-            w_hat_nm: self.w_hat_nm,
-            gains: self.a_hat,
-            torque_limited: limited,
-            e_track_m: e,
-            model_fault: if probe.is_finite() {
-                ModelFault::None
-            } else {
-                ModelFault::NonFinite
-            },
-        };
+        (u, limited)
     }
 }
 
@@ -847,6 +943,267 @@ mod tests {
             ..d
         };
         assert_eq!(c.check(), Err("dt_s must be > 0"));
+    }
+
+    /// Default gains with ω_f = 150 rad/s, A = 5 000 N·m/s², dt = 1 ms: the numbers the
+    /// hand computations below use.
+    fn ctl() -> Controller {
+        let c = Controller::new(ControllerConfig::default());
+        let g = &c.cfg.gains;
+        assert_eq!(
+            (g.cmd_filter_rad_s, g.cmd_accel_max_nm_s2, c.cfg.dt_s),
+            (150.0, 5000.0, 1e-3)
+        );
+        c
+    }
+
+    fn near(a: f32, b: f64, tol: f64) -> bool {
+        (f64::from(a) - b).abs() <= tol * b.abs().max(1.0)
+    }
+
+    #[test]
+    fn command_filter_is_linear_for_small_moves() {
+        // |d| = 0.01 N·m < 4A/ω² = 0.889 N·m: velocity target ω/2·d, gain 2ω, so
+        // τ̈_c = 2ω(ω/2·d − v) = ω²·d − 2ω·v = 22 500·0.01 − 300·0.2 = 165 N·m/s².
+        let mut c = ctl();
+        c.tau_c_nm[1] = 3.0;
+        c.tau_c_dot_nm_s[1] = 0.2;
+        let a = c.command_filter_accel(1, 3.01, 1.0, -1.0);
+        assert!(near(a, 165.0, 1e-5), "{a}");
+        // Semi-implicit Euler: τ̇ = 0.2 + 165e-3 = 0.365, τ_c = 3 + 0.365e-3.
+        let (tc, tcd) = c.command_filter_next(1, a);
+        assert!(
+            near(tcd, 0.365, 1e-5) && near(tc, 3.000365, 1e-7),
+            "{tc} {tcd}"
+        );
+        // Nothing is stored until the caller commits.
+        assert_eq!((c.tau_c_nm[1], c.tau_c_dot_nm_s[1]), (3.0, 0.2));
+    }
+
+    #[test]
+    fn command_filter_follows_the_braking_curve_for_large_moves() {
+        // d = 2 N·m beyond the gap: v* = √(A·d) = 100 N·m/s. From v = 90: 2ω(v* − v) =
+        // 3 000 N·m/s² (inside ±A); from rest it would be 30 000, bounded to A.
+        let mut c = ctl();
+        c.tau_c_dot_nm_s[0] = 90.0;
+        let a = c.command_filter_accel(0, 2.0, 1.0, -1.0);
+        assert!(near(a, 3000.0, 1e-4), "{a}");
+        c.tau_c_dot_nm_s[0] = 0.0;
+        assert_eq!(c.command_filter_accel(0, 2.0, 1.0, -1.0), 5000.0);
+        assert_eq!(c.command_filter_accel(0, -2.0, 1.0, -1.0), -5000.0);
+        // A headroom bound [lo, hi] with lo ≤ hi clamps further.
+        assert_eq!(c.command_filter_accel(0, 2.0, -10.0, 40.0), 40.0);
+    }
+
+    /// What `step_into` derives before step 1.
+    struct Sensed {
+        tau: [f32; 4],
+        tau_dot: [f32; 4],
+        arms: [ArmTerms<f32>; 2],
+    }
+
+    /// What `step_into` derives before step 1 (τ, τ̇, the terms; start and observer run).
+    fn sensed(c: &mut Controller, m: &Measurement) -> Sensed {
+        let g = c.cfg.object.g_m_s2;
+        let v = |a: &[f32; 4], k: usize| Vector2::new(a[2 * k], a[2 * k + 1]);
+        let arms = [0, 1].map(|k| {
+            c.cfg.arms[k]
+                .terms(&v(&m.q_rad, k), &v(&m.qd_rad_s, k), g)
+                .expect("regular pose")
+        });
+        let km = c.cfg.km_nm_rad;
+        let tau = core::array::from_fn(|j| km * (m.qm_rad[j] - m.q_rad[j]));
+        let tau_dot = core::array::from_fn(|j| km * (m.qmd_rad_s[j] - m.qd_rad_s[j]));
+        if !c.started {
+            c.start(m, &arms, &tau);
+        }
+        c.observe(&tau);
+        Sensed { tau, tau_dot, arms }
+    }
+
+    /// The state of a controller at rest at the default start pose, as the plant starts.
+    fn at_rest() -> (Controller, Measurement) {
+        let c = ctl();
+        let cfg = c.cfg;
+        let x = cfg.object.position(0.1);
+        let mut m = Measurement::default();
+        for k in 0..2 {
+            let q = cfg.arms[k].ik(&x).expect("reachable");
+            m.q_rad[2 * k] = q[0];
+            m.q_rad[2 * k + 1] = q[1];
+        }
+        for j in 0..4 {
+            m.qm_rad[j] = m.q_rad[j] + 0.05;
+        }
+        m.lambda_n = cfg.lambda_d_n;
+        (c, m)
+    }
+
+    #[test]
+    fn motor_torque_at_rest_on_its_command_is_the_transmission_torque() {
+        // τ_c = τ_d = τ, τ̇ = τ̇_c = 0, q̈ commanded 0 (q̇ = 0, ẍ1_c = 0): every error term is
+        // zero and u = J_m·q̈ + τ = τ = K_m·(q_m − q) = 100·0.05 = 5 N·m per joint.
+        let (mut c, m) = at_rest();
+        let sn = sensed(&mut c, &m);
+        c.tau_c_nm = sn.tau;
+        c.tau_c_dot_nm_s = [0.0; 4];
+        let lt = LinkTorque {
+            x: Vector2::zeros(),
+            xd: Vector2::zeros(),
+            target: RefSample {
+                x_m: 0.0,
+                xd_m_s: 0.0,
+                xdd_m_s2: 0.0,
+            },
+            e: 0.0,
+            s: 0.0,
+            x1dd_c: 0.0,
+            e_lambda: 0.0,
+            e_f: Vector2::zeros(),
+            w_d: [Vector2::zeros(); 2],
+        };
+        let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &sn.tau);
+        for j in 0..4 {
+            assert!(near(u[j], 5.0, 1e-5), "joint {j}: {}", u[j]);
+        }
+        assert!(!limited && !c.crossing);
+
+        // A small step of τ_d on joint 2 (δ = 0.01 N·m): τ̈_c = ω²δ = 225, and with
+        // e_τ = −a·dt², ė_τ = −a·dt, s_τ = ė_τ + Λ_τ·e_τ:
+        // u = J̄_m(a − Λ_τ·ė_τ) + τ − K_τ·s_τ − P_τ·sat(s_τ/φ_τ).
+        c.tau_c_nm = sn.tau;
+        let mut tau_d = sn.tau;
+        tau_d[2] += 0.01;
+        let (u, _) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &tau_d);
+        // The nominal J_m is 5.5 kg·m² (the true plant's 5 plus 10 %), K_m 100 N·m/rad.
+        assert_eq!((c.cfg.jm_kg_m2, c.cfg.km_nm_rad), (5.5, 100.0));
+        let (a, dt, lam, jm_bar) = (225.0f64, 1e-3, 50.0, 5.5 / 100.0);
+        let (e, ed) = (-a * dt * dt, -a * dt);
+        let s_tau = ed + lam * e;
+        let want = jm_bar * (a - lam * ed) + 5.0 - 10.0 * s_tau - 0.5 * (s_tau / 20.0);
+        // f32: τ_c = 5.000225 is stored to 0.24 µN·m, which K_τ·Λ_τ = 500 turns into ~1e-4 N·m.
+        assert!(near(u[2], want, 5e-5), "{} vs {want}", u[2]);
+        assert!(near(u[0], 5.0, 1e-5));
+    }
+
+    #[test]
+    fn headroom_bounds_the_filter_so_u_stays_within_its_fraction_of_the_limit() {
+        // A 100 N·m step of τ_d from rest: the braking curve asks for A = 5 000 N·m/s², which
+        // alone would give u ≈ J̄_m·A·(1 + Λ_τ·dt) + … ≈ 290 N·m; the headroom keeps u within
+        // 0.9·200 N·m plus the P_τ term's swing 2·P_τ, which the affine bound leaves out.
+        let (mut c, m) = at_rest();
+        let sn = sensed(&mut c, &m);
+        c.tau_c_nm = sn.tau;
+        let lt = LinkTorque {
+            x: Vector2::zeros(),
+            xd: Vector2::zeros(),
+            target: RefSample {
+                x_m: 0.0,
+                xd_m_s: 0.0,
+                xdd_m_s2: 0.0,
+            },
+            e: 0.0,
+            s: 0.0,
+            x1dd_c: 0.0,
+            e_lambda: 0.0,
+            e_f: Vector2::zeros(),
+            w_d: [Vector2::zeros(); 2],
+        };
+        let mut tau_d = sn.tau;
+        tau_d[1] += 100.0;
+        let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &tau_d);
+        assert!(!limited, "the clamp at u_max must not be needed");
+        assert!(u[1] <= 180.0 + 2.0 * 0.5 && u[1] > 170.0, "u = {}", u[1]);
+        assert!(c.tau_c_dot_nm_s[1] > 0.0 && c.tau_c_dot_nm_s[1] < 5.0);
+        assert!(c.crossing, "a 100 N·m gap is a crossing in progress");
+        // Without the headroom the same step saturates.
+        let (mut c2, _) = at_rest();
+        c2.cfg.gains.u_headroom_frac = 0.0;
+        c2.k = Derived::new(&c2.cfg);
+        let sn2 = sensed(&mut c2, &m);
+        c2.tau_c_nm = sn2.tau;
+        let (u2, limited2) = c2.motor_torque(&sn2.arms, &sn2.tau, &sn2.tau_dot, &lt, &tau_d);
+        assert!(limited2 && u2[1] == 200.0, "u = {}", u2[1]);
+    }
+
+    #[test]
+    fn adaptation_acts_outside_its_dead_zone_and_stops_at_the_projection() {
+        // First step from rest with the wrist moving at ẋ1 = 0.1 m/s: the blended reference
+        // starts at rest on the measured x1, so e = 0, s = ė = 0.1 m/s, beyond the 5 mm/s dead
+        // zone: â0 = κ·1·(|s| − dz)·dt = 100·0.095·1e-3 = 9.5e-3.
+        let (mut c, mut m) = at_rest();
+        let sn = sensed(&mut c, &m);
+        let qd = sn.arms[0].j_inv * c.k.con.h * 0.1;
+        let qd1 = sn.arms[1].j_inv * c.k.con.h * 0.1;
+        m.qd_rad_s = [qd[0], qd[1], qd1[0], qd1[1]];
+        m.qmd_rad_s = m.qd_rad_s;
+        let mut c = Controller::new(c.cfg);
+        let out = c.step(&m);
+        assert!(near(out.gains[0], 9.5e-3, 1e-3), "{:?}", out.gains);
+        // The regressor's second entry is ‖x‖ of the wrist, the third ‖ẋ‖² = 0.1²·(1 + tan²α).
+        let x = c.k.con.h * 0.1;
+        let want2 = 100.0 * f64::from(x.norm_squared()) * 0.095 * 1e-3;
+        assert!(
+            near(out.gains[2], want2, 1e-3),
+            "{:?} vs {want2}",
+            out.gains
+        );
+        // Inside the dead zone nothing moves.
+        let mut c = Controller::new(c.cfg);
+        let mut slow = m;
+        for j in 0..4 {
+            slow.qd_rad_s[j] = m.qd_rad_s[j] * 0.04; // ẋ1 = 4 mm/s
+        }
+        slow.qmd_rad_s = slow.qd_rad_s;
+        assert_eq!(c.step(&slow).gains, [0.0; 3]);
+        // Projection: a huge κ stops each gain at its bound a_max.
+        let mut cfg = c.cfg;
+        cfg.gains.kappa = 1e9;
+        let mut c = Controller::new(cfg);
+        assert_eq!(c.step(&m).gains, cfg.gains.a_max);
+    }
+
+    #[test]
+    fn reversal_rule_turns_on_the_filtered_command_rate() {
+        // The rate filter's gain is dt/(τ_f + dt) = 1/11. A w_d falling by 10 mN·m per step
+        // (−10 N·m/s) gives a filtered rate of −0.909 N·m/s after one step, past the 0.5
+        // threshold: the direction turns. Falling by 5 mN·m (−0.4545) it does not.
+        for (drop, turns) in [(0.01f32, true), (0.005, false)] {
+            let mut c = ctl();
+            c.w_hat_nm[0] = 1.0;
+            c.tau_dir[0] = 1.0;
+            let w_d0 = 1.0;
+            c.invert_by_command_rate(0, 0.3, w_d0);
+            assert_eq!(
+                c.w_d_rate_nm_s[0], 0.0,
+                "the first sample only primes the filter"
+            );
+            c.invert_by_command_rate(0, 0.3, w_d0 - drop);
+            let want = -f64::from(drop) / 1e-3 / 11.0;
+            assert!(
+                near(c.w_d_rate_nm_s[0], want, 1e-4),
+                "{}",
+                c.w_d_rate_nm_s[0]
+            );
+            assert_eq!(c.tau_dir[0] < 0.0, turns, "drop {drop}");
+        }
+    }
+
+    #[test]
+    fn reversal_rule_holds_the_last_inverse_while_w_d_lies_behind() {
+        // Direction up, w_d below ŵ without a reversal of the command's rate: the last
+        // τ_inv is held; once w_d is ahead of ŵ the exact inverse along the direction is used.
+        let mut c = ctl();
+        c.w_hat_nm[3] = 2.0;
+        c.tau_dir[3] = 1.0;
+        c.tau_inv_nm[3] = 0.7;
+        assert_eq!(c.invert_by_command_rate(3, 0.6, 1.99), 0.7);
+        let h = c.cfg.hysteresis;
+        let want = h.inverse_along(2.0, 0.6, 2.05, 1.0).unwrap();
+        assert_eq!(c.invert_by_command_rate(3, 0.6, 2.05), want);
+        assert!(want > 0.6, "moving up along the branch");
+        // And the inverse reaches its target: advancing the model to it gives w_d back.
+        assert!((h.advance(2.0, 0.6, want) - 2.05).abs() < 1e-5);
     }
 
     #[test]
