@@ -40,9 +40,13 @@ fn inputs(def: &FrameDef, rng: &mut Rng, case: usize) -> Vec<f64> {
                 // ranges come from the table and are the same in the DBC.
                 let lo = if s.name == "command" { 1 } else { 0 };
                 let hi = s.max as u64;
+                // Status' step-cost signals: their maximum is the "not available" marker of all
+                // three at once (case 0), so a random pick stays below it.
+                let marker = s.name.starts_with("step");
                 match case % 3 {
                     0 => hi as f64,
                     1 => lo as f64,
+                    _ if marker => (lo + rng.below(hi - lo)) as f64,
                     _ => (lo + rng.below(hi - lo + 1)) as f64,
                 }
             }
@@ -136,6 +140,11 @@ fn build(kind: FrameKind, v: &[f64]) -> Message {
             reject_count: v[11] as u16,
             lost_count: v[12] as u16,
             supervisor_trips: v[13] as u8,
+            step_cost: (v[14] < f64::from(STEP_COST_NOT_AVAILABLE)).then(|| StepCost {
+                mean_cycles: v[14] as u16,
+                max_cycles: v[15] as u16,
+                over_budget: v[16] as u16,
+            }),
         }),
         FrameKind::Command => Message::Command(Command {
             command: CommandKind::from_code(v[2] as u8).unwrap(),

@@ -235,8 +235,9 @@ mod tests {
             w.cycle,
             w.load() * 100.0
         );
-        // The worst cycle is an even one with Telemetry in it.
-        assert!(crate::FrameKind::Telemetry.def().schedule.due(w.cycle));
+        // The worst cycle is the one with Status in it: 32 bytes since it carries the step
+        // cost, longer than Telemetry's 20 (an even cycle was the worst before).
+        assert!(crate::FrameKind::Status.def().schedule.due(w.cycle));
         let c = control_path_with_events();
         assert!(
             c.load() <= MAX_LOAD,

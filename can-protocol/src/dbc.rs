@@ -143,6 +143,13 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
                     RejectReason::ALL,
                     RejectReason::code,
                 )?,
+                "step_mean_cycles" | "step_max_cycles" | "steps_over_budget" => writeln!(
+                    w,
+                    "VAL_ {} {} {} \"SNA\" ;",
+                    d.id,
+                    s.name,
+                    crate::STEP_COST_NOT_AVAILABLE
+                )?,
                 _ => {}
             }
         }

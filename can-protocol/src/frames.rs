@@ -168,7 +168,14 @@ const STATUS_SIGS: &[Signal] = &[
     uint("reject_count", 120, 16, 65535, ""),
     uint("lost_count", 136, 16, 65535, ""),
     uint("supervisor_trips", 152, 8, 255, ""),
+    uint("step_mean_cycles", 160, 16, 65535, "cycles"),
+    uint("step_max_cycles", 176, 16, 65535, "cycles"),
+    uint("steps_over_budget", 192, 16, 65535, ""),
 ];
+
+/// The raw value of the three step-cost signals of Status when the sender has no figure (a host
+/// node, or a firmware image before its first report window): "not available".
+pub const STEP_COST_NOT_AVAILABLE: u16 = u16::MAX;
 
 const COMMAND_SIGS: &[Signal] = &[
     crc_sig("crc"),
@@ -305,7 +312,7 @@ pub const DEFS: [FrameDef; 11] = [
         FrameKind::Status,
         "Status",
         0x150,
-        20,
+        32,
         Sender::Controller,
         Schedule::Slotted {
             period: LOW_RATE_PERIOD,
@@ -432,6 +439,24 @@ pub struct Status {
     /// at its limit too long, model faults; saturating at 255). Fits the 8 bits that were
     /// spare in the 20-byte frame, so the frame length and the bus load are unchanged.
     pub supervisor_trips: u8,
+    /// The firmware's measured control-step cost over its last report window; `None` (all
+    /// three signals [`STEP_COST_NOT_AVAILABLE`]) when the sender measures none.
+    pub step_cost: Option<StepCost>,
+}
+
+/// Cost of the control step (sensor frame in → TorqueCmd queued) over one report window of the
+/// firmware (1000 steps), in its board counter's units: DWT cycles on the STM32G474,
+/// instructions under QEMU `-icount` (counted as one cycle each). On the wire each field
+/// saturates at 65 534, since 65 535 means "not available".
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct StepCost {
+    /// Mean cycles per step.
+    pub mean_cycles: u16,
+    /// Largest step.
+    pub max_cycles: u16,
+    /// Steps above the step budget (the firmware's `STEP_BUDGET_UNITS`, 20 µs at 170 MHz).
+    pub over_budget: u16,
 }
 
 /// A command (HIL → controller).
@@ -776,6 +801,14 @@ impl Message {
                 w.int(sigs, 11, m.reject_count as u32);
                 w.int(sigs, 12, m.lost_count as u32);
                 w.int(sigs, 13, m.supervisor_trips as u32);
+                let na = u32::from(STEP_COST_NOT_AVAILABLE);
+                let wire = |v: u16| u32::from(v).min(na - 1);
+                let (mean, max, over) = m.step_cost.map_or((na, na, na), |c| {
+                    (wire(c.mean_cycles), wire(c.max_cycles), wire(c.over_budget))
+                });
+                w.int(sigs, 14, mean);
+                w.int(sigs, 15, max);
+                w.int(sigs, 16, over);
                 w.finish(counter)
             }
             Message::Command(m) => {
@@ -949,6 +982,19 @@ impl<'a> FrameView<'a> {
                     reject_count: r.int(11)? as u16,
                     lost_count: r.int(12)? as u16,
                     supervisor_trips: r.int(13)? as u8,
+                    step_cost: {
+                        let na = u32::from(STEP_COST_NOT_AVAILABLE);
+                        let (mean, max, over) = (r.int(14)?, r.int(15)?, r.int(16)?);
+                        if mean == na || max == na || over == na {
+                            None
+                        } else {
+                            Some(StepCost {
+                                mean_cycles: mean as u16,
+                                max_cycles: max as u16,
+                                over_budget: over as u16,
+                            })
+                        }
+                    },
                 })
             }
             FrameKind::Command => {
@@ -1034,6 +1080,11 @@ mod tests {
                 reject_count: 65535,
                 lost_count: 3,
                 supervisor_trips: 7,
+                step_cost: Some(StepCost {
+                    mean_cycles: 4751,
+                    max_cycles: 65534,
+                    over_budget: 1000,
+                }),
             }),
             Message::Telemetry(Telemetry {
                 e_m: 0.000123,
@@ -1042,6 +1093,54 @@ mod tests {
                 e_fi_n: [1.0, -1.0, 999.0, -0.002],
             }),
         ]
+    }
+
+    #[test]
+    fn status_step_cost_not_available_and_saturation() {
+        let Some(&Message::Status(base)) = sample_messages()
+            .iter()
+            .find(|m| matches!(m, Message::Status(_)))
+        else {
+            panic!("no Status sample")
+        };
+        let round = |step_cost| {
+            let m = Message::Status(Status { step_cost, ..base });
+            let raw = m.encode(3).frame;
+            let Ok(Decoded {
+                message: Message::Status(s),
+                ..
+            }) = Message::decode(&raw)
+            else {
+                panic!("Status does not decode")
+            };
+            (raw, s.step_cost)
+        };
+        let (raw, back) = round(None);
+        assert_eq!(back, None);
+        assert_eq!(&raw.data()[20..26], &[0xFF; 6], "65 535 in all three");
+        let top = StepCost {
+            mean_cycles: u16::MAX,
+            max_cycles: u16::MAX,
+            over_budget: u16::MAX,
+        };
+        let (raw, back) = round(Some(top));
+        let below = u16::MAX - 1;
+        assert_eq!(
+            back,
+            Some(StepCost {
+                mean_cycles: below,
+                max_cycles: below,
+                over_budget: below
+            }),
+            "a measured figure saturates below the marker"
+        );
+        assert_eq!(&raw.data()[20..22], &below.to_le_bytes());
+        let cost = StepCost {
+            mean_cycles: 0,
+            max_cycles: 5145,
+            over_budget: 3,
+        };
+        assert_eq!(round(Some(cost)).1, Some(cost));
     }
 
     #[test]

@@ -27,8 +27,8 @@ pub use codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
 pub use e2e::{E2eChecker, E2eStatus, TxCounter};
 pub use frames::{
     encode_sensor_set, Arm, Command, CycleStart, Decoded, EncodeReport, Encoded, Fault, Forces,
-    FrameKind, FrameView, Heartbeat, JointState, Message, Status, Telemetry, TorqueCmd, CYCLE_US,
-    DEFS, LOW_RATE_PERIOD,
+    FrameKind, FrameView, Heartbeat, JointState, Message, Status, StepCost, Telemetry, TorqueCmd,
+    CYCLE_US, DEFS, LOW_RATE_PERIOD, STEP_COST_NOT_AVAILABLE,
 };
 pub use raw::{RawFrame, RawFrameError, MAX_DATA_LEN};
 pub use signal::{EncodeFlag, FrameDef, Schedule, Sender, Signal, SignalKind};

@@ -70,7 +70,9 @@ fn message() -> impl Strategy<Value = Message> {
             [f(838.0), f(838.0), f(838.0)],
             prop::option::of(prop::sample::select(RejectReason::ALL)),
             any::<u16>(),
-            (any::<u16>(), any::<u8>())
+            (any::<u16>(), any::<u8>()),
+            // 65 535 is the "not available" marker, so a measured figure stops below it.
+            prop::option::of((0..u16::MAX, 0..u16::MAX, 0..u16::MAX))
         )
             .prop_map(
                 |(
@@ -81,6 +83,7 @@ fn message() -> impl Strategy<Value = Message> {
                     last_reject,
                     reject_count,
                     (lost_count, supervisor_trips),
+                    step,
                 )| Message::Status(Status {
                     state,
                     fault,
@@ -91,7 +94,12 @@ fn message() -> impl Strategy<Value = Message> {
                     last_reject,
                     reject_count,
                     lost_count,
-                    supervisor_trips
+                    supervisor_trips,
+                    step_cost: step.map(|(mean_cycles, max_cycles, over_budget)| StepCost {
+                        mean_cycles,
+                        max_cycles,
+                        over_budget
+                    }),
                 })
             ),
         command().prop_map(|command| Message::Command(Command { command })),

@@ -18,8 +18,8 @@
 
 use can_protocol::{
     CommandKind, E2eChecker, E2eStatus, Fault, FaultCode, FrameKind, FrameView, Heartbeat, Message,
-    NodeState, RawFrame, RejectReason, Sender, Status, Telemetry, TorqueCmd, TxCounter, CYCLE_US,
-    LOW_RATE_PERIOD,
+    NodeState, RawFrame, RejectReason, Sender, Status, StepCost, Telemetry, TorqueCmd, TxCounter,
+    CYCLE_US, LOW_RATE_PERIOD,
 };
 use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement, ModelFault};
 
@@ -180,6 +180,8 @@ pub struct Node<L: ControlLaw = Controller> {
     hil_state: Option<NodeState>,
     deferred: Option<Deferred>,
     supervisor: Supervisor,
+    /// The firmware's last step-cost window, reported in Status ([`Node::set_step_cost`]).
+    step_cost: Option<StepCost>,
 }
 
 /// The frames of a completed sensor set that follow its `TorqueCmd`.
@@ -223,6 +225,7 @@ impl<L: ControlLaw> Node<L> {
             hil_state: None,
             deferred: None,
             supervisor: Supervisor::new(cfg.supervisor, cfg.cycle_us),
+            step_cost: None,
         }
     }
 
@@ -417,6 +420,12 @@ impl<L: ControlLaw> Node<L> {
         self.latch(code, out);
     }
 
+    /// The control-step cost the board measured over its last report window, sent in every
+    /// following Status frame (`None`, the default: "not available", as on a host node).
+    pub fn set_step_cost(&mut self, cost: Option<StepCost>) {
+        self.step_cost = cost;
+    }
+
     /// The supervisor's check of the step of cycle `k` (its output was used).
     fn supervise(&mut self, k: u32, out: &mut impl FrameSink) {
         let (Some(o), Some(m)) = (self.last_output(), self.last_measurement.as_ref()) else {
@@ -566,6 +575,7 @@ impl<L: ControlLaw> Node<L> {
             reject_count: sat16(c.rejected_total()),
             lost_count: sat16(c.lost_frames),
             supervisor_trips: c.supervisor_trips.min(u8::MAX as u32) as u8,
+            step_cost: self.step_cost,
         });
         out.send_message(&m, self.tx.status.next_counter());
     }

@@ -1134,3 +1134,31 @@ fn non_finite_model_term_latches_its_code_before_the_torque_goes_out() {
     assert!(h.node.last_output().is_none());
     assert_eq!(h.node.counters().supervisor_trips, 1);
 }
+
+#[test]
+fn status_carries_the_step_cost_the_board_set() {
+    let mut h = Hil::running();
+    let status = |h: &Hil| match h.sent(FrameKind::Status).last().copied() {
+        Some((_, Message::Status(s))) => s,
+        _ => panic!("no Status sent"),
+    };
+    while h.k % 100 != 6 {
+        h.cycle();
+    }
+    assert_eq!(
+        status(&h).step_cost,
+        None,
+        "nothing measured: not available"
+    );
+    let cost = can_protocol::StepCost {
+        mean_cycles: 4751,
+        max_cycles: 5145,
+        over_budget: 998,
+    };
+    h.node.set_step_cost(Some(cost));
+    h.cycle();
+    while h.k % 100 != 6 {
+        h.cycle();
+    }
+    assert_eq!(status(&h).step_cost, Some(cost));
+}

@@ -8,7 +8,7 @@
 //! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
 //! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
-use can_protocol::{FrameKind, NodeState, RawFrame};
+use can_protocol::{FrameKind, NodeState, RawFrame, StepCost};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
@@ -209,6 +209,13 @@ impl App {
         if self.stats.count >= REPORT_EVERY {
             let s = self.stats.take();
             let cy = self.cycle_stats.take();
+            // The same window in Status (`step_*` signals), for a host that sees only the bus.
+            let sat = |v: u32| v.min(u32::from(u16::MAX)) as u16;
+            self.node.set_step_cost(Some(StepCost {
+                mean_cycles: sat(s.mean()),
+                max_cycles: sat(s.max),
+                over_budget: sat(s.over_budget),
+            }));
             let c = self.node.counters();
             info!(
                 "step n={} mean={} max={} {} over={} steps={} rejected={} dropped_tx={}",

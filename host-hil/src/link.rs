@@ -115,6 +115,9 @@ pub struct LinkStats {
     pub status_torque_limited: u64,
     /// The controller's supervisor trips from its last Status frame.
     pub controller_supervisor_trips: u8,
+    /// The controller's control-step cost from its last Status frame (a firmware board's own
+    /// DWT figure; `None` from a host node, or before the board's first report window).
+    pub controller_step_cost: Option<can_protocol::StepCost>,
     /// Frames sent with a saturated or NaN signal, by frame name.
     pub tx_flagged: BTreeMap<String, u64>,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
@@ -289,6 +292,7 @@ impl CanLink {
                 self.last.output.torque_limited = s.torque_limited;
                 self.stats.status_torque_limited += u64::from(s.torque_limited);
                 self.stats.controller_supervisor_trips = s.supervisor_trips;
+                self.stats.controller_step_cost = s.step_cost;
                 self.stats.controller_rejects = (
                     s.reject_count,
                     s.lost_count,
@@ -585,6 +589,15 @@ impl Endpoint for CanLink {
         m.insert(
             "controller_supervisor_trips".into(),
             json!(s.controller_supervisor_trips),
+        );
+        // From the bus, so it comes from a real board as from QEMU (whose log gives
+        // `firmware_step` too); null when the controller reports none.
+        m.insert(
+            "controller_step_cost".into(),
+            s.controller_step_cost.map_or(Value::Null, |c| {
+                json!({"mean_cycles": c.mean_cycles, "max_cycles": c.max_cycles,
+                    "over_budget": c.over_budget, "source": "Status"})
+            }),
         );
         m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
         m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));
