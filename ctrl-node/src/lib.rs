@@ -8,11 +8,13 @@
 //! - [`clock`]: the node's time (wall clock, or the plant's time in lockstep sessions).
 //! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
 //! - [`supervisor`]: the loop supervisor (divergence, lift-off, long torque saturation).
+//! - [`can_bus`]: the CAN controller's error states, bus-off fault and recovery.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod assembler;
+pub mod can_bus;
 pub mod clock;
 pub mod law;
 pub mod node;

@@ -8,7 +8,7 @@
 //! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
 //! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
-use can_protocol::{FrameKind, NodeState, RawFrame, StepCost};
+use can_protocol::{FaultCode, FrameKind, NodeState, RawFrame, StepCost};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
@@ -171,6 +171,19 @@ impl App {
         }
         self.report::<T>();
         any
+    }
+
+    /// A fault the board found (bus-off): [`Node::raise_fault`], then the driver enable follows
+    /// the node (low) before its Fault frame is queued.
+    pub fn raise_fault<C, T, EN, LED>(&mut self, code: FaultCode, io: &mut Io<C, T, EN, LED>)
+    where
+        C: CanPort,
+        EN: OutputPin,
+        LED: OutputPin,
+    {
+        self.out.clear();
+        self.node.raise_fault(code, &mut self.out);
+        self.flush(io);
     }
 
     /// Sends the frames in `self.out`.

@@ -5,6 +5,7 @@
 #![no_main]
 #![deny(unsafe_code)]
 
+use can_protocol::FaultCode;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use ctrl_node::ClockMode;
 use defmt_rtt as _;
@@ -36,7 +37,25 @@ fn main() -> ! {
     // A real bus runs in real time: the node's watchdog counts board time (DWT).
     let mut app = App::new(ClockMode::Wall);
     loop {
-        if !app.poll(&mut io) {
+        let busy = app.poll(&mut io);
+        let bus = io.can.poll_bus();
+        if bus.raise_bus_off {
+            app.raise_fault(FaultCode::BusOff, &mut io);
+        }
+        if let Some((from, to)) = bus.changed {
+            let c = io.can.bus().counts();
+            defmt::warn!(
+                "can: {} -> {} (warnings {}, passive {}, bus-off {}, recovered {}, tx overflows {})",
+                from,
+                to,
+                c.warnings,
+                c.passives,
+                c.bus_offs,
+                c.recoveries,
+                c.tx_overflows
+            );
+        }
+        if !busy {
             // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,
             // and the DWT counter keeps counting in sleep.
             cortex_m::asm::wfi();

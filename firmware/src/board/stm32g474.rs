@@ -21,6 +21,7 @@ use core::num::{NonZeroU16, NonZeroU8};
 use can_protocol::RawFrame;
 use cortex_m::peripheral::{DCB, DWT};
 use critical_section::Mutex;
+use ctrl_node::can_bus::{BusMonitor, BusReading, BusUpdate};
 use embedded_hal::digital::{ErrorType, OutputPin, StatefulOutputPin};
 use fdcan::config::{DataBitTiming, FrameTransmissionConfig, NominalBitTiming};
 use fdcan::filter::{Action, Filter, FilterType, StandardFilter, StandardFilterSlot};
@@ -254,13 +255,25 @@ pub fn init_fdcan(rcc: &pac::RCC, cycle_start_id: u16) -> FdCanPort {
         StandardFilter::accept_all_into_fifo0(),
     );
     can.enable_interrupt_line(InterruptLine::_0, true);
-    can.enable_interrupts(Interrupts::RX_FIFO0_NEW_MSG | Interrupts::RX_FIFO1_NEW_MSG);
+    // The error-state changes too, so that a bus-off wakes the main loop from WFI even on a
+    // silent bus; the loop reads the state itself (FdCanPort::poll_bus), the handler only
+    // acknowledges them.
+    can.enable_interrupts(
+        Interrupts::RX_FIFO0_NEW_MSG
+            | Interrupts::RX_FIFO1_NEW_MSG
+            | Interrupts::BUS_OFF
+            | Interrupts::ERR_PASSIVE
+            | Interrupts::WARNING_STATUS,
+    );
     let can = can.into_normal();
     let (_ctrl, tx, rx0, rx1) = can.split();
     critical_section::with(|cs| RX_PARTS.borrow_ref_mut(cs).replace((rx0, rx1)));
     // SAFETY: the handler only touches state behind critical-section mutexes set up above.
     unsafe { cortex_m::peripheral::NVIC::unmask(pac::Interrupt::FDCAN1_IT0) };
-    FdCanPort { tx, tx_dropped: 0 }
+    FdCanPort {
+        tx,
+        bus: BusMonitor::new(),
+    }
 }
 
 fn drain<F: fdcan::FifoNr>(
@@ -296,17 +309,25 @@ fn FDCAN1_IT0() {
             drain(rx0, &mut q, &mut dropped);
         }
     });
-    // SAFETY: IR is write-1-to-clear; only this handler clears the RX new-message flags.
+    // SAFETY: IR is write-1-to-clear; only this handler clears these flags (the error-state
+    // flags only wake the main loop, which reads the state from PSR, not from IR).
     let regs = unsafe { &*pac::FDCAN1::PTR };
     regs.ir().write(|w| unsafe {
-        w.bits((Interrupt::RxFifo0NewMsg as u32) | (Interrupt::RxFifo1NewMsg as u32))
+        w.bits(
+            (Interrupt::RxFifo0NewMsg as u32)
+                | (Interrupt::RxFifo1NewMsg as u32)
+                | (Interrupt::BusOff as u32)
+                | (Interrupt::ErrPassive as u32)
+                | (Interrupt::WarningStatus as u32),
+        )
     });
 }
 
-/// FDCAN1 as the loop's frame port.
+/// FDCAN1 as the loop's frame port, with its error state.
 pub struct FdCanPort {
     tx: Tx<Can1, NormalOperationMode>,
-    tx_dropped: u32,
+    /// Error state and counts (ctrl-node's hardware-independent bus state machine).
+    bus: BusMonitor,
 }
 
 impl FdCanPort {
@@ -314,8 +335,40 @@ impl FdCanPort {
     pub fn dropped(&self) -> (u32, u32) {
         (
             critical_section::with(|cs| *RX_DROPPED.borrow_ref(cs)),
-            self.tx_dropped,
+            self.bus.counts().tx_overflows,
         )
+    }
+
+    /// The error state machine (state and counts).
+    pub fn bus(&self) -> &BusMonitor {
+        &self.bus
+    }
+
+    /// Reads FDCAN1's error counters and state (ECR, PSR, CCCR.INIT), updates the bus state
+    /// machine and, when it asks for it, starts the bus-off recovery by clearing CCCR.INIT
+    /// (RM0440 §44.3.2: the FDCAN then waits for 129 occurrences of bus idle, 11 recessive bits
+    /// each, before it takes part in bus traffic again). The caller raises the BusOff fault.
+    /// Three register reads: call it from the main loop, not from the control step.
+    pub fn poll_bus(&mut self) -> BusUpdate {
+        // SAFETY: read-only accesses to ECR and PSR, and (below) one write of CCCR.INIT while
+        // the FDCAN is in init mode after bus-off; nothing else in the image touches CCCR after
+        // init_fdcan. Reading PSR resets its last-error codes, which nothing here uses.
+        let regs = unsafe { &*pac::FDCAN1::PTR };
+        let ecr = regs.ecr().read();
+        let psr = regs.psr().read();
+        let reading = BusReading {
+            tec: u16::from(ecr.tec().bits()),
+            rec: u16::from(ecr.rec().bits()),
+            warning: psr.ew().bit_is_set(),
+            passive: psr.ep().bit_is_set() || ecr.rp().bit_is_set(),
+            bus_off: psr.bo().bit_is_set(),
+            in_init: regs.cccr().read().init().bit_is_set(),
+        };
+        let u = self.bus.update(&reading);
+        if u.start_recovery {
+            regs.cccr().modify(|_, w| w.init().clear_bit());
+        }
+        u
     }
 }
 
@@ -328,7 +381,7 @@ impl CanPort for FdCanPort {
             return false;
         };
         if self.tx.tx_queue_is_full() {
-            self.tx_dropped = self.tx_dropped.wrapping_add(1);
+            self.bus.on_tx_overflow();
             return false;
         }
         let header = TxFrameHeader {
