@@ -4,11 +4,16 @@
 //! The socket keeps the kernel's local loopback on (other sockets on the same host, such as the other
 //! HIL process or `candump`, see what this one sends; that is how two processes talk over `vcan0`)
 //! and turns off the reception of its own frames, so a [`SocketCanBus`] never receives what it sent.
-//! Error frames are not delivered; remote frames and 29-bit identifiers, which the protocol does not
-//! use, are skipped.
+//! Remote frames and 29-bit identifiers, which the protocol does not use, are skipped. Error frames
+//! (`CAN_ERR_FLAG`: controller problems, bus-off, restarts, bus errors; linux/can/error.h) are
+//! counted and their error state followed with ctrl-node's bus state machine, and reported in
+//! `metrics.json` (`can_errors`). When the interface goes down (`ENETDOWN`) or away (`ENODEV`)
+//! the bus does not fail: it drops what it is asked to send, receives nothing, and reopens the
+//! interface every [`REOPEN_EVERY`] until it is back (`iface_down` / `reopened` in `can_errors`).
 
 use super::{Bus, BusError};
 use can_protocol::RawFrame;
+use ctrl_node::can_bus::{BusMonitor, BusReading};
 use socketcan::id::FdFlags;
 use socketcan::{
     CanAddr, CanAnyFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, Id, Socket, SocketOptions,
@@ -25,11 +30,193 @@ const CANFD_MTU: u32 = 72;
 const SEND_RETRY_FOR: Duration = Duration::from_millis(200);
 /// `ENOBUFS` on Linux: the transmit queue of the interface is full.
 const ENOBUFS: i32 = 105;
+/// How often a bus whose interface went down tries to reopen it (ten tries a second: an
+/// `ip link set up` is noticed within 100 ms, and a down interface costs one failed open each).
+pub const REOPEN_EVERY: Duration = Duration::from_millis(100);
+
+/// linux/can/error.h: error classes in the identifier of an error frame, and the bytes of
+/// their details.
+mod err {
+    pub const TX_TIMEOUT: u32 = 0x001;
+    pub const LOSTARB: u32 = 0x002;
+    pub const CRTL: u32 = 0x004;
+    pub const PROT: u32 = 0x008;
+    pub const TRX: u32 = 0x010;
+    pub const ACK: u32 = 0x020;
+    pub const BUSOFF: u32 = 0x040;
+    pub const BUSERROR: u32 = 0x080;
+    pub const RESTARTED: u32 = 0x100;
+    pub const CNT: u32 = 0x200;
+    /// data[1] of a `CRTL` error frame (a bit set, several may be on at once).
+    pub const CRTL_RX_OVERFLOW: u8 = 0x01;
+    pub const CRTL_TX_OVERFLOW: u8 = 0x02;
+    pub const CRTL_RX_WARNING: u8 = 0x04;
+    pub const CRTL_TX_WARNING: u8 = 0x08;
+    pub const CRTL_RX_PASSIVE: u8 = 0x10;
+    pub const CRTL_TX_PASSIVE: u8 = 0x20;
+    pub const CRTL_ACTIVE: u8 = 0x40;
+    /// Every class above (`CAN_ERR_MASK` covers these and reserved bits).
+    pub const ALL: u32 = 0x3FF;
+}
+
+/// What the error frames of one interface reported, for `metrics.json`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CanErrorStats {
+    /// Error frames received.
+    pub error_frames: u64,
+    /// `CAN_ERR_BUSOFF`: the controller went bus-off.
+    pub bus_off: u64,
+    /// `CAN_ERR_RESTARTED`: the controller was restarted after bus-off.
+    pub restarted: u64,
+    /// Controller problem: a counter reached the warning level (RX or TX).
+    pub error_warning: u64,
+    /// Controller problem: error-passive (RX or TX).
+    pub error_passive: u64,
+    /// Controller problem: back to error-active.
+    pub back_to_active: u64,
+    /// Controller problem: receive buffer overflow.
+    pub rx_overflow: u64,
+    /// Controller problem: transmit buffer overflow.
+    pub tx_overflow: u64,
+    /// `CAN_ERR_PROT`: protocol violations (bit, stuff, form errors ...).
+    pub protocol_violations: u64,
+    /// `CAN_ERR_BUSERROR`: bus errors.
+    pub bus_errors: u64,
+    /// `CAN_ERR_ACK`: no acknowledge for a sent frame (nobody else on the bus).
+    pub no_ack: u64,
+    /// `CAN_ERR_LOSTARB`: arbitration lost.
+    pub lost_arbitration: u64,
+    /// `CAN_ERR_TX_TIMEOUT`.
+    pub tx_timeout: u64,
+    /// `CAN_ERR_TRX`: transceiver problems.
+    pub transceiver: u64,
+    /// The interface went down or away (`ENETDOWN`, `ENODEV`, `ENXIO` on a read or write).
+    pub iface_down: u64,
+    /// Times it was reopened after that.
+    pub reopened: u64,
+    /// Frames dropped because the interface was down.
+    pub dropped_while_down: u64,
+}
+
+/// Error frames → counts and the controller's error state.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CanErrorTracker {
+    /// The counts.
+    pub stats: CanErrorStats,
+    /// The controller's state as the error frames describe it.
+    reading: BusReading,
+    monitor: BusMonitor,
+}
+
+impl CanErrorTracker {
+    /// One error frame: `bits` are the error classes of its identifier (without
+    /// `CAN_ERR_FLAG`), `data` its eight bytes.
+    pub fn on_error_frame(&mut self, bits: u32, data: &[u8]) {
+        let byte = |i: usize| data.get(i).copied().unwrap_or(0);
+        let s = &mut self.stats;
+        let r = &mut self.reading;
+        s.error_frames += 1;
+        let count = |n: &mut u64, on: bool| *n += u64::from(on);
+        count(&mut s.tx_timeout, bits & err::TX_TIMEOUT != 0);
+        count(&mut s.lost_arbitration, bits & err::LOSTARB != 0);
+        count(&mut s.protocol_violations, bits & err::PROT != 0);
+        count(&mut s.transceiver, bits & err::TRX != 0);
+        count(&mut s.no_ack, bits & err::ACK != 0);
+        count(&mut s.bus_errors, bits & err::BUSERROR != 0);
+        if bits & err::CRTL != 0 {
+            let c = byte(1);
+            count(&mut s.rx_overflow, c & err::CRTL_RX_OVERFLOW != 0);
+            count(&mut s.tx_overflow, c & err::CRTL_TX_OVERFLOW != 0);
+            let warning = c & (err::CRTL_RX_WARNING | err::CRTL_TX_WARNING) != 0;
+            let passive = c & (err::CRTL_RX_PASSIVE | err::CRTL_TX_PASSIVE) != 0;
+            count(&mut s.error_warning, warning);
+            count(&mut s.error_passive, passive);
+            if c & err::CRTL_ACTIVE != 0 {
+                s.back_to_active += 1;
+                *r = BusReading::default();
+            }
+            r.warning |= warning;
+            r.passive |= passive;
+        }
+        if bits & err::BUSOFF != 0 {
+            s.bus_off += 1;
+            r.bus_off = true;
+        }
+        if bits & err::RESTARTED != 0 {
+            s.restarted += 1;
+            *r = BusReading::default();
+        }
+        if bits & err::CNT != 0 {
+            r.tec = u16::from(byte(6));
+            r.rec = u16::from(byte(7));
+        }
+        self.monitor.update(&self.reading);
+    }
+
+    /// `can_errors` of `metrics.json`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let s = &self.stats;
+        let c = self.monitor.counts();
+        serde_json::json!({
+            "error_frames": s.error_frames, "bus_off": s.bus_off, "restarted": s.restarted,
+            "error_warning": s.error_warning, "error_passive": s.error_passive,
+            "back_to_active": s.back_to_active, "rx_overflow": s.rx_overflow,
+            "tx_overflow": s.tx_overflow, "protocol_violations": s.protocol_violations,
+            "bus_errors": s.bus_errors, "no_ack": s.no_ack, "lost_arbitration": s.lost_arbitration,
+            "tx_timeout": s.tx_timeout, "transceiver": s.transceiver,
+            "state": format!("{:?}", self.monitor.state()),
+            "tec": self.reading.tec, "rec": self.reading.rec,
+            "bus_off_entries": c.bus_offs, "recoveries": c.recoveries,
+            "iface_down": s.iface_down, "reopened": s.reopened,
+            "dropped_while_down": s.dropped_while_down,
+        })
+    }
+}
+
+/// Whether an I/O error means the interface is down or gone (as opposed to a bad frame or a
+/// full queue): `ENETDOWN` (`ip link set IFACE down`), `ENODEV` / `ENXIO` (deleted).
+pub fn is_link_down(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(100 | 19 | 6))
+}
+
+/// When a bus whose interface went down tries to reopen it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Reopen {
+    /// `Some(next try)` while the interface is down.
+    next_try: Option<Instant>,
+}
+
+impl Reopen {
+    /// Whether the interface is down.
+    pub fn is_down(&self) -> bool {
+        self.next_try.is_some()
+    }
+    /// The interface went down at `now`: the first try is one [`REOPEN_EVERY`] later.
+    pub fn went_down(&mut self, now: Instant) {
+        self.next_try = Some(now + REOPEN_EVERY);
+    }
+    /// Whether to try to reopen at `now`; if so, the next try is one [`REOPEN_EVERY`] later.
+    pub fn try_now(&mut self, now: Instant) -> bool {
+        match self.next_try {
+            Some(t) if now >= t => {
+                self.next_try = Some(now + REOPEN_EVERY);
+                true
+            }
+            _ => false,
+        }
+    }
+    /// The interface is back.
+    pub fn reopened(&mut self) {
+        self.next_try = None;
+    }
+}
 
 /// A CAN FD raw socket bound to one interface.
 pub struct SocketCanBus {
     sock: CanFdSocket,
     iface: String,
+    errors: CanErrorTracker,
+    reopen: Reopen,
 }
 
 impl std::fmt::Debug for SocketCanBus {
@@ -143,15 +330,52 @@ impl SocketCanBus {
         let opt = |what: &str, r: io::Result<()>| {
             r.map_err(|e| BusError::Open(format!("{iface}: cannot set {what}: {e}")))
         };
-        // Explicit, though these are the kernel's defaults: frames reach the other sockets on this
-        // host, never this one; no error frames.
+        // Explicit, though the first two are the kernel's defaults: frames reach the other
+        // sockets on this host, never this one; every class of error frame.
         opt("CAN_RAW_LOOPBACK", sock.set_loopback(true))?;
         opt("CAN_RAW_RECV_OWN_MSGS", sock.set_recv_own_msgs(false))?;
-        opt("CAN_RAW_ERR_FILTER", sock.set_error_filter_drop_all())?;
+        opt("CAN_RAW_ERR_FILTER", sock.set_error_filter(err::ALL))?;
         Ok(Self {
             sock,
             iface: iface.to_owned(),
+            errors: CanErrorTracker::default(),
+            reopen: Reopen::default(),
         })
+    }
+
+    /// What the error frames reported so far.
+    pub fn errors(&self) -> &CanErrorTracker {
+        &self.errors
+    }
+
+    /// The interface went down: note it, so that sends are dropped and receives wait.
+    fn link_down(&mut self, e: &io::Error) {
+        if !self.reopen.is_down() {
+            eprintln!(
+                "{}: interface down ({e}); retrying every {} ms",
+                self.iface,
+                REOPEN_EVERY.as_millis()
+            );
+            self.errors.stats.iface_down += 1;
+            self.reopen.went_down(Instant::now());
+        }
+    }
+
+    /// While down: reopens the interface when a try is due; `true` when it is up again.
+    fn try_reopen(&mut self) -> bool {
+        if !self.reopen.try_now(Instant::now()) {
+            return false;
+        }
+        match Self::open(&self.iface) {
+            Ok(fresh) => {
+                self.sock = fresh.sock;
+                self.reopen.reopened();
+                self.errors.stats.reopened += 1;
+                eprintln!("{}: interface up again", self.iface);
+                true
+            }
+            Err(_) => false,
+        }
     }
 
     /// The interface this bus is bound to.
@@ -195,10 +419,19 @@ impl Bus for SocketCanBus {
                 "payload longer than 64 bytes",
             ))
         })?;
+        if self.reopen.is_down() && !self.try_reopen() {
+            self.errors.stats.dropped_while_down += 1;
+            return Ok(());
+        }
         let start = Instant::now();
         loop {
             match self.sock.write_frame(&fd) {
                 Ok(()) => return Ok(()),
+                Err(e) if is_link_down(&e) => {
+                    self.link_down(&e);
+                    self.errors.stats.dropped_while_down += 1;
+                    return Ok(());
+                }
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 // The interface's queue is full: wait for it to drain, briefly.
                 Err(e) if e.raw_os_error() == Some(ENOBUFS) && start.elapsed() < SEND_RETRY_FOR => {
@@ -216,14 +449,26 @@ impl Bus for SocketCanBus {
                 Some(d) => d.saturating_duration_since(Instant::now()),
                 None => Duration::from_secs(3600),
             };
+            if self.reopen.is_down() && !self.try_reopen() {
+                // Down: wait (at most until the next reopen try), receive nothing.
+                std::thread::sleep(left.min(REOPEN_EVERY));
+                if deadline.is_some_and(|d| Instant::now() >= d) {
+                    return Ok(None);
+                }
+                continue;
+            }
             // poll(2) for readability, then read: the thread sleeps in the kernel, no spinning.
             match self.sock.read_frame_timeout(ceil_ms(left)) {
+                Ok(CanAnyFrame::Error(e)) => {
+                    self.errors.on_error_frame(e.error_bits(), e.data());
+                }
                 Ok(frame) => {
                     if let Some(raw) = Self::to_raw(&frame) {
                         return Ok(Some(raw));
                     }
                     // A frame the protocol does not use: keep waiting for the rest of the time.
                 }
+                Err(e) if is_link_down(&e) => self.link_down(&e),
                 Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
                     if deadline.is_some_and(|d| Instant::now() >= d) {
                         return Ok(None);
@@ -236,6 +481,12 @@ impl Bus for SocketCanBus {
                 return Ok(None);
             }
         }
+    }
+
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = serde_json::Map::new();
+        m.insert("can_errors".into(), self.errors.to_json());
+        m
     }
 }
 
@@ -301,6 +552,135 @@ mod tests {
         } else {
             assert!(msg.contains("no CAN support"), "{msg}");
         }
+    }
+
+    #[test]
+    fn error_frames_are_counted_and_followed_to_bus_off_and_back() {
+        let mut t = CanErrorTracker::default();
+        // A controller problem with two flags at once (linux/can/error.h: data[1] is a bit set)
+        // and the counters (data[6], data[7]).
+        let warn = [
+            0,
+            err::CRTL_RX_WARNING | err::CRTL_TX_WARNING,
+            0,
+            0,
+            0,
+            0,
+            97,
+            12,
+        ];
+        t.on_error_frame(err::CRTL | err::CNT, &warn);
+        assert_eq!(t.stats.error_warning, 1);
+        let j = t.to_json();
+        assert_eq!(j["state"], "Warning");
+        assert_eq!((j["tec"].as_u64(), j["rec"].as_u64()), (Some(97), Some(12)));
+        t.on_error_frame(err::CRTL, &[0, err::CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0]);
+        t.on_error_frame(err::BUSOFF, &[0; 8]);
+        assert_eq!(t.to_json()["state"], "BusOff");
+        t.on_error_frame(err::RESTARTED, &[0; 8]);
+        t.on_error_frame(err::PROT | err::BUSERROR | err::ACK, &[0; 8]);
+        t.on_error_frame(
+            err::CRTL,
+            &[
+                0,
+                err::CRTL_RX_OVERFLOW | err::CRTL_ACTIVE,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ],
+        );
+        let s = t.stats;
+        assert_eq!(
+            (
+                s.error_frames,
+                s.error_passive,
+                s.bus_off,
+                s.restarted,
+                s.back_to_active
+            ),
+            (6, 1, 1, 1, 1)
+        );
+        assert_eq!(
+            (s.protocol_violations, s.bus_errors, s.no_ack, s.rx_overflow),
+            (1, 1, 1, 1)
+        );
+        let j = t.to_json();
+        assert_eq!(j["state"], "ErrorActive");
+        assert_eq!(
+            (j["bus_off_entries"].as_u64(), j["recoveries"].as_u64()),
+            (Some(1), Some(1))
+        );
+    }
+
+    #[test]
+    fn link_down_errors_and_the_reopen_schedule() {
+        let os = io::Error::from_raw_os_error;
+        assert!(is_link_down(&os(100)), "ENETDOWN");
+        assert!(is_link_down(&os(19)), "ENODEV");
+        assert!(
+            !is_link_down(&os(ENOBUFS)),
+            "a full queue is not a down link"
+        );
+        assert!(!is_link_down(&io::Error::new(ErrorKind::InvalidInput, "x")));
+        let t0 = Instant::now();
+        let mut r = Reopen::default();
+        assert!(!r.is_down() && !r.try_now(t0));
+        r.went_down(t0);
+        assert!(r.is_down());
+        assert!(
+            !r.try_now(t0 + REOPEN_EVERY / 2),
+            "not before the first period"
+        );
+        assert!(r.try_now(t0 + REOPEN_EVERY));
+        assert!(
+            !r.try_now(t0 + REOPEN_EVERY + REOPEN_EVERY / 2),
+            "one try per period"
+        );
+        assert!(r.try_now(t0 + REOPEN_EVERY * 2));
+        r.reopened();
+        assert!(!r.is_down() && !r.try_now(t0 + REOPEN_EVERY * 10));
+    }
+
+    /// Over a real vcan0 where this process may change it (root; inside tests/vcan/vm.sh): the
+    /// bus survives `ip link set vcan0 down` and `up` — sends are dropped and counted, receives
+    /// time out, and after `up` frames cross again.
+    #[test]
+    fn vcan0_down_and_up_when_available() {
+        let (Some(mut a), Some(mut b)) = (vcan0_ready(), vcan0_ready()) else {
+            eprintln!("skipped: no usable vcan0 with CAN FD here");
+            return;
+        };
+        let ip = |state: &str| {
+            std::process::Command::new("ip")
+                .args(["link", "set", "vcan0", state])
+                .status()
+                .is_ok_and(|s| s.success())
+        };
+        if !ip("down") {
+            eprintln!("skipped: cannot change vcan0 (not root?)");
+            return;
+        }
+        let f = RawFrame::new(0x123, &[1, 2, 3]).unwrap();
+        let sent = a.send(&f);
+        let got = b.recv_timeout(Duration::from_millis(300));
+        assert!(ip("up"), "ip link set vcan0 up");
+        assert!(sent.is_ok(), "send on a down interface: {sent:?}");
+        assert!(
+            matches!(got, Ok(None)),
+            "receive on a down interface: {got:?}"
+        );
+        assert!(a.errors().stats.iface_down >= 1 || a.errors().stats.dropped_while_down >= 1);
+        // Back up: within a few reopen periods frames cross again.
+        let t = Instant::now();
+        let mut crossed = false;
+        while t.elapsed() < Duration::from_secs(3) && !crossed {
+            a.send(&f).unwrap();
+            crossed = b.recv_timeout(Duration::from_millis(50)).unwrap() == Some(f);
+        }
+        assert!(crossed, "no frame after the interface came back");
     }
 
     #[test]
