@@ -8,6 +8,8 @@
 #   - its TorqueCmd frames are byte-identical to the SIL node's, and so is trace.csv
 #     (the same f32 code, with every transcendental from the same place: ctrl-core/src/real.rs);
 #   - for runs of 10 s or more, the closed-loop thresholds on t >= 5 s;
+#   - the firmware's Status frames carry its step cost (metrics.json controller_step_cost),
+#     the SIL node's say "not available";
 # and prints the firmware's instructions per control step (sensor frame in -> TorqueCmd queued)
 # and the node's instructions per cycle (all node calls of a cycle), QEMU -icount shift=0.
 # Needs target/firmware/qemu.elf (scripts/firmware-build) and qemu-system-arm.
@@ -43,6 +45,13 @@ if q["deadline_misses"]: bad.append(f"deadline misses {q['deadline_misses']}")
 if q["frames_rejected_total"]: bad.append(f"rejected frames {q['frames_rejected']}")
 if q["controller_faults"]: bad.append(f"faults {q['controller_faults']}")
 if q["lambda_min_n"] <= 0: bad.append(f"lambda_min_n {q['lambda_min_n']}")
+# The step cost from the firmware's Status frames (what a host sees of a real board): present
+# from the QEMU image once a window is complete, "not available" (null) from the SIL node.
+sc = q.get("controller_step_cost")
+if secs >= 2 and not sc: bad.append("no step cost in the firmware's Status frames")
+if sc and not (0 < sc["mean_cycles"] <= sc["max_cycles"] and sc["over_budget"] <= 1000):
+    bad.append(f"implausible Status step cost {sc}")
+if s.get("controller_step_cost") is not None: bad.append("the SIL node reports a step cost")
 if secs >= 10:
     for k, lim in [("pos_err_max_m", 1e-3), ("contact_force_err_rms_n", 0.1), ("contact_force_err_max_n", 1.0), ("internal_force_err_max_n", 1.0), ("constraint_residual_max_m", 1e-9)]:
         if q[k] > lim: bad.append(f"{k} {q[k]:.3e} > {lim}")
@@ -60,6 +69,9 @@ run = q.get("firmware_step_run", {})
 if run and run.get("windows", 0) > 1:
     print(f"firmware control step, whole run ({run['steps']} steps in {run['windows']} windows): mean {run['mean']:.0f} "
           f"max {run['max']} (window ending at step {run['max_window_last_step']}), {run['over_budget_3400']} steps over 3400")
+if sc:
+    print(f"firmware control step from its Status frames (last window sent): mean {sc['mean_cycles']} "
+          f"max {sc['max_cycles']}, {sc['over_budget']} over budget")
 if cy:
     print(f"firmware node work per cycle: mean {cy['mean']} max {cy['max']} {cy['unit']} per cycle "
           f"(>= {cy['mean']/170:.1f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
