@@ -1,4 +1,4 @@
-//! The CAN controller's error state (ISO 11898-1:2015 §12.1.4, fault confinement) and what the
+//! The CAN controller's error state (ISO 11898-1, fault confinement) and what the
 //! node does about it: hardware-independent, so that the decisions are tested on the host.
 //!
 //! A board reads its controller's error counters and state flags into a [`BusReading`] (FDCAN:
@@ -11,9 +11,9 @@
 //! - bus-off (transmit error counter > 255) is counted and raised once as
 //!   [`can_protocol::FaultCode::BusOff`] (safe torque, latched like every fault);
 //! - recovery is the standard's: the controller goes back on the bus only after it has seen 128
-//!   occurrences of 11 consecutive recessive bits (ISO 11898-1 §12.1.4.2; the FDCAN counts them
-//!   itself once software clears `CCCR.INIT`, which it sets when it goes bus-off, RM0440
-//!   §44.3.2). [`BusUpdate::start_recovery`] asks for that. After it the node is still in
+//!   occurrences of 11 consecutive recessive bits (ISO 11898-1 fault confinement; the FDCAN
+//!   counts them itself once software clears `CCCR.INIT`, which it sets when it goes bus-off:
+//!   RM0440, FDCAN chapter). [`BusUpdate::start_recovery`] asks for that. After it the node is still in
 //!   `Fault(BusOff)`, which its Status frames report; the HIL's `FaultReset` takes it to `Init`,
 //!   where it waits for fresh sensor sets before it is `Ready` again (it re-syncs from Init).
 //! - frames the transmit queue could not take are counted ([`BusMonitor::on_tx_overflow`]).
@@ -21,7 +21,7 @@
 /// A counter at or above this value is an error warning (ISO 11898-1 does not fix it; 96 is the
 /// limit of the Bosch M_CAN/FDCAN `PSR.EW` flag and of SocketCAN's `CAN_ERROR_WARNING_THRESHOLD`).
 pub const WARNING_LIMIT: u16 = 96;
-/// A counter at or above this value makes the node error-passive (ISO 11898-1 §12.1.4.2: "greater
+/// A counter at or above this value makes the node error-passive (ISO 11898-1: "greater
 /// than 127").
 pub const PASSIVE_LIMIT: u16 = 128;
 /// A transmit error counter at or above this value is bus-off (ISO 11898-1: "greater than 255").

@@ -1,4 +1,4 @@
-/* STM32G474RE (RM0440 §2.3 "Embedded SRAM", DS12288 §3.6; category 3 device):
+/* STM32G474RE (RM0440 "Embedded SRAM" and memory map, DS12288; a category 3 device):
      flash     512 KiB  0x0800_0000
      SRAM1      80 KiB  0x2000_0000 .. 0x2001_3FFF
      SRAM2      16 KiB  0x2001_4000 .. 0x2001_7FFF  (contiguous with SRAM1; parity, kept in Stop)

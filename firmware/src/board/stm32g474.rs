@@ -346,7 +346,7 @@ impl FdCanPort {
 
     /// Reads FDCAN1's error counters and state (ECR, PSR, CCCR.INIT), updates the bus state
     /// machine and, when it asks for it, starts the bus-off recovery by clearing CCCR.INIT
-    /// (RM0440 §44.3.2: the FDCAN then waits for 129 occurrences of bus idle, 11 recessive bits
+    /// (RM0440, FDCAN chapter: the FDCAN then waits for 129 occurrences of bus idle, 11 recessive bits
     /// each, before it takes part in bus traffic again). The caller raises the BusOff fault.
     /// Three register reads: call it from the main loop, not from the control step.
     pub fn poll_bus(&mut self) -> BusUpdate {
