@@ -23,6 +23,7 @@ fn main() -> ! {
     board::init_clocks(&dp.RCC, &dp.PWR, &dp.FLASH);
     let (driver_enable, led) = board::init_gpio(&dp.RCC);
     let time = board::Cycles::new(&mut cp.DCB, &mut cp.DWT);
+    board::start_wakeup_tick(&mut cp.SYST);
     let can = board::init_fdcan(&dp.RCC, cycle_start_id());
     defmt::info!(
         "firmware stm32g474: up, SYSCLK {} Hz, FDCAN1 1M/5M BRS",
@@ -56,7 +57,7 @@ fn main() -> ! {
             );
         }
         if !busy {
-            // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,
+            // Wake on the FDCAN interrupt or the 1 kHz SysTick; the watchdog runs on every wake-up,
             // and the DWT counter keeps counting in sleep.
             cortex_m::asm::wfi();
         }
@@ -73,6 +74,10 @@ fn panic(info: &core::panic::PanicInfo) -> ! {
         cortex_m::asm::wfi();
     }
 }
+
+/// The 1 kHz wake-up tick ([`board::start_wakeup_tick`]): ending WFI is all it is for.
+#[exception]
+fn SysTick() {}
 
 // cortex-m-rt requires HardFault handlers to be declared `unsafe fn`; the body is safe code.
 #[allow(unsafe_code)]

@@ -395,6 +395,22 @@ impl CanPort for FdCanPort {
     }
 }
 
+/// Wake-ups per second of the SysTick tick: one per 1 ms control cycle, so that the watchdog
+/// and the timed heartbeat/status run on a silent bus too (the loop otherwise sleeps in WFI
+/// until a frame or an FDCAN error-state change arrives).
+pub const WAKEUP_HZ: u32 = 1_000;
+
+/// Starts SysTick as a [`WAKEUP_HZ`] wake-up (core clock, interrupt on; the bin's `SysTick`
+/// handler is empty). An interrupt inside the timed control step adds its few cycles to that
+/// step's DWT figure.
+pub fn start_wakeup_tick(syst: &mut cortex_m::peripheral::SYST) {
+    syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
+    syst.set_reload(SYSCLK_HZ / WAKEUP_HZ - 1);
+    syst.clear_current();
+    syst.enable_interrupt();
+    syst.enable_counter();
+}
+
 /// The DWT cycle counter (170 MHz), extended to 64 bits.
 pub struct Cycles {
     last: u32,
