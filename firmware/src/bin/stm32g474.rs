@@ -5,6 +5,7 @@
 #![no_main]
 #![deny(unsafe_code)]
 
+use can_protocol::FaultCode;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use ctrl_node::ClockMode;
 use defmt_rtt as _;
@@ -22,6 +23,7 @@ fn main() -> ! {
     board::init_clocks(&dp.RCC, &dp.PWR, &dp.FLASH);
     let (driver_enable, led) = board::init_gpio(&dp.RCC);
     let time = board::Cycles::new(&mut cp.DCB, &mut cp.DWT);
+    board::start_wakeup_tick(&mut cp.SYST);
     let can = board::init_fdcan(&dp.RCC, cycle_start_id());
     defmt::info!(
         "firmware stm32g474: up, SYSCLK {} Hz, FDCAN1 1M/5M BRS",
@@ -36,8 +38,26 @@ fn main() -> ! {
     // A real bus runs in real time: the node's watchdog counts board time (DWT).
     let mut app = App::new(ClockMode::Wall);
     loop {
-        if !app.poll(&mut io) {
-            // Wake on the FDCAN interrupt (or any other); the watchdog runs on every wake-up,
+        let busy = app.poll(&mut io);
+        let bus = io.can.poll_bus();
+        if bus.raise_bus_off {
+            app.raise_fault(FaultCode::BusOff, &mut io);
+        }
+        if let Some((from, to)) = bus.changed {
+            let c = io.can.bus().counts();
+            defmt::warn!(
+                "can: {} -> {} (warnings {}, passive {}, bus-off {}, recovered {}, tx overflows {})",
+                from,
+                to,
+                c.warnings,
+                c.passives,
+                c.bus_offs,
+                c.recoveries,
+                c.tx_overflows
+            );
+        }
+        if !busy {
+            // Wake on the FDCAN interrupt or the 1 kHz SysTick; the watchdog runs on every wake-up,
             // and the DWT counter keeps counting in sleep.
             cortex_m::asm::wfi();
         }
@@ -54,6 +74,10 @@ fn panic(info: &core::panic::PanicInfo) -> ! {
         cortex_m::asm::wfi();
     }
 }
+
+/// The 1 kHz wake-up tick ([`board::start_wakeup_tick`]): ending WFI is all it is for.
+#[exception]
+fn SysTick() {}
 
 // cortex-m-rt requires HardFault handlers to be declared `unsafe fn`; the body is safe code.
 #[allow(unsafe_code)]
