@@ -11,6 +11,7 @@ pub mod hysteresis;
 pub mod model;
 pub mod real;
 pub mod trajectory;
+pub mod validate;
 // The one `unsafe` of the crate: a call of the FPU's square root (see the module).
 #[cfg(all(target_arch = "arm", target_feature = "fpregs", target_abi = "eabihf"))]
 #[allow(unsafe_code)]

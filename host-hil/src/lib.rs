@@ -2,6 +2,7 @@
 pub mod acceptance;
 pub mod bus;
 pub mod campaign;
+pub mod case;
 pub mod inject;
 pub mod link;
 pub mod output;
@@ -12,3 +13,4 @@ pub mod report;
 pub mod session;
 pub mod sil;
 pub mod transport;
+pub mod validate;

@@ -52,41 +52,141 @@ impl Default for MissPolicy {
 }
 
 /// Candump log writer (`(time) iface ID##FDATA`), readable by `canplayer` and `cantools`.
-pub struct FrameLog {
-    out: Option<std::io::BufWriter<std::fs::File>>,
+///
+/// One log is shared (cheap clones) by the link, which records what the plant received, and
+/// a [`LoggedBus`] under the fault injector, which records what the plant put on the wire
+/// after injection: the log is what was on the bus. Both stamp frames with the link's one
+/// time base ([`FrameLog::set_time`]). The first write error is kept and stops the session
+/// ([`FrameLog::error`]); later frames are not written.
+#[derive(Clone, Default)]
+pub struct FrameLog(Option<std::sync::Arc<std::sync::Mutex<LogFile>>>);
+
+/// The file behind a [`FrameLog`].
+struct LogFile {
+    out: std::io::BufWriter<std::fs::File>,
+    path: std::path::PathBuf,
     iface: String,
+    now_s: f64,
+    error: Option<String>,
+}
+
+impl LogFile {
+    fn write(&mut self, t_s: f64, f: &RawFrame) {
+        if self.error.is_some() {
+            return;
+        }
+        let w = &mut self.out;
+        let mut r = write!(w, "({t_s:.6}) {} {:03X}##1", self.iface, f.id());
+        for b in f.data() {
+            r = r.and_then(|()| write!(w, "{b:02X}"));
+        }
+        if let Err(e) = r.and_then(|()| writeln!(w)) {
+            self.error = Some(e.to_string());
+        }
+    }
 }
 
 impl FrameLog {
     /// A log into `path`, naming the interface `iface`; `None` path logs nothing.
     pub fn create(path: Option<&std::path::Path>, iface: &str) -> std::io::Result<Self> {
-        let out = match path {
-            Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
-            None => None,
+        let Some(p) = path else {
+            return Ok(Self(None));
         };
-        Ok(Self {
-            out,
-            iface: iface.to_string(),
+        let out = std::io::BufWriter::new(std::fs::File::create(p)?);
+        Ok(Self(Some(std::sync::Arc::new(std::sync::Mutex::new(
+            LogFile {
+                out,
+                path: p.to_path_buf(),
+                iface: iface.to_string(),
+                now_s: 0.0,
+                error: None,
+            },
+        )))))
+    }
+
+    fn with<R>(&self, f: impl FnOnce(&mut LogFile) -> R) -> Option<R> {
+        // A poisoned lock: a panic elsewhere already ends the run; the file is still usable.
+        self.0
+            .as_ref()
+            .map(|m| f(&mut m.lock().unwrap_or_else(|p| p.into_inner())))
+    }
+
+    /// The time [`LoggedBus`] stamps the frames it sends with from now on.
+    pub fn set_time(&self, t_s: f64) {
+        self.with(|l| l.now_s = t_s);
+    }
+
+    /// Record one frame at time `t_s` (sim time in lockstep, wall time since the plant's
+    /// start in real time).
+    pub fn record(&self, t_s: f64, f: &RawFrame) {
+        self.with(|l| l.write(t_s, f));
+    }
+
+    /// Record one frame at the time last set by [`FrameLog::set_time`].
+    pub fn record_now(&self, f: &RawFrame) {
+        self.with(|l| {
+            let t = l.now_s;
+            l.write(t, f)
+        });
+    }
+
+    /// The first write error, naming the file.
+    pub fn error(&self) -> Option<SessionError> {
+        self.with(|l| {
+            l.error.as_ref().map(|e| SessionError::Output {
+                path: l.path.display().to_string(),
+                error: e.clone(),
+            })
         })
+        .flatten()
     }
 
-    /// Record one frame at time `t_s` (sim time in lockstep, wall time in real time).
-    pub fn record(&mut self, t_s: f64, f: &RawFrame) {
-        if let Some(w) = &mut self.out {
-            let _ = write!(w, "({t_s:.6}) {} {:03X}##1", self.iface, f.id());
-            for b in f.data() {
-                let _ = write!(w, "{b:02X}");
-            }
-            let _ = writeln!(w);
+    /// Flush to disk; the error names the file.
+    pub fn flush(&self) -> Result<(), SessionError> {
+        if let Some(e) = self.error() {
+            return Err(e);
         }
+        self.with(|l| {
+            l.out.flush().map_err(|e| SessionError::Output {
+                path: l.path.display().to_string(),
+                error: e.to_string(),
+            })
+        })
+        .unwrap_or(Ok(()))
+    }
+}
+
+/// A bus that records every frame it sends into a [`FrameLog`]: placed under the fault
+/// injector, it logs what actually went onto the wire (corrupted, duplicated, late; not the
+/// dropped ones).
+pub struct LoggedBus {
+    inner: Box<dyn Bus>,
+    log: FrameLog,
+}
+
+impl LoggedBus {
+    /// Log what is sent over `inner` into `log`.
+    pub fn new(inner: Box<dyn Bus>, log: FrameLog) -> Self {
+        Self { inner, log }
+    }
+}
+
+impl Bus for LoggedBus {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), crate::bus::BusError> {
+        self.inner.send(frame)?;
+        self.log.record_now(frame);
+        Ok(())
     }
 
-    /// Flush to disk.
-    pub fn flush(&mut self) -> std::io::Result<()> {
-        match &mut self.out {
-            Some(w) => w.flush(),
-            None => Ok(()),
-        }
+    fn recv_timeout(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<RawFrame>, crate::bus::BusError> {
+        self.inner.recv_timeout(timeout)
+    }
+
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        self.inner.report()
     }
 }
 
@@ -152,13 +252,19 @@ pub struct CanLink {
     stats: LinkStats,
     last: Reply,
     consecutive_misses: u32,
+    /// Real time: the plant's cycle 0 (set once, at the end of the preamble); the time base
+    /// of frames.log, as sim time is trace.csv's.
     t0: Instant,
+    /// The preamble is over and `t0` is set (frames before it are stamped 0).
+    started: bool,
     hb_count: u32,
     stop_on_fault: bool,
 }
 
 impl CanLink {
-    /// A link over `bus`; `compensation` is commanded at the start.
+    /// A link over `bus`; `compensation` is commanded at the start. `log` records what the
+    /// plant receives; what it sends is recorded by a [`LoggedBus`] (with the same log) at the
+    /// bottom of `bus`, if there is one.
     pub fn new(
         bus: Box<dyn Bus>,
         timing: Timing,
@@ -189,6 +295,7 @@ impl CanLink {
             last: Reply::default(),
             consecutive_misses: 0,
             t0: Instant::now(),
+            started: false,
             hb_count: 0,
             stop_on_fault: false,
         }
@@ -206,10 +313,14 @@ impl CanLink {
         &self.stats
     }
 
+    /// The time base of frames.log: sim time in lockstep; in real time the wall time since
+    /// the plant's cycle 0 (0 before it, as in lockstep), so that it never runs backwards and
+    /// lines up with trace.csv's sim time.
     fn stamp(&self, sim_t_s: f64) -> f64 {
         match self.timing {
             Timing::Lockstep { .. } => sim_t_s,
-            Timing::Realtime => self.t0.elapsed().as_secs_f64(),
+            Timing::Realtime if self.started => self.t0.elapsed().as_secs_f64(),
+            Timing::Realtime => 0.0,
         }
     }
 
@@ -218,11 +329,10 @@ impl CanLink {
     }
 
     fn send_encoded(&mut self, enc: Encoded, sim_t_s: f64) -> Result<(), SessionError> {
+        self.log.set_time(self.stamp(sim_t_s));
         self.bus
             .send(&enc.frame)
             .map_err(|e| SessionError::Endpoint(e.to_string()))?;
-        let t = self.stamp(sim_t_s);
-        self.log.record(t, &enc.frame);
         let name = FrameKind::from_id(enc.frame.id()).map_or("?", |k| k.def().name);
         bump(&mut self.stats.tx, name);
         if !enc.report.is_clean() {
@@ -398,7 +508,6 @@ impl CanLink {
                 Err(e) => return Err(SessionError::Endpoint(e.to_string())),
             }
         }
-        self.t0 = Instant::now();
         self.send_sensors(0, o)?;
         let wait = match self.timing {
             Timing::Lockstep { timeout } => timeout.max(Duration::from_secs(2)),
@@ -418,6 +527,7 @@ impl CanLink {
         self.command(comp, o.t_s)?;
         self.command(CommandKind::Start, o.t_s)?;
         self.t0 = Instant::now();
+        self.started = true;
         Ok(())
     }
 
@@ -485,9 +595,7 @@ impl CanLink {
     /// End of session: command Stop (torque off) and flush the frame log.
     pub fn stop(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
         self.command(CommandKind::Stop, sim_t_s)?;
-        self.log
-            .flush()
-            .map_err(|e| SessionError::Endpoint(format!("writing frames.log: {e}")))
+        self.log.flush()
     }
 }
 
@@ -496,6 +604,21 @@ impl Endpoint for CanLink {
         if k == 0 {
             self.preamble(o)?;
         }
+        let r = self.cycle_inner(k, o);
+        // A frame log that cannot be written stops the run at once, naming the file.
+        if let Some(e) = self.log.error() {
+            return Err(e);
+        }
+        r
+    }
+
+    fn extra_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
+        self.link_metrics()
+    }
+}
+
+impl CanLink {
+    fn cycle_inner(&mut self, k: u64, o: &PlantOutputs) -> Result<Reply, SessionError> {
         // Wire cycle 0 was the preamble; plant period k is wire cycle k + 1.
         let cycle = (k + 1) as u32;
         let t = o.t_s;
@@ -553,7 +676,7 @@ impl Endpoint for CanLink {
         Ok(self.last)
     }
 
-    fn extra_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
+    fn link_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
         use serde_json::{json, Value};
         let s = &self.stats;
         let mut lat = s.latency_us.clone();

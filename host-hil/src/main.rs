@@ -7,7 +7,7 @@ use host_hil::bus::socketcan::SocketCanBus;
 use host_hil::output;
 use host_hil::session::{self, RunResult, Scenario};
 use host_hil::sil::{run_node, StopWhen};
-use host_hil::transport::{node_clock, run_session, ControllerKind, TimingKind, Transport};
+use host_hil::transport::{node_clock, ControllerKind, TimingKind, Transport};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -136,6 +136,10 @@ struct RunArgs {
     /// Length of the run in seconds (default: the scenario's, 20 s).
     #[arg(long, allow_hyphen_values = true)]
     duration: Option<f64>,
+    /// Start of the settled window the tracking metrics cover, s (default: the scenario's,
+    /// 5 s); a run that ends before it measures nothing and fails.
+    #[arg(long, allow_hyphen_values = true)]
+    settle: Option<f64>,
     /// Output directory.
     #[arg(long, default_value = "results")]
     out: PathBuf,
@@ -209,6 +213,9 @@ fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<Ru
             dir.display()
         );
     }
+    if let Some(why) = host_hil::case::empty_window(scn, &res) {
+        bail!("{why} (results in {})", dir.display());
+    }
     Ok(res)
 }
 
@@ -219,7 +226,6 @@ fn run_one_allow_stop(
     quiet: bool,
     tr: &Transport,
 ) -> Result<RunResult> {
-    output::prepare_dir(dir)?;
     let label = if scn.compensation {
         "compensation on"
     } else {
@@ -227,14 +233,12 @@ fn run_one_allow_stop(
     };
     let pb = progress_bar(quiet, scn.steps(), label);
     let dt = scn.plant.dt_s;
-    let res = run_session(scn, tr, Some(dir), |k, _| {
+    let res = host_hil::case::run_case(scn, dir, tr, |k, _| {
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
     pb.finish();
-    let res = res?;
-    output::write_run(dir, scn, &res)?;
-    Ok(res)
+    res
 }
 
 /// Both cases of a scenario into OUT/compensation_{on,off} and OUT/comparison.svg, as
@@ -259,6 +263,9 @@ fn run_pair(
     } else {
         run_one
     };
+    // Neither case nor the comparison of an earlier run may outlive a failure of this one.
+    output::prepare_dir(out)?;
+    output::clear_run_dir(out)?;
     let r_on = one(&on, &out.join("compensation_on"), quiet, tr)?;
     let r_off = one(&off, &out.join("compensation_off"), quiet, tr)?;
     host_hil::plots::write_comparison(
@@ -274,7 +281,8 @@ fn run_pair(
 
 fn print_table(rows: &[(&str, &RunResult)]) {
     println!();
-    print!("{:<28}", "metric (t ≥ 5 s)");
+    let settle_s = rows.first().map_or(f64::NAN, |(_, r)| r.metrics.settle_s);
+    print!("{:<28}", format!("metric (t ≥ {settle_s} s)"));
     for (name, _) in rows {
         print!("{name:>16}");
     }
@@ -300,9 +308,12 @@ fn print_table(rows: &[(&str, &RunResult)]) {
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
-    if !(a.lockstep_timeout_s.is_finite() && a.lockstep_timeout_s > 0.0) {
+    // An hour: longer than any plant should wait for one command (and far inside what a
+    // timer can hold).
+    const LOCKSTEP_TIMEOUT_MAX_S: f64 = 3600.0;
+    if !(a.lockstep_timeout_s > 0.0 && a.lockstep_timeout_s <= LOCKSTEP_TIMEOUT_MAX_S) {
         bail!(
-            "--lockstep-timeout-s must be positive, got {}",
+            "--lockstep-timeout-s must be in (0, {LOCKSTEP_TIMEOUT_MAX_S}] s, got {}",
             a.lockstep_timeout_s
         );
     }
@@ -341,6 +352,10 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         }
         scn.duration_s = d;
     }
+    if let Some(s) = a.settle {
+        scn.settle_s = s;
+    }
+    host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
     match a.compensation {
         Some(c) => {
             scn.compensation = c == OnOff::On;
@@ -433,6 +448,8 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         }
         base.duration_s = d;
     }
+    host_hil::validate::check_scenario(&base)
+        .map_err(|e| anyhow::anyhow!("invalid base scenario: {e}"))?;
     let spread = match &a.spread {
         Some(p) => campaign::spread::Spread::read(p)?,
         None => campaign::spread::Spread::default(),
@@ -546,7 +563,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
         // (no frames, no node), as `benches/loop.rs` scenario_20s_direct.
         let c0 = thread_cpu_s();
         let mut ep = session::Direct::new(scn.controller, scn.compensation);
-        session::run_with(&scn, &mut ep, &mut |_| {}, |_, _| {})
+        session::run_with(&scn, &mut ep, &mut |_| Ok(()), |_, _| {})
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         if let (Some(c0), Some(c1)) = (c0, thread_cpu_s()) {
             direct_cpu.push(c1 - c0);

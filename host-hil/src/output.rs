@@ -1,9 +1,13 @@
 //! Writing a run's files: `config.json`, `metrics.json`, `trace.csv` and the figures.
+//!
+//! A run first clears every file an earlier run left in its folder ([`clear_run_dir`]), so a
+//! run that fails leaves only its own (partial) results, never an earlier run's. The trace is
+//! streamed to disk as it is made ([`TraceFile`]): memory stays flat in the run's length.
 
-use crate::session::{RunResult, Scenario, TRACE_HEADER};
+use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
-use std::io::Write;
-use std::path::Path;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
 
 /// Create `dir` (and parents) and check it is writable, with an error that names it.
 pub fn prepare_dir(dir: &Path) -> Result<()> {
@@ -16,18 +20,74 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Read a scenario file; unknown or missing keys are errors that name the key.
+/// Every file `hil run` writes into a case folder.
+pub const RUN_FILES: [&str; 9] = [
+    "config.json",
+    "metrics.json",
+    "trace.csv",
+    "frames.log",
+    "controller-config.json",
+    "fig_tracking.svg",
+    "fig_tracking_error.svg",
+    "fig_contact_force_error.svg",
+    "fig_internal_force_error.svg",
+];
+
+/// The case folders and the figure of a both-cases run inside its output folder.
+pub const PAIR_DIRS: [&str; 2] = ["compensation_on", "compensation_off"];
+/// The comparison figure of a both-cases run.
+pub const COMPARISON_FILE: &str = "comparison.svg";
+
+/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
+/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
+pub fn clear_run_dir(dir: &Path) -> Result<()> {
+    let mut files: Vec<PathBuf> = RUN_FILES.iter().map(|f| dir.join(f)).collect();
+    files.push(dir.join(COMPARISON_FILE));
+    for case in PAIR_DIRS {
+        files.extend(RUN_FILES.iter().map(|f| dir.join(case).join(f)));
+    }
+    for f in files {
+        match std::fs::remove_file(&f) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => {
+                return Err(e).with_context(|| {
+                    format!("cannot remove {} left by an earlier run", f.display())
+                })
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The largest config file read, bytes (a config.json is about 5 kB; this bounds what
+/// `--config /dev/zero` or a wrong file can make the run read).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Read a scenario file; unknown or missing keys are errors that name the key, and so is every
+/// value outside its range (`crate::validate`).
 pub fn read_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path)
+    let f = std::fs::File::open(path)
         .with_context(|| format!("cannot read config {}", path.display()))?;
-    let scn: Scenario = serde_json::from_str(&text)
+    let mut text = String::new();
+    f.take(MAX_CONFIG_BYTES + 1)
+        .read_to_string(&mut text)
+        .with_context(|| format!("cannot read config {}", path.display()))?;
+    if text.len() as u64 > MAX_CONFIG_BYTES {
+        anyhow::bail!(
+            "config {} is larger than {} bytes: not a scenario file",
+            path.display(),
+            MAX_CONFIG_BYTES
+        );
+    }
+    // Through a JSON value: a number too large for its f32 field (κ = 1e39) then arrives as
+    // ±inf and is named by the range check, instead of a parse error naming only a column.
+    let value: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("invalid config {}", path.display()))?;
-    scn.controller
-        .check()
-        .map_err(|why| anyhow::anyhow!("invalid config {}: controller.{why}", path.display()))?;
-    scn.supervisor
-        .check()
-        .map_err(|why| anyhow::anyhow!("invalid config {}: supervisor.{why}", path.display()))?;
+    let scn: Scenario = serde_json::from_value(value)
+        .with_context(|| format!("invalid config {}", path.display()))?;
+    crate::validate::check_scenario(&scn)
+        .map_err(|why| anyhow::anyhow!("invalid config {}: {why}", path.display()))?;
     Ok(scn)
 }
 
@@ -45,19 +105,77 @@ pub fn metrics_json(res: &RunResult) -> serde_json::Value {
     v
 }
 
-/// Write every file of a run into `dir`.
-pub fn write_run(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
-    let cfg = serde_json::to_string_pretty(scn)?;
-    std::fs::write(dir.join("config.json"), cfg + "\n").context("writing config.json")?;
-    let m = serde_json::to_string_pretty(&metrics_json(res))?;
-    std::fs::write(dir.join("metrics.json"), m + "\n").context("writing metrics.json")?;
-    let f = std::fs::File::create(dir.join("trace.csv")).context("creating trace.csv")?;
-    let mut w = std::io::BufWriter::new(f);
-    writeln!(w, "{TRACE_HEADER}")?;
-    for row in &res.trace {
-        writeln!(w, "{}", row.csv())?;
+/// Points per figure curve: a trace of N rows keeps every ⌊N / FIG_POINTS⌋-th row for the
+/// figures (20 000 rows → 2 000 points), the same rows `plots` picks from a whole trace.
+pub const FIG_POINTS: u64 = 2000;
+
+/// `trace.csv` written row by row as the run makes them; keeps only the rows the figures
+/// draw. A write error names the file.
+pub struct TraceFile {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    stride: u64,
+    k: u64,
+    kept: Vec<TraceRow>,
+}
+
+impl TraceFile {
+    /// Create `path` with the header, for a run of `steps` rows.
+    pub fn create(path: &Path, steps: u64) -> Result<Self> {
+        let f = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        let mut out = std::io::BufWriter::new(f);
+        writeln!(out, "{TRACE_HEADER}").with_context(|| format!("writing {}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            out,
+            stride: (steps / FIG_POINTS).max(1),
+            k: 0,
+            kept: Vec::new(),
+        })
     }
-    w.flush().context("writing trace.csv")?;
+
+    fn io_error(&self, e: std::io::Error) -> SessionError {
+        SessionError::Output {
+            path: self.path.display().to_string(),
+            error: e.to_string(),
+        }
+    }
+
+    /// Write one row.
+    pub fn push(&mut self, row: &TraceRow) -> Result<(), SessionError> {
+        if let Err(e) = writeln!(self.out, "{}", row.csv()) {
+            return Err(self.io_error(e));
+        }
+        if self.k % self.stride == 0 {
+            self.kept.push(*row);
+        }
+        self.k += 1;
+        Ok(())
+    }
+
+    /// Flush the file; the rows the figures draw.
+    pub fn finish(mut self) -> Result<Vec<TraceRow>, SessionError> {
+        if let Err(e) = self.out.flush() {
+            return Err(self.io_error(e));
+        }
+        Ok(self.kept)
+    }
+}
+
+/// Write `config.json` into `dir`.
+pub fn write_config(dir: &Path, scn: &Scenario) -> Result<()> {
+    let p = dir.join("config.json");
+    let cfg = serde_json::to_string_pretty(scn)?;
+    std::fs::write(&p, cfg + "\n").with_context(|| format!("writing {}", p.display()))
+}
+
+/// Write `metrics.json` and the figures of a run whose trace went to a [`TraceFile`]
+/// (`res.trace`: the rows it kept).
+pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
+    let p = dir.join("metrics.json");
+    let m = serde_json::to_string_pretty(&metrics_json(res))?;
+    std::fs::write(&p, m + "\n").with_context(|| format!("writing {}", p.display()))?;
     let fd = scn.controller.f_internal_d_n.map(f64::from);
     let tag = if scn.compensation {
         "with compensation"
@@ -71,6 +189,6 @@ pub fn write_run(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
         [fd[0], fd[1], -fd[0], -fd[1]],
         tag,
     )
-    .map_err(|e| anyhow::anyhow!("writing figures: {e}"))?;
+    .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
 }

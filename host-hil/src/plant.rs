@@ -164,13 +164,27 @@ pub enum PlantError {
     NotFinite,
 }
 
+/// A position for a message: fixed-point while it is readable, else scientific (a blown-up
+/// state must not print as a 300-digit number).
+struct Pos(f64);
+
+impl std::fmt::Display for Pos {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.abs() < 1e6 {
+            write!(f, "{:.4}", self.0)
+        } else {
+            write!(f, "{:.4e}", self.0)
+        }
+    }
+}
+
 impl std::fmt::Display for PlantError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             PlantError::OutOfReach(x) => {
-                write!(f, "object at x1 = {x:.4} m is out of the arms' reach")
+                write!(f, "object at x1 = {} m is out of the arms' reach", Pos(*x))
             }
-            PlantError::Singular(x) => write!(f, "arm Jacobian singular at x1 = {x:.4} m"),
+            PlantError::Singular(x) => write!(f, "arm Jacobian singular at x1 = {} m", Pos(*x)),
             PlantError::NotFinite => write!(f, "plant state is not finite"),
         }
     }

@@ -52,6 +52,14 @@ pub enum SessionError {
     Plant(PlantError),
     /// The controller endpoint failed (bus error, timeout policy, dead process...).
     Endpoint(String),
+    /// Writing one of the run's files failed (full disk, file size limit...): the run stops
+    /// at once.
+    Output {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        error: String,
+    },
     /// The controller latched a fault and said so in a `Fault` frame (only when the link is
     /// asked to stop on one, as `hil campaign` does).
     ControllerFault {
@@ -67,6 +75,7 @@ impl std::fmt::Display for SessionError {
         match self {
             SessionError::Plant(e) => write!(f, "plant: {e}"),
             SessionError::Endpoint(e) => write!(f, "controller: {e}"),
+            SessionError::Output { path, error } => write!(f, "writing {path}: {error}"),
             SessionError::ControllerFault { cycle, code } => {
                 write!(f, "controller fault {code} at cycle {cycle}")
             }
@@ -191,20 +200,36 @@ impl TraceRow {
     }
 }
 
+/// Reads a metric written as `null` (NaN: not measured) back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// The metrics of one run (`metrics.json`; later issues add keys, these stay).
+///
+/// Every metric "over t ≥ settle_s" is NaN (`null` in metrics.json, and failing every
+/// threshold) when the run did not complete or its settled window holds no sample
+/// (`settled_samples == 0`): a run that stopped early or ended before `settle_s` has not
+/// measured the settled behaviour, and 0.0 would pass every threshold.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// max |x1 − x1d| over t ≥ settle_s, m.
+    #[serde(deserialize_with = "null_as_nan")]
     pub pos_err_max_m: f64,
     /// RMS of x1 − x1d over t ≥ settle_s, m.
+    #[serde(deserialize_with = "null_as_nan")]
     pub pos_err_rms_m: f64,
     /// max |λ − λ_d| over t ≥ settle_s, N.
+    #[serde(deserialize_with = "null_as_nan")]
     pub contact_force_err_max_n: f64,
     /// RMS of λ − λ_d over t ≥ settle_s, N.
+    #[serde(deserialize_with = "null_as_nan")]
     pub contact_force_err_rms_n: f64,
     /// max over components of |F_I − F_Id| over t ≥ settle_s, N.
+    #[serde(deserialize_with = "null_as_nan")]
     pub internal_force_err_max_n: f64,
     /// RMS over components and time of F_I − F_Id over t ≥ settle_s, N.
+    #[serde(deserialize_with = "null_as_nan")]
     pub internal_force_err_rms_n: f64,
     /// max distance of the object from the constraint line over the run, m.
     pub constraint_residual_max_m: f64,
@@ -222,17 +247,17 @@ pub struct Metrics {
     pub compensation: bool,
     /// Fraction of joint-samples over t ≥ settle_s whose motor torque is at the torque limit
     /// `controller.u_max_nm` (within one TorqueCmd resolution step, [`U_LIMIT_TOL_NM`]).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "null_as_nan")]
     pub u_limited_frac: f64,
     /// Total variation Σ|u_k − u_{k−1}| of the motor torque over t ≥ settle_s divided by the
     /// window's duration, worst joint, N·m/s.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "null_as_nan")]
     pub u_tv_nm_per_s: f64,
     /// Largest one-step change |u_k − u_{k−1}| of any joint over t ≥ settle_s, N·m.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "null_as_nan")]
     pub du_max_nm: f64,
     /// RMS of the motor torque over joints and t ≥ settle_s, N·m.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "null_as_nan")]
     pub u_rms_nm: f64,
     /// The run ran its whole duration (false: it stopped early, see `stop_cause`).
     #[serde(default)]
@@ -243,6 +268,32 @@ pub struct Metrics {
     /// Why an incomplete run stopped (plant domain, controller fault, endpoint error).
     #[serde(default)]
     pub stop_cause: Option<String>,
+    /// Start of the settled window the metrics "over t ≥ settle_s" cover, s.
+    #[serde(default)]
+    pub settle_s: f64,
+    /// Samples in the settled window (0: those metrics are NaN).
+    #[serde(default)]
+    pub settled_samples: u64,
+}
+
+impl Metrics {
+    /// Mark every metric over the settled window as not measured (NaN).
+    pub fn clear_settled(&mut self) {
+        for v in [
+            &mut self.pos_err_max_m,
+            &mut self.pos_err_rms_m,
+            &mut self.contact_force_err_max_n,
+            &mut self.contact_force_err_rms_n,
+            &mut self.internal_force_err_max_n,
+            &mut self.internal_force_err_rms_n,
+            &mut self.u_limited_frac,
+            &mut self.u_tv_nm_per_s,
+            &mut self.du_max_nm,
+            &mut self.u_rms_nm,
+        ] {
+            *v = f64::NAN;
+        }
+    }
 }
 
 /// Tolerance for "at the torque limit": one step of the TorqueCmd torque signal (0.001 N·m),
@@ -347,6 +398,7 @@ impl Acc {
             m: Metrics {
                 lambda_min_n: f64::INFINITY,
                 compensation: scn.compensation,
+                settle_s: scn.settle_s,
                 ..Default::default()
             },
             n_settled: 0,
@@ -383,6 +435,7 @@ impl Acc {
     }
 
     fn finish(mut self, steps: u64, sim_time_s: f64, wall_time_s: f64) -> Metrics {
+        self.m.settled_samples = self.n_settled;
         let n = self.n_settled.max(1) as f64;
         self.m.pos_err_rms_m = (self.pos_sq / n).sqrt();
         self.m.contact_force_err_rms_n = (self.lam_sq / n).sqrt();
@@ -411,6 +464,20 @@ pub struct RunResult {
     pub error: Option<SessionError>,
 }
 
+impl RunResult {
+    /// End the run with `e` if it has no error yet (an error found after the loop, such as a
+    /// file that could not be flushed): incomplete, settled metrics not measured.
+    pub fn fail_late(&mut self, e: SessionError) {
+        if self.error.is_none() {
+            self.metrics.completed = false;
+            self.metrics.clear_settled();
+            self.metrics.stop_time_s = Some(self.metrics.sim_time_s);
+            self.metrics.stop_cause = Some(e.to_string());
+            self.error = Some(e);
+        }
+    }
+}
+
 /// Run a scenario against an endpoint and keep every row in `RunResult::trace`;
 /// `progress(k, n)` is called every 100 periods.
 pub fn run(
@@ -418,11 +485,14 @@ pub fn run(
     endpoint: &mut dyn Endpoint,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult, SessionError> {
-    let mut trace = Vec::with_capacity(scn.steps() as usize);
+    let mut trace = Vec::new();
     let mut res = run_with(
         scn,
         endpoint,
-        &mut |row: &TraceRow| trace.push(*row),
+        &mut |row: &TraceRow| {
+            trace.push(*row);
+            Ok(())
+        },
         progress,
     )?;
     res.trace = trace;
@@ -431,19 +501,34 @@ pub fn run(
 
 /// Run a scenario against an endpoint, handing every row to `sink` as it is made instead of
 /// keeping it (`RunResult::trace` stays empty): the metrics-only path of `hil campaign` passes
-/// a sink that does nothing. A plant that leaves its domain or an endpoint error ends the run
-/// early with `error` set and `metrics.completed == false`; only a plant that cannot start is
-/// an `Err`.
+/// a sink that does nothing; a sink that fails (a trace file that cannot be written) ends the
+/// run at once with its error. A plant that cannot start or leaves its domain, an endpoint
+/// error or a failed sink ends the run early with `error` set and `metrics.completed ==
+/// false`: the metrics and the rows so far are what ran.
 pub fn run_with(
     scn: &Scenario,
     endpoint: &mut dyn Endpoint,
-    sink: &mut dyn FnMut(&TraceRow),
+    sink: &mut dyn FnMut(&TraceRow) -> Result<(), SessionError>,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<RunResult, SessionError> {
     let start = std::time::Instant::now();
-    let mut plant = Plant::new(scn.plant)?;
     let n = scn.steps();
     let mut acc = Acc::new(scn);
+    let mut plant = match Plant::new(scn.plant) {
+        Ok(p) => p,
+        Err(e) => {
+            let mut metrics = acc.finish(0, 0.0, start.elapsed().as_secs_f64());
+            metrics.clear_settled();
+            metrics.stop_time_s = Some(0.0);
+            metrics.stop_cause = Some(SessionError::from(e.clone()).to_string());
+            return Ok(RunResult {
+                trace: Vec::new(),
+                metrics,
+                extra: endpoint.extra_metrics(),
+                error: Some(e.into()),
+            });
+        }
+    };
     let traj = scn.controller.trajectory;
     let traj = ctrl_core::trajectory::Sinusoid {
         amp_m: f64::from(traj.amp_m),
@@ -480,8 +565,11 @@ pub fn run_with(
             reply,
         };
         acc.add(scn, &row);
-        sink(&row);
         steps += 1;
+        if let Err(e) = sink(&row) {
+            error = Some(e);
+            break;
+        }
         if let Err(e) = plant.step(&reply.u_nm) {
             error = Some(e.into());
             break;
@@ -494,6 +582,9 @@ pub fn run_with(
     let sim_time_s = steps as f64 * scn.plant.dt_s;
     let mut metrics = acc.finish(steps, sim_time_s, start.elapsed().as_secs_f64());
     metrics.completed = error.is_none();
+    if !metrics.completed || metrics.settled_samples == 0 {
+        metrics.clear_settled();
+    }
     if let Some(e) = &error {
         metrics.stop_time_s = Some(sim_time_s);
         metrics.stop_cause = Some(e.to_string());

@@ -1,7 +1,7 @@
 //! How a session reaches its controller: the transports and peers behind `hil run`.
 
 use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
-use crate::link::{CanLink, FrameLog, MissPolicy, Timing};
+use crate::link::{CanLink, FrameLog, LoggedBus, MissPolicy, Timing};
 use crate::qemu::{QemuBus, QemuOptions};
 use crate::session::{self, RunResult, Scenario};
 use crate::sil::{run_node, StopWhen};
@@ -289,8 +289,17 @@ pub fn run_session(
     dir: Option<&Path>,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
-    let mut trace = Vec::with_capacity(scn.steps() as usize);
-    let mut res = run_session_with(scn, tr, dir, &mut |r| trace.push(*r), progress)?;
+    let mut trace = Vec::new();
+    let mut res = run_session_with(
+        scn,
+        tr,
+        dir,
+        &mut |r| {
+            trace.push(*r);
+            Ok(())
+        },
+        progress,
+    )?;
     res.trace = trace;
     Ok(res)
 }
@@ -302,19 +311,28 @@ pub fn run_session_metrics(
     tr: &Transport,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
-    run_session_with(scn, tr, None, &mut |_| {}, progress)
+    run_session_with(scn, tr, None, &mut |_| Ok(()), progress)
 }
 
 /// Run a scenario through frames over the transport, handing every row to `sink`
-/// (see [`session::run_with`]); writes `frames.log` into `dir` when given.
+/// (see [`session::run_with`]); writes `frames.log` into `dir` when given: the frames the
+/// plant put on the bus (after fault injection) and those it received.
 pub fn run_session_with(
     scn: &Scenario,
     tr: &Transport,
     dir: Option<&Path>,
-    sink: &mut dyn FnMut(&session::TraceRow),
+    sink: &mut dyn FnMut(&session::TraceRow) -> Result<(), session::SessionError>,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
+    let log_path = dir.map(|d| d.join("frames.log"));
+    let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
+        .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
     let (bus, peer) = start_peer(tr, scn, dir)?;
+    let bus: Box<dyn Bus> = if dir.is_some() {
+        Box::new(LoggedBus::new(bus, log.clone()))
+    } else {
+        bus
+    };
     let bus: Box<dyn Bus> = if tr.inject.is_active() {
         Box::new(crate::inject::FaultyBus::new(bus, tr.inject))
     } else {
@@ -326,15 +344,15 @@ pub fn run_session_with(
         },
         TimingKind::Realtime => Timing::Realtime,
     };
-    let log_path = dir.map(|d| d.join("frames.log"));
-    let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
-        .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     link.set_stop_on_fault(tr.stop_on_fault);
     let res = session::run_with(scn, &mut link, sink, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
-    link.stop(res.metrics.sim_time_s)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The run's own error (it stopped first) stays the one reported; a failure to send Stop
+    // or to write frames.log at the end is this run's error when it had none.
+    if let Err(e) = link.stop(res.metrics.sim_time_s) {
+        res.fail_late(e);
+    }
     drop(peer);
     res.extra = session::Endpoint::extra_metrics(&link);
     Ok(res)

@@ -1,0 +1,47 @@
+//! One case of `hil run` into its folder: clear what an earlier run left, run through the
+//! frames with the trace streamed to disk, write the metrics and figures of what ran.
+
+use crate::output::{self, TraceFile};
+use crate::session::{RunResult, Scenario};
+use crate::transport::{run_session_with, Transport};
+use anyhow::Result;
+use std::path::Path;
+
+/// Run `scn` over `tr` into `dir`: `config.json` first, `trace.csv` and `frames.log` as the
+/// run goes, `metrics.json` and the figures at the end, also for a run that stopped early
+/// (`res.error`; its settled metrics are NaN). Only a run that could not start is an `Err`,
+/// and then `dir` holds no file of an earlier run either. `RunResult::trace` holds the rows
+/// the figures draw, not every row.
+pub fn run_case(
+    scn: &Scenario,
+    dir: &Path,
+    tr: &Transport,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
+    output::prepare_dir(dir)?;
+    output::clear_run_dir(dir)?;
+    output::write_config(dir, scn)?;
+    let mut trace = TraceFile::create(&dir.join("trace.csv"), scn.steps())?;
+    let mut res = run_session_with(scn, tr, Some(dir), &mut |r| trace.push(r), progress)?;
+    match trace.finish() {
+        Ok(kept) => res.trace = kept,
+        Err(e) => res.fail_late(e),
+    }
+    output::write_results(dir, scn, &res)?;
+    Ok(res)
+}
+
+/// Why a run that ran to its end still measured nothing: its settled window (t ≥ settle_s)
+/// holds no sample. `None` when it does (or the run stopped early: that error comes first).
+pub fn empty_window(scn: &Scenario, res: &RunResult) -> Option<String> {
+    (res.error.is_none() && res.metrics.settled_samples == 0).then(|| {
+        format!(
+            "the settled window t ≥ settle_s = {} s is empty: the run ended at duration_s = {} s, \
+             so its tracking metrics are null (not measured). Run longer than settle_s (e.g. \
+             --duration {}) or state a shorter window (--settle, or settle_s in a --config file)",
+            scn.settle_s,
+            scn.duration_s,
+            scn.settle_s + 1.0
+        )
+    })
+}
