@@ -147,7 +147,7 @@ impl TraceFile {
         if let Err(e) = writeln!(self.out, "{}", row.csv()) {
             return Err(self.io_error(e));
         }
-        if self.k % self.stride == 0 {
+        if self.k.is_multiple_of(self.stride) {
             self.kept.push(*row);
         }
         self.k += 1;

@@ -20,10 +20,13 @@ mkdir -p "$out"
 [ -f target/firmware/qemu.elf ] || { echo "qemu-session: target/firmware/qemu.elf missing: run scripts/firmware-build" >&2; exit 1; }
 command -v qemu-system-arm >/dev/null || { echo "qemu-session: qemu-system-arm missing: scripts/firmware-build installs it" >&2; exit 1; }
 cargo build --release -q -p host-hil
+# A run that ends before the 5 s settled window measures nothing and `hil run` fails it: a
+# short run states the window it has (the whole run; no thresholds are judged below 10 s).
+settle=$(awk -v s="$secs" 'BEGIN{print (s > 5) ? 5 : 0}')
 t0=$(date +%s)
-./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out/qemu" --quiet >/dev/null
+./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle "$settle" --out "$out/qemu" --quiet >/dev/null
 t1=$(date +%s)
-./target/release/hil run --compensation on --duration "$secs" --out "$out/inproc" --quiet >/dev/null
+./target/release/hil run --compensation on --duration "$secs" --settle "$settle" --out "$out/inproc" --quiet >/dev/null
 python3 - "$out" "$secs" "$((t1 - t0))" <<'PY'
 import json, sys
 out, secs, wall = sys.argv[1], float(sys.argv[2]), sys.argv[3]
