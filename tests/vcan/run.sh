@@ -10,12 +10,16 @@
 # 3. Where vcan0 exists (this host if its kernel has AF_CAN and vcan, otherwise a throwaway QEMU VM
 #    booted by tests/vcan/vm.sh): a transport self-test (can_echo through SocketCanBus, two processes),
 #    the in-process reference run, then `hil run --iface vcan0 --controller sil --timing lockstep` with candump -L recording vcan0
-#    and a python-can listener checking the alive counters, then a 10 s `--timing realtime` run.
+#    and a python-can listener checking the alive counters, then a 6 s `--timing realtime` run. Each
+#    phase in there has a wall-time budget scaled from a speed measured when the VM is up
+#    (session.sh); a phase that runs out is named with how far it got.
 # 4. tests/vcan/evaluate.py: `cantools decode` of the capture with can-protocol/protocol.dbc, frame
 #    count vs metrics.json, alive counters, closed-loop thresholds, trace.csv over vcan0 byte-identical to
 #    the in-process one; prints the summary. Exit 0 only when all hold.
-# Results stay in DIR (default target/vcan). Environment: VCAN_MODE, VCAN_TIMEOUT (VM, default 420 s),
-# VCAN_HIL_ARGS (default "--compensation on --duration 20 --quiet"), VCAN_RT_SECONDS (10),
+# Results stay in DIR (default target/vcan). Environment: VCAN_MODE, VCAN_TIMEOUT (the whole VM, a
+# backstop behind the phases' own budgets, default 1800 s), VCAN_HIL_ARGS (default "--compensation on
+# --duration 6 --quiet": byte identity shows in 5 s, the 6th is the settled window t >= 5 s the
+# thresholds judge), VCAN_RT_SECONDS (6),
 # VCAN_REQUIRE_SESSION=1 (fail instead of skipping when `hil run` has no --iface yet).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -34,8 +38,9 @@ while [ $# -gt 0 ]; do
     *) die "unknown argument $1 (see --help)" ;;
     esac
 done
-export VCAN_HIL_ARGS=${VCAN_HIL_ARGS:---compensation on --duration 20 --quiet}
-export VCAN_RT_SECONDS=${VCAN_RT_SECONDS:-10}
+export VCAN_HIL_ARGS=${VCAN_HIL_ARGS:---compensation on --duration 6 --quiet}
+export VCAN_RT_SECONDS=${VCAN_RT_SECONDS:-6}
+vm_timeout=${VCAN_TIMEOUT:-1800}
 read -r -a hil_args <<<"$VCAN_HIL_ARGS"
 t_start=$(date +%s.%N)
 elapsed() { awk -v a="$t_start" -v b="$(date +%s.%N)" 'BEGIN{printf "%.1f", b-a}'; }
@@ -66,7 +71,7 @@ if ! "$hil" run --help 2>&1 | grep -q -- '--iface'; then
     msg="\`hil run\` has no --iface option yet: running only the transport self-test over vcan0"
     [ "${VCAN_REQUIRE_SESSION:-0}" = 1 ] && die "$msg (VCAN_REQUIRE_SESSION=1)"
     say "SKIPPED the HIL session: $msg"
-    "$here/vm.sh" --mode "$mode" --out "$out/run" --timeout "${VCAN_TIMEOUT:-420}" \
+    "$here/vm.sh" --mode "$mode" --out "$out/run" --timeout "$vm_timeout" \
         "$here/echo-check.sh" "$bin" 200 || die "the transport self-test over vcan0 failed"
     say "transport self-test passed; session skipped; $(elapsed)s"
     exit 0
@@ -84,9 +89,16 @@ t=$(date +%s)
 say "in-process run on this host done in $(($(date +%s) - t))s"
 
 # --- vcan0: self-test, lockstep session with observers, real-time run ------------------------------------
-"$here/vm.sh" --mode "$mode" --out "$out/run" --timeout "${VCAN_TIMEOUT:-420}" \
-    "$here/session.sh" "$hil" "$out/run/frames-spec.json" "$bin" ||
-    die "the session over vcan0 did not complete (see above; files in $out/run)"
+set +e
+"$here/vm.sh" --mode "$mode" --out "$out/run" --timeout "$vm_timeout" \
+    "$here/session.sh" "$hil" "$out/run/frames-spec.json" "$bin"
+vm_rc=$?
+set -e
+if [ "$vm_rc" -ne 0 ]; then
+    # session.sh keeps the phase it is in in run/phase (written through to the host at once).
+    [ -f "$out/run/phase" ] && say "the session stopped during phase: $(cat "$out/run/phase")"
+    die "the session over vcan0 did not complete (exit $vm_rc; see above; files in $out/run)"
+fi
 
 # --- verdict ------------------------------------------------------------------------------------------
 boot=$(cat "$out/run/vm-boot-seconds" 2>/dev/null || true)

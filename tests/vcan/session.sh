@@ -6,12 +6,17 @@
 #   realtime/            the same with --timing realtime, 10 s
 #   capture.log          candump -L of vcan0 during the lockstep run (the observers' stop frame removed)
 #   alive.json           the python-can listener's verdict on the alive counters (alive_check.py)
-#   session.json         exit codes and wall times of the runs
+#   session.json         exit codes and wall times of the runs, each phase's budget, which ran out
+#   phase                the phase running now (name, start time, budget): what run.sh reports
+#                        when the VM as a whole times out
 #   *.log                the output of each program
+# Every phase runs under a wall-time budget scaled from the speed this (virtual) machine shows at
+# the start, under its load then (a 1 s in-process run, `calib/`): a phase that runs out is
+# stopped and reported with how far it got (the last trace.csv row).
 # With BIN_DIR it first runs the transport self-test (echo-check.sh BIN_DIR) while the python-can
 # listener is still importing (that takes 20 s under TCG), before any observer binds to vcan0.
 # It exits non-zero only when the self-test fails or the observers cannot start; evaluate.py judges.
-# Environment: VCAN_HIL_ARGS (default "--compensation on --duration 20 --quiet"), VCAN_RT_SECONDS (10),
+# Environment: VCAN_HIL_ARGS (default "--compensation on --duration 6 --quiet"), VCAN_RT_SECONDS (6),
 # VCAN_PY (the Python interpreter), VCAN_IFACE (vcan0), VCAN_CONTROLLER (sil).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -26,8 +31,8 @@ out=${VCAN_OUT:?VCAN_OUT is not set (run me through tests/vcan/vm.sh)}
 iface=${VCAN_IFACE:-vcan0}
 py=${VCAN_PY:-python3}
 controller=${VCAN_CONTROLLER:-sil}
-read -r -a hil_args <<<"${VCAN_HIL_ARGS:---compensation on --duration 20 --quiet}"
-rt_seconds=${VCAN_RT_SECONDS:-10}
+read -r -a hil_args <<<"${VCAN_HIL_ARGS:---compensation on --duration 6 --quiet}"
+rt_seconds=${VCAN_RT_SECONDS:-6}
 stop_id=7FF
 
 tmp=$(mktemp -d)
@@ -43,6 +48,48 @@ trap cleanup EXIT
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN{printf "%.2f", b-a}'; }
 
+# The scenario's simulated length: the value after --duration in the arguments (default 20 s).
+sim_s=20
+prev=""
+for a in "${hil_args[@]}"; do
+    [ "$prev" = --duration ] && sim_s=$a
+    case "$a" in --duration=*) sim_s=${a#--duration=} ;; esac
+    prev=$a
+done
+
+# --- budgets ----------------------------------------------------------------------------------------
+# rate: wall seconds per simulated second of the in-process run, measured now (process start
+# included, so an overestimate). A phase's budget is SLACK × its cost relative to that run ×
+# rate × its simulated seconds, at least a floor. The relative costs are from the table in
+# docs/vcan.md (lockstep over vcan0 with the SIL process: 80 s against 30 s in-process, so 3;
+# the observers' catching up after it: about the in-process time, 1). SLACK 4: the loaded
+# machine of the issue this answers ran the lockstep phase 3.2× slower than that table.
+SLACK=4
+rate=1
+budget() { # COST SIM_S FLOOR_S
+    awk -v k="$SLACK" -v c="$1" -v r="$rate" -v s="$2" -v f="$3" \
+        'BEGIN{b = k * c * r * s; if (b < f) b = f; printf "%d", b + 0.5}'
+}
+timed_out=""
+reached=""
+# run_phase NAME BUDGET_S DIR CMD...: CMD under the budget; a phase that runs out is reported with
+# the simulated time it reached (the last row of DIR/trace.csv); returns CMD's exit code.
+run_phase() {
+    local name=$1 b=$2 dir=$3 rc
+    shift 3
+    printf '%s started %s budget %ss\n' "$name" "$(date -u +%H:%M:%S)" "$b" >"$out/phase"
+    # The callers run this under `set +e`.
+    timeout --kill-after=5 "$b" "$@"
+    rc=$?
+    if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
+        reached=$(tail -n 1 "$dir/trace.csv" 2>/dev/null | cut -d, -f1)
+        case "$reached" in '' | t_s) reached=0 ;; esac
+        timed_out=$name
+        say "error: phase '$name' ran out of its ${b}s budget (${rate}s wall per simulated second measured at the start, slack $SLACK): it got to t = ${reached} s"
+    fi
+    return "$rc"
+}
+
 # --- observers ------------------------------------------------------------------------------------
 # candump: log format, line-buffered (so the stop frame shows when it is through), deep receive
 # queue, drops reported as DROPCOUNT lines.
@@ -55,11 +102,25 @@ if [ -n "$selftest_bin" ]; then
     "$here/echo-check.sh" "$selftest_bin" 50 || die "the transport self-test over $iface failed"
 fi
 
+# --- speed of this machine now: 1 s of the scenario in-process ---------------------------------------
+t=$(now)
+"$hil" run --compensation on --duration 1 --settle 0 --quiet --out "$out/calib" >"$out/calib.log" 2>&1 ||
+    die "the calibration run failed: $(tail -n 3 "$out/calib.log")"
+rate=$(since "$t")
+b_inproc=$(budget 1 "$sim_s" 30)
+b_lockstep=$(budget 3 "$sim_s" 60)
+b_drain=$(budget 1 "$sim_s" 60)
+# Real time is paced by the wall clock, or as slow as the lockstep path when it cannot keep up.
+b_rt=$(awk -v r="$rate" -v s="$rt_seconds" -v k="$SLACK" \
+    'BEGIN{w = 3 * r * s; if (w < s) w = s; printf "%d", k * w + 30.5}')
+say "speed now: ${rate}s wall per simulated second in-process; budgets: in-process ${b_inproc}s, lockstep ${b_lockstep}s, observers ${b_drain}s, real time ${b_rt}s"
+
 # --- reference: the same scenario on the in-process bus, here, next to the vcan0 runs ---------------
 say "in-process reference: hil run ${hil_args[*]}"
 t=$(now)
 set +e
-"$hil" run "${hil_args[@]}" --out "$out/inproc" >"$out/inproc.log" 2>&1
+run_phase in-process "$b_inproc" "$out/inproc" "$hil" run "${hil_args[@]}" --out "$out/inproc" \
+    >"$out/inproc.log" 2>&1
 ip_rc=$?
 set -e
 ip_wall=$(since "$t")
@@ -83,7 +144,8 @@ say "observers ready after $(since "$t")s (candump, python-can listener)"
 say "hil run --iface $iface --controller $controller --timing lockstep ${hil_args[*]}"
 t=$(now)
 set +e
-"$hil" run --iface "$iface" --controller "$controller" --timing lockstep "${hil_args[@]}" \
+run_phase lockstep "$b_lockstep" "$out/lockstep" \
+    "$hil" run --iface "$iface" --controller "$controller" --timing lockstep "${hil_args[@]}" \
     --out "$out/lockstep" >"$out/lockstep.log" 2>&1
 ls_rc=$?
 set -e
@@ -94,8 +156,10 @@ say "lockstep run: exit $ls_rc after ${ls_wall}s"
 # Stop the observers: a frame outside the protocol, after every frame of the session.
 cansend "$iface" "$stop_id#00"
 t=$(now)
+printf 'observers started %s budget %ss\n' "$(date -u +%H:%M:%S)" "$b_drain" >"$out/phase"
 while kill -0 "$al_pid" 2>/dev/null; do
-    [ "$(since "$t" | cut -d. -f1)" -lt 300 ] || die "the python-can listener did not finish within 300 s"
+    [ "$(since "$t" | cut -d. -f1)" -lt "$b_drain" ] ||
+        die "phase 'observers' ran out of its ${b_drain}s budget: the python-can listener had not finished ($(wc -l <"$tmp/capture.raw") frames captured by candump so far)"
     sleep 0.2
 done
 set +e
@@ -103,7 +167,8 @@ wait "$al_pid"
 al_rc=$?
 set -e
 until grep -q " $stop_id#" "$tmp/capture.raw"; do
-    [ "$(since "$t" | cut -d. -f1)" -lt 300 ] || die "candump did not see the stop frame within 300 s"
+    [ "$(since "$t" | cut -d. -f1)" -lt "$b_drain" ] ||
+        die "phase 'observers' ran out of its ${b_drain}s budget: candump had not seen the stop frame ($(wc -l <"$tmp/capture.raw") frames so far)"
     sleep 0.2
 done
 kill "$cd_pid" 2>/dev/null || true
@@ -124,7 +189,8 @@ done
 say "hil run --iface $iface --controller $controller --timing realtime --duration $rt_seconds"
 t=$(now)
 set +e
-"$hil" run --iface "$iface" --controller "$controller" --timing realtime "${rt_args[@]}" \
+run_phase realtime "$b_rt" "$out/realtime" \
+    "$hil" run --iface "$iface" --controller "$controller" --timing realtime "${rt_args[@]}" \
     --duration "$rt_seconds" --out "$out/realtime" >"$out/realtime.log" 2>&1
 rt_rc=$?
 set -e
@@ -132,5 +198,8 @@ rt_wall=$(since "$t")
 say "real-time run: exit $rt_rc after ${rt_wall}s"
 [ "$rt_rc" -eq 0 ] || tail -n 20 "$out/realtime.log" >&2
 
-printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "nproc": %d}\n' \
-    "${VCAN_WHERE:-?}" "$rt_seconds" "$ip_rc" "$ip_wall" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$(nproc)" >"$out/session.json"
+rm -f "$out/phase"
+printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "nproc": %d, "calib_wall_per_sim_s": %s, "budgets_s": {"inproc": %d, "lockstep": %d, "observers": %d, "realtime": %d}, "timed_out_phase": %s, "timed_out_reached_s": %s}\n' \
+    "${VCAN_WHERE:-?}" "$rt_seconds" "$ip_rc" "$ip_wall" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$(nproc)" \
+    "$rate" "$b_inproc" "$b_lockstep" "$b_drain" "$b_rt" \
+    "$([ -n "$timed_out" ] && printf '"%s"' "$timed_out" || echo null)" "${reached:-null}" >"$out/session.json"
