@@ -3,6 +3,7 @@ pub mod acceptance;
 pub mod bus;
 pub mod campaign;
 pub mod case;
+pub mod histogram;
 pub mod inject;
 pub mod link;
 pub mod output;

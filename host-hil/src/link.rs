@@ -201,8 +201,9 @@ pub struct LinkStats {
     pub rejected: BTreeMap<String, u64>,
     /// Cycles whose command did not arrive in time.
     pub deadline_misses: u64,
-    /// Round-trip latencies (last sensor frame sent → torque command received), µs.
-    pub latency_us: Vec<f64>,
+    /// Round-trip latencies (last sensor frame sent → torque command received), µs, as a
+    /// histogram (constant memory in the run's length).
+    pub latency_us: crate::histogram::LatencyHist,
     /// Fault frames received: (cycle, code).
     pub faults: Vec<(u32, String)>,
     /// The controller's last reported state.
@@ -229,14 +230,6 @@ fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
             m.insert(k.to_string(), 1);
         }
     }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 /// The plant-side endpoint that talks to a controller node over a [`Bus`].
@@ -653,7 +646,7 @@ impl CanLink {
         if got {
             self.stats
                 .latency_us
-                .push(sent.elapsed().as_secs_f64() * 1e6);
+                .add(sent.elapsed().as_secs_f64() * 1e6);
             self.consecutive_misses = 0;
             if matches!(self.timing, Timing::Lockstep { .. }) {
                 self.await_due(cycle, t)?;
@@ -679,8 +672,7 @@ impl CanLink {
     fn link_metrics(&self) -> serde_json::Map<String, serde_json::Value> {
         use serde_json::{json, Value};
         let s = &self.stats;
-        let mut lat = s.latency_us.clone();
-        lat.sort_by(f64::total_cmp);
+        let lat = &s.latency_us;
         let total_tx: u64 = s.tx.values().sum();
         let total_rx: u64 = s.rx.values().sum();
         let total_rej: u64 = s.rejected.values().sum();
@@ -709,12 +701,9 @@ impl CanLink {
             "controller_supervisor_trips".into(),
             json!(s.controller_supervisor_trips),
         );
-        m.insert("latency_p50_us".into(), json!(percentile(&lat, 0.5)));
-        m.insert("latency_p99_us".into(), json!(percentile(&lat, 0.99)));
-        m.insert(
-            "latency_max_us".into(),
-            json!(lat.last().copied().unwrap_or(f64::NAN)),
-        );
+        m.insert("latency_p50_us".into(), json!(lat.percentile(0.5)));
+        m.insert("latency_p99_us".into(), json!(lat.percentile(0.99)));
+        m.insert("latency_max_us".into(), json!(lat.max_us()));
         m.insert(
             "controller_faults".into(),
             Value::Array(

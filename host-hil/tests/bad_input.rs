@@ -647,3 +647,53 @@ fn real_time_frames_log_has_one_monotonic_time_base() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Peak resident memory (VmHWM) of a `hil` run, kB: read from /proc while it runs (the peak
+/// only grows, so the last read before it exits is at least the peak up to then).
+fn peak_rss_kb(args: &[&str]) -> u64 {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("hil starts");
+    let status = format!("/proc/{}/status", child.id());
+    let mut peak = 0;
+    while child.try_wait().expect("wait").is_none() {
+        if let Ok(s) = std::fs::read_to_string(&status) {
+            if let Some(l) = s.lines().find(|l| l.starts_with("VmHWM:")) {
+                let kb: u64 = l.split_whitespace().nth(1).unwrap().parse().unwrap();
+                peak = peak.max(kb);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(child.wait().unwrap().success(), "hil {args:?} failed");
+    peak
+}
+
+#[test]
+fn memory_stays_flat_in_the_length_of_the_run() {
+    let dir = tmp("flat");
+    let out = dir.to_str().unwrap();
+    let run = |d: &str| {
+        peak_rss_kb(&[
+            "run",
+            "--compensation",
+            "on",
+            "--duration",
+            d,
+            "--quiet",
+            "--out",
+            out,
+        ])
+    };
+    let short = run("6");
+    let long = run("60");
+    // Keeping 60 000 rows of ~560 B would add ~30 MB; streamed, the two peaks are alike.
+    assert!(
+        long < short + 8 * 1024,
+        "peak RSS {long} kB for 60 s against {short} kB for 6 s"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
