@@ -17,6 +17,7 @@
 # listener is still importing (that takes 20 s under TCG), before any observer binds to vcan0.
 # It exits non-zero only when the self-test fails or the observers cannot start; evaluate.py judges.
 # Environment: VCAN_HIL_ARGS (default "--compensation on --duration 6 --quiet"), VCAN_RT_SECONDS (6),
+# VCAN_BUDGET_SLACK (4: see "budgets" below; a small value shows what a phase that runs out reports),
 # VCAN_PY (the Python interpreter), VCAN_IFACE (vcan0), VCAN_CONTROLLER (sil).
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -60,11 +61,12 @@ done
 # --- budgets ----------------------------------------------------------------------------------------
 # rate: wall seconds per simulated second of the in-process run, measured now (process start
 # included, so an overestimate). A phase's budget is SLACK × its cost relative to that run ×
-# rate × its simulated seconds, at least a floor. The relative costs are from the table in
-# docs/vcan.md (lockstep over vcan0 with the SIL process: 80 s against 30 s in-process, so 3;
-# the observers' catching up after it: about the in-process time, 1). SLACK 4: the loaded
-# machine of the issue this answers ran the lockstep phase 3.2× slower than that table.
-SLACK=4
+# rate × its simulated seconds, at least a floor. The relative costs were measured in this VM
+# (2 vCPU, TCG) on 2026-12-16 with the 6 s session: in-process 7.8 s, lockstep over vcan0 with the
+# SIL process 53.6 s (7×: the second process, the socket and the observers' load), the
+# observers catching up 10.3 s after it (2× rounded up). SLACK 4: the loaded machine of the
+# issue this answers ran the lockstep phase 3.2× slower than an idle one.
+SLACK=${VCAN_BUDGET_SLACK:-4}
 rate=1
 budget() { # COST SIM_S FLOOR_S
     awk -v k="$SLACK" -v c="$1" -v r="$rate" -v s="$2" -v f="$3" \
@@ -108,9 +110,11 @@ t=$(now)
     die "the calibration run failed: $(tail -n 3 "$out/calib.log")"
 rate=$(since "$t")
 b_inproc=$(budget 1 "$sim_s" 30)
-b_lockstep=$(budget 3 "$sim_s" 60)
-b_drain=$(budget 1 "$sim_s" 60)
-# Real time is paced by the wall clock, or as slow as the lockstep path when it cannot keep up.
+b_lockstep=$(budget 7 "$sim_s" 60)
+b_drain=$(budget 2 "$sim_s" 60)
+# Real time is paced by the wall clock; when it cannot keep up it still does not wait for late
+# commands, so it is cheaper than lockstep: 3× the in-process rate (22.5 s for the 6 s run that
+# day, including its start).
 b_rt=$(awk -v r="$rate" -v s="$rt_seconds" -v k="$SLACK" \
     'BEGIN{w = 3 * r * s; if (w < s) w = s; printf "%d", k * w + 30.5}')
 say "speed now: ${rate}s wall per simulated second in-process; budgets: in-process ${b_inproc}s, lockstep ${b_lockstep}s, observers ${b_drain}s, real time ${b_rt}s"
