@@ -64,8 +64,8 @@ done
 # rate × its simulated seconds, at least a floor. The relative costs were measured in this VM
 # (2 vCPU, TCG) on 2026-12-16 with the 6 s session: in-process 7.8 s, lockstep over vcan0 with the
 # SIL process 53.6 s (7×: the second process, the socket and the observers' load), the
-# observers catching up 10.3 s after it (2× rounded up). SLACK 4: the loaded machine of the
-# issue this answers ran the lockstep phase 3.2× slower than an idle one.
+# observers catching up 10.3 s after it (2× rounded up). SLACK 4: a loaded 2-core host (as of
+# 2026-12-16) ran the 20 s lockstep phase in 255 s, 3.2× the idle table's 80 s in docs/vcan.md.
 SLACK=${VCAN_BUDGET_SLACK:-4}
 rate=1
 budget() { # COST SIM_S FLOOR_S
