@@ -144,6 +144,12 @@ fn build(kind: FrameKind, v: &[f64]) -> Message {
             code: fault(2),
             cycle: u(3),
         }),
+        FrameKind::CommandAck => Message::CommandAck(CommandAck {
+            command: CommandKind::from_code(v[2] as u8).unwrap(),
+            command_counter: v[3] as u8,
+            result: RejectReason::from_code(v[4] as u8),
+            state: state(5),
+        }),
     }
 }
 

@@ -158,10 +158,25 @@ pub fn worst_cycle() -> CycleLoad {
     )
 }
 
-/// Bus time of one of each event frame (a Command and a Fault), µs.
+/// Bus time of one of each event frame (a Command, a Fault and a CommandAck), µs.
 pub fn events_us() -> f64 {
     budget()
         .filter(|f| f.schedule == Schedule::Event)
+        .map(|f| f.time_us)
+        .sum()
+}
+
+/// Bus time of one of each event frame with a higher priority (a lower identifier) than every
+/// control-loop frame: the events that can delay a sensor set or a torque command, µs.
+pub fn priority_events_us() -> f64 {
+    let first_loop_id = DEFS
+        .iter()
+        .filter(|d| d.schedule == Schedule::EveryCycle)
+        .map(|d| d.id)
+        .min()
+        .unwrap_or(0);
+    budget()
+        .filter(|f| f.schedule == Schedule::Event && f.id < first_loop_id)
         .map(|f| f.time_us)
         .sum()
 }
@@ -176,16 +191,17 @@ pub fn worst_cycle_with_events() -> CycleLoad {
     }
 }
 
-/// The control loop's own frames (sent every cycle) plus one of each event frame. Events have
-/// the highest priorities, so this bounds the time by which the sensor set and the torque
-/// command of a cycle have crossed the bus; heartbeats, status and telemetry have lower
-/// priority and can only be delayed by events.
+/// The control loop's own frames (sent every cycle) plus one of each event frame of higher
+/// priority (Command, Fault). Those events have the highest priorities, so this bounds the
+/// time by which the sensor set and the torque command of a cycle have crossed the bus;
+/// heartbeats, status, telemetry and the command acknowledgement have lower priority and
+/// cannot delay them.
 pub fn control_path_with_events() -> CycleLoad {
     let busy_us = budget()
         .filter(|f| f.schedule == Schedule::EveryCycle)
         .map(|f| f.time_us)
         .sum::<f64>()
-        + events_us();
+        + priority_events_us();
     CycleLoad { cycle: 0, busy_us }
 }
 

@@ -122,6 +122,10 @@ wire_enum! {
         UnexpectedFrame = 11,
         /// A command that is not allowed in the current state.
         CommandRejected = 12,
+        /// A sensor value the physics rules out although it decodes: at an end of its range
+        /// (where the sender saturates what it cannot represent, +∞ among it), or a position
+        /// that moved further in one cycle than the velocity range allows.
+        Implausible = 13,
     }
 }
 
@@ -204,6 +208,7 @@ mod tests {
         assert_eq!(FaultCode::from_code(11), None);
         assert_eq!(RejectReason::BadCrc.code(), 3);
         assert_eq!(RejectReason::CommandRejected.code(), 12);
+        assert_eq!(RejectReason::Implausible.code(), 13);
     }
 
     #[test]

@@ -36,11 +36,13 @@ pub enum FrameKind {
     Status = 9,
     /// Controller → HIL, every second cycle: tracking and force errors for plotting.
     Telemetry = 10,
+    /// Controller → HIL, event: the answer to one `Command` frame (executed or why not).
+    CommandAck = 11,
 }
 
 impl FrameKind {
     /// Every frame, in priority (identifier) order.
-    pub const ALL: [FrameKind; 11] = [
+    pub const ALL: [FrameKind; 12] = [
         FrameKind::Fault,
         FrameKind::Command,
         FrameKind::CycleStart,
@@ -52,6 +54,7 @@ impl FrameKind {
         FrameKind::HeartbeatHil,
         FrameKind::Status,
         FrameKind::Telemetry,
+        FrameKind::CommandAck,
     ];
     /// The frame's definition.
     #[inline(always)]
@@ -164,7 +167,7 @@ const STATUS_SIGS: &[Signal] = &[
     phys_full("gain_a0", 40, 24, GAIN_RES, ""),
     phys_full("gain_a1", 64, 24, GAIN_RES, ""),
     phys_full("gain_a2", 88, 24, GAIN_RES, ""),
-    uint("last_reject", 112, 8, 12, ""),
+    uint("last_reject", 112, 8, RejectReason::MAX_CODE as u32, ""),
     uint("reject_count", 120, 16, 65535, ""),
     uint("lost_count", 136, 16, 65535, ""),
     uint("supervisor_trips", 152, 8, 255, ""),
@@ -174,6 +177,15 @@ const COMMAND_SIGS: &[Signal] = &[
     crc_sig("crc"),
     counter_sig("alive_counter"),
     uint("command", 16, 8, 5, ""),
+];
+
+const COMMAND_ACK_SIGS: &[Signal] = &[
+    crc_sig("crc"),
+    counter_sig("alive_counter"),
+    uint("command", 16, 8, CommandKind::MAX_CODE as u32, ""),
+    uint("command_counter", 24, 8, 255, ""),
+    uint("result", 32, 8, RejectReason::MAX_CODE as u32, ""),
+    uint("state", 40, 8, NodeState::MAX_CODE as u32, ""),
 ];
 
 const FAULT_SIGS: &[Signal] = &[
@@ -212,8 +224,9 @@ const fn def(
 }
 
 /// The frame table, indexed by [`FrameKind`]. Identifiers: fault highest, then commands,
-/// then the cyclic control loop, then heartbeats/status, telemetry lowest.
-pub const DEFS: [FrameDef; 11] = [
+/// then the cyclic control loop, then heartbeats/status, telemetry; the command
+/// acknowledgement lowest (it reports; the command it answers already acted).
+pub const DEFS: [FrameDef; 12] = [
     def(
         FrameKind::Fault,
         "Fault",
@@ -326,6 +339,17 @@ pub const DEFS: [FrameDef; 11] = [
             offset: 0,
         },
         TELEMETRY_SIGS,
+    ),
+    // Below the control loop's frames, so an acknowledgement never delays a sensor set or a
+    // torque command (bus_load::control_path_with_events counts only the events above them).
+    def(
+        FrameKind::CommandAck,
+        "CommandAck",
+        0x170,
+        6,
+        Sender::Controller,
+        Schedule::Event,
+        COMMAND_ACK_SIGS,
     ),
 ];
 
@@ -442,6 +466,23 @@ pub struct Command {
     pub command: CommandKind,
 }
 
+/// The controller's answer to one `Command` frame with a good CRC and a known command
+/// (controller → HIL): sent at once, whether the command was executed or not, so the sender
+/// can wait for it and resend.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CommandAck {
+    /// The command answered.
+    pub command: CommandKind,
+    /// The alive counter of the `Command` frame answered.
+    pub command_counter: u8,
+    /// `None`: executed. Otherwise why not: `Repeated` or `WrongSequence` (its alive counter;
+    /// a `Stop` is executed all the same) or `CommandRejected` (not allowed in this state).
+    pub result: Option<RejectReason>,
+    /// The controller's state after the command.
+    pub state: NodeState,
+}
+
 /// A fault was latched (controller → HIL).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -473,6 +514,8 @@ pub enum Message {
     Command(Command),
     /// See [`Fault`].
     Fault(Fault),
+    /// See [`CommandAck`].
+    CommandAck(CommandAck),
 }
 
 /// Which signals had to be saturated or were NaN during encoding (bit i = signal index i of
@@ -683,6 +726,7 @@ impl Message {
             Message::Status(_) => FrameKind::Status,
             Message::Command(_) => FrameKind::Command,
             Message::Fault(_) => FrameKind::Fault,
+            Message::CommandAck(_) => FrameKind::CommandAck,
         }
     }
 
@@ -789,6 +833,15 @@ impl Message {
                 let mut w = Writer::new(FrameKind::Fault.def(), sigs, frame);
                 w.int(sigs, 2, m.code.code() as u32);
                 w.int(sigs, 3, m.cycle);
+                w.finish(counter)
+            }
+            Message::CommandAck(m) => {
+                let sigs = COMMAND_ACK_SIGS;
+                let mut w = Writer::new(FrameKind::CommandAck.def(), sigs, frame);
+                w.int(sigs, 2, m.command.code() as u32);
+                w.int(sigs, 3, m.command_counter as u32);
+                w.int(sigs, 4, m.result.map_or(0, |r| r.code() as u32));
+                w.int(sigs, 5, m.state.code() as u32);
                 w.finish(counter)
             }
         }
@@ -964,6 +1017,18 @@ impl<'a> FrameView<'a> {
                     cycle: r.int(3)?,
                 })
             }
+            FrameKind::CommandAck => {
+                let r = Reader::new(FrameKind::CommandAck.def(), COMMAND_ACK_SIGS, data)?;
+                Message::CommandAck(CommandAck {
+                    command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
+                    command_counter: r.code(3),
+                    result: match r.code(4) {
+                        0 => None,
+                        c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
+                    },
+                    state: state_from(r.code(5))?,
+                })
+            }
         };
         Ok(Decoded {
             message,
@@ -978,7 +1043,7 @@ mod tests {
     use crate::raw::is_fd_len;
     use crate::signal::SignalKind;
 
-    fn sample_messages() -> [Message; 11] {
+    fn sample_messages() -> [Message; 12] {
         [
             Message::Fault(Fault {
                 code: FaultCode::SensorTimeout,
@@ -1041,6 +1106,12 @@ mod tests {
                 e_lambda_n: 0.4,
                 e_fi_n: [1.0, -1.0, 999.0, -0.002],
             }),
+            Message::CommandAck(CommandAck {
+                command: CommandKind::Stop,
+                command_counter: 200,
+                result: Some(RejectReason::WrongSequence),
+                state: NodeState::Ready,
+            }),
         ]
     }
 
@@ -1059,7 +1130,7 @@ mod tests {
 
     #[test]
     fn table_is_consistent() {
-        let mut ids = [0u16; 11];
+        let mut ids = [0u16; 12];
         for (i, (d, k)) in DEFS.iter().zip(FrameKind::ALL).enumerate() {
             assert_eq!(d.kind, k, "DEFS is indexed by FrameKind");
             assert_eq!(k.def().kind, k);
@@ -1109,7 +1180,7 @@ mod tests {
         // Sorted by id = priority; the fault frame has the highest priority.
         assert!(ids.windows(2).all(|w| w[0] < w[1]));
         assert_eq!(FrameKind::Fault.id(), ids[0]);
-        let mut data_ids: [u16; 11] = core::array::from_fn(|i| DEFS[i].data_id);
+        let mut data_ids: [u16; 12] = core::array::from_fn(|i| DEFS[i].data_id);
         data_ids.sort_unstable();
         assert!(data_ids.windows(2).all(|w| w[0] != w[1]), "data IDs unique");
     }
@@ -1481,7 +1552,7 @@ mod tests {
             "fault code"
         );
         assert_eq!(
-            Message::decode(&tamper(&status, |d| d[14] = 13)),
+            Message::decode(&tamper(&status, |d| d[14] = RejectReason::MAX_CODE + 1)),
             Err(DecodeError::BadEnum),
             "reject reason"
         );

@@ -172,6 +172,7 @@ impl CanLink {
             FrameKind::Status,
             FrameKind::HeartbeatCtrl,
             FrameKind::Fault,
+            FrameKind::CommandAck,
         ];
         Self {
             bus,
