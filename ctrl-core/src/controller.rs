@@ -121,6 +121,30 @@ pub struct Gains {
     pub adapt_deadzone_m_s: f32,
     /// Projection bounds of â0 [m/s²], â1 [1/s²], â2 [1/m].
     pub a_max: [f32; 3],
+    /// Bound on the position integral ∫e, m·s (anti-windup). Measured largest |∫e| over 20 s
+    /// (the controller called directly, 2026-12-16): 0.0005 m·s compensated, 0.0041 m·s
+    /// uncompensated, the same with J_m ×0.7, K_m ×0.7 and ×1.4; 0.05 m·s is 12× that
+    /// (k_I·0.05 = 1.25 m/s² of command). Missing from a config file: the default.
+    #[cfg_attr(feature = "serde", serde(default = "default_e_int_max_m_s"))]
+    pub e_int_max_m_s: f32,
+    /// Bound on the force integrals ∫e_λ and ∫e_FI, N·s (anti-windup). Measured largest
+    /// |∫e_λ| in the same runs: 0.16 N·s compensated, 0.98 N·s uncompensated (|∫e_FI| ≤
+    /// 0.39 N·s); 10 N·s is 10× that, a correction of k·10 = 200 N (20 λ_d). Missing from a
+    /// config file: the default.
+    #[cfg_attr(feature = "serde", serde(default = "default_force_int_max_n_s"))]
+    pub force_int_max_n_s: f32,
+    /// Bound on the command filter's τ_c and on the disturbance observer's f̂, N·m: the
+    /// default motor limit `u_max_nm` (in steady state the transmission carries u, so a
+    /// larger τ_c cannot be held). Measured largest |τ_c|: 14.6 N·m compensated, 16.7
+    /// uncompensated, 20.8 with K_m ×0.7; |f̂| ≤ 22.9 N·m (K_m ×0.7). Missing: the default.
+    #[cfg_attr(feature = "serde", serde(default = "default_tau_c_max_nm"))]
+    pub tau_c_max_nm: f32,
+    /// Bound on the command filter's rate τ̇_c, N·m/s: above the peak rate of the linear
+    /// filter's answer to a full-range step 2·u_max (2·200·ω_f/e ≈ 22 000 at ω_f = 150 rad/s,
+    /// rounded down to 20 000), so it cuts no response to a command inside ±u_max. Measured
+    /// largest |τ̇_c|: 78 N·m/s (default, both), 5 400 in a J_m ×2 blow-up. Missing: the default.
+    #[cfg_attr(feature = "serde", serde(default = "default_tau_c_rate_max_nm_s"))]
+    pub tau_c_rate_max_nm_s: f32,
 }
 
 /// Everything the controller needs: nominal model, task, gains, limits.
@@ -182,6 +206,10 @@ impl Default for Gains {
             adapt_deadzone_m_s: 0.005,
             dob_tau_s: 0.03,
             freeze_cross_nm: 0.2,
+            e_int_max_m_s: default_e_int_max_m_s(),
+            force_int_max_n_s: default_force_int_max_n_s(),
+            tau_c_max_nm: default_tau_c_max_nm(),
+            tau_c_rate_max_nm_s: default_tau_c_rate_max_nm_s(),
         }
     }
 }
@@ -803,6 +831,7 @@ impl Controller {
         for j in 0..4 {
             probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
         }
+        self.bound_states();
         *out = ControlOutput {
             u_nm: u,
             telemetry: Telemetry {
@@ -824,6 +853,46 @@ impl Controller {
             },
         };
     }
+}
+
+impl Controller {
+    /// Bounds on the integrators and the command filter (anti-windup by clamping): under a
+    /// measurement that stays wrong (a sensor stuck at +1000 N, a pose near a singularity)
+    /// they reach their bounds and stop there, so the loop recovers when the data does,
+    /// without a Stop/Start. NaN passes through (the model-fault probe has already seen it).
+    /// The bounds never act in a good run (`Gains::e_int_max_m_s` and below say by how much).
+    fn bound_states(&mut self) {
+        let g = &self.cfg.gains;
+        let (e_max, f_max) = (g.e_int_max_m_s, g.force_int_max_n_s);
+        let (tc_max, tcd_max) = (g.tau_c_max_nm, g.tau_c_rate_max_nm_s);
+        self.e_int_m_s = clamp(self.e_int_m_s, -e_max, e_max);
+        self.lambda_int_n_s = clamp(self.lambda_int_n_s, -f_max, f_max);
+        for v in &mut self.fi_int_n_s {
+            *v = clamp(*v, -f_max, f_max);
+        }
+        for j in 0..4 {
+            self.tau_c_nm[j] = clamp(self.tau_c_nm[j], -tc_max, tc_max);
+            self.tau_c_dot_nm_s[j] = clamp(self.tau_c_dot_nm_s[j], -tcd_max, tcd_max);
+            self.dob_f_nm[j] = clamp(self.dob_f_nm[j], -tc_max, tc_max);
+        }
+    }
+}
+
+/// Default `Gains::e_int_max_m_s` (a function for serde: a config file without the field gets it).
+pub const fn default_e_int_max_m_s() -> f32 {
+    0.05
+}
+/// Default `Gains::force_int_max_n_s`.
+pub const fn default_force_int_max_n_s() -> f32 {
+    10.0
+}
+/// Default `Gains::tau_c_max_nm`.
+pub const fn default_tau_c_max_nm() -> f32 {
+    200.0
+}
+/// Default `Gains::tau_c_rate_max_nm_s`.
+pub const fn default_tau_c_rate_max_nm_s() -> f32 {
+    20_000.0
 }
 
 #[cfg(test)]
