@@ -17,9 +17,9 @@
 //! trip early, never late, by up to one tick period.
 
 use can_protocol::{
-    CommandKind, E2eChecker, E2eStatus, Fault, FaultCode, FrameKind, FrameView, Heartbeat, Message,
-    NodeState, RawFrame, RejectReason, Sender, Status, Telemetry, TorqueCmd, TxCounter, CYCLE_US,
-    LOW_RATE_PERIOD,
+    CommandAck, CommandKind, CycleStart, E2eChecker, E2eStatus, Fault, FaultCode, Forces,
+    FrameKind, FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, RejectReason,
+    Sender, Status, Telemetry, TorqueCmd, TxCounter, CYCLE_US, LOW_RATE_PERIOD,
 };
 use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement, ModelFault};
 
@@ -46,7 +46,18 @@ pub struct NodeConfig {
     pub max_delta: u8,
     /// Bounds and times of the loop supervisor ([`crate::supervisor`]).
     pub supervisor: SupervisorConfig,
+    /// Budget of one control step (sensor frame in → `TorqueCmd` queued), µs: a step the
+    /// caller reports longer ([`Node::end_step`]) latches `CycleOverrun`. Default: the whole
+    /// cycle ([`DEFAULT_STEP_BUDGET_US`]).
+    pub step_budget_us: u32,
 }
+
+/// Default step budget: one cycle, 1 000 µs. A step that takes the whole cycle has overrun it
+/// (the next sensor set is due). Not the firmware's 20 µs latency target (3 400 instructions
+/// at 170 MHz, `STEP_BUDGET_UNITS` in the firmware): today's step misses that one in most
+/// cycles (docs/firmware.md), and a fault there would stop every run; a board that must meet
+/// it sets `step_budget_us = 20`.
+pub const DEFAULT_STEP_BUDGET_US: u32 = CYCLE_US;
 
 impl Default for NodeConfig {
     fn default() -> Self {
@@ -55,12 +66,13 @@ impl Default for NodeConfig {
             cycle_us: CYCLE_US,
             max_delta: can_protocol::e2e::DEFAULT_MAX_DELTA,
             supervisor: SupervisorConfig::default(),
+            step_budget_us: DEFAULT_STEP_BUDGET_US,
         }
     }
 }
 
 /// Number of reject-reason slots (index = wire code; slot 0 unused).
-pub const REJECT_SLOTS: usize = 13;
+pub const REJECT_SLOTS: usize = RejectReason::MAX_CODE as usize + 1;
 
 /// What the node has seen.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -149,6 +161,7 @@ struct Tx {
     heartbeat: TxCounter,
     status: TxCounter,
     fault: TxCounter,
+    ack: TxCounter,
 }
 
 /// The controller node. Generic over the control law so tests can watch it; the firmware and
@@ -162,10 +175,19 @@ pub struct Node<L: ControlLaw = Controller> {
     rx: Rx,
     tx: Tx,
     counters: Counters,
+    /// The node's time, µs: advanced by the forward steps of the caller's time source only,
+    /// compared by wrapping differences (see [`Node::tick`]).
     now_us: u64,
+    /// The caller's time at the last call that gave one.
+    src_us: Option<u64>,
     last_set_us: Option<u64>,
     last_cycle: u32,
-    next_timed_low_rate_us: u64,
+    /// The last accepted `CycleStart` (cycle and simulation time): the next one must continue it.
+    cycle_ref: Option<(u32, u32)>,
+    /// The time handed to the law: continuous across the µs wrap of `sim_time_us`.
+    law_time: LawTime,
+    /// When the next timed heartbeat/status is due (`None`: now).
+    next_timed_low_rate_us: Option<u64>,
     torque_nm: [f32; 4],
     torque_limited: bool,
     /// Two output slots: the law writes into `outputs[1 - out_slot]`, which becomes the last
@@ -180,6 +202,7 @@ pub struct Node<L: ControlLaw = Controller> {
     hil_state: Option<NodeState>,
     deferred: Option<Deferred>,
     supervisor: Supervisor,
+    plausible: Plausibility,
 }
 
 /// The frames of a completed sensor set that follow its `TorqueCmd`.
@@ -210,9 +233,12 @@ impl<L: ControlLaw> Node<L> {
             tx: Tx::default(),
             counters: Counters::default(),
             now_us: 0,
+            src_us: None,
             last_set_us: None,
             last_cycle: 0,
-            next_timed_low_rate_us: 0,
+            cycle_ref: None,
+            law_time: LawTime::at(0),
+            next_timed_low_rate_us: None,
             torque_nm: [0.0; 4],
             torque_limited: false,
             outputs: [ControlOutput::default(); 2],
@@ -223,6 +249,7 @@ impl<L: ControlLaw> Node<L> {
             hil_state: None,
             deferred: None,
             supervisor: Supervisor::new(cfg.supervisor, cfg.cycle_us),
+            plausible: Plausibility::new(cfg.cycle_us),
         }
     }
 
@@ -265,7 +292,7 @@ impl<L: ControlLaw> Node<L> {
     /// Complete, valid sensor sets are arriving (one within the watchdog window).
     pub fn synced(&self) -> bool {
         self.last_set_us
-            .is_some_and(|t| self.now_us.saturating_sub(t) <= self.watchdog_us())
+            .is_some_and(|t| self.now_us.wrapping_sub(t) <= self.watchdog_us())
     }
     /// The loop supervisor.
     pub fn supervisor(&self) -> &Supervisor {
@@ -347,6 +374,18 @@ impl<L: ControlLaw> Node<L> {
             E2eStatus::Lost(n) => {
                 self.counters.lost_frames = self.counters.lost_frames.saturating_add(n as u32)
             }
+            // A command out of sequence (a restarted sender, a duplicate) is still answered,
+            // and a Stop is still executed.
+            s @ (E2eStatus::Repeated | E2eStatus::WrongSequence)
+                if view.kind() == FrameKind::Command =>
+            {
+                let reason = if s == E2eStatus::Repeated {
+                    RejectReason::Repeated
+                } else {
+                    RejectReason::WrongSequence
+                };
+                return self.command_out_of_sequence(&view, reason, out);
+            }
             E2eStatus::Repeated => return self.reject(RejectReason::Repeated),
             E2eStatus::WrongSequence => return self.reject(RejectReason::WrongSequence),
             E2eStatus::Corrupted => return self.reject(RejectReason::BadCrc),
@@ -357,18 +396,29 @@ impl<L: ControlLaw> Node<L> {
         };
         let c = decoded.counter;
         let part = match decoded.message {
-            Message::CycleStart(cs) => Part::Start(cs, c),
-            Message::JointState(js) => Part::Joint(
-                if view.kind() == FrameKind::JointStateArm1 {
-                    0
-                } else {
-                    1
-                },
-                js,
-                c,
-            ),
-            Message::Forces(f) => Part::Forces(f, c),
-            Message::Command(cmd) => return self.command(cmd.command),
+            Message::CycleStart(cs) => {
+                if !self.continues(&cs) {
+                    return self.reject(RejectReason::CycleMismatch);
+                }
+                Part::Start(cs, c)
+            }
+            Message::JointState(js) => {
+                let arm = usize::from(view.kind() != FrameKind::JointStateArm1);
+                if !self.plausible.joint(arm, &js, c) {
+                    return self.reject(RejectReason::Implausible);
+                }
+                Part::Joint(arm, js, c)
+            }
+            Message::Forces(f) => {
+                if !self.plausible.forces(&f) {
+                    return self.reject(RejectReason::Implausible);
+                }
+                Part::Forces(f, c)
+            }
+            Message::Command(cmd) => {
+                let result = self.command(cmd.command);
+                return self.ack(cmd.command, c, result, out);
+            }
             Message::Heartbeat(h) => {
                 self.hil_state = Some(h.state);
                 return;
@@ -376,42 +426,118 @@ impl<L: ControlLaw> Node<L> {
             // Rx::get only admits the frames above.
             _ => return self.reject(RejectReason::UnexpectedFrame),
         };
-        match self.asm.offer(part) {
-            Offer::Pending => {}
-            Offer::Mismatch => self.reject(RejectReason::CycleMismatch),
-            Offer::Complete => self.on_set(out),
+        let offer = self.asm.offer(part);
+        if offer == Offer::Mismatch {
+            return self.reject(RejectReason::CycleMismatch);
         }
+        match part {
+            Part::Start(cs, _) => self.take_cycle_start(&cs),
+            Part::Joint(arm, js, tag) => self.plausible.take(arm, &js, tag),
+            Part::Forces(..) => {}
+        }
+        if offer == Offer::Complete {
+            self.on_set(out);
+        }
+    }
+
+    /// Whether `cs` continues the last accepted `CycleStart`: its cycle 1 ..= `max_delta`
+    /// cycles on, its simulation time not back and at most one cycle length per cycle on
+    /// (wrapping differences: the µs time wraps after 71.6 min). The first one after power-up
+    /// or a fault reset continues nothing and is taken. Outside `Running` a break is taken as
+    /// the new reference (the HIL restarted: the next one continues it); in `Running` it is
+    /// not, so the law never sees its time or cycle jump: a stream that does not continue
+    /// the old one starves the watchdog.
+    fn continues(&mut self, cs: &CycleStart) -> bool {
+        let Some((c0, t0)) = self.cycle_ref else {
+            return true;
+        };
+        let dc = cs.cycle.wrapping_sub(c0);
+        let dt = cs.sim_time_us.wrapping_sub(t0);
+        let ok = (1..=u32::from(self.rx_max_delta())).contains(&dc)
+            && u64::from(dt) <= u64::from(dc) * u64::from(self.cfg.cycle_us);
+        if !ok && !self.sm.torque_enabled() {
+            self.cycle_ref = Some((cs.cycle, cs.sim_time_us));
+            self.law_time = LawTime::at(cs.sim_time_us);
+        }
+        ok
+    }
+
+    /// An accepted `CycleStart`: the reference for the next one, and the law's time.
+    fn take_cycle_start(&mut self, cs: &CycleStart) {
+        match self.cycle_ref {
+            Some((_, t0)) => self.law_time.add_us(cs.sim_time_us.wrapping_sub(t0)),
+            None => self.law_time = LawTime::at(cs.sim_time_us),
+        }
+        self.cycle_ref = Some((cs.cycle, cs.sim_time_us));
+    }
+
+    fn rx_max_delta(&self) -> u8 {
+        self.cfg.max_delta.max(1)
     }
 
     /// [`Node::on_frame`] for a frame received at `now_us` (transports that timestamp frames,
     /// e.g. SocketCAN or an in-process bus): the sensor set is stamped with that time instead of
     /// the last tick's. Time never goes back. The watchdog still runs in [`Node::tick`].
     pub fn on_frame_at(&mut self, frame: &RawFrame, now_us: u64, out: &mut impl FrameSink) {
-        self.now_us = self.now_us.max(now_us);
+        self.advance(now_us);
         self.on_frame(frame, out);
     }
 
     /// Advance time to `now_us` (monotonic µs; call at least once per cycle): watchdog and the
     /// timed heartbeat/status while no sensor data flows.
+    ///
+    /// The node's own time moves by the forward steps of `now_us` only: a source that jumps
+    /// back (a clock reset, a HIL restarting its simulated time) is taken as the new base, so
+    /// the watchdog keeps counting from where it was instead of waiting for the source to
+    /// catch up; a source that jumps ahead trips the watchdog (the safe side). Times are
+    /// compared by wrapping differences, so no value of `now_us`, up to `u64::MAX` and across
+    /// its wrap, overflows or floods the bus.
     pub fn tick(&mut self, now_us: u64, out: &mut impl FrameSink) {
         self.send_deferred(out);
-        self.now_us = self.now_us.max(now_us);
+        self.advance(now_us);
         if self.sm.watchdog_armed() {
             let since = self
                 .last_set_us
-                .map_or(u64::MAX, |t| self.now_us.saturating_sub(t));
+                .map_or(u64::MAX, |t| self.now_us.wrapping_sub(t));
             if since > self.watchdog_us() {
                 self.latch(FaultCode::SensorTimeout, out);
             }
         }
-        if !self.synced() && self.now_us >= self.next_timed_low_rate_us {
+        let due = self
+            .next_timed_low_rate_us
+            .is_none_or(|t| self.now_us.wrapping_sub(t) < 1 << 63);
+        if !self.synced() && due {
             self.send_heartbeat(out);
             self.send_status(out);
         }
     }
 
-    /// A fault found outside the node (bus-off, cycle overrun, ...): safe torque, Fault frame,
-    /// latched until `FaultReset`.
+    /// Take the caller's time `src_us`: the node's time moves by its forward step.
+    fn advance(&mut self, src_us: u64) {
+        match self.src_us {
+            // The first time given is the node's time (as before any source was seen).
+            None => self.now_us = src_us,
+            Some(prev) if src_us >= prev => self.now_us = self.now_us.wrapping_add(src_us - prev),
+            // Backwards: a new base, no step.
+            Some(_) => {}
+        }
+        self.src_us = Some(src_us);
+    }
+
+    /// The caller measured the control step just run ([`Node::receive`] that returned `true`)
+    /// at `step_us`: beyond `NodeConfig::step_budget_us` it latches `CycleOverrun` (safe
+    /// torque from now on, Fault frame). Returns whether it did. One comparison; the firmware
+    /// calls it with its step counter converted to µs.
+    pub fn end_step(&mut self, step_us: u32, out: &mut impl FrameSink) -> bool {
+        if step_us <= self.cfg.step_budget_us || !self.sm.torque_enabled() {
+            return false;
+        }
+        self.latch(FaultCode::CycleOverrun, out);
+        true
+    }
+
+    /// A fault found outside the node (bus-off, ...): safe torque, Fault frame, latched until
+    /// `FaultReset`.
     pub fn raise_fault(&mut self, code: FaultCode, out: &mut impl FrameSink) {
         self.send_deferred(out);
         self.latch(code, out);
@@ -448,9 +574,57 @@ impl<L: ControlLaw> Node<L> {
         }
     }
 
-    fn command(&mut self, c: CommandKind) {
-        match self.sm.on_command(c) {
-            None => self.reject(RejectReason::CommandRejected),
+    /// A `Command` whose alive counter is out of sequence (`reason`: `Repeated` or
+    /// `WrongSequence`) but whose CRC is good. `Stop`, the command to the safe state, is
+    /// executed all the same: a sender that restarted its counter must still be able to stop
+    /// the node, and a duplicated Stop changes nothing. Every other command is rejected for
+    /// `reason`. Either way it is answered.
+    fn command_out_of_sequence(
+        &mut self,
+        view: &FrameView<'_>,
+        reason: RejectReason,
+        out: &mut impl FrameSink,
+    ) {
+        let decoded = match view.decode() {
+            Ok(d) => d,
+            Err(e) => return self.reject(e.into()),
+        };
+        let Message::Command(cmd) = decoded.message else {
+            return self.reject(RejectReason::UnexpectedFrame);
+        };
+        let result = if cmd.command == CommandKind::Stop {
+            self.command(cmd.command)
+        } else {
+            self.reject(reason);
+            Some(reason)
+        };
+        self.ack(cmd.command, decoded.counter, result, out);
+    }
+
+    /// Answer the command frame with alive counter `counter`: executed (`result` `None`) or why not.
+    fn ack(
+        &mut self,
+        command: CommandKind,
+        counter: u8,
+        result: Option<RejectReason>,
+        out: &mut impl FrameSink,
+    ) {
+        let m = Message::CommandAck(CommandAck {
+            command,
+            command_counter: counter,
+            result,
+            state: self.state(),
+        });
+        out.send_message(&m, self.tx.ack.next_counter());
+    }
+
+    /// Execute `c` if the state allows it; `Some(CommandRejected)` (counted) if not.
+    fn command(&mut self, c: CommandKind) -> Option<RejectReason> {
+        let result = match self.sm.on_command(c) {
+            None => {
+                self.reject(RejectReason::CommandRejected);
+                Some(RejectReason::CommandRejected)
+            }
             Some(effect) => {
                 self.counters.commands = self.counters.commands.saturating_add(1);
                 match effect {
@@ -464,14 +638,18 @@ impl<L: ControlLaw> Node<L> {
                         self.rx.resync();
                         self.asm.clear();
                         self.last_set_us = None;
+                        self.cycle_ref = None;
+                        self.plausible.forget();
                     }
                     Effect::Compensation(on) => self.law.set_compensation(on),
                 }
+                None
             }
-        }
+        };
         if !self.sm.torque_enabled() {
             self.torque_nm = [0.0; 4];
         }
+        result
     }
 
     fn on_set(&mut self, out: &mut impl FrameSink) {
@@ -486,6 +664,7 @@ impl<L: ControlLaw> Node<L> {
         if self.sm.torque_enabled() {
             // Built where it is kept, and the law reads it there.
             let m = self.last_measurement.insert(set.measurement());
+            m.t_s = self.law_time.s();
             let next = 1 - self.out_slot;
             let o = &mut self.outputs[next];
             self.law.step_into(m, o);
@@ -549,7 +728,7 @@ impl<L: ControlLaw> Node<L> {
         });
         self.heartbeats = self.heartbeats.wrapping_add(1);
         out.send_message(&m, self.tx.heartbeat.next_counter());
-        self.next_timed_low_rate_us = self.now_us + self.low_rate_us();
+        self.next_timed_low_rate_us = Some(self.now_us.wrapping_add(self.low_rate_us()));
     }
 
     fn send_status(&mut self, out: &mut impl FrameSink) {
@@ -589,4 +768,117 @@ fn is_supervisor_fault(code: FaultCode) -> bool {
 fn clamp_to_protocol(u: [f32; 4]) -> [f32; 4] {
     let s = &FrameKind::TorqueCmd.def().signals[3];
     u.map(|x| x.clamp(s.min as f32, s.max as f32))
+}
+
+/// The law's time: whole seconds and µs, advanced by the simulation-time steps of accepted
+/// `CycleStart`s, so it runs on where the 32-bit µs time wraps (after 71.6 min). Converted
+/// like `SensorSet::measurement` converts the frame's time (the same f32 value while the
+/// frame's time has not wrapped).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct LawTime {
+    whole_s: u32,
+    rem_us: u32,
+}
+
+impl LawTime {
+    fn at(us: u32) -> Self {
+        Self {
+            whole_s: us / 1_000_000,
+            rem_us: us % 1_000_000,
+        }
+    }
+    /// Add `dt_us` (at most `max_delta` cycles: a few thousand µs, so one carry at most in
+    /// practice; the loop handles any).
+    fn add_us(&mut self, dt_us: u32) {
+        let mut rem = u64::from(self.rem_us) + u64::from(dt_us);
+        while rem >= 1_000_000 {
+            rem -= 1_000_000;
+            self.whole_s = self.whole_s.wrapping_add(1);
+        }
+        self.rem_us = rem as u32;
+    }
+    fn s(&self) -> f32 {
+        self.whole_s as f32 + self.rem_us as f32 * 1e-6
+    }
+}
+
+/// Plausibility of sensor values that decode (checked in the node, so the decoder stays the
+/// HIL's too, where a saturated torque is a legal value):
+/// - a value at an end of its signal's range (within half a resolution step) is what the
+///   sender's encoder makes of anything it cannot represent, +∞ among it: not a measurement;
+/// - a link or motor angle that moved further since the arm's last accepted frame than the
+///   velocity range allows in that many cycles (±10.48575 rad/s · 1 ms per cycle) is a jump
+///   no joint makes.
+///
+/// - a joint state whose four angles are bit for bit those of the arm's last accepted frame
+///   while one of its velocities is at least [`FROZEN_RATE_RAD_S`] is frozen.
+///
+/// Per cycle: 21 compares for the range ends and 8 differences for the jumps, no division.
+/// Speed above which a joint state whose angles did not change is frozen: 0.1 rad/s moves an
+/// angle by 100 µrad = 100 quanta per 1 ms cycle, so a real joint would need ±200 rad/s² (the
+/// motor's limit gives under 80: 200 N·m on J_m = 5 kg·m² with the transmission's help) to
+/// end the cycle where it began.
+pub const FROZEN_RATE_RAD_S: f32 = 0.1;
+
+#[derive(Clone, Copy, Debug)]
+struct Plausibility {
+    angle_end: f32,
+    rate_end: f32,
+    force_end: f32,
+    /// Largest angle change per cycle, rad.
+    step_rad: f32,
+    /// Per arm: the last accepted angles (q1, q2, qm1, qm2) and their cycle tag.
+    last: [Option<([f32; 4], u8)>; 2],
+}
+
+impl Plausibility {
+    fn new(cycle_us: u32) -> Self {
+        let js = FrameKind::JointStateArm1.def().signals;
+        let fs = FrameKind::Forces.def().signals;
+        let end = |s: &can_protocol::Signal| (s.max - 0.5 * s.factor) as f32;
+        Self {
+            angle_end: end(&js[2]),
+            rate_end: end(&js[4]),
+            force_end: end(&fs[2]),
+            step_rad: (js[4].max * f64::from(cycle_us) * 1e-6) as f32,
+            last: [None; 2],
+        }
+    }
+    fn forget(&mut self) {
+        self.last = [None; 2];
+    }
+    fn inside(x: &[f32], end: f32) -> bool {
+        x.iter().all(|v| v.abs() < end)
+    }
+    fn angles(js: &JointState) -> [f32; 4] {
+        [js.q_rad[0], js.q_rad[1], js.qm_rad[0], js.qm_rad[1]]
+    }
+    fn joint(&self, arm: usize, js: &JointState, tag: u8) -> bool {
+        let a = Self::angles(js);
+        if !(Self::inside(&a, self.angle_end)
+            && Self::inside(&js.qd_rad_s, self.rate_end)
+            && Self::inside(&js.qmd_rad_s, self.rate_end))
+        {
+            return false;
+        }
+        let Some((last, last_tag)) = self.last.get(arm).copied().flatten() else {
+            return true;
+        };
+        if a == last {
+            // Frozen: not one angle moved by a quantum although a joint reports a speed that
+            // moves it by a hundred per cycle.
+            let moving = |v: &[f32; 2]| v.iter().any(|x| x.abs() >= FROZEN_RATE_RAD_S);
+            return !(moving(&js.qd_rad_s) || moving(&js.qmd_rad_s));
+        }
+        let max = self.step_rad * f32::from(tag.wrapping_sub(last_tag).max(1));
+        a.iter().zip(last).all(|(x, y)| (x - y).abs() <= max)
+    }
+    fn take(&mut self, arm: usize, js: &JointState, tag: u8) {
+        if let Some(slot) = self.last.get_mut(arm) {
+            *slot = Some((Self::angles(js), tag));
+        }
+    }
+    fn forces(&self, f: &Forces) -> bool {
+        Self::inside(&f.fe_n, self.force_end) && f.lambda_n.abs() < self.force_end
+    }
 }

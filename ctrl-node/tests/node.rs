@@ -821,19 +821,30 @@ fn tick_is_idempotent_at_a_fixed_time() {
 }
 
 /// The sensor frames of cycle k with arm 1's elbow straight (q_12 = 0: its Jacobian is singular).
-fn singular_frames(k: u32) -> [RawFrame; 4] {
+/// Arm 1's elbow `elbow_rad` from straight (0: singular), at rest.
+fn elbow_frames(k: u32, elbow_rad: f32) -> [RawFrame; 4] {
     let forces = Forces {
         fe_n: [10.0, 0.0, -10.0, 0.0],
         lambda_n: 10.0,
     };
     let straight = JointState {
         arm: Arm::Arm1,
-        q_rad: [0.3, 0.0],
+        q_rad: [0.3, elbow_rad],
         qd_rad_s: [0.0, 0.0],
-        qm_rad: [0.31, 0.01],
+        qm_rad: [0.31, elbow_rad + 0.01],
         qmd_rad_s: [0.0, 0.0],
     };
     encode_sensor_set(k, k * 1000, &[straight, joint(Arm::Arm2, k)], &forces).map(|e| e.frame)
+}
+
+fn singular_frames(k: u32) -> [RawFrame; 4] {
+    elbow_frames(k, 0.0)
+}
+
+/// 4 mrad from straight: regular, and close enough that the elbow can reach straight within a
+/// cycle (the node rejects a larger one-cycle jump as implausible).
+fn near_singular_frames(k: u32) -> [RawFrame; 4] {
+    elbow_frames(k, 0.004)
 }
 
 /// A singular pose is a latched ModelSingular fault with zero torque, never a zero TorqueCmd in
@@ -846,7 +857,7 @@ fn singular_pose_latches_a_model_fault_not_a_silent_zero_torque() {
     );
     let mut out = vec![];
     node.tick(0, &mut |f| out.push(f));
-    for f in sensor_frames(0) {
+    for f in near_singular_frames(0) {
         node.on_frame(&f, &mut |f| out.push(f));
     }
     let start = Message::Command(Command {
@@ -857,7 +868,7 @@ fn singular_pose_latches_a_model_fault_not_a_silent_zero_torque() {
     node.on_frame(&start, &mut |f| out.push(f));
     for k in 1..5u32 {
         node.tick(k as u64 * 1000, &mut |f| out.push(f));
-        for f in sensor_frames(k) {
+        for f in near_singular_frames(k) {
             node.on_frame(&f, &mut |f| out.push(f));
         }
     }

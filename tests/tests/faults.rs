@@ -189,7 +189,14 @@ fn blow_up_ends_in_a_supervisor_fault_before_the_plant_leaves_its_reach() {
             .unwrap_or_else(|| panic!("comp {compensation}: J_m x3.5 must blow up"))
             .to_string();
         assert!(err.contains("reach"), "comp {compensation}: {err}");
-        assert!(faults(&free).is_empty(), "{:?}", faults(&free));
+        // No supervisor, no envelope check: at most the watchdog's fault at the very end, when
+        // the blown-up velocities leave the frames' range and the node stops using the
+        // saturated values (checked below: the supervisor trips 500 cycles before the exit).
+        assert!(
+            faults(&free).iter().all(|(_, c)| c == "SensorTimeout"),
+            "{:?}",
+            faults(&free)
+        );
         // Plant period k is wire cycle k + 1.
         let exit_cycle = free.metrics.steps;
 

@@ -1,0 +1,482 @@
+//! The node under adversarial but CRC-valid traffic: each test is a frame sequence that the
+//! node mishandled before its fix (clock and time edges, commands out of sequence, replays,
+//! implausible values, overruns).
+
+use can_protocol::*;
+use ctrl_core::{ControlOutput, Measurement};
+use ctrl_node::{ClockMode, ControlLaw, Node, NodeClock, NodeConfig};
+
+/// A law that records the time and inputs of every step and returns a fixed torque.
+#[derive(Clone, Debug, Default)]
+struct Recorder {
+    steps: Vec<Measurement>,
+}
+
+impl ControlLaw for Recorder {
+    fn step(&mut self, m: &Measurement) -> ControlOutput {
+        self.steps.push(*m);
+        ControlOutput {
+            u_nm: U,
+            ..Default::default()
+        }
+    }
+    fn reset(&mut self) {}
+    fn set_compensation(&mut self, _: bool) {}
+    fn compensation(&self) -> bool {
+        true
+    }
+    fn adaptive_gains(&self) -> [f32; 3] {
+        [0.0; 3]
+    }
+}
+
+const U: [f32; 4] = [1.5, -2.0, 3.25, -4.0];
+const GRACE_US: u64 = 500_000;
+
+/// The HIL and the board around one node: frames go through the node's clock first (as in the
+/// firmware and the SIL process) when there is one.
+struct Rig {
+    node: Node<Recorder>,
+    clock: Option<NodeClock>,
+    /// The board's (local) time, µs.
+    local_us: u64,
+    /// The HIL's next cycle and its simulation time.
+    k: u32,
+    t_us: u32,
+    cmd: TxCounter,
+    hb: TxCounter,
+    out: Vec<Message>,
+}
+
+fn joints(k: u32) -> [JointState; 2] {
+    // 0.1 rad/s: 1e-4 rad per cycle, consistent with the velocities sent.
+    let q = 0.3 + k as f32 * 1e-4;
+    let js = |arm| JointState {
+        arm,
+        q_rad: [q, -q],
+        qd_rad_s: [0.1, -0.1],
+        qm_rad: [q + 0.01, -q - 0.01],
+        qmd_rad_s: [0.1, -0.1],
+    };
+    [js(Arm::Arm1), js(Arm::Arm2)]
+}
+
+fn forces() -> Forces {
+    Forces {
+        fe_n: [10.0, 0.0, -10.0, 0.0],
+        lambda_n: 10.0,
+    }
+}
+
+fn set(k: u32, t_us: u32) -> [RawFrame; 4] {
+    encode_sensor_set(k, t_us, &joints(k), &forces()).map(|e| e.frame)
+}
+
+impl Rig {
+    fn new(clock: Option<ClockMode>, local_us: u64) -> Self {
+        let mut r = Self {
+            node: Node::new(NodeConfig::default(), Recorder::default()),
+            clock: clock.map(NodeClock::new),
+            local_us,
+            k: 1000,
+            t_us: 999_000,
+            cmd: TxCounter::new(),
+            hb: TxCounter::new(),
+            out: vec![],
+        };
+        r.tick();
+        r
+    }
+    fn lockstep() -> Self {
+        Self::new(Some(ClockMode::Lockstep { grace_us: GRACE_US }), 0)
+    }
+    fn now(&self) -> u64 {
+        match &self.clock {
+            Some(c) => c.now_us(self.local_us),
+            None => self.local_us,
+        }
+    }
+    fn tick(&mut self) {
+        let now = self.now();
+        let out = &mut self.out;
+        self.node.tick(now, &mut |f: RawFrame| {
+            out.push(Message::decode(&f).expect("node frames decode").message)
+        });
+    }
+    fn deliver(&mut self, f: &RawFrame) {
+        if let Some(c) = &mut self.clock {
+            c.on_frame(f, self.local_us);
+        }
+        self.tick();
+        let out = &mut self.out;
+        self.node.on_frame(f, &mut |f: RawFrame| {
+            out.push(Message::decode(&f).expect("node frames decode").message)
+        });
+    }
+    /// Let `us` of board time pass (in 1 ms steps, ticking).
+    fn wait(&mut self, us: u64) {
+        for _ in 0..us / 1000 {
+            self.local_us = self.local_us.wrapping_add(1000);
+            self.tick();
+        }
+    }
+    /// One HIL cycle: its four sensor frames, then 1 ms passes.
+    fn cycle(&mut self) {
+        for f in set(self.k, self.t_us) {
+            self.deliver(&f);
+        }
+        self.advance();
+    }
+    fn advance(&mut self) {
+        self.k += 1;
+        self.t_us = self.t_us.wrapping_add(1000);
+        self.local_us = self.local_us.wrapping_add(1000);
+    }
+    fn command_with(&mut self, c: CommandKind, counter: u8) {
+        let f = Message::Command(Command { command: c })
+            .encode(counter)
+            .frame;
+        self.deliver(&f);
+    }
+    fn command(&mut self, c: CommandKind) {
+        let n = self.cmd.next_counter();
+        self.command_with(c, n);
+    }
+    fn hil_heartbeat(&mut self) {
+        let f = Message::Heartbeat(Heartbeat {
+            sender: Sender::Hil,
+            state: NodeState::Running,
+            count: 0,
+        })
+        .encode(self.hb.next_counter())
+        .frame;
+        self.deliver(&f);
+    }
+    fn start(&mut self) {
+        self.cycle();
+        assert_eq!(self.node.state(), NodeState::Ready);
+        self.command(CommandKind::Start);
+        assert_eq!(self.node.state(), NodeState::Running);
+        self.cycle();
+    }
+    fn faults(&self) -> Vec<Fault> {
+        self.out
+            .iter()
+            .filter_map(|m| match m {
+                Message::Fault(f) => Some(*f),
+                _ => None,
+            })
+            .collect()
+    }
+    fn acks(&self) -> Vec<CommandAck> {
+        self.out
+            .iter()
+            .filter_map(|m| match m {
+                Message::CommandAck(a) => Some(*a),
+                _ => None,
+            })
+            .collect()
+    }
+    fn count(&self, kind: FrameKind) -> usize {
+        self.out.iter().filter(|m| m.kind() == kind).count()
+    }
+    fn law_times(&self) -> Vec<f32> {
+        self.node.law().steps.iter().map(|m| m.t_s).collect()
+    }
+}
+
+fn strictly_increasing(t: &[f32]) -> bool {
+    t.windows(2).all(|w| w[1] > w[0])
+}
+
+/// F1/F2: times near `u64::MAX` overflowed (`now + 100 ms`): a panic in debug builds, and in
+/// release a heartbeat and Status on every tick.
+#[test]
+fn node_time_near_u64_max_neither_panics_nor_floods() {
+    let mut r = Rig::new(None, u64::MAX - 150_000);
+    r.start();
+    r.out.clear();
+    for _ in 0..300 {
+        r.cycle();
+    }
+    assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
+    // Exactly the slotted ones (k mod 100 = 3 and 5), across the wrap of the board's time.
+    assert_eq!(r.count(FrameKind::HeartbeatCtrl), 3);
+    assert_eq!(r.count(FrameKind::Status), 3);
+    // Without sensor data: the timed pair every 100 ms, not every tick.
+    r.out.clear();
+    r.wait(1_000_000);
+    assert_eq!(r.node.state(), NodeState::Fault);
+    assert!(
+        r.count(FrameKind::HeartbeatCtrl) <= 11,
+        "{}",
+        r.count(FrameKind::HeartbeatCtrl)
+    );
+}
+
+/// F3: in lockstep any frame ended the clock's silence, so with only the HIL's heartbeat on
+/// the bus the node kept Running on its last torque for ever.
+#[test]
+fn lockstep_watchdog_trips_when_only_heartbeats_arrive() {
+    let mut r = Rig::lockstep();
+    r.start();
+    let stopped_at = r.local_us;
+    for _ in 0..2_500 {
+        r.hil_heartbeat();
+        r.local_us += 1000;
+        if r.node.state() == NodeState::Fault {
+            break;
+        }
+    }
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+    assert_eq!(r.node.torque_nm(), [0.0; 4]);
+    // The grace of the lockstep clock plus the watchdog's five cycles.
+    let took = r.local_us - stopped_at;
+    assert!(took <= GRACE_US + 7_000, "tripped after {took} µs");
+}
+
+/// F4: the lockstep clock took the time of any CRC-valid CycleStart, also one the node
+/// rejected: one 10 s ahead faulted the node, and the watchdog was blind for those 10 s after.
+#[test]
+fn a_rejected_cycle_start_far_ahead_moves_neither_clock_nor_node() {
+    let mut r = Rig::lockstep();
+    r.start();
+    // The next alive counter (E2E passes), but a cycle whose tag is not its counter: rejected.
+    let forged = Message::CycleStart(CycleStart {
+        cycle: r.k + 5_000,
+        sim_time_us: r.t_us + 10_000_000,
+    })
+    .encode(r.k as u8)
+    .frame;
+    r.deliver(&forged);
+    assert_eq!(
+        r.node.counters().rejected(RejectReason::CycleMismatch),
+        1,
+        "{:?}",
+        r.node.counters()
+    );
+    for _ in 0..50 {
+        r.cycle();
+    }
+    assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
+    // The watchdog is not blind: CycleStarts alone (no joint states) trip it within its window.
+    for _ in 0..10 {
+        let cs = set(r.k, r.t_us)[0];
+        r.deliver(&cs);
+        r.advance();
+    }
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+}
+
+/// F5: after the HIL restarted its command counter its Stop was rejected (WrongSequence) and
+/// the node kept Running; no command was ever answered.
+#[test]
+fn stop_is_honoured_after_the_sender_restarts_its_counter_and_every_command_is_answered() {
+    let mut r = Rig::new(None, 5_000_000);
+    r.command(CommandKind::CompensationOn); // counter 0
+    r.start(); // Start: counter 1
+    for _ in 0..20 {
+        r.command(CommandKind::CompensationOn); // counters 2 ..= 21
+    }
+    r.cycle();
+    // The HIL restarts: its counter is 0 again, 21 back.
+    r.command_with(CommandKind::Stop, 0);
+    assert_eq!(r.node.state(), NodeState::Ready);
+    r.cycle();
+    assert_eq!(r.node.torque_nm(), [0.0; 4]);
+    // A duplicated Stop is executed again (it changes nothing) and answered again.
+    r.command_with(CommandKind::Stop, 0);
+    // Any other command out of sequence is answered with the reason and not executed.
+    r.command_with(CommandKind::Start, 0);
+    assert_eq!(r.node.state(), NodeState::Ready);
+    r.command_with(CommandKind::Start, 1);
+    assert_eq!(r.node.state(), NodeState::Running);
+    // Not allowed in this state: answered as rejected.
+    r.command_with(CommandKind::Start, 2);
+    let acks = r.acks();
+    assert_eq!(acks.len(), 1 + 1 + 20 + 5, "{acks:?}");
+    let ack = |command, command_counter, result, state| CommandAck {
+        command,
+        command_counter,
+        result,
+        state,
+    };
+    assert_eq!(
+        acks[0],
+        ack(CommandKind::CompensationOn, 0, None, NodeState::Init)
+    );
+    assert_eq!(
+        acks[1],
+        ack(CommandKind::Start, 1, None, NodeState::Running)
+    );
+    assert_eq!(
+        acks[22..],
+        [
+            ack(CommandKind::Stop, 0, None, NodeState::Ready),
+            ack(CommandKind::Stop, 0, None, NodeState::Ready),
+            ack(
+                CommandKind::Start,
+                0,
+                Some(RejectReason::Repeated),
+                NodeState::Ready
+            ),
+            ack(CommandKind::Start, 1, None, NodeState::Running),
+            ack(
+                CommandKind::Start,
+                2,
+                Some(RejectReason::CommandRejected),
+                NodeState::Running
+            ),
+        ]
+    );
+}
+
+/// F10: a −1 s jump of the simulation time (and a cycle counter 256 back, which the 8-bit tag
+/// cannot see) reached the law: its torque swung for several cycles.
+#[test]
+fn time_and_cycle_jumps_in_running_never_reach_the_law() {
+    let mut r = Rig::new(None, 5_000_000);
+    r.start();
+    for _ in 0..5 {
+        r.cycle();
+    }
+    // One cycle with the simulation time 1 s back, then the genuine stream again.
+    let back = set(r.k, r.t_us - 1_000_000);
+    for f in &back {
+        r.deliver(f);
+    }
+    r.advance();
+    // One cycle whose counter is 256 back (same tag, same alive counter).
+    let old = set(r.k - 256, r.t_us);
+    for f in &old {
+        r.deliver(f);
+    }
+    r.advance();
+    for _ in 0..3 {
+        r.cycle();
+    }
+    assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
+    // Both CycleStarts and the second cycle's forces (the node is still in the cycle before
+    // the first; the first one's parts wait as the next cycle's and are dropped); the second
+    // cycle's joint states are 256 cycles old: their angles jump further than any joint moves.
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::CycleMismatch), 3);
+    assert_eq!(c.rejected(RejectReason::Implausible), 2);
+    let t = r.law_times();
+    assert!(strictly_increasing(&t), "{t:?}");
+    assert!(t.iter().all(|&t| t > 0.99), "{t:?}");
+    // A HIL that goes on from the jumped time is never followed in Running: the watchdog trips.
+    let steps = r.node.law().steps.len();
+    r.t_us -= 1_000_000;
+    for _ in 0..10 {
+        r.cycle();
+    }
+    assert_eq!(r.node.law().steps.len(), steps);
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+}
+
+/// F10: a backward jump of the board's clock blinded the watchdog for the jump's length (the
+/// node waited for the clock to catch up).
+#[test]
+fn a_backward_clock_jump_does_not_blind_the_watchdog() {
+    let mut r = Rig::new(None, 20_000_000);
+    r.start();
+    r.cycle();
+    r.local_us = 1_000_000; // 19 s back, and the sensor data stops.
+    r.wait(7_000);
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+}
+
+/// F11: the µs simulation time wraps after 71.6 min: the law's time fell back to 0 and the
+/// lockstep clock stood still (the watchdog blind) until the plant's time caught up.
+#[test]
+fn simulation_time_wrap_is_continuous_for_the_law_and_the_clock() {
+    let mut r = Rig::lockstep();
+    r.t_us = u32::MAX - 50_000;
+    r.start();
+    for _ in 0..100 {
+        r.cycle();
+    }
+    assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
+    assert_eq!(r.node.counters().rejected_total(), 0);
+    let t = r.law_times();
+    assert!(strictly_increasing(&t), "{t:?}");
+    assert!(t.last().unwrap() > &4295.0, "{t:?}");
+    // And the watchdog still sees the sensor data stop.
+    for _ in 0..10 {
+        let cs = set(r.k, r.t_us)[0];
+        r.deliver(&cs);
+        r.advance();
+    }
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+}
+
+/// F8: no plausibility: +∞ at the HIL arrived as a saturated 1000 N and was used, and so were
+/// frozen joint states and one-cycle jumps of 3 rad.
+#[test]
+fn implausible_sensor_values_never_reach_the_law() {
+    let mut r = Rig::new(None, 5_000_000);
+    r.start();
+    let steps = |r: &Rig| r.node.law().steps.len();
+    let reject = |r: &Rig| r.node.counters().rejected(RejectReason::Implausible);
+    // +∞ contact force: the HIL's encoder saturates it to +1000 N (and flags it).
+    let mut f = forces();
+    f.lambda_n = f32::INFINITY;
+    let enc = encode_sensor_set(r.k, r.t_us, &joints(r.k), &f);
+    assert!(!enc[3].report.is_clean());
+    let n = steps(&r);
+    for e in &enc {
+        r.deliver(&e.frame);
+    }
+    r.advance();
+    assert_eq!((steps(&r), reject(&r)), (n, 1));
+    // A 3 rad jump of one link angle in one cycle.
+    let mut j = joints(r.k);
+    j[1].q_rad[0] += 3.0;
+    for e in encode_sensor_set(r.k, r.t_us, &j, &forces()) {
+        r.deliver(&e.frame);
+    }
+    r.advance();
+    assert_eq!((steps(&r), reject(&r)), (n, 2));
+    // Frozen: the last accepted angles again, with the velocities saying 0.1 rad/s.
+    r.cycle();
+    let frozen = joints(r.k - 1);
+    for e in encode_sensor_set(r.k, r.t_us, &frozen, &forces()) {
+        r.deliver(&e.frame);
+    }
+    r.advance();
+    assert_eq!((steps(&r), reject(&r)), (n + 1, 4));
+    // Genuine data goes on being used, and no step saw anything implausible.
+    r.cycle();
+    assert_eq!(steps(&r), n + 2);
+    assert_eq!(r.node.state(), NodeState::Running);
+    assert!(r
+        .node
+        .law()
+        .steps
+        .iter()
+        .all(|m| m.lambda_n < 999.0 && m.q_rad.iter().all(|q| q.abs() < 1.0)));
+}
+
+/// F7: `CycleOverrun` was documented as raised, but nothing raised it. The node does now when
+/// the caller reports a control step beyond its budget (the firmware measures it).
+#[test]
+fn a_step_over_its_budget_latches_cycle_overrun() {
+    let mut r = Rig::new(None, 5_000_000);
+    r.start();
+    let budget = r.node.config().step_budget_us;
+    let mut sink = |f: RawFrame| r.out.push(Message::decode(&f).unwrap().message);
+    assert!(
+        !r.node.end_step(budget, &mut sink),
+        "the budget itself is inside"
+    );
+    assert!(r.node.end_step(budget + 1, &mut sink));
+    assert_eq!(r.node.fault(), FaultCode::CycleOverrun);
+    assert_eq!(r.node.torque_nm(), [0.0; 4]);
+    assert_eq!(
+        r.faults().last().map(|f| f.code),
+        Some(FaultCode::CycleOverrun)
+    );
+    r.cycle();
+    assert_eq!(r.node.fault(), FaultCode::CycleOverrun, "latched");
+}
