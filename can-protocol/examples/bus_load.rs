@@ -32,7 +32,7 @@ fn main() {
     );
     let e = worst_cycle_with_events();
     println!(
-        "worst cycle + one Command + one Fault: {:.1} µs = {:.1} %",
+        "worst cycle + one Command, one Fault and one CommandAck: {:.1} µs = {:.1} %",
         e.busy_us,
         e.load() * 100.0
     );

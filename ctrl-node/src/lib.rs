@@ -8,12 +8,14 @@
 //! - [`clock`]: the node's time (wall clock, or the plant's time in lockstep sessions).
 //! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
 //! - [`supervisor`]: the loop supervisor (divergence, lift-off, long torque saturation).
+//! - [`faults`]: the table of fault classes (docs/protocol.md, "Fault classes").
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod assembler;
 pub mod clock;
+pub mod faults;
 pub mod law;
 pub mod node;
 pub mod sink;

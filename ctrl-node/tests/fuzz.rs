@@ -303,7 +303,7 @@ impl Traffic {
             );
         } else if r < 86 {
             frames.push(hostile_frame(&mut self.rng));
-        } else if r < 94 {
+        } else if r < 97 {
             // Commands, mostly the ones that get a node running again.
             let kinds = [
                 CommandKind::Start,
@@ -459,6 +459,7 @@ fn fuzz_node(mode: Option<ClockMode>, salt: u64) {
             w.after(&node, &sent, "tick");
             sent.clear();
             node.on_frame(f, &mut |f| sent.push(f));
+
             w.after(&node, &sent, "frame");
         }
     }
@@ -473,6 +474,10 @@ fn fuzz_node(mode: Option<ClockMode>, salt: u64) {
         c.rejected_total(),
         c.supervisor_trips
     );
+    for &r in RejectReason::ALL {
+        eprint!("{r:?} {}, ", c.rejected(r));
+    }
+    eprintln!();
     // The generator drives the node through every state and the real law.
     assert!(w.states_seen.iter().all(|&s| s > 0), "{:?}", w.states_seen);
     assert!(c.control_steps > 0);

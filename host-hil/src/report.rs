@@ -45,7 +45,7 @@ pub fn print_bus_load() {
     );
     let e = worst_cycle_with_events();
     println!(
-        "worst cycle + one Command + one Fault (rare; reported, not budgeted): {:.1} µs = {:.1} %",
+        "worst cycle + one Command, one Fault and one CommandAck (rare; reported, not budgeted): {:.1} µs = {:.1} %",
         e.busy_us,
         100.0 * e.load()
     );
