@@ -25,7 +25,7 @@ fn largest(o: &ControlOutput) -> (f32, f32) {
 #[test]
 fn a_stuck_force_winds_the_states_up_to_their_bounds_and_no_further() {
     let mut c = Controller::new(ControllerConfig::default());
-    let mut at = |c: &mut Controller, from: u32, to: u32| {
+    let at = |c: &mut Controller, from: u32, to: u32| {
         let mut o = ControlOutput::default();
         for k in from..to {
             o = c.step(&stuck(k as f32 * 1e-3));

@@ -78,7 +78,7 @@ pub fn fault_classes(cfg: &NodeConfig) -> [FaultClass; 24] {
         row("sensor part of another cycle; CycleStart not continuing the last (cycle 1..=16 on, time ≤ 1 cycle per cycle on)", "sensor-set assembly, node", Reject(RejectReason::CycleMismatch), "dropped; outside Running the break becomes the new reference, in Running it is never followed", Now),
         row("a frame the node sends itself, or none of its inputs", "node", Reject(RejectReason::UnexpectedFrame), DROP, Now),
         row("command not allowed in the state", "state machine", Reject(RejectReason::CommandRejected), "not executed, answered (CommandAck with the reason)", Now),
-        row("sensor value at its range end (sender saturated, e.g. +inf), angle jump beyond the velocity range, frozen angles of a moving joint", "node plausibility", Reject(RejectReason::Implausible), DROP, Now),
+        row("sensor value at its range end (sender saturated, e.g. +inf), angle jump beyond the velocity range, frozen angles of a moving joint", "node plausibility", Reject(RejectReason::Implausible), "dropped; outside Running a jumped angle becomes the arm's reference, in Running it never does", Now),
         row("sensor frames lost", "E2E checker (`Lost(n)`), assembly", Counters("`lost_frames`, `incomplete_sets`"), "no control step and no TorqueCmd for that cycle", Now),
         row("no complete, valid sensor set (data stopped, all bad, clock silent)", "watchdog in `tick`", Fault(FaultCode::SensorTimeout), "torque 0 at once, Fault frame, latched until FaultReset", WatchdogCycles(cfg.watchdog_cycles + 1)),
         row("control law returned a non-finite torque", "node, before TorqueCmd", Fault(FaultCode::ControlOutputInvalid), "zero TorqueCmd for that cycle, Fault frame, latched", Now),

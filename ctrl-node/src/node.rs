@@ -404,7 +404,7 @@ impl<L: ControlLaw> Node<L> {
             }
             Message::JointState(js) => {
                 let arm = usize::from(view.kind() != FrameKind::JointStateArm1);
-                if !self.plausible.joint(arm, &js, c) {
+                if !self.plausible.joint(arm, &js, c, self.sm.torque_enabled()) {
                     return self.reject(RejectReason::Implausible);
                 }
                 Part::Joint(arm, js, c)
@@ -853,7 +853,11 @@ impl Plausibility {
     fn angles(js: &JointState) -> [f32; 4] {
         [js.q_rad[0], js.q_rad[1], js.qm_rad[0], js.qm_rad[1]]
     }
-    fn joint(&self, arm: usize, js: &JointState, tag: u8) -> bool {
+    /// Whether `js` (tag `tag`) is plausible. A jump is rejected; outside Running (`running`
+    /// false) the jumped angles also become the reference, so one forged frame costs at most
+    /// the next genuine one and never locks the node out of its data; in Running they do not,
+    /// so the law never sees the jump (a stream that stays jumped starves the watchdog).
+    fn joint(&mut self, arm: usize, js: &JointState, tag: u8, running: bool) -> bool {
         let a = Self::angles(js);
         if !(Self::inside(&a, self.angle_end)
             && Self::inside(&js.qd_rad_s, self.rate_end)
@@ -871,7 +875,11 @@ impl Plausibility {
             return !(moving(&js.qd_rad_s) || moving(&js.qmd_rad_s));
         }
         let max = self.step_rad * f32::from(tag.wrapping_sub(last_tag).max(1));
-        a.iter().zip(last).all(|(x, y)| (x - y).abs() <= max)
+        let ok = a.iter().zip(last).all(|(x, y)| (x - y).abs() <= max);
+        if !ok && !running {
+            self.take(arm, js, tag);
+        }
+        ok
     }
     fn take(&mut self, arm: usize, js: &JointState, tag: u8) {
         if let Some(slot) = self.last.get_mut(arm) {

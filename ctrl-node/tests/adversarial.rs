@@ -480,3 +480,24 @@ fn a_step_over_its_budget_latches_cycle_overrun() {
     r.cycle();
     assert_eq!(r.node.fault(), FaultCode::CycleOverrun, "latched");
 }
+
+/// Found by the fuzz harness in the plausibility check itself: outside Running one forged
+/// joint state far from the real pose, taken as the arm's reference (the first after a
+/// reset), made every genuine frame after it a "jump": the node never reached Ready again.
+#[test]
+fn one_forged_joint_state_does_not_lock_the_node_out_of_its_data() {
+    let mut r = Rig::new(None, 5_000_000);
+    let mut j = joints(r.k);
+    j[0].q_rad[0] += 1.0;
+    let forged = encode_sensor_set(r.k, r.t_us, &j, &forces());
+    r.deliver(&forged[1].frame); // arm 1's joint state of the coming cycle, 1 rad off
+    for _ in 0..10 {
+        r.cycle();
+    }
+    // The forged part completes the first set (it came with the right tag); one genuine frame
+    // is rejected against it, then the genuine stream is used again.
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::Implausible), 1);
+    assert!(c.sensor_sets >= 9, "{c:?}");
+    assert_eq!(r.node.state(), NodeState::Ready);
+}

@@ -115,7 +115,7 @@ fn decoders_never_panic_and_what_decodes_round_trips() {
     let (b, mut rng) = (budget(), seed(11));
     let mut checkers = FrameKind::ALL.map(E2eChecker::new);
     let (mut n, mut decoded) = (0u64, 0u64);
-    while n < b.frames && (n % 1024 != 0 || Instant::now() < b.until) {
+    while n < b.frames && (!n.is_multiple_of(1024) || Instant::now() < b.until) {
         let f = hostile_frame(&mut rng);
         n += 1;
         if let Ok(v) = FrameView::new(&f) {
@@ -143,7 +143,7 @@ fn uart_deframer_never_panics_and_recovers_every_clean_frame() {
     let mut dec = uart::Decoder::default();
     let (mut n, mut clean, mut got) = (0u64, 0u64, 0u64);
     let mut wire = [0u8; uart::MAX_WIRE_LEN];
-    while n < b.frames && (n % 1024 != 0 || Instant::now() < b.until) {
+    while n < b.frames && (!n.is_multiple_of(1024) || Instant::now() < b.until) {
         n += 1;
         let f = hostile_frame(&mut rng);
         let len = uart::encode(&f, &mut wire);
@@ -171,7 +171,7 @@ fn uart_deframer_never_panics_and_recovers_every_clean_frame() {
             // A clean frame after a clean one comes out whole (a garbled one before it may
             // hold the decoder in a partial frame for at most one frame's length).
             clean += 1;
-            got += out.iter().any(|g| *g == f) as u64;
+            got += out.contains(&f) as u64;
         }
     }
     eprintln!("uart: {n} frames, {clean} clean, {got} recovered");
@@ -442,7 +442,7 @@ fn fuzz_node(mode: Option<ClockMode>, salt: u64) {
     };
     let mut n = 0u64;
     let mut sent = vec![];
-    while n < b.frames && (n % 256 != 0 || Instant::now() < b.until) {
+    while n < b.frames && (!n.is_multiple_of(256) || Instant::now() < b.until) {
         let (dt, frames) = tr.next();
         tr.local_us = tr.local_us.wrapping_add_signed(dt);
         let now = |c: &Option<NodeClock>, l| c.as_ref().map_or(l, |c| c.now_us(l));
