@@ -189,7 +189,7 @@ fn strictly_increasing(t: &[f32]) -> bool {
     t.windows(2).all(|w| w[1] > w[0])
 }
 
-/// F1/F2: times near `u64::MAX` overflowed (`now + 100 ms`): a panic in debug builds, and in
+/// Times near `u64::MAX` overflowed (`now + 100 ms`): a panic in debug builds, and in
 /// release a heartbeat and Status on every tick.
 #[test]
 fn node_time_near_u64_max_neither_panics_nor_floods() {
@@ -214,7 +214,7 @@ fn node_time_near_u64_max_neither_panics_nor_floods() {
     );
 }
 
-/// F3: in lockstep any frame ended the clock's silence, so with only the HIL's heartbeat on
+/// In lockstep any frame ended the clock's silence, so with only the HIL's heartbeat on
 /// the bus the node kept Running on its last torque for ever.
 #[test]
 fn lockstep_watchdog_trips_when_only_heartbeats_arrive() {
@@ -235,7 +235,7 @@ fn lockstep_watchdog_trips_when_only_heartbeats_arrive() {
     assert!(took <= GRACE_US + 7_000, "tripped after {took} µs");
 }
 
-/// F4: the lockstep clock took the time of any CRC-valid CycleStart, also one the node
+/// The lockstep clock took the time of any CRC-valid CycleStart, also one the node
 /// rejected: one 10 s ahead faulted the node, and the watchdog was blind for those 10 s after.
 #[test]
 fn a_rejected_cycle_start_far_ahead_moves_neither_clock_nor_node() {
@@ -268,7 +268,7 @@ fn a_rejected_cycle_start_far_ahead_moves_neither_clock_nor_node() {
     assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
 }
 
-/// F5: after the HIL restarted its command counter its Stop was rejected (WrongSequence) and
+/// After the HIL restarted its command counter its Stop was rejected (WrongSequence) and
 /// the node kept Running; no command was ever answered.
 #[test]
 fn stop_is_honoured_after_the_sender_restarts_its_counter_and_every_command_is_answered() {
@@ -331,7 +331,7 @@ fn stop_is_honoured_after_the_sender_restarts_its_counter_and_every_command_is_a
     );
 }
 
-/// F10: a −1 s jump of the simulation time (and a cycle counter 256 back, which the 8-bit tag
+/// A −1 s jump of the simulation time (and a cycle counter 256 back, which the 8-bit tag
 /// cannot see) reached the law: its torque swung for several cycles.
 #[test]
 fn time_and_cycle_jumps_in_running_never_reach_the_law() {
@@ -375,7 +375,7 @@ fn time_and_cycle_jumps_in_running_never_reach_the_law() {
     assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
 }
 
-/// F10: a backward jump of the board's clock blinded the watchdog for the jump's length (the
+/// A backward jump of the board's clock blinded the watchdog for the jump's length (the
 /// node waited for the clock to catch up).
 #[test]
 fn a_backward_clock_jump_does_not_blind_the_watchdog() {
@@ -387,7 +387,7 @@ fn a_backward_clock_jump_does_not_blind_the_watchdog() {
     assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
 }
 
-/// F11: the µs simulation time wraps after 71.6 min: the law's time fell back to 0 and the
+/// The µs simulation time wraps after 71.6 min: the law's time fell back to 0 and the
 /// lockstep clock stood still (the watchdog blind) until the plant's time caught up.
 #[test]
 fn simulation_time_wrap_is_continuous_for_the_law_and_the_clock() {
@@ -411,7 +411,7 @@ fn simulation_time_wrap_is_continuous_for_the_law_and_the_clock() {
     assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
 }
 
-/// F8: no plausibility: +∞ at the HIL arrived as a saturated 1000 N and was used, and so were
+/// No plausibility: +∞ at the HIL arrived as a saturated 1000 N and was used, and so were
 /// frozen joint states and one-cycle jumps of 3 rad.
 #[test]
 fn implausible_sensor_values_never_reach_the_law() {
@@ -458,7 +458,7 @@ fn implausible_sensor_values_never_reach_the_law() {
         .all(|m| m.lambda_n < 999.0 && m.q_rad.iter().all(|q| q.abs() < 1.0)));
 }
 
-/// F7: `CycleOverrun` was documented as raised, but nothing raised it. The node does now when
+/// `CycleOverrun` was documented as raised, but nothing raised it. The node does now when
 /// the caller reports a control step beyond its budget (the firmware measures it).
 #[test]
 fn a_step_over_its_budget_latches_cycle_overrun() {
