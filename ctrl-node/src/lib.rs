@@ -9,6 +9,7 @@
 //! - [`law`]: the control-law trait ([`ctrl_core::Controller`] implements it).
 //! - [`supervisor`]: the loop supervisor (divergence, lift-off, long torque saturation).
 //! - [`can_bus`]: the CAN controller's error states, bus-off fault and recovery.
+//! - [`faults`]: the table of fault classes (docs/protocol.md, "Fault classes").
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -16,6 +17,7 @@
 pub mod assembler;
 pub mod can_bus;
 pub mod clock;
+pub mod faults;
 pub mod law;
 pub mod node;
 pub mod sink;

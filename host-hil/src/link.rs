@@ -274,6 +274,7 @@ impl CanLink {
             FrameKind::Status,
             FrameKind::HeartbeatCtrl,
             FrameKind::Fault,
+            FrameKind::CommandAck,
         ];
         Self {
             bus,
