@@ -26,7 +26,7 @@ use crate::{FrameDef, FrameKind, Schedule, CYCLE_US, DEFS};
 pub const NOMINAL_BPS: u32 = 1_000_000;
 /// Data-phase bit rate, bit/s.
 pub const DATA_BPS: u32 = 5_000_000;
-/// Budget: the worst cycle may use at most this fraction of the cycle (SPEC section 3).
+/// Budget: the worst cycle may use at most this fraction of the cycle (`docs/protocol.md`, "Bus load").
 pub const MAX_LOAD: f64 = 0.5;
 
 /// Worst-case bit counts of one frame.

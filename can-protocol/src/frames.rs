@@ -1116,7 +1116,7 @@ mod tests {
 
     #[test]
     fn resolution_and_range_requirements() {
-        // Issue 3 / lead's brief: angles ≤ 1e-6 rad, angular velocities ≤ 1e-5 rad/s,
+        // The resolution table of docs/protocol.md ("Frames"): angles ≤ 1e-6 rad, angular velocities ≤ 1e-5 rad/s,
         // forces ≤ 1e-3 N over ≥ ±1000 N, torques ≤ 1e-3 N·m over ≥ ±500 N·m, positions ≤ 1e-6 m.
         let mut seen = 0;
         for d in &DEFS {

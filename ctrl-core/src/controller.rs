@@ -5,7 +5,7 @@
 //!    robust term `ρ̂ = (â0 + â1‖x‖ + â2‖ẋ‖²)·sat(s/φ)` with law (42) (dead zone at the boundary
 //!    layer, projection onto `[0, â_max]`), the commanded object acceleration
 //!    `ẍ1_c = ẍ1r − Λ1·ė − k_I·e − K·s − ρ̂`, the contact force `λ_c = λ_d − k_λ·∫e_λ`, the
-//!    internal force `f_c = f_d − K_FI·∫e_FI` (integral form, SPEC section 2), all mapped to link
+//!    internal force `f_c = f_d − K_FI·∫e_FI` (integral form, `docs/derivation.md` §6), all mapped to link
 //!    torques by the nominal closed-chain inverse dynamics.
 //! 2. **τ_d** (eq. 40): the exact inverse of the backlash model run as an observer on the
 //!    measured τ, minus the robust term `Γ·sat(J⁻¹h·s/φ_Γ)`; without compensation `τ_d = w_d`.
@@ -33,11 +33,11 @@ use nalgebra::Vector2;
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Gains {
-    /// Λ1 of the sliding surface, 1/s (SPEC section 2: K = Λ1 = 10).
+    /// Λ1 of the sliding surface, 1/s (`docs/derivation.md` §5: K = Λ1 = 10).
     pub lambda1_per_s: f32,
     /// K, gain on s, 1/s (paper: 10).
     pub k_per_s: f32,
-    /// Integral term k_I of the position surface, 1/s² (SPEC section 2: an integral term
+    /// Integral term k_I of the position surface, 1/s² (`docs/derivation.md` §6: an integral term
     /// brought the position error from about 0.65 mm to 0.2 mm).
     pub ki_per_s2: f32,
     /// Integral gain on the contact-force error, 1/s (λ responds algebraically to w, so a
@@ -128,7 +128,7 @@ pub struct Gains {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct ControllerConfig {
-    /// Nominal arm models (deliberately off from the plant's, SPEC section 1).
+    /// Nominal arm models (deliberately off from the plant's, `docs/derivation.md` §5).
     pub arms: [ArmParams<f32>; 2],
     /// Nominal object and constraint.
     pub object: ObjectParams<f32>,
@@ -146,7 +146,7 @@ pub struct ControllerConfig {
     pub f_internal_d_n: [f32; 2],
     /// Length of the smooth start from the measured state into x1d, s.
     pub t_blend_s: f32,
-    /// Ramp of the compensation on↔off switch, s (SPEC section 2: about 2 s).
+    /// Ramp of the compensation on↔off switch, s (`docs/derivation.md` §6: about 2 s).
     pub comp_ramp_s: f32,
     /// Motor torque limit |u| ≤ u_max, N·m.
     pub u_max_nm: f32,
@@ -231,7 +231,7 @@ pub const fn nominal_arm(base_x_m: f32, elbow_sign: f32) -> ArmParams<f32> {
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
-            // Arm bases at (∓1.0, 0.3) m, elbows up (SPEC section 1 defaults).
+            // Arm bases at (∓1.0, 0.3) m, elbows up (`docs/derivation.md` §5, defaults).
             arms: [nominal_arm(-1.0, -1.0), nominal_arm(1.0, 1.0)],
             // m0 nominal 1.7 kg (true 2.0 kg, −15 %); geometry as the plant.
             object: ObjectParams {
@@ -428,7 +428,7 @@ impl Controller {
     /// Hysteresis compensation on (paper eq. 40) or off (τ_d = w_d). Every switch, including
     /// the one to "off" at the start (the controller always starts compensated, from a
     /// hysteresis-consistent static state), is ramped over `comp_ramp_s`: an abrupt switch makes
-    /// w jump to about c times the needed torque and lifts the object off (SPEC section 2).
+    /// w jump to about c times the needed torque and lifts the object off (`docs/derivation.md` §6).
     pub fn set_compensation(&mut self, on: bool) {
         self.compensation = on;
     }

@@ -116,7 +116,7 @@ impl<T: Real> Backlash<T> {
     ///
     /// Right after a reversal the map is not monotone (dw/dτ starts at 2b − c < 0 for the
     /// paper's values), so the inverse may have to jump past the turning point; this is the
-    /// exact, rate-independent inverse that SPEC section 2 found stable, unlike the naive
+    /// exact, rate-independent inverse, which is stable (`docs/derivation.md` §6), unlike the naive
     /// `(w_d − δ̂)/c`.
     ///
     /// The branch in the direction of `w_target − w0` ("toward") always reaches the target;
@@ -479,7 +479,7 @@ mod tests {
 
     #[test]
     fn reversal_moves_the_wrong_way_first() {
-        // SPEC section 2: right after a reversal from a saturated branch dw/dτ = 2b − c < 0.
+        // docs/derivation.md §6: right after a reversal from a saturated branch dw/dτ = 2b − c < 0.
         let k = P.delta_bound();
         let (w0, t0) = (P.c * 2.0 - k, 2.0);
         let w = P.advance(w0, t0, t0 - 1e-4);

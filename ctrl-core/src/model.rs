@@ -2,7 +2,7 @@
 //! (paper eqs. 1, 7, 57–59), generic over the scalar so the controller runs it in `f32`
 //! and the plant simulator in `f64`.
 //!
-//! Conventions (SPEC section 1): joint `q2` is the elbow angle relative to link 1, gravity
+//! Conventions (`docs/derivation.md` §1): joint `q2` is the elbow angle relative to link 1, gravity
 //! acts along −y, point masses sit at the link ends, `F_ei` is the force end-effector `i`
 //! exerts on the object, and both end-effectors are at the object's centre (`J_o = [I; I]`).
 //! The constraint is the straight line `x2 = Ω(x1)` of eq. (59) with unit normal `n`
@@ -365,7 +365,7 @@ pub fn chain_inverse_with<T: Real>(
     w
 }
 
-/// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], SPEC section 1).
+/// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], `docs/derivation.md` §1).
 pub fn internal_force<T: Real>(fe_n: &[Vector2<T>; 2]) -> Vector2<T> {
     (fe_n[0] - fe_n[1]) / (T::one() + T::one())
 }

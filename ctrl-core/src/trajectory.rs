@@ -1,5 +1,5 @@
 //! The desired object trajectory (paper eq. 59) and the smooth start that blends the measured
-//! initial state into it (SPEC section 2: starting 0.1 m off the trajectory with K = Λ1 = 10
+//! initial state into it (`docs/derivation.md` §6: starting 0.1 m off the trajectory with K = Λ1 = 10
 //! saturates the motors).
 
 use crate::real::Real;

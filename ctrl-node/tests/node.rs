@@ -1,4 +1,4 @@
-//! Node-level behaviour, including every fault reaction of issue 3 item 8.
+//! Node-level behaviour, including every fault reaction of `docs/protocol.md`, "Fault reactions".
 
 use can_protocol::*;
 use ctrl_core::{ControlOutput, Measurement};

@@ -19,7 +19,7 @@ const CALLS: u32 = 2000;
 const SWEEP: u32 = 8192;
 /// Grid per joint for the 2-link position sweep over [-π, π]².
 const GRID: u32 = 64;
-/// Paper link length l = 1.0 m (SPEC §1).
+/// Paper link length l = 1.0 m (`docs/derivation.md` §5).
 const LINK_M: f64 = 1.0;
 /// Control steps timed for the step figure.
 const STEPS: u32 = 1000;

@@ -1,5 +1,5 @@
 //! The plant: two flexible-joint arms rigidly holding the object on the constraint line, with
-//! backlash-like hysteresis between transmission and link (SPEC section 1), simulated in f64.
+//! backlash-like hysteresis between transmission and link (`docs/derivation.md` §1–3), simulated in f64.
 //!
 //! State (14): x1, ẋ1, q_m (4), q̇_m (4), w (4). The link angles follow from x1 by inverse
 //! kinematics (both grasps rigid), and ẍ1, λ, F_e from w through the closed-chain forward

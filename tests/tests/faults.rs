@@ -1,6 +1,7 @@
-//! Fault reactions of the whole loop (issue 3, point 8), with faults injected on the plant's
-//! side of the in-process bus. Node-level reactions (every reject reason, the watchdog timing in
-//! simulated time) are unit-tested in ctrl-node; these check what the HIL sees end to end.
+//! Fault reactions of the whole loop (`docs/protocol.md`, "Fault reactions"), with faults
+//! injected on the plant's side of the in-process bus. Node-level reactions (every reject
+//! reason, the watchdog timing in simulated time) are unit-tested in ctrl-node; these check
+//! what the HIL sees end to end.
 
 use host_hil::inject::Injection;
 use host_hil::link::MissPolicy;

@@ -23,7 +23,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-# The closed-loop acceptance of the default scenario, compensation on (issue 2, point 5).
+# The closed-loop acceptance of the default scenario, compensation on.
 THRESHOLDS = [
     ("pos_err_max_m", "<=", 1e-3),
     ("contact_force_err_rms_n", "<=", 0.1),

@@ -52,7 +52,7 @@ pub const DATA: (u8, u8, u8, u8) = (1, 12, 4, 4);
 /// a fraction of the bit).
 pub const TDC_OFFSET: u8 = 13;
 /// Frames buffered between the FDCAN interrupt and the main loop. One 1 ms cycle brings about
-/// 6–8 frames (SPEC §3); 16 holds two cycles if the main loop is late once.
+/// 6–8 frames (`docs/protocol.md`, "Timing of one cycle"); 16 holds two cycles if the main loop is late once.
 pub const RX_QUEUE: usize = 16;
 
 /// GPIO port register offsets (RM0440 §9.4).
