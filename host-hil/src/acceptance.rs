@@ -59,6 +59,12 @@ pub const THRESHOLDS: [Threshold; 5] = [
     },
 ];
 
+/// Largest distance of the object from the constraint line over a run, m. The plant enforces the
+/// constraint algebraically, so this bounds rounding (f64 on a 1 m geometry is ~1e-16 m) with
+/// room, far below any physical gap; it is a check of the plant, not of the controller, and so
+/// not one of [`THRESHOLDS`] (which the campaign reports per threshold).
+pub const CONSTRAINT_RESIDUAL_MAX_M: f64 = 1e-9;
+
 /// The contact force the lower bound on λ is measured against in [`Threshold::ratio`], N
 /// (the scenario's λ_d).
 pub const LAMBDA_REF_N: f64 = 10.0;

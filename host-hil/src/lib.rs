@@ -2,6 +2,8 @@
 pub mod acceptance;
 pub mod bus;
 pub mod campaign;
+pub mod check;
+pub mod frame_table;
 pub mod inject;
 pub mod link;
 pub mod output;

@@ -44,6 +44,31 @@ enum Cmd {
     /// Throughput of the campaign's metrics-only path: N runs of the default scenario through
     /// the frames on one thread; prints the median real-time factor by wall and by on-CPU time.
     Bench(BenchArgs),
+    /// Judge a run folder: completion, the acceptance thresholds, optionally a clean run and
+    /// identity with a reference run; prints one line per criterion, exit code 0 only on PASS.
+    Check(CheckArgs),
+    /// Print the CAN frame table (name, id, length, sender, schedule, data ID), or with --id NAME
+    /// only that frame's identifier in hex as candump writes it.
+    Frames(FramesArgs),
+}
+
+#[derive(clap::Args)]
+struct CheckArgs {
+    /// The run folder (metrics.json, config.json; trace.csv and frames.log for --same-as).
+    dir: PathBuf,
+    /// Also require no deadline misses, no rejected frames and no controller faults.
+    #[arg(long)]
+    clean: bool,
+    /// A reference run folder: trace.csv and the TorqueCmd frames must be identical to its.
+    #[arg(long)]
+    same_as: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct FramesArgs {
+    /// Print only this frame's identifier (three hex digits), e.g. --id TorqueCmd.
+    #[arg(long)]
+    id: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -628,6 +653,31 @@ fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::
     );
 }
 
+fn cmd_check(a: CheckArgs) -> Result<()> {
+    let opt = host_hil::check::Options {
+        clean: a.clean,
+        same_as: a.same_as,
+    };
+    let report = host_hil::check::check_run(&a.dir, &opt)?;
+    print!("{}", report.render(&a.dir));
+    if !report.pass() {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
+fn cmd_frames(a: FramesArgs) -> Result<()> {
+    use host_hil::frame_table;
+    match a.id {
+        Some(name) => match frame_table::by_name(&name) {
+            Some(k) => println!("{}", frame_table::id_hex(k)),
+            None => bail!("no frame named {name:?} (hil frames lists them)"),
+        },
+        None => print!("{}", frame_table::table()),
+    }
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let r = match cli.cmd {
@@ -636,6 +686,8 @@ fn main() {
         Cmd::BusLoad => cmd_bus_load(),
         Cmd::Campaign(a) => cmd_campaign(a),
         Cmd::Bench(a) => cmd_bench(a),
+        Cmd::Check(a) => cmd_check(a),
+        Cmd::Frames(a) => cmd_frames(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

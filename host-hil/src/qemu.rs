@@ -6,8 +6,8 @@
 //! `can_protocol::uart` (docs/firmware.md):
 //! `0xA5, id u16 LE, len u8, data[len], CRC-16/CCITT-FALSE u16 LE over id..data`.
 //! The firmware's semihosting log arrives on QEMU's stderr; its `step n=.. mean=.. max=.. insn`
-//! lines (instructions per control step: sensor frame in → `TorqueCmd` queued, counted with
-//! `-icount shift=0`) and `cycle n=.. mean=.. max=.. insn` lines (all node work of one cycle)
+//! lines (instructions per control step: sensor frame in → `TorqueCmd` queued, counted under
+//! `-icount`, shift [`QemuOptions::icount_shift`]) and `cycle n=.. mean=.. max=.. insn` lines (all node work of one cycle)
 //! are parsed into [`StepReport`]s.
 //!
 //! A QEMU that cannot be started, exits, or stops answering is an error with the reason and the
@@ -320,7 +320,7 @@ impl QemuBus {
     }
 
     /// Starts QEMU with [`QemuOptions::default`] (the image at [`default_image`], `-icount
-    /// shift=0`).
+    /// shift=3`).
     pub fn spawn_default() -> Result<Self, BusError> {
         Self::spawn(QemuOptions::default())
     }

@@ -3,13 +3,17 @@
 #
 # Runs the default scenario (compensation on, SECONDS long, default 5) with the QEMU image of the
 # firmware as the controller (`hil run --controller qemu`, lockstep), and the same scenario with
-# the host SIL node on the in-process bus, then checks:
-#   - the firmware answered every cycle (no deadline misses, no rejected frames, no faults);
+# the host SIL node on the in-process bus, then asks `hil check` (the verdict lives in
+# host-hil/src/check.rs, the thresholds in host-hil/src/acceptance.rs):
+#   - the firmware answered every cycle (the run completed, no deadline misses, no rejected
+#     frames, no faults: `--clean`);
 #   - its TorqueCmd frames are byte-identical to the SIL node's, and so is trace.csv
-#     (the same f32 code, with every transcendental from the same place: ctrl-core/src/real.rs);
-#   - for runs of 10 s or more, the closed-loop thresholds on t >= 5 s;
+#     (`--same-as`; the same f32 code, with every transcendental from the same place:
+#     ctrl-core/src/real.rs);
+#   - the acceptance thresholds on t >= 5 s when the run is long enough (10 s or more), λ > 0 always;
 # and prints the firmware's instructions per control step (sensor frame in -> TorqueCmd queued)
-# and the node's instructions per cycle (all node calls of a cycle), QEMU -icount shift=0.
+# and the node's instructions per cycle (all node calls of a cycle), counted under QEMU's
+# `-icount` at the shift `hil` uses (host-hil/src/qemu.rs, `QemuOptions::default`).
 # Needs target/firmware/qemu.elf (scripts/firmware-build) and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -24,32 +28,16 @@ t0=$(date +%s)
 ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out/qemu" --quiet >/dev/null
 t1=$(date +%s)
 ./target/release/hil run --compensation on --duration "$secs" --out "$out/inproc" --quiet >/dev/null
+rc=0
+./target/release/hil check "$out/qemu" --clean --same-as "$out/inproc" || rc=$?
+# What follows is information, not verdict: the firmware's own instruction counts.
 python3 - "$out" "$secs" "$((t1 - t0))" <<'PY'
 import json, sys
 out, secs, wall = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 q = json.load(open(f"{out}/qemu/metrics.json"))
-s = json.load(open(f"{out}/inproc/metrics.json"))
-bad = []
-def cmds(p):
-    return [w[2] for w in (l.split() for l in open(p)) if len(w) > 2 and w[2].startswith("110##")]
-cq, cs = cmds(f"{out}/qemu/frames.log"), cmds(f"{out}/inproc/frames.log")
-diff = sum(a != b for a, b in zip(cq, cs)) + abs(len(cq) - len(cs))
-if diff: bad.append(f"{diff} of {len(cs)} TorqueCmd frames differ from the SIL node's")
-if open(f"{out}/qemu/trace.csv").read() != open(f"{out}/inproc/trace.csv").read():
-    bad.append("trace.csv differs from the SIL run")
-if q.get("error"): bad.append("run error: " + q["error"])
-if q["steps"] != round(secs * 1000): bad.append(f"steps {q['steps']}")
-if q["deadline_misses"]: bad.append(f"deadline misses {q['deadline_misses']}")
-if q["frames_rejected_total"]: bad.append(f"rejected frames {q['frames_rejected']}")
-if q["controller_faults"]: bad.append(f"faults {q['controller_faults']}")
-if q["lambda_min_n"] <= 0: bad.append(f"lambda_min_n {q['lambda_min_n']}")
-if secs >= 10:
-    for k, lim in [("pos_err_max_m", 1e-3), ("contact_force_err_rms_n", 0.1), ("contact_force_err_max_n", 1.0), ("internal_force_err_max_n", 1.0), ("constraint_residual_max_m", 1e-9)]:
-        if q[k] > lim: bad.append(f"{k} {q[k]:.3e} > {lim}")
 st = q.get("firmware_step", {})
 cy = q.get("firmware_cycle", {})
-print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, {len(cq)} torque commands "
-      f"({'identical to' if not diff else 'DIFFERENT from'} the SIL node's), latency p50 {q['latency_p50_us']:.0f} us")
+print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, latency p50 {q['latency_p50_us']:.0f} us")
 if st:
     last = st.get('last_step', 0)
     window = f"steps {last - st['steps'] + 1}-{last}" if last else f"{st['steps']} steps"
@@ -65,6 +53,5 @@ if cy:
           f"(>= {cy['mean']/170:.1f} us at 170 MHz, CPI 1): 4 sensor frames, step, deferred frames, ticks")
 if secs >= 10:
     print(f"closed loop (t >= 5 s): pos_err_max {q['pos_err_max_m']:.3e} m, contact_force_err_rms {q['contact_force_err_rms_n']:.3f} N")
-for b in bad: print("FAIL:", b)
-sys.exit(1 if bad else 0)
 PY
+exit "$rc"

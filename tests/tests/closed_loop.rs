@@ -1,4 +1,4 @@
-//! The paper's scenario in closed loop (issue 2, point 5; issue 3, point 7): the thresholds on
+//! The paper's scenario in closed loop: the acceptance thresholds (`host_hil::acceptance`) on
 //! the settled window hold with every signal quantised through the CAN frames, and the
 //! in-process session is deterministic.
 
@@ -23,7 +23,7 @@ fn assert_thresholds(m: &Metrics) {
     let failed = host_hil::acceptance::failures(m);
     assert!(failed.is_empty(), "acceptance: {}", failed.join("; "));
     assert!(
-        m.constraint_residual_max_m <= 1e-9,
+        m.constraint_residual_max_m <= host_hil::acceptance::CONSTRAINT_RESIDUAL_MAX_M,
         "constraint_residual_max_m {}",
         m.constraint_residual_max_m
     );

@@ -3,13 +3,13 @@
 
   evaluate.py spec DBC OUT.json
       The frame table the python-can listener needs (id -> name, cyclic), from the DBC via cantools.
-  evaluate.py check --dbc DBC --run DIR --inproc DIR [--host-inproc DIR] [--boot S] [--wall S]
+  evaluate.py check --hil HIL --dbc DBC --run DIR --inproc DIR [--host-inproc DIR] [--boot S] [--wall S]
       Judges a session that tests/vcan/session.sh left in DIR (see there) against the in-process run in
       --inproc, prints the summary and exits 0 only when every criterion holds:
         - `cantools decode` (the CLI) decodes every frame of the candump capture with the DBC;
         - the capture is complete (candump reported no drops) and its frame count equals metrics.json's;
         - the python-can listener saw every cyclic frame's alive counter advance without gaps;
-        - the closed-loop thresholds hold in the lockstep run's metrics.json;
+        - `hil check` (the acceptance thresholds, defined in host-hil) passes the lockstep run;
         - the lockstep trace.csv over vcan0 is byte-identical to the in-process one (--inproc, run on
           the same machine as the vcan0 runs: glibc's libm picks FMA or SSE2 code by CPU, and the last
           bits differ between the two).
@@ -23,15 +23,6 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-# The closed-loop acceptance of the default scenario, compensation on.
-THRESHOLDS = [
-    ("pos_err_max_m", "<=", 1e-3),
-    ("contact_force_err_rms_n", "<=", 0.1),
-    ("contact_force_err_max_n", "<=", 1.0),
-    ("internal_force_err_max_n", "<=", 1.0),
-    ("lambda_min_n", ">", 0.0),
-    ("constraint_residual_max_m", "<=", 1e-9),
-]
 # Where metrics.json keeps the numbers this script reads, first match wins (dotted paths, regex).
 FRAMES_KEYS = [r"frames_total", r"frames\.total", r"frame_counts?\.total", r"total_frames",
                r"frames_on_bus", r"bus_frames(_total)?", r"frames"]
@@ -174,18 +165,12 @@ def cmd_check(a):
 
     cap_gaps = capture_counter_gaps(frames)
 
-    # Closed loop.
-    fails, shown = [], []
-    for k, op, lim in THRESHOLDS:
-        v = lock.get(k)
-        if not isinstance(v, (int, float)):
-            fails.append(f"{k} missing")
-            continue
-        good = v <= lim if op == "<=" else v > lim
-        shown.append(f"{k}={v:.3g}")
-        if not good:
-            fails.append(f"{k}={v:.6g} (want {op} {lim:g})")
-    crit("closed-loop thresholds (lockstep over vcan0)", not fails, "; ".join(fails or shown))
+    # Closed loop: the verdict is `hil check` (the thresholds are defined once, in host-hil).
+    p = subprocess.run([a.hil, "check", str(run / "lockstep")], capture_output=True, text=True)
+    lines = p.stdout.splitlines()
+    failed = [ln.strip()[6:] for ln in lines if ln.strip().startswith("FAIL ")]
+    detail = "; ".join(" ".join(f.split()) for f in failed) or (lines[-1] if lines else p.stderr.strip()[-300:])
+    crit("closed-loop thresholds (hil check of the lockstep run over vcan0)", p.returncode == 0, detail)
 
     # Transport must not change the result.
     t_can, t_mem = run / "lockstep" / "trace.csv", inproc / "trace.csv"
@@ -249,6 +234,7 @@ def main():
     s.add_argument("dbc")
     s.add_argument("out")
     c = sub.add_parser("check")
+    c.add_argument("--hil", required=True, help="the hil binary whose `hil check` judges the run")
     c.add_argument("--dbc", required=True)
     c.add_argument("--run", required=True)
     c.add_argument("--inproc", required=True)

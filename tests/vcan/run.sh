@@ -91,7 +91,7 @@ say "in-process run on this host done in $(($(date +%s) - t))s"
 # --- verdict ------------------------------------------------------------------------------------------
 boot=$(cat "$out/run/vm-boot-seconds" 2>/dev/null || true)
 rc=0
-"$py" "$here/evaluate.py" check --dbc "$root/can-protocol/protocol.dbc" --run "$out/run" \
+"$py" "$here/evaluate.py" check --hil "$hil" --dbc "$root/can-protocol/protocol.dbc" --run "$out/run" \
     --inproc "$out/run/inproc" --host-inproc "$out/inproc" --boot "$boot" --wall "$(elapsed)" || rc=$?
 say "results in $out"
 exit "$rc"

@@ -1,0 +1,212 @@
+//! `hil check DIR`: the verdict on a run folder (`metrics.json`, `config.json`, `trace.csv`,
+//! `frames.log`, as `hil run` writes them), so that scripts ask the binary instead of keeping
+//! their own copy of the thresholds.
+//!
+//! What is judged:
+//! - the run completed;
+//! - the acceptance thresholds ([`crate::acceptance::THRESHOLDS`]) when the settled window is at
+//!   least [`MIN_SETTLED_WINDOW_S`] long; λ > 0 and the constraint residual (both over the whole
+//!   run) always;
+//! - with [`Options::clean`]: no deadline misses, no rejected frames, no controller faults (a run
+//!   without injected faults);
+//! - with [`Options::same_as`]: `trace.csv` byte-identical to the reference run's, and every
+//!   TorqueCmd frame in `frames.log` identical to the reference's (the controller commands the
+//!   same torques, bit for bit).
+
+use crate::acceptance::{self, Bound, Threshold, CONSTRAINT_RESIDUAL_MAX_M};
+use crate::session::Metrics;
+use anyhow::{Context, Result};
+use can_protocol::FrameKind;
+use std::path::{Path, PathBuf};
+
+/// The shortest settled window over which the acceptance thresholds are judged, s. The
+/// thresholds were set for the 15 s window of the default 20 s run; the firmware-in-the-loop
+/// script judged them from 10 s runs (a 5 s window, about one period of x1d = −0.1 sin t) and
+/// this keeps that rule.
+pub const MIN_SETTLED_WINDOW_S: f64 = 5.0;
+
+/// What to judge besides completion and the thresholds.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// Also require no deadline misses, no rejected frames and no controller faults.
+    pub clean: bool,
+    /// A reference run folder whose `trace.csv` and TorqueCmd frames must be identical.
+    pub same_as: Option<PathBuf>,
+}
+
+/// One criterion of the verdict.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Criterion {
+    /// What was checked.
+    pub name: String,
+    /// `Some(pass)` when judged, `None` when not applicable (the reason is in `detail`).
+    pub pass: Option<bool>,
+    /// The values behind it.
+    pub detail: String,
+}
+
+/// The verdict on one run folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    /// Every criterion, in the order printed.
+    pub criteria: Vec<Criterion>,
+}
+
+impl Report {
+    /// No judged criterion failed.
+    pub fn pass(&self) -> bool {
+        self.criteria.iter().all(|c| c.pass != Some(false))
+    }
+
+    /// The report as printed by `hil check`: one line per criterion, then the verdict.
+    pub fn render(&self, dir: &Path) -> String {
+        let width = self
+            .criteria
+            .iter()
+            .map(|c| c.name.len())
+            .max()
+            .unwrap_or(0);
+        let mut out = format!("check {}\n", dir.display());
+        for c in &self.criteria {
+            let tag = match c.pass {
+                Some(true) => "PASS",
+                Some(false) => "FAIL",
+                None => "skip",
+            };
+            out += &format!("  {tag}  {:<width$}  {}\n", c.name, c.detail);
+        }
+        let failed = self
+            .criteria
+            .iter()
+            .filter(|c| c.pass == Some(false))
+            .count();
+        let judged = self.criteria.iter().filter(|c| c.pass.is_some()).count();
+        out += &format!(
+            "{}: {} passed, {failed} failed\n",
+            if failed == 0 { "PASS" } else { "FAIL" },
+            judged - failed
+        );
+        out
+    }
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("invalid JSON in {}", path.display()))
+}
+
+fn op(bound: Bound) -> &'static str {
+    match bound {
+        Bound::AtMost => "≤",
+        Bound::Above => ">",
+    }
+}
+
+fn threshold_criterion(t: &Threshold, m: &Metrics) -> Criterion {
+    let v = (t.get)(m);
+    Criterion {
+        name: t.metric.to_string(),
+        pass: Some(t.passes_value(v)),
+        detail: format!("{v:.4e} (needs {} {})", op(t.bound), t.limit),
+    }
+}
+
+/// The data fields of the TorqueCmd frames of a candump log, in order.
+pub fn torque_commands(frames_log: &str) -> Vec<&str> {
+    let prefix = format!("{:03X}##", FrameKind::TorqueCmd.id());
+    frames_log
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .filter(|w| w.starts_with(&prefix))
+        .collect()
+}
+
+/// Judge the run folder `dir`. Errors: a file the verdict needs is missing or unreadable.
+pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
+    let raw = read_json(&dir.join("metrics.json"))?;
+    let m: Metrics = serde_json::from_value(raw.clone())
+        .with_context(|| format!("{}: not a hil metrics.json", dir.display()))?;
+    let scn = crate::output::read_scenario(&dir.join("config.json"))?;
+    let mut criteria = Vec::new();
+
+    criteria.push(Criterion {
+        name: "run completed".into(),
+        pass: Some(m.completed),
+        detail: match (&m.stop_cause, raw.get("error").and_then(|e| e.as_str())) {
+            (_, Some(e)) => format!("error: {e}"),
+            (Some(c), None) => format!("stopped at {:?} s: {c}", m.stop_time_s),
+            (None, None) => format!("{} steps, {} s simulated", m.steps, m.sim_time_s),
+        },
+    });
+
+    let window_s = (m.sim_time_s - scn.settle_s).max(0.0);
+    for t in &acceptance::THRESHOLDS {
+        if t.bound == Bound::Above || window_s >= MIN_SETTLED_WINDOW_S {
+            criteria.push(threshold_criterion(t, &m));
+        } else {
+            criteria.push(Criterion {
+                name: t.metric.to_string(),
+                pass: None,
+                detail: format!(
+                    "settled window t ≥ {} s is {window_s:.1} s, shorter than {MIN_SETTLED_WINDOW_S} s",
+                    scn.settle_s
+                ),
+            });
+        }
+    }
+    let r = m.constraint_residual_max_m;
+    criteria.push(Criterion {
+        name: "constraint_residual_max_m".into(),
+        pass: Some(r <= CONSTRAINT_RESIDUAL_MAX_M),
+        detail: format!("{r:.4e} (needs ≤ {CONSTRAINT_RESIDUAL_MAX_M:e})"),
+    });
+
+    if opt.clean {
+        let count = |k: &str| raw.get(k).and_then(|v| v.as_u64());
+        for key in ["deadline_misses", "frames_rejected_total"] {
+            let n = count(key);
+            criteria.push(Criterion {
+                name: key.into(),
+                pass: Some(n == Some(0)),
+                detail: n.map_or("missing from metrics.json".into(), |n| n.to_string()),
+            });
+        }
+        let faults = raw.get("controller_faults").and_then(|v| v.as_array());
+        criteria.push(Criterion {
+            name: "controller_faults".into(),
+            pass: Some(faults.is_some_and(|f| f.is_empty())),
+            detail: faults.map_or("missing from metrics.json".into(), |f| {
+                serde_json::Value::Array(f.clone()).to_string()
+            }),
+        });
+    }
+
+    if let Some(refdir) = &opt.same_as {
+        let read = |d: &Path, f: &str| {
+            std::fs::read(d.join(f)).with_context(|| format!("cannot read {}", d.join(f).display()))
+        };
+        let (a, b) = (read(dir, "trace.csv")?, read(refdir, "trace.csv")?);
+        criteria.push(Criterion {
+            name: "trace.csv identical to the reference".into(),
+            pass: Some(a == b),
+            detail: format!(
+                "{} vs {} bytes{}",
+                a.len(),
+                b.len(),
+                if a == b { ", identical" } else { ", DIFFERENT" }
+            ),
+        });
+        let (fa, fb) = (read(dir, "frames.log")?, read(refdir, "frames.log")?);
+        let (fa, fb) = (String::from_utf8_lossy(&fa), String::from_utf8_lossy(&fb));
+        let (ca, cb) = (torque_commands(&fa), torque_commands(&fb));
+        let differ =
+            ca.iter().zip(&cb).filter(|(x, y)| x != y).count() + ca.len().abs_diff(cb.len());
+        criteria.push(Criterion {
+            name: "TorqueCmd frames identical to the reference".into(),
+            pass: Some(differ == 0 && !cb.is_empty()),
+            detail: format!("{} vs {} frames, {differ} differ", ca.len(), cb.len()),
+        });
+    }
+    Ok(Report { criteria })
+}
