@@ -136,8 +136,19 @@ impl From<fmt::Error> for RegenerateError {
 /// replaced by what its writer produces now (no allocation: the firmware's targets build this
 /// crate too).
 pub fn regenerate(doc: &str, w: &mut dyn Write) -> Result<(), RegenerateError> {
+    splice_sections(doc, &SECTIONS.map(|(name, f)| (name, f)), w)
+}
+
+/// Writes `doc` to `w` with the text between `<!-- generated: NAME -->` and
+/// `<!-- end generated: NAME -->` replaced, for each of `sections` (in the document's order), by
+/// what the section's writer produces. Other documents with generated parts use this too.
+pub fn splice_sections(
+    doc: &str,
+    sections: &[(&'static str, impl Fn(&mut dyn Write) -> fmt::Result)],
+    w: &mut dyn Write,
+) -> Result<(), RegenerateError> {
     let mut rest = doc;
-    for (name, write) in SECTIONS {
+    for (name, write) in sections {
         let missing = RegenerateError::MissingMarkers(name);
         let (head, after_begin) =
             split_after_line(rest, "<!-- generated: ", name).ok_or(missing)?;

@@ -65,6 +65,12 @@ pub const THRESHOLDS: [Threshold; 5] = [
 /// not one of [`THRESHOLDS`] (which the campaign reports per threshold).
 pub const CONSTRAINT_RESIDUAL_MAX_M: f64 = 1e-9;
 
+/// Largest ratio of the compensated run's torque total variation (`u_tv_nm_per_s`) to the
+/// uncompensated run's in the default scenario: compensation may work the motors harder, but not
+/// by more than this (chosen with the robustness work, whose ratio is about 1.8; not one of
+/// [`THRESHOLDS`] since it compares two runs).
+pub const U_TV_RATIO_ON_OFF_MAX: f64 = 3.0;
+
 /// The contact force the lower bound on λ is measured against in [`Threshold::ratio`], N
 /// (the scenario's λ_d).
 pub const LAMBDA_REF_N: f64 = 10.0;

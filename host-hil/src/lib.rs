@@ -10,6 +10,7 @@ pub mod output;
 pub mod plant;
 pub mod plots;
 pub mod qemu;
+pub mod readme;
 pub mod report;
 pub mod session;
 pub mod sil;

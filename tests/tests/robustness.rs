@@ -90,7 +90,7 @@ fn compensated_torque_stays_off_its_limit_and_varies_at_most_three_times_the_unc
     );
     let ratio = on.u_tv_nm_per_s / off.u_tv_nm_per_s;
     assert!(
-        ratio <= 3.0,
+        ratio <= host_hil::acceptance::U_TV_RATIO_ON_OFF_MAX,
         "u total variation on/off = {:.0}/{:.0} = {ratio:.2}",
         on.u_tv_nm_per_s,
         off.u_tv_nm_per_s

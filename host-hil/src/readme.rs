@@ -1,0 +1,190 @@
+//! README.md's table of the default run ("What the run shows"), generated from the recorded
+//! metrics of that run (`docs/figures/metrics_{on,off}.json`, which `scripts/update-figures`
+//! writes) and the acceptance thresholds of [`crate::acceptance`], between the markers
+//! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`.
+//! `host-hil/tests/readme.rs` fails when README.md is stale;
+//! `cargo run -p host-hil --example update_readme` rewrites it.
+
+use crate::acceptance::{Bound, CONSTRAINT_RESIDUAL_MAX_M, THRESHOLDS, U_TV_RATIO_ON_OFF_MAX};
+use crate::session::Metrics;
+use anyhow::{anyhow, Context, Result};
+use std::fmt::{self, Write};
+use std::path::Path;
+
+/// The marker name of the generated table in README.md.
+pub const SECTION: &str = "run-metrics";
+
+/// `x` with two significant digits (no exponent; 0 as "0").
+fn sig2(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let decimals = (1 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.decimals$}")
+}
+
+/// An integer with a thin space every three digits, as the docs write large numbers.
+fn grouped(x: f64) -> String {
+    let s = format!("{:.0}", x.abs());
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    if x < 0.0 {
+        out.insert(0, '−');
+    }
+    out
+}
+
+fn mark(pass: bool) -> &'static str {
+    if pass {
+        "✓"
+    } else {
+        "✗"
+    }
+}
+
+/// The acceptance cell of the threshold on `metric`, in display units (`scale` per SI unit).
+fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
+    let t = THRESHOLDS
+        .iter()
+        .find(|t| t.metric == metric)
+        .unwrap_or_else(|| unreachable!("{metric} is a threshold"));
+    let op = match t.bound {
+        Bound::AtMost => "≤",
+        Bound::Above => ">",
+    };
+    let limit = t.limit * scale;
+    if limit == 0.0 {
+        format!("{op} 0 {}", mark(t.passes(on)))
+    } else {
+        format!("{op} {limit} {unit} {}", mark(t.passes(on)))
+    }
+}
+
+/// Writes the table (header, rows, source line).
+pub fn write_table(on: &Metrics, off: &Metrics, w: &mut dyn Write) -> fmt::Result {
+    writeln!(
+        w,
+        "| metric | compensation on | compensation off | acceptance (on) |"
+    )?;
+    writeln!(w, "|---|---|---|---|")?;
+    let mm = |x: f64| format!("{} mm", sig2(x * 1e3));
+    let n = |x: f64| format!("{} N", sig2(x));
+    let ratio = |a: f64, b: f64| format!(" ({:.1}×)", b / a);
+    let rows: [(&str, String, String, String); 6] = [
+        (
+            "max position error",
+            mm(on.pos_err_max_m),
+            mm(off.pos_err_max_m),
+            acceptance("pos_err_max_m", on, 1e3, "mm"),
+        ),
+        (
+            "RMS position error",
+            mm(on.pos_err_rms_m),
+            mm(off.pos_err_rms_m) + &ratio(on.pos_err_rms_m, off.pos_err_rms_m),
+            String::new(),
+        ),
+        (
+            "RMS contact-force error",
+            n(on.contact_force_err_rms_n),
+            n(off.contact_force_err_rms_n)
+                + &ratio(on.contact_force_err_rms_n, off.contact_force_err_rms_n),
+            acceptance("contact_force_err_rms_n", on, 1.0, "N"),
+        ),
+        (
+            "max contact-force error",
+            n(on.contact_force_err_max_n),
+            n(off.contact_force_err_max_n),
+            acceptance("contact_force_err_max_n", on, 1.0, "N"),
+        ),
+        (
+            "max internal-force error",
+            n(on.internal_force_err_max_n),
+            n(off.internal_force_err_max_n),
+            acceptance("internal_force_err_max_n", on, 1.0, "N"),
+        ),
+        (
+            "minimum contact force λ",
+            n(on.lambda_min_n),
+            n(off.lambda_min_n),
+            acceptance("lambda_min_n", on, 1.0, "N"),
+        ),
+    ];
+    for (label, a, b, acc) in &rows {
+        writeln!(w, "| {label} | {a} | {b} | {acc} |")?;
+    }
+    let r = |m: &Metrics| {
+        let x = m.constraint_residual_max_m;
+        if x == 0.0 {
+            "0 m".to_string()
+        } else {
+            format!("{x:.1e} m")
+        }
+    };
+    writeln!(
+        w,
+        "| constraint residual | {} | {} | ≤ {CONSTRAINT_RESIDUAL_MAX_M:e} m {} |",
+        r(on),
+        r(off),
+        mark(on.constraint_residual_max_m <= CONSTRAINT_RESIDUAL_MAX_M)
+    )?;
+    let pct = |x: f64| format!("{} %", sig2(100.0 * x));
+    writeln!(
+        w,
+        "| motor torque at its limit (share of samples) | {} | {} | |",
+        pct(on.u_limited_frac),
+        pct(off.u_limited_frac)
+    )?;
+    let tv = on.u_tv_nm_per_s / off.u_tv_nm_per_s;
+    writeln!(
+        w,
+        "| total variation of u, worst joint | {} N·m/s | {} N·m/s | on ≤ {U_TV_RATIO_ON_OFF_MAX}× off {} ({tv:.1}×) |",
+        grouped(on.u_tv_nm_per_s),
+        grouped(off.u_tv_nm_per_s),
+        mark(tv <= U_TV_RATIO_ON_OFF_MAX)
+    )?;
+    writeln!(
+        w,
+        "\n(`docs/figures/metrics_{{on,off}}.json`, written by `scripts/update-figures`.)"
+    )
+}
+
+fn read_metrics(path: &Path) -> Result<Metrics> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a hil metrics.json", path.display()))
+}
+
+/// README.md (at `root`) as it should be: the generated table from the recorded metrics.
+pub fn regenerate(root: &Path) -> Result<String> {
+    let readme =
+        std::fs::read_to_string(root.join("README.md")).context("cannot read README.md")?;
+    let on = read_metrics(&root.join("docs/figures/metrics_on.json"))?;
+    let off = read_metrics(&root.join("docs/figures/metrics_off.json"))?;
+    let mut out = String::new();
+    let write = |w: &mut dyn Write| write_table(&on, &off, w);
+    can_protocol::doc_tables::splice_sections(&readme, &[(SECTION, write)], &mut out)
+        .map_err(|e| anyhow!("README.md: {e:?}"))?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_are_written_as_the_docs_write_them() {
+        assert_eq!(sig2(0.07877), "0.079");
+        assert_eq!(sig2(0.8164), "0.82");
+        assert_eq!(sig2(9.177), "9.2");
+        assert_eq!(sig2(0.0), "0");
+        assert_eq!(grouped(2002.8), "2 003");
+        assert_eq!(grouped(110610.0), "110 610");
+        assert_eq!(grouped(999.0), "999");
+    }
+}
