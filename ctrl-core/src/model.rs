@@ -71,7 +71,8 @@ impl<T: Real> ArmParams<T> {
     }
 
     /// sin/cos of q1, q2 and q1 + q2 from two `sincos` and the angle-sum identities (six flops
-    /// instead of a third `sincos`, ~45 instructions on the M4F, twice per control step). As
+    /// instead of a third `sincos`, ~45 instructions on the M4F as of 2026-12-12, twice per control
+    /// step). As
     /// accurate as `sincos(q1 + q2)`: the identities add about 2ε absolute, the rounding of
     /// q1 + q2 that they avoid is up to ε·|q1 + q2|.
     fn trig6(q: &Vector2<T>) -> (T, T, T, T, T, T) {
@@ -175,7 +176,7 @@ impl<T: Real> ArmParams<T> {
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     // Inlined so that the controller builds both arms' terms in place: out of line, each
     // 88-byte result was returned through memory and copied into the caller's array
-    // (~100 instructions per step on the M4F).
+    // (~100 instructions per step on the M4F, as of 2026-12-12).
     #[inline(always)]
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
         let (s1, c1, s2, c2, s12, c12) = Self::trig6(q);

@@ -45,7 +45,7 @@ pub struct QemuOptions {
     /// step reports are instruction counts, resolved to 40/2^N instructions (its 25 MHz timer;
     /// the firmware is told N on its semihosting command line, `icount_shift=N`). The default
     /// `Some(3)` resolves 5 instructions and runs as fast as 0 here; `None` runs faster (about
-    /// 3×) with wall-clock timing.
+    /// 3× as of 2026-12-12) with wall-clock timing.
     pub icount_shift: Option<u8>,
     /// Time allowed from spawn to the firmware's banner.
     pub startup_timeout: Duration,
