@@ -4,6 +4,9 @@
 //! and bytes 1.., byte 1 = 8-bit alive counter. All signals are little-endian (Intel).
 
 use crate::codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
+use crate::field::{
+    command, cycle_start, fault, forces, heartbeat, joint_state, status, telemetry, torque_cmd,
+};
 use crate::signal::{
     counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, FrameDef, Schedule,
     Sender, Signal,
@@ -704,91 +707,95 @@ impl Message {
             Message::CycleStart(m) => {
                 let sigs = CYCLE_START_SIGS;
                 let mut w = Writer::new(FrameKind::CycleStart.def(), sigs, frame);
-                w.int(sigs, 2, m.cycle);
-                w.int(sigs, 3, m.sim_time_us);
+                w.int(sigs, cycle_start::CYCLE, m.cycle);
+                w.int(sigs, cycle_start::SIM_TIME_US, m.sim_time_us);
                 w.finish(counter)
             }
             Message::JointState(m) => {
                 let sigs = JOINT_STATE_SIGS;
                 let mut w = Writer::new(self.kind().def(), sigs, frame);
                 // Unrolled: a constant index lets the signal's layout fold into the code.
-                w.phys(sigs, 2, m.q_rad[0]);
-                w.phys(sigs, 3, m.q_rad[1]);
-                w.phys(sigs, 4, m.qd_rad_s[0]);
-                w.phys(sigs, 5, m.qd_rad_s[1]);
-                w.phys(sigs, 6, m.qm_rad[0]);
-                w.phys(sigs, 7, m.qm_rad[1]);
-                w.phys(sigs, 8, m.qmd_rad_s[0]);
-                w.phys(sigs, 9, m.qmd_rad_s[1]);
+                w.phys(sigs, joint_state::Q1_RAD, m.q_rad[0]);
+                w.phys(sigs, joint_state::Q2_RAD, m.q_rad[1]);
+                w.phys(sigs, joint_state::QD1_RAD_S, m.qd_rad_s[0]);
+                w.phys(sigs, joint_state::QD2_RAD_S, m.qd_rad_s[1]);
+                w.phys(sigs, joint_state::QM1_RAD, m.qm_rad[0]);
+                w.phys(sigs, joint_state::QM2_RAD, m.qm_rad[1]);
+                w.phys(sigs, joint_state::QMD1_RAD_S, m.qmd_rad_s[0]);
+                w.phys(sigs, joint_state::QMD2_RAD_S, m.qmd_rad_s[1]);
                 w.finish(counter)
             }
             Message::Forces(m) => {
                 let sigs = FORCES_SIGS;
                 let mut w = Writer::new(FrameKind::Forces.def(), sigs, frame);
-                w.phys(sigs, 2, m.fe_n[0]);
-                w.phys(sigs, 3, m.fe_n[1]);
-                w.phys(sigs, 4, m.fe_n[2]);
-                w.phys(sigs, 5, m.fe_n[3]);
-                w.phys(sigs, 6, m.lambda_n);
+                w.phys(sigs, forces::FE1X_N, m.fe_n[0]);
+                w.phys(sigs, forces::FE1Y_N, m.fe_n[1]);
+                w.phys(sigs, forces::FE2X_N, m.fe_n[2]);
+                w.phys(sigs, forces::FE2Y_N, m.fe_n[3]);
+                w.phys(sigs, forces::LAMBDA_N, m.lambda_n);
                 w.finish(counter)
             }
             Message::TorqueCmd(m) => {
                 let sigs = TORQUE_CMD_SIGS;
                 let mut w = Writer::new(FrameKind::TorqueCmd.def(), sigs, frame);
-                w.int(sigs, 2, m.cycle);
-                w.phys(sigs, 3, m.u_nm[0]);
-                w.phys(sigs, 4, m.u_nm[1]);
-                w.phys(sigs, 5, m.u_nm[2]);
-                w.phys(sigs, 6, m.u_nm[3]);
+                w.int(sigs, torque_cmd::CYCLE, m.cycle);
+                w.phys(sigs, torque_cmd::U1_NM, m.u_nm[0]);
+                w.phys(sigs, torque_cmd::U2_NM, m.u_nm[1]);
+                w.phys(sigs, torque_cmd::U3_NM, m.u_nm[2]);
+                w.phys(sigs, torque_cmd::U4_NM, m.u_nm[3]);
                 w.finish(counter)
             }
             Message::Telemetry(m) => {
                 let sigs = TELEMETRY_SIGS;
                 let mut w = Writer::new(FrameKind::Telemetry.def(), sigs, frame);
-                w.phys(sigs, 2, m.e_m);
-                w.phys(sigs, 3, m.ed_m_s);
-                w.phys(sigs, 4, m.e_lambda_n);
-                w.phys(sigs, 5, m.e_fi_n[0]);
-                w.phys(sigs, 6, m.e_fi_n[1]);
-                w.phys(sigs, 7, m.e_fi_n[2]);
-                w.phys(sigs, 8, m.e_fi_n[3]);
+                w.phys(sigs, telemetry::E_M, m.e_m);
+                w.phys(sigs, telemetry::ED_M_S, m.ed_m_s);
+                w.phys(sigs, telemetry::E_LAMBDA_N, m.e_lambda_n);
+                w.phys(sigs, telemetry::E_FI1_N, m.e_fi_n[0]);
+                w.phys(sigs, telemetry::E_FI2_N, m.e_fi_n[1]);
+                w.phys(sigs, telemetry::E_FI3_N, m.e_fi_n[2]);
+                w.phys(sigs, telemetry::E_FI4_N, m.e_fi_n[3]);
                 w.finish(counter)
             }
             Message::Heartbeat(m) => {
                 let sigs = HEARTBEAT_SIGS;
                 let mut w = Writer::new(self.kind().def(), sigs, frame);
-                w.int(sigs, 2, m.state.code() as u32);
-                w.int(sigs, 3, m.count);
+                w.int(sigs, heartbeat::STATE, m.state.code() as u32);
+                w.int(sigs, heartbeat::COUNT, m.count);
                 w.finish(counter)
             }
             Message::Status(m) => {
                 let sigs = STATUS_SIGS;
                 let mut w = Writer::new(FrameKind::Status.def(), sigs, frame);
-                w.int(sigs, 2, m.state.code() as u32);
-                w.int(sigs, 3, m.fault.code() as u32);
-                w.int(sigs, 4, m.compensation_on as u32);
-                w.int(sigs, 5, m.torque_limited as u32);
-                w.int(sigs, 6, m.synced as u32);
-                w.phys(sigs, 7, m.gains[0]);
-                w.phys(sigs, 8, m.gains[1]);
-                w.phys(sigs, 9, m.gains[2]);
-                w.int(sigs, 10, m.last_reject.map_or(0, |r| r.code() as u32));
-                w.int(sigs, 11, m.reject_count as u32);
-                w.int(sigs, 12, m.lost_count as u32);
-                w.int(sigs, 13, m.supervisor_trips as u32);
+                w.int(sigs, status::STATE, m.state.code() as u32);
+                w.int(sigs, status::FAULT_CODE, m.fault.code() as u32);
+                w.int(sigs, status::COMPENSATION_ON, m.compensation_on as u32);
+                w.int(sigs, status::TORQUE_LIMITED, m.torque_limited as u32);
+                w.int(sigs, status::SYNCED, m.synced as u32);
+                w.phys(sigs, status::GAIN_A0, m.gains[0]);
+                w.phys(sigs, status::GAIN_A1, m.gains[1]);
+                w.phys(sigs, status::GAIN_A2, m.gains[2]);
+                w.int(
+                    sigs,
+                    status::LAST_REJECT,
+                    m.last_reject.map_or(0, |r| r.code() as u32),
+                );
+                w.int(sigs, status::REJECT_COUNT, m.reject_count as u32);
+                w.int(sigs, status::LOST_COUNT, m.lost_count as u32);
+                w.int(sigs, status::SUPERVISOR_TRIPS, m.supervisor_trips as u32);
                 w.finish(counter)
             }
             Message::Command(m) => {
                 let sigs = COMMAND_SIGS;
                 let mut w = Writer::new(FrameKind::Command.def(), sigs, frame);
-                w.int(sigs, 2, m.command.code() as u32);
+                w.int(sigs, command::COMMAND, m.command.code() as u32);
                 w.finish(counter)
             }
             Message::Fault(m) => {
                 let sigs = FAULT_SIGS;
                 let mut w = Writer::new(FrameKind::Fault.def(), sigs, frame);
-                w.int(sigs, 2, m.code.code() as u32);
-                w.int(sigs, 3, m.cycle);
+                w.int(sigs, fault::FAULT_CODE, m.code.code() as u32);
+                w.int(sigs, fault::CYCLE, m.cycle);
                 w.finish(counter)
             }
         }
@@ -880,8 +887,8 @@ impl<'a> FrameView<'a> {
             FrameKind::CycleStart => {
                 let r = Reader::new(FrameKind::CycleStart.def(), CYCLE_START_SIGS, data)?;
                 Message::CycleStart(CycleStart {
-                    cycle: r.int(2)?,
-                    sim_time_us: r.int(3)?,
+                    cycle: r.int(cycle_start::CYCLE)?,
+                    sim_time_us: r.int(cycle_start::SIM_TIME_US)?,
                 })
             }
             k @ (FrameKind::JointStateArm1 | FrameKind::JointStateArm2) => {
@@ -892,33 +899,54 @@ impl<'a> FrameView<'a> {
                     } else {
                         Arm::Arm2
                     },
-                    q_rad: [r.phys(2)?, r.phys(3)?],
-                    qd_rad_s: [r.phys(4)?, r.phys(5)?],
-                    qm_rad: [r.phys(6)?, r.phys(7)?],
-                    qmd_rad_s: [r.phys(8)?, r.phys(9)?],
+                    q_rad: [r.phys(joint_state::Q1_RAD)?, r.phys(joint_state::Q2_RAD)?],
+                    qd_rad_s: [
+                        r.phys(joint_state::QD1_RAD_S)?,
+                        r.phys(joint_state::QD2_RAD_S)?,
+                    ],
+                    qm_rad: [r.phys(joint_state::QM1_RAD)?, r.phys(joint_state::QM2_RAD)?],
+                    qmd_rad_s: [
+                        r.phys(joint_state::QMD1_RAD_S)?,
+                        r.phys(joint_state::QMD2_RAD_S)?,
+                    ],
                 })
             }
             FrameKind::Forces => {
                 let r = Reader::new(FrameKind::Forces.def(), FORCES_SIGS, data)?;
                 Message::Forces(Forces {
-                    fe_n: [r.phys(2)?, r.phys(3)?, r.phys(4)?, r.phys(5)?],
-                    lambda_n: r.phys(6)?,
+                    fe_n: [
+                        r.phys(forces::FE1X_N)?,
+                        r.phys(forces::FE1Y_N)?,
+                        r.phys(forces::FE2X_N)?,
+                        r.phys(forces::FE2Y_N)?,
+                    ],
+                    lambda_n: r.phys(forces::LAMBDA_N)?,
                 })
             }
             FrameKind::TorqueCmd => {
                 let r = Reader::new(FrameKind::TorqueCmd.def(), TORQUE_CMD_SIGS, data)?;
                 Message::TorqueCmd(TorqueCmd {
-                    cycle: r.int(2)?,
-                    u_nm: [r.phys(3)?, r.phys(4)?, r.phys(5)?, r.phys(6)?],
+                    cycle: r.int(torque_cmd::CYCLE)?,
+                    u_nm: [
+                        r.phys(torque_cmd::U1_NM)?,
+                        r.phys(torque_cmd::U2_NM)?,
+                        r.phys(torque_cmd::U3_NM)?,
+                        r.phys(torque_cmd::U4_NM)?,
+                    ],
                 })
             }
             FrameKind::Telemetry => {
                 let r = Reader::new(FrameKind::Telemetry.def(), TELEMETRY_SIGS, data)?;
                 Message::Telemetry(Telemetry {
-                    e_m: r.phys(2)?,
-                    ed_m_s: r.phys(3)?,
-                    e_lambda_n: r.phys(4)?,
-                    e_fi_n: [r.phys(5)?, r.phys(6)?, r.phys(7)?, r.phys(8)?],
+                    e_m: r.phys(telemetry::E_M)?,
+                    ed_m_s: r.phys(telemetry::ED_M_S)?,
+                    e_lambda_n: r.phys(telemetry::E_LAMBDA_N)?,
+                    e_fi_n: [
+                        r.phys(telemetry::E_FI1_N)?,
+                        r.phys(telemetry::E_FI2_N)?,
+                        r.phys(telemetry::E_FI3_N)?,
+                        r.phys(telemetry::E_FI4_N)?,
+                    ],
                 })
             }
             k @ (FrameKind::HeartbeatCtrl | FrameKind::HeartbeatHil) => {
@@ -929,39 +957,44 @@ impl<'a> FrameView<'a> {
                     } else {
                         Sender::Hil
                     },
-                    state: state_from(r.code(2))?,
-                    count: r.int(3)?,
+                    state: state_from(r.code(heartbeat::STATE))?,
+                    count: r.int(heartbeat::COUNT)?,
                 })
             }
             FrameKind::Status => {
                 let r = Reader::new(FrameKind::Status.def(), STATUS_SIGS, data)?;
                 Message::Status(Status {
-                    state: state_from(r.code(2))?,
-                    fault: fault_from(r.code(3))?,
-                    compensation_on: r.flag(4),
-                    torque_limited: r.flag(5),
-                    synced: r.flag(6),
-                    gains: [r.phys(7)?, r.phys(8)?, r.phys(9)?],
-                    last_reject: match r.code(10) {
+                    state: state_from(r.code(status::STATE))?,
+                    fault: fault_from(r.code(status::FAULT_CODE))?,
+                    compensation_on: r.flag(status::COMPENSATION_ON),
+                    torque_limited: r.flag(status::TORQUE_LIMITED),
+                    synced: r.flag(status::SYNCED),
+                    gains: [
+                        r.phys(status::GAIN_A0)?,
+                        r.phys(status::GAIN_A1)?,
+                        r.phys(status::GAIN_A2)?,
+                    ],
+                    last_reject: match r.code(status::LAST_REJECT) {
                         0 => None,
                         c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
                     },
-                    reject_count: r.int(11)? as u16,
-                    lost_count: r.int(12)? as u16,
-                    supervisor_trips: r.int(13)? as u8,
+                    reject_count: r.int(status::REJECT_COUNT)? as u16,
+                    lost_count: r.int(status::LOST_COUNT)? as u16,
+                    supervisor_trips: r.int(status::SUPERVISOR_TRIPS)? as u8,
                 })
             }
             FrameKind::Command => {
                 let r = Reader::new(FrameKind::Command.def(), COMMAND_SIGS, data)?;
                 Message::Command(Command {
-                    command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
+                    command: CommandKind::from_code(r.code(command::COMMAND))
+                        .ok_or(DecodeError::BadEnum)?,
                 })
             }
             FrameKind::Fault => {
                 let r = Reader::new(FrameKind::Fault.def(), FAULT_SIGS, data)?;
                 Message::Fault(Fault {
-                    code: fault_from(r.code(2))?,
-                    cycle: r.int(3)?,
+                    code: fault_from(r.code(fault::FAULT_CODE))?,
+                    cycle: r.int(fault::CYCLE)?,
                 })
             }
         };
@@ -1451,7 +1484,7 @@ mod tests {
         );
         // Force raw value just past +1000 N with a good CRC.
         let forces = msgs[5].encode(0).frame;
-        let sig = FrameKind::Forces.def().signals[2];
+        let sig = FrameKind::Forces.def().signals[crate::field::forces::FE1X_N];
         assert_eq!(
             Message::decode(&tamper(&forces, |d| sig.write_raw(d, 1_000_001))),
             Err(DecodeError::OutOfRange)

@@ -4,6 +4,7 @@
 //!
 //! - [`frames`]: the frame table ([`DEFS`], one `const` signal table per frame), typed
 //!   messages, [`Message::encode`] (saturating, flagged) and [`Message::decode`] (checked).
+//! - [`field`]: named signal indices per frame (`field::torque_cmd::U1_NM`).
 //! - [`e2e`]: alive counters and the receiver-side [`E2eChecker`].
 //! - [`crc`]: CRC-8/SAE-J1850 over data ID and payload.
 //! - [`bus_load`]: worst-case bus load computed from the table.
@@ -20,6 +21,7 @@ pub mod crc;
 pub mod dbc;
 pub mod doc_tables;
 pub mod e2e;
+pub mod field;
 pub mod frames;
 pub mod raw;
 pub mod signal;

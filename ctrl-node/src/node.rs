@@ -587,6 +587,6 @@ fn is_supervisor_fault(code: FaultCode) -> bool {
 
 /// Clamp to the TorqueCmd signal range, so the torque in force equals what went on the bus.
 fn clamp_to_protocol(u: [f32; 4]) -> [f32; 4] {
-    let s = &FrameKind::TorqueCmd.def().signals[3];
+    let s = &FrameKind::TorqueCmd.def().signals[can_protocol::field::torque_cmd::U1_NM];
     u.map(|x| x.clamp(s.min as f32, s.max as f32))
 }
