@@ -8,8 +8,8 @@ use crate::field::{
     command, cycle_start, fault, forces, heartbeat, joint_state, status, telemetry, torque_cmd,
 };
 use crate::signal::{
-    counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, FrameDef, Schedule,
-    Sender, Signal,
+    counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, Schedule, Sender,
+    Signal,
 };
 use crate::RawFrame;
 
@@ -76,6 +76,36 @@ pub const CYCLE_US: u32 = 1000;
 /// Period of the low-rate frames (heartbeats, status) in cycles: 100 cycles = 10 Hz.
 /// 10 Hz is the usual heartbeat rate of CANopen-style nodes and keeps them out of the 1 ms budget.
 pub const LOW_RATE_PERIOD: u32 = 100;
+
+/// One frame: identifier, length, E2E data ID, schedule and signal table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameDef {
+    /// Which frame this is.
+    pub kind: FrameKind,
+    /// Frame name (also the DBC message name).
+    pub name: &'static str,
+    /// 11-bit identifier (lower = higher priority).
+    pub id: u16,
+    /// Payload length in bytes (a legal CAN FD length).
+    pub len: u8,
+    /// 16-bit E2E data ID that enters the CRC.
+    pub data_id: u16,
+    /// Transmitting node.
+    pub sender: Sender,
+    /// When it is sent.
+    pub schedule: Schedule,
+    /// Signals, `[0]` is the CRC and `[1]` the alive counter.
+    pub signals: &'static [Signal],
+    /// Per payload byte, the bits no signal covers (derived from `signals`).
+    pub reserved: [u8; crate::MAX_DATA_LEN],
+}
+
+impl FrameDef {
+    /// Bit mask of the bits of payload byte `byte` that no signal covers; they must be zero.
+    pub fn reserved_mask(&self, byte: usize) -> u8 {
+        self.reserved.get(byte).copied().unwrap_or(0xFF)
+    }
+}
 
 /// Angles: 1 µrad per bit (requirement ≤ 1e-6 rad), 23 bits → ±4.194303 rad (covers ±π).
 const ANGLE_RES: f64 = 1e-6;

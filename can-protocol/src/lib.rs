@@ -31,8 +31,8 @@ pub use codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
 pub use e2e::{E2eChecker, E2eStatus, TxCounter};
 pub use frames::{
     encode_sensor_set, Arm, Command, CycleStart, Decoded, EncodeReport, Encoded, Fault, Forces,
-    FrameKind, FrameView, Heartbeat, JointState, Message, Status, Telemetry, TorqueCmd, CYCLE_US,
-    DEFS, LOW_RATE_PERIOD,
+    FrameDef, FrameKind, FrameView, Heartbeat, JointState, Message, Status, Telemetry, TorqueCmd,
+    CYCLE_US, DEFS, LOW_RATE_PERIOD,
 };
 pub use raw::{RawFrame, RawFrameError, MAX_DATA_LEN};
-pub use signal::{EncodeFlag, FrameDef, Schedule, Sender, Signal, SignalKind};
+pub use signal::{EncodeFlag, Schedule, Sender, Signal, SignalKind};

@@ -1,7 +1,7 @@
-//! Signal and frame definitions (the tables that drive encode, decode, the DBC check and the
-//! bus-load budget), and little-endian (Intel) bit packing.
-
-use crate::FrameKind;
+//! Signal definitions (the rows of the frame tables in [`crate::frames`] that drive encode,
+//! decode, the DBC check and the bus-load budget), frame senders and schedules, and
+//! little-endian (Intel) bit packing. This module does not depend on the frame table; the
+//! table (and [`crate::FrameDef`]) depends on it.
 
 /// How a signal's raw bits are interpreted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -143,36 +143,6 @@ pub enum Sender {
     Hil,
     /// The controller node.
     Controller,
-}
-
-/// One frame: identifier, length, E2E data ID, schedule and signal table.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FrameDef {
-    /// Which frame this is.
-    pub kind: FrameKind,
-    /// Frame name (also the DBC message name).
-    pub name: &'static str,
-    /// 11-bit identifier (lower = higher priority).
-    pub id: u16,
-    /// Payload length in bytes (a legal CAN FD length).
-    pub len: u8,
-    /// 16-bit E2E data ID that enters the CRC.
-    pub data_id: u16,
-    /// Transmitting node.
-    pub sender: Sender,
-    /// When it is sent.
-    pub schedule: Schedule,
-    /// Signals, `[0]` is the CRC and `[1]` the alive counter.
-    pub signals: &'static [Signal],
-    /// Per payload byte, the bits no signal covers (derived from `signals`).
-    pub reserved: [u8; crate::MAX_DATA_LEN],
-}
-
-impl FrameDef {
-    /// Bit mask of the bits of payload byte `byte` that no signal covers; they must be zero.
-    pub fn reserved_mask(&self, byte: usize) -> u8 {
-        self.reserved.get(byte).copied().unwrap_or(0xFF)
-    }
 }
 
 /// Per payload byte, the bits no signal of `signals` covers (computed at compile time).
