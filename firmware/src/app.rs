@@ -8,11 +8,13 @@
 //! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
 //! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
-use can_protocol::{FrameKind, NodeState, RawFrame};
+use can_protocol::{FrameKind, NodeState};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
 
+/// The board interface, re-exported where the boards and binaries have always found it.
+pub use crate::port::{CanPort, Timebase};
 use crate::profile::{mark_step_begin, mark_step_end, StepStats};
 
 /// Steps between two profiling reports (1 s at the 1 kHz control rate).
@@ -24,27 +26,6 @@ const OUT_FRAMES: usize = 8;
 /// The identifier of the cycle-start frame, from can-protocol's frame table.
 pub fn cycle_start_id() -> u16 {
     FrameKind::CycleStart.id()
-}
-
-/// Where frames come from and go to: FDCAN1 on the STM32G474, UART0 on QEMU.
-pub trait CanPort {
-    /// The next received frame, if any (never blocks).
-    fn recv(&mut self) -> Option<RawFrame>;
-    /// Queues `frame` for transmission; `false` if it had to be dropped (transmit queue full).
-    fn send(&mut self, frame: &RawFrame) -> bool;
-}
-
-/// Time and a free-running counter for profiling.
-pub trait Timebase {
-    /// What one counter tick is worth, in [`Timebase::UNIT`]s (under QEMU it depends on the
-    /// `-icount` shift, so it is not a constant).
-    fn units_per_tick(&self) -> u32;
-    /// The unit of the profiling figures ("cycles" on the STM32, "insn" under QEMU -icount).
-    const UNIT: &'static str;
-    /// Microseconds since boot (monotonic; call at least once per counter wrap).
-    fn now_us(&mut self) -> u64;
-    /// The raw free-running counter; differences are taken with `wrapping_sub`.
-    fn ticks(&mut self) -> u32;
 }
 
 /// The board's I/O as the loop sees it.
@@ -230,5 +211,173 @@ impl App {
                 c.control_steps
             );
         }
+    }
+}
+
+/// `App::poll` on the host, with a mock port, time base and pins: the call order of the loop
+/// (torque first, then the cycle's deferred frames), the driver enable following the node's
+/// state, and the watchdog's safe state.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_protocol::{
+        encode_sensor_set, Arm, Command, CommandKind, Forces, JointState, Message, RawFrame,
+        TxCounter,
+    };
+    use core::convert::Infallible;
+    use std::collections::VecDeque;
+    use std::vec::Vec;
+
+    #[derive(Default)]
+    struct Port {
+        rx: VecDeque<RawFrame>,
+        tx: Vec<RawFrame>,
+    }
+    impl CanPort for Port {
+        fn recv(&mut self) -> Option<RawFrame> {
+            self.rx.pop_front()
+        }
+        fn send(&mut self, frame: &RawFrame) -> bool {
+            self.tx.push(*frame);
+            true
+        }
+    }
+
+    /// Time set by the test; the counter advances by one per read.
+    #[derive(Default)]
+    struct Clock {
+        us: u64,
+        ticks: u32,
+    }
+    impl Timebase for Clock {
+        const UNIT: &'static str = "ticks";
+        fn units_per_tick(&self) -> u32 {
+            1
+        }
+        fn now_us(&mut self) -> u64 {
+            self.us
+        }
+        fn ticks(&mut self) -> u32 {
+            self.ticks = self.ticks.wrapping_add(1);
+            self.ticks
+        }
+    }
+
+    #[derive(Default)]
+    struct Pin {
+        high: bool,
+    }
+    impl embedded_hal::digital::ErrorType for Pin {
+        type Error = Infallible;
+    }
+    impl OutputPin for Pin {
+        fn set_low(&mut self) -> Result<(), Infallible> {
+            self.high = false;
+            Ok(())
+        }
+        fn set_high(&mut self) -> Result<(), Infallible> {
+            self.high = true;
+            Ok(())
+        }
+    }
+
+    type TestIo = Io<Port, Clock, Pin, Pin>;
+
+    fn io() -> TestIo {
+        Io {
+            can: Port::default(),
+            time: Clock {
+                us: 5_000_000,
+                ticks: 0,
+            },
+            driver_enable: Pin::default(),
+            led: Pin::default(),
+        }
+    }
+
+    fn sensor_set(k: u32) -> [RawFrame; 4] {
+        let j = |arm| JointState {
+            arm,
+            q_rad: [0.3, -0.3],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.31, -0.31],
+            qmd_rad_s: [0.0; 2],
+        };
+        let forces = Forces {
+            fe_n: [10.0, 0.0, -10.0, 0.0],
+            lambda_n: 10.0,
+        };
+        encode_sensor_set(k, k * 1000, &[j(Arm::Arm1), j(Arm::Arm2)], &forces).map(|e| e.frame)
+    }
+
+    /// One 1 ms cycle of the HIL: the sensor set of cycle `k` arrives, then one poll.
+    fn cycle(app: &mut App, io: &mut TestIo, k: u32) -> Vec<FrameKind> {
+        io.can.tx.clear();
+        io.can.rx.extend(sensor_set(k));
+        assert!(app.poll(io), "frames arrived");
+        io.time.us += 1000;
+        io.can
+            .tx
+            .iter()
+            .map(|f| FrameKind::from_id(f.id()).expect("protocol frame"))
+            .collect()
+    }
+
+    fn start(app: &mut App, io: &mut TestIo, counter: &mut TxCounter) {
+        let f = Message::Command(Command {
+            command: CommandKind::Start,
+        })
+        .encode(counter.next_counter())
+        .frame;
+        io.can.rx.push_back(f);
+        app.poll(io);
+    }
+
+    #[test]
+    fn a_poll_without_frames_returns_false_and_keeps_the_driver_off() {
+        let (mut app, mut io) = (App::new(ClockMode::Wall), io());
+        assert!(!app.poll(&mut io));
+        assert!(!io.driver_enable.high && !io.led.high);
+        assert_eq!(app.node().state(), NodeState::Init);
+    }
+
+    #[test]
+    fn running_the_torque_command_goes_out_first_and_the_driver_is_on() {
+        let (mut app, mut io, mut ctr) = (App::new(ClockMode::Wall), io(), TxCounter::new());
+        cycle(&mut app, &mut io, 1000);
+        assert_eq!(app.node().state(), NodeState::Ready);
+        assert!(!io.driver_enable.high, "no torque before Start");
+        start(&mut app, &mut io, &mut ctr);
+        assert_eq!(app.node().state(), NodeState::Running);
+        assert!(io.driver_enable.high && io.led.high);
+        // Cycle 1002 is even: Telemetry is due after the torque command.
+        let sent = cycle(&mut app, &mut io, 1001);
+        let sent2 = cycle(&mut app, &mut io, 1002);
+        for s in [&sent, &sent2] {
+            assert_eq!(s.first(), Some(&FrameKind::TorqueCmd), "{s:?}");
+        }
+        assert!(sent2.contains(&FrameKind::Telemetry), "{sent2:?}");
+        assert_eq!(app.node().control_steps(), 2);
+    }
+
+    #[test]
+    fn sensor_silence_trips_the_watchdog_and_turns_the_driver_off() {
+        let (mut app, mut io, mut ctr) = (App::new(ClockMode::Wall), io(), TxCounter::new());
+        cycle(&mut app, &mut io, 1000);
+        start(&mut app, &mut io, &mut ctr);
+        cycle(&mut app, &mut io, 1001);
+        assert!(io.driver_enable.high);
+        io.can.tx.clear();
+        for _ in 0..20 {
+            io.time.us += 1000;
+            assert!(!app.poll(&mut io));
+        }
+        assert_eq!(app.node().state(), NodeState::Fault);
+        assert!(!io.driver_enable.high && !io.led.high);
+        assert!(io
+            .can
+            .tx
+            .iter()
+            .any(|f| FrameKind::from_id(f.id()) == Some(FrameKind::Fault)));
     }
 }

@@ -15,6 +15,7 @@ mod log;
 
 pub mod app;
 pub mod board;
+pub mod port;
 pub mod profile;
 #[cfg(feature = "qemu")]
 pub mod trig_bench;

@@ -1,6 +1,6 @@
 //! Cost of the control step, read from a board counter around it.
 
-use crate::app::Timebase;
+use crate::port::Timebase;
 
 /// Reads the counter where the measured control step begins. Out of line (as is
 /// [`mark_step_end`]) so that `tests/firmware/step_profile.py` finds the measured window in an
@@ -18,7 +18,7 @@ pub fn mark_step_end<T: Timebase>(t: &mut T, t0: u32) -> u32 {
     t.ticks().wrapping_sub(t0)
 }
 
-/// The control step's budget in the units of [`crate::app::Timebase::UNIT`] (after
+/// The control step's budget in the units of [`crate::port::Timebase::UNIT`] (after
 /// `Timebase::units_per_tick`): 20 µs at 170 MHz is 3 400 cycles on the STM32G474, and 3 400
 /// instructions under QEMU `-icount` correspond to it at one instruction per cycle.
 pub const STEP_BUDGET_UNITS: u32 = 3_400;

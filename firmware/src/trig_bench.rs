@@ -11,7 +11,7 @@ use core::hint::black_box;
 use ctrl_core::{Controller, ControllerConfig, Measurement};
 use micromath::F32Ext;
 
-use crate::app::Timebase;
+use crate::port::Timebase;
 
 /// Calls per timed loop.
 const CALLS: u32 = 2000;
