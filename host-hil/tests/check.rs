@@ -121,16 +121,9 @@ fn a_different_torque_command_or_trace_fails_same_as() {
     std::fs::write(b.join("frames.log"), bytes).unwrap();
     let o = hil(&["check", da, "--same-as", db]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(
-        stdout(&o).contains("FAIL  TorqueCmd frames identical"),
-        "{}",
-        stdout(&o)
-    );
-    assert!(
-        stdout(&o).contains("PASS  trace.csv identical"),
-        "{}",
-        stdout(&o)
-    );
+    let out = stdout(&o);
+    assert!(line(&out, "TorqueCmd").contains("FAIL"), "{out}");
+    assert!(line(&out, "trace.csv").contains("PASS"), "{out}");
 }
 
 #[test]
