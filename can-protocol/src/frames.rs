@@ -4,9 +4,13 @@
 //! and bytes 1.., byte 1 = 8-bit alive counter. All signals are little-endian (Intel).
 
 use crate::codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
+use crate::field::{
+    command, command_ack, cycle_start, fault, forces, heartbeat, joint_state, status, telemetry,
+    torque_cmd,
+};
 use crate::signal::{
-    counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, FrameDef, Schedule,
-    Sender, Signal,
+    counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, Schedule, Sender,
+    Signal,
 };
 use crate::RawFrame;
 
@@ -76,6 +80,36 @@ pub const CYCLE_US: u32 = 1000;
 /// Period of the low-rate frames (heartbeats, status) in cycles: 100 cycles = 10 Hz.
 /// 10 Hz is the usual heartbeat rate of CANopen-style nodes and keeps them out of the 1 ms budget.
 pub const LOW_RATE_PERIOD: u32 = 100;
+
+/// One frame: identifier, length, E2E data ID, schedule and signal table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameDef {
+    /// Which frame this is.
+    pub kind: FrameKind,
+    /// Frame name (also the DBC message name).
+    pub name: &'static str,
+    /// 11-bit identifier (lower = higher priority).
+    pub id: u16,
+    /// Payload length in bytes (a legal CAN FD length).
+    pub len: u8,
+    /// 16-bit E2E data ID that enters the CRC.
+    pub data_id: u16,
+    /// Transmitting node.
+    pub sender: Sender,
+    /// When it is sent.
+    pub schedule: Schedule,
+    /// Signals, `[0]` is the CRC and `[1]` the alive counter.
+    pub signals: &'static [Signal],
+    /// Per payload byte, the bits no signal covers (derived from `signals`).
+    pub reserved: [u8; crate::MAX_DATA_LEN],
+}
+
+impl FrameDef {
+    /// Bit mask of the bits of payload byte `byte` that no signal covers; they must be zero.
+    pub fn reserved_mask(&self, byte: usize) -> u8 {
+        self.reserved.get(byte).copied().unwrap_or(0xFF)
+    }
+}
 
 /// Angles: 1 µrad per bit (requirement ≤ 1e-6 rad), 23 bits → ±4.194303 rad (covers ±π).
 const ANGLE_RES: f64 = 1e-6;
@@ -773,108 +807,113 @@ impl Message {
             Message::CycleStart(m) => {
                 let sigs = CYCLE_START_SIGS;
                 let mut w = Writer::new(FrameKind::CycleStart.def(), sigs, frame);
-                w.int(sigs, 2, m.cycle);
-                w.int(sigs, 3, m.sim_time_us);
+                w.int(sigs, cycle_start::CYCLE, m.cycle);
+                w.int(sigs, cycle_start::SIM_TIME_US, m.sim_time_us);
                 w.finish(counter)
             }
             Message::JointState(m) => {
                 let sigs = JOINT_STATE_SIGS;
                 let mut w = Writer::new(self.kind().def(), sigs, frame);
                 // Unrolled: a constant index lets the signal's layout fold into the code.
-                w.phys(sigs, 2, m.q_rad[0]);
-                w.phys(sigs, 3, m.q_rad[1]);
-                w.phys(sigs, 4, m.qd_rad_s[0]);
-                w.phys(sigs, 5, m.qd_rad_s[1]);
-                w.phys(sigs, 6, m.qm_rad[0]);
-                w.phys(sigs, 7, m.qm_rad[1]);
-                w.phys(sigs, 8, m.qmd_rad_s[0]);
-                w.phys(sigs, 9, m.qmd_rad_s[1]);
+                w.phys(sigs, joint_state::Q1_RAD, m.q_rad[0]);
+                w.phys(sigs, joint_state::Q2_RAD, m.q_rad[1]);
+                w.phys(sigs, joint_state::QD1_RAD_S, m.qd_rad_s[0]);
+                w.phys(sigs, joint_state::QD2_RAD_S, m.qd_rad_s[1]);
+                w.phys(sigs, joint_state::QM1_RAD, m.qm_rad[0]);
+                w.phys(sigs, joint_state::QM2_RAD, m.qm_rad[1]);
+                w.phys(sigs, joint_state::QMD1_RAD_S, m.qmd_rad_s[0]);
+                w.phys(sigs, joint_state::QMD2_RAD_S, m.qmd_rad_s[1]);
                 w.finish(counter)
             }
             Message::Forces(m) => {
                 let sigs = FORCES_SIGS;
                 let mut w = Writer::new(FrameKind::Forces.def(), sigs, frame);
-                w.phys(sigs, 2, m.fe_n[0]);
-                w.phys(sigs, 3, m.fe_n[1]);
-                w.phys(sigs, 4, m.fe_n[2]);
-                w.phys(sigs, 5, m.fe_n[3]);
-                w.phys(sigs, 6, m.lambda_n);
+                w.phys(sigs, forces::FE1X_N, m.fe_n[0]);
+                w.phys(sigs, forces::FE1Y_N, m.fe_n[1]);
+                w.phys(sigs, forces::FE2X_N, m.fe_n[2]);
+                w.phys(sigs, forces::FE2Y_N, m.fe_n[3]);
+                w.phys(sigs, forces::LAMBDA_N, m.lambda_n);
                 w.finish(counter)
             }
             Message::TorqueCmd(m) => {
                 let sigs = TORQUE_CMD_SIGS;
                 let mut w = Writer::new(FrameKind::TorqueCmd.def(), sigs, frame);
-                w.int(sigs, 2, m.cycle);
-                w.phys(sigs, 3, m.u_nm[0]);
-                w.phys(sigs, 4, m.u_nm[1]);
-                w.phys(sigs, 5, m.u_nm[2]);
-                w.phys(sigs, 6, m.u_nm[3]);
+                w.int(sigs, torque_cmd::CYCLE, m.cycle);
+                w.phys(sigs, torque_cmd::U1_NM, m.u_nm[0]);
+                w.phys(sigs, torque_cmd::U2_NM, m.u_nm[1]);
+                w.phys(sigs, torque_cmd::U3_NM, m.u_nm[2]);
+                w.phys(sigs, torque_cmd::U4_NM, m.u_nm[3]);
                 w.finish(counter)
             }
             Message::Telemetry(m) => {
                 let sigs = TELEMETRY_SIGS;
                 let mut w = Writer::new(FrameKind::Telemetry.def(), sigs, frame);
-                w.phys(sigs, 2, m.e_m);
-                w.phys(sigs, 3, m.ed_m_s);
-                w.phys(sigs, 4, m.e_lambda_n);
-                w.phys(sigs, 5, m.e_fi_n[0]);
-                w.phys(sigs, 6, m.e_fi_n[1]);
-                w.phys(sigs, 7, m.e_fi_n[2]);
-                w.phys(sigs, 8, m.e_fi_n[3]);
+                w.phys(sigs, telemetry::E_M, m.e_m);
+                w.phys(sigs, telemetry::ED_M_S, m.ed_m_s);
+                w.phys(sigs, telemetry::E_LAMBDA_N, m.e_lambda_n);
+                w.phys(sigs, telemetry::E_FI1_N, m.e_fi_n[0]);
+                w.phys(sigs, telemetry::E_FI2_N, m.e_fi_n[1]);
+                w.phys(sigs, telemetry::E_FI3_N, m.e_fi_n[2]);
+                w.phys(sigs, telemetry::E_FI4_N, m.e_fi_n[3]);
                 w.finish(counter)
             }
             Message::Heartbeat(m) => {
                 let sigs = HEARTBEAT_SIGS;
                 let mut w = Writer::new(self.kind().def(), sigs, frame);
-                w.int(sigs, 2, m.state.code() as u32);
-                w.int(sigs, 3, m.count);
+                w.int(sigs, heartbeat::STATE, m.state.code() as u32);
+                w.int(sigs, heartbeat::COUNT, m.count);
                 w.finish(counter)
             }
             Message::Status(m) => {
                 let sigs = STATUS_SIGS;
                 let mut w = Writer::new(FrameKind::Status.def(), sigs, frame);
-                w.int(sigs, 2, m.state.code() as u32);
-                w.int(sigs, 3, m.fault.code() as u32);
-                w.int(sigs, 4, m.compensation_on as u32);
-                w.int(sigs, 5, m.torque_limited as u32);
-                w.int(sigs, 6, m.synced as u32);
-                w.phys(sigs, 7, m.gains[0]);
-                w.phys(sigs, 8, m.gains[1]);
-                w.phys(sigs, 9, m.gains[2]);
-                w.int(sigs, 10, m.last_reject.map_or(0, |r| r.code() as u32));
-                w.int(sigs, 11, m.reject_count as u32);
-                w.int(sigs, 12, m.lost_count as u32);
-                w.int(sigs, 13, m.supervisor_trips as u32);
+                w.int(sigs, status::STATE, m.state.code() as u32);
+                w.int(sigs, status::FAULT_CODE, m.fault.code() as u32);
+                w.int(sigs, status::COMPENSATION_ON, m.compensation_on as u32);
+                w.int(sigs, status::TORQUE_LIMITED, m.torque_limited as u32);
+                w.int(sigs, status::SYNCED, m.synced as u32);
+                w.phys(sigs, status::GAIN_A0, m.gains[0]);
+                w.phys(sigs, status::GAIN_A1, m.gains[1]);
+                w.phys(sigs, status::GAIN_A2, m.gains[2]);
+                w.int(
+                    sigs,
+                    status::LAST_REJECT,
+                    m.last_reject.map_or(0, |r| r.code() as u32),
+                );
+                w.int(sigs, status::REJECT_COUNT, m.reject_count as u32);
+                w.int(sigs, status::LOST_COUNT, m.lost_count as u32);
+                w.int(sigs, status::SUPERVISOR_TRIPS, m.supervisor_trips as u32);
                 let na = u32::from(STEP_COST_NOT_AVAILABLE);
                 let wire = |v: u16| u32::from(v).min(na - 1);
                 let (mean, max, over) = m.step_cost.map_or((na, na, na), |c| {
                     (wire(c.mean_cycles), wire(c.max_cycles), wire(c.over_budget))
                 });
-                w.int(sigs, 14, mean);
-                w.int(sigs, 15, max);
-                w.int(sigs, 16, over);
+                w.int(sigs, status::STEP_MEAN_CYCLES, mean);
+                w.int(sigs, status::STEP_MAX_CYCLES, max);
+                w.int(sigs, status::STEPS_OVER_BUDGET, over);
                 w.finish(counter)
             }
             Message::Command(m) => {
                 let sigs = COMMAND_SIGS;
                 let mut w = Writer::new(FrameKind::Command.def(), sigs, frame);
-                w.int(sigs, 2, m.command.code() as u32);
+                w.int(sigs, command::COMMAND, m.command.code() as u32);
                 w.finish(counter)
             }
             Message::Fault(m) => {
                 let sigs = FAULT_SIGS;
                 let mut w = Writer::new(FrameKind::Fault.def(), sigs, frame);
-                w.int(sigs, 2, m.code.code() as u32);
-                w.int(sigs, 3, m.cycle);
+                w.int(sigs, fault::FAULT_CODE, m.code.code() as u32);
+                w.int(sigs, fault::CYCLE, m.cycle);
                 w.finish(counter)
             }
             Message::CommandAck(m) => {
                 let sigs = COMMAND_ACK_SIGS;
                 let mut w = Writer::new(FrameKind::CommandAck.def(), sigs, frame);
-                w.int(sigs, 2, m.command.code() as u32);
-                w.int(sigs, 3, m.command_counter as u32);
-                w.int(sigs, 4, m.result.map_or(0, |r| r.code() as u32));
-                w.int(sigs, 5, m.state.code() as u32);
+                w.int(sigs, command_ack::COMMAND, m.command.code() as u32);
+                w.int(sigs, command_ack::COMMAND_COUNTER, m.command_counter as u32);
+                let result = m.result.map_or(0, |r| r.code() as u32);
+                w.int(sigs, command_ack::RESULT, result);
+                w.int(sigs, command_ack::STATE, m.state.code() as u32);
                 w.finish(counter)
             }
         }
@@ -966,8 +1005,8 @@ impl<'a> FrameView<'a> {
             FrameKind::CycleStart => {
                 let r = Reader::new(FrameKind::CycleStart.def(), CYCLE_START_SIGS, data)?;
                 Message::CycleStart(CycleStart {
-                    cycle: r.int(2)?,
-                    sim_time_us: r.int(3)?,
+                    cycle: r.int(cycle_start::CYCLE)?,
+                    sim_time_us: r.int(cycle_start::SIM_TIME_US)?,
                 })
             }
             k @ (FrameKind::JointStateArm1 | FrameKind::JointStateArm2) => {
@@ -978,33 +1017,54 @@ impl<'a> FrameView<'a> {
                     } else {
                         Arm::Arm2
                     },
-                    q_rad: [r.phys(2)?, r.phys(3)?],
-                    qd_rad_s: [r.phys(4)?, r.phys(5)?],
-                    qm_rad: [r.phys(6)?, r.phys(7)?],
-                    qmd_rad_s: [r.phys(8)?, r.phys(9)?],
+                    q_rad: [r.phys(joint_state::Q1_RAD)?, r.phys(joint_state::Q2_RAD)?],
+                    qd_rad_s: [
+                        r.phys(joint_state::QD1_RAD_S)?,
+                        r.phys(joint_state::QD2_RAD_S)?,
+                    ],
+                    qm_rad: [r.phys(joint_state::QM1_RAD)?, r.phys(joint_state::QM2_RAD)?],
+                    qmd_rad_s: [
+                        r.phys(joint_state::QMD1_RAD_S)?,
+                        r.phys(joint_state::QMD2_RAD_S)?,
+                    ],
                 })
             }
             FrameKind::Forces => {
                 let r = Reader::new(FrameKind::Forces.def(), FORCES_SIGS, data)?;
                 Message::Forces(Forces {
-                    fe_n: [r.phys(2)?, r.phys(3)?, r.phys(4)?, r.phys(5)?],
-                    lambda_n: r.phys(6)?,
+                    fe_n: [
+                        r.phys(forces::FE1X_N)?,
+                        r.phys(forces::FE1Y_N)?,
+                        r.phys(forces::FE2X_N)?,
+                        r.phys(forces::FE2Y_N)?,
+                    ],
+                    lambda_n: r.phys(forces::LAMBDA_N)?,
                 })
             }
             FrameKind::TorqueCmd => {
                 let r = Reader::new(FrameKind::TorqueCmd.def(), TORQUE_CMD_SIGS, data)?;
                 Message::TorqueCmd(TorqueCmd {
-                    cycle: r.int(2)?,
-                    u_nm: [r.phys(3)?, r.phys(4)?, r.phys(5)?, r.phys(6)?],
+                    cycle: r.int(torque_cmd::CYCLE)?,
+                    u_nm: [
+                        r.phys(torque_cmd::U1_NM)?,
+                        r.phys(torque_cmd::U2_NM)?,
+                        r.phys(torque_cmd::U3_NM)?,
+                        r.phys(torque_cmd::U4_NM)?,
+                    ],
                 })
             }
             FrameKind::Telemetry => {
                 let r = Reader::new(FrameKind::Telemetry.def(), TELEMETRY_SIGS, data)?;
                 Message::Telemetry(Telemetry {
-                    e_m: r.phys(2)?,
-                    ed_m_s: r.phys(3)?,
-                    e_lambda_n: r.phys(4)?,
-                    e_fi_n: [r.phys(5)?, r.phys(6)?, r.phys(7)?, r.phys(8)?],
+                    e_m: r.phys(telemetry::E_M)?,
+                    ed_m_s: r.phys(telemetry::ED_M_S)?,
+                    e_lambda_n: r.phys(telemetry::E_LAMBDA_N)?,
+                    e_fi_n: [
+                        r.phys(telemetry::E_FI1_N)?,
+                        r.phys(telemetry::E_FI2_N)?,
+                        r.phys(telemetry::E_FI3_N)?,
+                        r.phys(telemetry::E_FI4_N)?,
+                    ],
                 })
             }
             k @ (FrameKind::HeartbeatCtrl | FrameKind::HeartbeatHil) => {
@@ -1015,29 +1075,37 @@ impl<'a> FrameView<'a> {
                     } else {
                         Sender::Hil
                     },
-                    state: state_from(r.code(2))?,
-                    count: r.int(3)?,
+                    state: state_from(r.code(heartbeat::STATE))?,
+                    count: r.int(heartbeat::COUNT)?,
                 })
             }
             FrameKind::Status => {
                 let r = Reader::new(FrameKind::Status.def(), STATUS_SIGS, data)?;
                 Message::Status(Status {
-                    state: state_from(r.code(2))?,
-                    fault: fault_from(r.code(3))?,
-                    compensation_on: r.flag(4),
-                    torque_limited: r.flag(5),
-                    synced: r.flag(6),
-                    gains: [r.phys(7)?, r.phys(8)?, r.phys(9)?],
-                    last_reject: match r.code(10) {
+                    state: state_from(r.code(status::STATE))?,
+                    fault: fault_from(r.code(status::FAULT_CODE))?,
+                    compensation_on: r.flag(status::COMPENSATION_ON),
+                    torque_limited: r.flag(status::TORQUE_LIMITED),
+                    synced: r.flag(status::SYNCED),
+                    gains: [
+                        r.phys(status::GAIN_A0)?,
+                        r.phys(status::GAIN_A1)?,
+                        r.phys(status::GAIN_A2)?,
+                    ],
+                    last_reject: match r.code(status::LAST_REJECT) {
                         0 => None,
                         c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
                     },
-                    reject_count: r.int(11)? as u16,
-                    lost_count: r.int(12)? as u16,
-                    supervisor_trips: r.int(13)? as u8,
+                    reject_count: r.int(status::REJECT_COUNT)? as u16,
+                    lost_count: r.int(status::LOST_COUNT)? as u16,
+                    supervisor_trips: r.int(status::SUPERVISOR_TRIPS)? as u8,
                     step_cost: {
                         let na = u32::from(STEP_COST_NOT_AVAILABLE);
-                        let (mean, max, over) = (r.int(14)?, r.int(15)?, r.int(16)?);
+                        let (mean, max, over) = (
+                            r.int(status::STEP_MEAN_CYCLES)?,
+                            r.int(status::STEP_MAX_CYCLES)?,
+                            r.int(status::STEPS_OVER_BUDGET)?,
+                        );
                         if mean == na || max == na || over == na {
                             None
                         } else {
@@ -1053,26 +1121,28 @@ impl<'a> FrameView<'a> {
             FrameKind::Command => {
                 let r = Reader::new(FrameKind::Command.def(), COMMAND_SIGS, data)?;
                 Message::Command(Command {
-                    command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
+                    command: CommandKind::from_code(r.code(command::COMMAND))
+                        .ok_or(DecodeError::BadEnum)?,
                 })
             }
             FrameKind::Fault => {
                 let r = Reader::new(FrameKind::Fault.def(), FAULT_SIGS, data)?;
                 Message::Fault(Fault {
-                    code: fault_from(r.code(2))?,
-                    cycle: r.int(3)?,
+                    code: fault_from(r.code(fault::FAULT_CODE))?,
+                    cycle: r.int(fault::CYCLE)?,
                 })
             }
             FrameKind::CommandAck => {
                 let r = Reader::new(FrameKind::CommandAck.def(), COMMAND_ACK_SIGS, data)?;
                 Message::CommandAck(CommandAck {
-                    command: CommandKind::from_code(r.code(2)).ok_or(DecodeError::BadEnum)?,
-                    command_counter: r.code(3),
-                    result: match r.code(4) {
+                    command: CommandKind::from_code(r.code(command_ack::COMMAND))
+                        .ok_or(DecodeError::BadEnum)?,
+                    command_counter: r.code(command_ack::COMMAND_COUNTER),
+                    result: match r.code(command_ack::RESULT) {
                         0 => None,
                         c => Some(RejectReason::from_code(c).ok_or(DecodeError::BadEnum)?),
                     },
-                    state: state_from(r.code(5))?,
+                    state: state_from(r.code(command_ack::STATE))?,
                 })
             }
         };
@@ -1286,7 +1356,7 @@ mod tests {
 
     #[test]
     fn resolution_and_range_requirements() {
-        // Issue 3 / lead's brief: angles ≤ 1e-6 rad, angular velocities ≤ 1e-5 rad/s,
+        // The resolution table of docs/protocol.md ("Frames"): angles ≤ 1e-6 rad, angular velocities ≤ 1e-5 rad/s,
         // forces ≤ 1e-3 N over ≥ ±1000 N, torques ≤ 1e-3 N·m over ≥ ±500 N·m, positions ≤ 1e-6 m.
         let mut seen = 0;
         for d in &DEFS {
@@ -1621,7 +1691,7 @@ mod tests {
         );
         // Force raw value just past +1000 N with a good CRC.
         let forces = msgs[5].encode(0).frame;
-        let sig = FrameKind::Forces.def().signals[2];
+        let sig = FrameKind::Forces.def().signals[crate::field::forces::FE1X_N];
         assert_eq!(
             Message::decode(&tamper(&forces, |d| sig.write_raw(d, 1_000_001))),
             Err(DecodeError::OutOfRange)

@@ -2,7 +2,7 @@
 //! (paper eqs. 1, 7, 57–59), generic over the scalar so the controller runs it in `f32`
 //! and the plant simulator in `f64`.
 //!
-//! Conventions (SPEC section 1): joint `q2` is the elbow angle relative to link 1, gravity
+//! Conventions (`docs/derivation.md` §1): joint `q2` is the elbow angle relative to link 1, gravity
 //! acts along −y, point masses sit at the link ends, `F_ei` is the force end-effector `i`
 //! exerts on the object, and both end-effectors are at the object's centre (`J_o = [I; I]`).
 //! The constraint is the straight line `x2 = Ω(x1)` of eq. (59) with unit normal `n`
@@ -67,7 +67,7 @@ pub struct ArmTerms<T: Real> {
 /// sin/cos of q1, q2 and q1 + q2 at one pose: what J, J̇, D, C and G are built from.
 ///
 /// The sum's pair comes from the angle-sum identities (six flops instead of a third `sincos`,
-/// ~45 instructions on the M4F, twice per control step). As accurate as `sincos(q1 + q2)`:
+/// ~45 instructions on the M4F as of 2026-12-12, twice per control step). As accurate as `sincos(q1 + q2)`:
 /// the identities add about 2ε absolute, the rounding of q1 + q2 that they avoid is up to
 /// ε·|q1 + q2|. Built once per pose, it lets the plant share one set of `sincos` between its
 /// Jacobian inverse (for q̇) and the terms, which otherwise each take their own.
@@ -222,7 +222,7 @@ impl<T: Real> ArmParams<T> {
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     // Inlined so that the controller builds both arms' terms in place: out of line, each
     // 88-byte result was returned through memory and copied into the caller's array
-    // (~100 instructions per step on the M4F).
+    // (~100 instructions per step on the M4F, as of 2026-12-12).
     #[inline(always)]
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
         self.terms_at(&JointTrig::new(q), qd, g_m_s2)
@@ -441,7 +441,7 @@ pub fn chain_inverse_with<T: Real>(
     w
 }
 
-/// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], SPEC section 1).
+/// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], `docs/derivation.md` §1).
 pub fn internal_force<T: Real>(fe_n: &[Vector2<T>; 2]) -> Vector2<T> {
     (fe_n[0] - fe_n[1]) / (T::one() + T::one())
 }
