@@ -214,3 +214,85 @@ fn parser_sees_a_changed_signal() {
         DEFS[can_protocol::FrameKind::JointStateArm1 as usize].signals[2].start_bit
     );
 }
+
+/// The quoted text of the `CM_ <kind> <id> <name>` line, if there is one.
+fn comment<'a>(prefix: &str) -> Option<&'a str> {
+    DBC.lines()
+        .find_map(|l| l.strip_prefix(prefix))
+        .map(|r| r.trim().trim_end_matches(';').trim_matches('"'))
+}
+
+#[test]
+fn every_message_and_signal_has_a_comment_with_unit_and_sender() {
+    for d in &DEFS {
+        let sender = match d.sender {
+            can_protocol::Sender::Hil => "HIL",
+            can_protocol::Sender::Controller => "CTRL",
+        };
+        let m = comment(&format!("CM_ BO_ {} ", d.id))
+            .unwrap_or_else(|| panic!("no comment on message {}", d.name));
+        assert!(m.contains(&format!("Sent by {sender}")), "{}: {m}", d.name);
+        for s in d.signals {
+            let what = format!("{}.{}", d.name, s.name);
+            assert!(
+                can_protocol::dbc::signal_what(d.kind, s.name).is_some(),
+                "signal {what} has no description in can_protocol::dbc::signal_what"
+            );
+            let c = comment(&format!("CM_ SG_ {} {} ", d.id, s.name))
+                .unwrap_or_else(|| panic!("no comment on signal {what}"));
+            assert!(c.contains(&format!("Sent by {sender}.")), "{what}: {c}");
+            if s.unit.is_empty() {
+                assert!(c.contains("no unit"), "{what}: {c}");
+            } else {
+                assert!(c.contains(&format!("in {}", s.unit)), "{what}: {c}");
+            }
+        }
+    }
+}
+
+#[test]
+fn bus_attributes_give_can_fd_and_both_bit_rates() {
+    let (_, global) = parse();
+    for want in [
+        "BusType \"CAN FD\"".to_string(),
+        format!("Baudrate {}", can_protocol::bus_load::NOMINAL_BPS),
+        format!("BaudrateCANFD {}", can_protocol::bus_load::DATA_BPS),
+    ] {
+        assert!(global.contains(&want), "{want} missing in {global:?}");
+    }
+    assert_eq!(can_protocol::bus_load::NOMINAL_BPS, 1_000_000);
+    assert_eq!(can_protocol::bus_load::DATA_BPS, 5_000_000);
+}
+
+#[test]
+fn invalid_marker_is_the_sna_value_description() {
+    let mut n = 0;
+    for d in &DEFS {
+        for s in d.signals {
+            let line = DBC
+                .lines()
+                .find(|l| l.starts_with(&format!("VAL_ {} {} ", d.id, s.name)));
+            match s.invalid_marker() {
+                Some(raw) => {
+                    n += 1;
+                    let line = line.unwrap_or_else(|| panic!("{}.{}: no SNA", d.name, s.name));
+                    assert!(
+                        line.contains(&format!(" {raw} \"SNA\"")),
+                        "{}.{}: {line}",
+                        d.name,
+                        s.name
+                    );
+                    // The marker is outside the valid range, so SNA is no plausible value.
+                    assert!((raw as f64) * s.factor + s.offset < s.min);
+                }
+                None => assert!(
+                    line.is_none_or(|l| !l.contains("SNA")),
+                    "{}.{} has no invalid marker",
+                    d.name,
+                    s.name
+                ),
+            }
+        }
+    }
+    assert!(n >= 30, "{n} signals with an invalid marker");
+}
