@@ -73,11 +73,7 @@ impl FrameLog {
     /// Record one frame at time `t_s` (sim time in lockstep, wall time in real time).
     pub fn record(&mut self, t_s: f64, f: &RawFrame) {
         if let Some(w) = &mut self.out {
-            let _ = write!(w, "({t_s:.6}) {} {:03X}##1", self.iface, f.id());
-            for b in f.data() {
-                let _ = write!(w, "{b:02X}");
-            }
-            let _ = writeln!(w);
+            let _ = crate::candump::write_line(w, t_s, &self.iface, f);
         }
     }
 

@@ -44,6 +44,12 @@ enum Cmd {
     /// Throughput of the campaign's metrics-only path: N runs of the default scenario through
     /// the frames on one thread; prints the median real-time factor by wall and by on-CPU time.
     Bench(BenchArgs),
+    /// A recording (frames.log) as physical signals: CSV, one column per signal, E2E status
+    /// per frame.
+    Decode(host_hil::decode::DecodeArgs),
+    /// Play a recording's sensor stream to a controller again and compare its TorqueCmd
+    /// frames with the recorded ones (exit code 1 on any difference).
+    Replay(host_hil::replay::ReplayArgs),
 }
 
 #[derive(clap::Args)]
@@ -636,6 +642,8 @@ fn main() {
         Cmd::BusLoad => cmd_bus_load(),
         Cmd::Campaign(a) => cmd_campaign(a),
         Cmd::Bench(a) => cmd_bench(a),
+        Cmd::Decode(a) => host_hil::decode::cmd(a),
+        Cmd::Replay(a) => host_hil::replay::cmd(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

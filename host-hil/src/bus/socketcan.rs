@@ -161,7 +161,7 @@ impl SocketCanBus {
 
     /// The protocol frame inside a received frame, or `None` for frames the protocol does not use
     /// (remote and error frames, 29-bit identifiers).
-    fn to_raw(frame: &CanAnyFrame) -> Option<RawFrame> {
+    pub(crate) fn to_raw(frame: &CanAnyFrame) -> Option<RawFrame> {
         let (id, data) = match frame {
             CanAnyFrame::Fd(f) => (f.id(), f.data()),
             CanAnyFrame::Normal(f) => (f.id(), f.data()),

@@ -1,0 +1,282 @@
+//! Recordings: `hil decode` turns frames.log into physical signals that agree with trace.csv
+//! and flags damaged frames; `hil replay` reproduces a run's TorqueCmd frames bit for bit with
+//! the same controller, exits non-zero naming the first differing cycle with another, and plays
+//! a recording onto a bus to a node in another thread.
+
+use can_protocol::{FrameKind, Message, RawFrame, Telemetry, DEFS};
+use host_hil::bus::inproc::InProcBus;
+use host_hil::candump::{self, Logged};
+use host_hil::replay::{compare, play, Pace};
+use host_hil::sil::{run_node, StopWhen};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+fn hil(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .output()
+        .expect("hil runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// One short compensated run, shared by the tests: its folder.
+fn run_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = std::env::temp_dir().join(format!("hil-recording-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let o = hil(&[
+            "run",
+            "--compensation",
+            "on",
+            "--duration",
+            "0.3",
+            "--quiet",
+            "--out",
+            d.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        d
+    })
+}
+
+fn read_csv(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let t = std::fs::read_to_string(p).unwrap();
+    let mut lines = t.lines();
+    let head: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+        .collect();
+    (head, rows)
+}
+
+fn col(head: &[String], name: &str) -> usize {
+    head.iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+}
+
+#[test]
+fn decode_gives_every_signal_on_the_trace_time_base() {
+    let d = run_dir();
+    let out = d.join("signals.csv");
+    let o = hil(&[
+        "decode",
+        d.join("frames.log").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (head, rows) = read_csv(&out);
+    for def in &DEFS {
+        for s in def.signals {
+            col(&head, &format!("{}.{}", def.name, s.name));
+        }
+    }
+    let n_log = std::fs::read_to_string(d.join("frames.log"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(rows.len(), n_log, "one row per frame");
+    assert!(rows.iter().all(|r| r.len() == head.len()));
+    assert!(
+        rows.iter().all(|r| r[3] == "ok" && r[4] == "ok"),
+        "clean run"
+    );
+
+    let (trace_head, trace) = read_csv(&d.join("trace.csv"));
+    let (tt, tl, tu) = (
+        col(&trace_head, "t_s"),
+        col(&trace_head, "lambda_n"),
+        col(&trace_head, "u1_nm"),
+    );
+    let by_t: std::collections::HashMap<String, &Vec<String>> = trace
+        .iter()
+        .map(|r| (format!("{:.3}", r[tt].parse::<f64>().unwrap()), r))
+        .collect();
+    let (ct, cl, cu, cc) = (
+        col(&head, "t_s"),
+        col(&head, "Forces.lambda_n"),
+        col(&head, "TorqueCmd.u1_nm"),
+        col(&head, "TorqueCmd.cycle"),
+    );
+    let (mut n_lambda, mut n_u) = (0, 0);
+    for r in &rows {
+        let t = format!("{:.3}", r[ct].parse::<f64>().unwrap());
+        let Some(tr) = by_t.get(&t) else { continue };
+        if r[2] == "Forces" {
+            let (a, b): (f64, f64) = (r[cl].parse().unwrap(), tr[tl].parse().unwrap());
+            assert!(
+                (a - b).abs() <= 0.5e-3 + 1e-9,
+                "t {t}: lambda {a} vs trace {b}"
+            );
+            n_lambda += 1;
+        }
+        // Plant period k (t = k ms) is answered by TorqueCmd of wire cycle k + 1.
+        if r[2] == "TorqueCmd" && r[cc] != "0" {
+            let (a, b): (f64, f64) = (r[cu].parse().unwrap(), tr[tu].parse().unwrap());
+            // The same quantised value; trace.csv prints the f32 the plant applied.
+            assert!((a - b).abs() <= 1e-5, "t {t}: u1 {a} vs trace {b}");
+            n_u += 1;
+        }
+    }
+    assert!(n_lambda >= 300 && n_u >= 300, "{n_lambda} {n_u}");
+}
+
+#[test]
+fn decode_flags_damaged_repeated_and_sna_frames() {
+    let d = std::env::temp_dir().join(format!("hil-decode-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let tel = Message::Telemetry(Telemetry {
+        e_m: f32::NAN,
+        ed_m_s: 0.25,
+        e_lambda_n: -1.5,
+        e_fi_n: [0.0; 4],
+    })
+    .encode(7)
+    .frame;
+    let mut data = tel.data().to_vec();
+    data[5] ^= 0x10;
+    let bad = RawFrame::new(tel.id(), &data).unwrap();
+    let mut log = Vec::new();
+    for (t, f) in [(0.0, tel), (0.001, tel), (0.002, bad)] {
+        candump::write_line(&mut log, t, "vcan0", &f).unwrap();
+    }
+    std::fs::write(d.join("frames.log"), log).unwrap();
+    let out = d.join("s.csv");
+    let o = hil(&[
+        "decode",
+        d.join("frames.log").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (head, rows) = read_csv(&out);
+    std::fs::remove_dir_all(&d).ok();
+    let (e, l) = (
+        col(&head, "Telemetry.e_m"),
+        col(&head, "Telemetry.e_lambda_n"),
+    );
+    assert_eq!(&rows[0][2..5], ["Telemetry", "ok", "InvalidSignal"]);
+    assert_eq!(rows[0][e], "nan", "the invalid marker is no number");
+    assert_eq!(rows[0][l], "-1.500");
+    assert_eq!(rows[1][3], "repeated");
+    assert_eq!(&rows[2][3..5], ["corrupted", "BadCrc"]);
+    assert!(text(&o.stderr).contains("BadCrc"), "{}", text(&o.stderr));
+}
+
+#[test]
+fn replay_reproduces_the_run_and_names_the_first_difference() {
+    let d = run_dir();
+    let log = d.join("frames.log");
+    let o = hil(&["replay", log.to_str().unwrap()]);
+    let out = text(&o.stdout);
+    assert!(o.status.success(), "{out}{}", text(&o.stderr));
+    assert!(out.contains("301 recorded TorqueCmd cycles"), "{out}");
+    assert!(
+        out.contains("301 identical, 0 differ, 0 missing, 0 extra"),
+        "{out}"
+    );
+
+    // Another controller (a different contact-force set point) answers differently.
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("config.json")).unwrap()).unwrap();
+    cfg["controller"]["lambda_d_n"] = serde_json::json!(10.5);
+    let changed = d.join("changed.json");
+    std::fs::write(&changed, cfg.to_string()).unwrap();
+    let o = hil(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--config",
+        changed.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let (out, err) = (text(&o.stdout), text(&o.stderr));
+    assert!(out.contains("first mismatch at cycle 1:"), "{out}");
+    assert!(err.contains("first: cycle 1"), "{err}");
+
+    // A recording that lost a TorqueCmd line: the replay's answer is extra.
+    let trimmed: String = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.contains(" 110##") || !l.starts_with("(0.100000)"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let cut = d.join("cut.log");
+    std::fs::write(&cut, trimmed).unwrap();
+    let o = hil(&[
+        "replay",
+        cut.to_str().unwrap(),
+        "--config",
+        d.join("config.json").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stdout).contains("0 differ, 0 missing, 1 extra"),
+        "{}",
+        text(&o.stdout)
+    );
+}
+
+/// Play the recording to a SIL node in its own thread over the in-process bus, as onto a CAN
+/// interface: the same TorqueCmd frames, lockstep or paced.
+fn play_to_thread_node(rec: &[Logged], pace: Pace) -> host_hil::replay::Comparison {
+    let (mut a, mut b) = InProcBus::pair();
+    let scn = host_hil::output::read_scenario(&run_dir().join("config.json")).unwrap();
+    let stop = StopWhen::default();
+    let flag = stop.flag.clone();
+    let node = std::thread::spawn(move || {
+        run_node(
+            &mut b,
+            scn.controller,
+            ctrl_node::NodeConfig {
+                supervisor: scn.supervisor,
+                ..Default::default()
+            },
+            host_hil::transport::node_clock(host_hil::transport::TimingKind::Lockstep),
+            &stop,
+        )
+        .unwrap()
+    });
+    let got = play(&mut a, rec, pace, Duration::from_millis(500)).unwrap();
+    // Stop the node before its bus goes away (its next send would fail).
+    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    node.join().unwrap();
+    drop(a);
+    compare(rec, &got)
+}
+
+#[test]
+fn play_onto_a_bus_reaches_a_node_in_another_thread() {
+    let (rec, skipped) = candump::read(&run_dir().join("frames.log")).unwrap();
+    assert_eq!(skipped, 0);
+    for pace in [Pace::Lockstep, Pace::Rate(10.0)] {
+        let c = play_to_thread_node(&rec, pace);
+        assert!(c.identical(), "{pace:?}: {c:?}");
+        assert_eq!(c.recorded, 301, "{pace:?}");
+    }
+    // Without the sensor frames of one cycle the node has nothing to answer there.
+    let k = 150;
+    let holed: Vec<Logged> = rec
+        .iter()
+        .filter(|l| {
+            !(l.t_us == k * 1000
+                && FrameKind::from_id(l.frame.id()) == Some(FrameKind::JointStateArm2))
+        })
+        .copied()
+        .collect();
+    let c = play_to_thread_node(&holed, Pace::Lockstep);
+    assert!(!c.identical());
+    assert_eq!(c.first.map(|m| m.cycle), Some(k as u32 + 1), "{c:?}");
+    assert!(c.first.unwrap().replayed.is_none());
+}
