@@ -6,6 +6,7 @@ pub mod candump;
 pub mod decode;
 pub mod inject;
 pub mod link;
+pub mod monitor;
 pub mod output;
 pub mod plant;
 pub mod plots;

@@ -50,6 +50,9 @@ enum Cmd {
     /// Play a recording's sensor stream to a controller again and compare its TorqueCmd
     /// frames with the recorded ones (exit code 1 on any difference).
     Replay(host_hil::replay::ReplayArgs),
+    /// Terminal view of the session on a CAN interface: state, counters, live plots; keys to
+    /// pause, send Start/Stop/FaultReset, quit.
+    Monitor(host_hil::monitor::MonitorArgs),
 }
 
 #[derive(clap::Args)]
@@ -644,6 +647,7 @@ fn main() {
         Cmd::Bench(a) => cmd_bench(a),
         Cmd::Decode(a) => host_hil::decode::cmd(a),
         Cmd::Replay(a) => host_hil::replay::cmd(a),
+        Cmd::Monitor(a) => host_hil::monitor::cmd(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

@@ -1,0 +1,402 @@
+//! `hil monitor`: a terminal view of a session, decoded from the frames on the bus. The model
+//! ([`Model`]) takes every frame with its receive time and keeps node state and fault, reject
+//! counters by reason, bus load, deadline misses, latency and the series to plot; [`draw`]
+//! renders it with ratatui (tested on ratatui's `TestBackend`).
+
+use can_protocol::bus_load::{frame_bits, DATA_BPS, NOMINAL_BPS};
+use can_protocol::{E2eChecker, FaultCode, FrameKind, FrameView, Message, NodeState, RawFrame};
+use ratatui::layout::{Constraint, Direction, Layout};
+use ratatui::style::{Color, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::Line;
+use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
+use std::collections::{BTreeMap, VecDeque};
+
+/// Seconds of history the plots keep.
+pub const WINDOW_S: f64 = 5.0;
+
+/// One plotted series: (t_s, value) points of the last [`WINDOW_S`].
+#[derive(Clone, Debug, Default)]
+pub struct Series(pub VecDeque<(f64, f64)>);
+
+impl Series {
+    fn push(&mut self, t: f64, v: f64) {
+        self.0.push_back((t, v));
+        while self.0.front().is_some_and(|p| p.0 < t - WINDOW_S) {
+            self.0.pop_front();
+        }
+    }
+}
+
+/// What the monitor knows about the session.
+#[derive(Debug)]
+pub struct Model {
+    checkers: [E2eChecker; 11],
+    x1d_of_t: ctrl_core::trajectory::Sinusoid<f32>,
+    /// The controller's state (heartbeat or status), if heard.
+    pub state: Option<NodeState>,
+    /// The controller's latched fault.
+    pub fault: FaultCode,
+    /// Frames this monitor rejected, by reason.
+    pub rejects: BTreeMap<String, u64>,
+    /// The controller's own counters from its last Status: rejected, lost.
+    pub ctrl_rejects: (u16, u16),
+    /// Cycles whose TorqueCmd had not come when the next CycleStart did.
+    pub deadline_misses: u64,
+    /// Last latency (Forces of cycle k received → TorqueCmd(k) received), µs.
+    pub latency_us: Option<u64>,
+    /// Frames seen.
+    pub frames: u64,
+    bits: VecDeque<(u64, u32)>,
+    last_cycle: Option<(u32, bool)>,
+    forces_at: Option<(u32, u64)>,
+    lambda: f64,
+    /// x1 (object position) and x1d, m.
+    pub x1: (Series, Series),
+    /// λ and λ_d, N.
+    pub lambda_n: (Series, Series),
+    /// The four motor torques, N·m.
+    pub u_nm: [Series; 4],
+    /// The adaptive gains â0..â2.
+    pub gains: [Series; 3],
+    t_s: f64,
+}
+
+impl Model {
+    /// An empty model; x1d is computed with `trajectory` (the controller's reference).
+    pub fn new(trajectory: ctrl_core::trajectory::Sinusoid<f32>) -> Self {
+        Self {
+            checkers: FrameKind::ALL.map(E2eChecker::new),
+            x1d_of_t: trajectory,
+            state: None,
+            fault: FaultCode::None,
+            rejects: BTreeMap::new(),
+            ctrl_rejects: (0, 0),
+            deadline_misses: 0,
+            latency_us: None,
+            frames: 0,
+            bits: VecDeque::new(),
+            last_cycle: None,
+            forces_at: None,
+            lambda: f64::NAN,
+            x1: Default::default(),
+            lambda_n: Default::default(),
+            u_nm: Default::default(),
+            gains: Default::default(),
+            t_s: 0.0,
+        }
+    }
+
+    fn reject(&mut self, why: String) {
+        *self.rejects.entry(why).or_default() += 1;
+    }
+
+    /// Bus load over the last second of receive time, 0..1.
+    pub fn bus_load(&self) -> f64 {
+        let Some(&(last, _)) = self.bits.back() else {
+            return 0.0;
+        };
+        let span_us = (last - self.bits.front().map_or(last, |b| b.0)).max(1);
+        let busy_us: f64 = self
+            .bits
+            .iter()
+            .map(|&(_, len)| frame_bits(len as usize).time_us(NOMINAL_BPS, DATA_BPS))
+            .sum();
+        busy_us / span_us.max(1_000) as f64
+    }
+
+    /// Take one frame received at `t_us`.
+    pub fn on_frame(&mut self, t_us: u64, f: &RawFrame) {
+        self.frames += 1;
+        self.bits.push_back((t_us, f.data().len() as u32));
+        while self.bits.front().is_some_and(|b| b.0 + 1_000_000 < t_us) {
+            self.bits.pop_front();
+        }
+        let v = match FrameView::new(f) {
+            Ok(v) => v,
+            Err(e) => return self.reject(format!("{e:?}")),
+        };
+        let st = self.checkers[v.kind() as usize].check(&v);
+        if !st.accepted() {
+            return self.reject(crate::decode::e2e_name(st));
+        }
+        let m = match v.decode() {
+            Ok(d) => d.message,
+            Err(e) => return self.reject(format!("{e:?}")),
+        };
+        match m {
+            Message::CycleStart(c) => {
+                if let Some((k, false)) = self.last_cycle {
+                    if k != c.cycle {
+                        self.deadline_misses += 1;
+                    }
+                }
+                self.last_cycle = Some((c.cycle, false));
+                self.t_s = f64::from(c.sim_time_us) * 1e-6;
+            }
+            Message::Forces(fo) => {
+                self.lambda = f64::from(fo.lambda_n);
+                self.lambda_n.0.push(self.t_s, self.lambda);
+                if let Some((k, _)) = self.last_cycle {
+                    self.forces_at = Some((k, t_us));
+                }
+            }
+            Message::TorqueCmd(tc) => {
+                if let Some((k, answered)) = &mut self.last_cycle {
+                    if *k == tc.cycle {
+                        *answered = true;
+                    }
+                }
+                if let Some((k, at)) = self.forces_at {
+                    if k == tc.cycle {
+                        self.latency_us = Some(t_us.saturating_sub(at));
+                    }
+                }
+                for (s, u) in self.u_nm.iter_mut().zip(tc.u_nm) {
+                    s.push(self.t_s, f64::from(u));
+                }
+            }
+            Message::Telemetry(te) => {
+                let x1d = f64::from(self.x1d_of_t.at(self.t_s as f32).x_m);
+                self.x1.1.push(self.t_s, x1d);
+                self.x1.0.push(self.t_s, x1d + f64::from(te.e_m));
+                self.lambda_n
+                    .1
+                    .push(self.t_s, self.lambda - f64::from(te.e_lambda_n));
+            }
+            Message::Status(s) => {
+                self.state = Some(s.state);
+                self.fault = s.fault;
+                self.ctrl_rejects = (s.reject_count, s.lost_count);
+                for (g, a) in self.gains.iter_mut().zip(s.gains) {
+                    g.push(self.t_s, f64::from(a));
+                }
+            }
+            Message::Heartbeat(h) if h.sender == can_protocol::Sender::Controller => {
+                self.state = Some(h.state);
+            }
+            Message::Fault(fa) => self.fault = fa.code,
+            _ => {}
+        }
+    }
+
+    /// Sim time of the last CycleStart, s.
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+}
+
+/// One plotted line: name, points, colour.
+type Line2<'a> = (&'a str, &'a [(f64, f64)], Color);
+
+fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64) -> Chart<'a> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, d, _) in &sets {
+        for p in d.iter() {
+            lo = lo.min(p.1);
+            hi = hi.max(p.1);
+        }
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-6);
+    let ds = sets
+        .into_iter()
+        .map(|(n, d, c)| {
+            Dataset::default()
+                .name(n)
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::default().fg(c))
+                .data(d)
+        })
+        .collect();
+    Chart::new(ds)
+        .block(Block::bordered().title(title))
+        .x_axis(Axis::default().bounds([t - WINDOW_S, t]))
+        .y_axis(
+            Axis::default()
+                .bounds([lo - pad, hi + pad])
+                .labels([format!("{:.4}", lo), format!("{:.4}", hi)]),
+        )
+}
+
+/// Draw the model; `paused` shows in the title.
+pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([
+            Constraint::Length(6),
+            Constraint::Fill(1),
+            Constraint::Fill(1),
+        ])
+        .split(f.area());
+    let rejects = if m.rejects.is_empty() {
+        "none".to_string()
+    } else {
+        m.rejects
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let text = vec![
+        Line::from(format!(
+            "state {}   fault {:?}   t = {:.3} s   frames {}",
+            m.state.map_or("?".to_string(), |s| format!("{s:?}")),
+            m.fault,
+            m.t_s,
+            m.frames
+        )),
+        Line::from(format!(
+            "bus load {:.1} %   deadline misses {}   latency {}",
+            100.0 * m.bus_load(),
+            m.deadline_misses,
+            m.latency_us.map_or("-".to_string(), |l| format!("{l} µs"))
+        )),
+        Line::from(format!(
+            "rejected here: {rejects}   controller: {} rejected, {} lost",
+            m.ctrl_rejects.0, m.ctrl_rejects.1
+        )),
+        Line::from("keys: p pause  s Start  x Stop  r FaultReset  q quit"),
+    ];
+    let title = if paused {
+        "hil monitor (paused)"
+    } else {
+        "hil monitor"
+    };
+    f.render_widget(
+        Paragraph::new(text).block(Block::bordered().title(title)),
+        rows[0],
+    );
+    let top = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Fill(1), Constraint::Fill(1)])
+        .split(rows[1]);
+    let bottom = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Fill(1), Constraint::Fill(1)])
+        .split(rows[2]);
+    let v = |s: &Series| s.0.iter().copied().collect::<Vec<_>>();
+    let (x1, x1d) = (v(&m.x1.0), v(&m.x1.1));
+    let (l, ld) = (v(&m.lambda_n.0), v(&m.lambda_n.1));
+    let u: Vec<Vec<(f64, f64)>> = m.u_nm.iter().map(v).collect();
+    let g: Vec<Vec<(f64, f64)>> = m.gains.iter().map(v).collect();
+    let t = m.t_s;
+    f.render_widget(
+        chart(
+            "x1 vs x1d [m]",
+            vec![("x1", &x1, Color::Yellow), ("x1d", &x1d, Color::Cyan)],
+            t,
+        ),
+        top[0],
+    );
+    f.render_widget(
+        chart(
+            "λ vs λ_d [N]",
+            vec![("λ", &l, Color::Yellow), ("λ_d", &ld, Color::Cyan)],
+            t,
+        ),
+        top[1],
+    );
+    let cu = [Color::Red, Color::Green, Color::Blue, Color::Magenta];
+    f.render_widget(
+        chart(
+            "u [N·m]",
+            vec![
+                ("u1", &u[0], cu[0]),
+                ("u2", &u[1], cu[1]),
+                ("u3", &u[2], cu[2]),
+                ("u4", &u[3], cu[3]),
+            ],
+            t,
+        ),
+        bottom[0],
+    );
+    f.render_widget(
+        chart(
+            "adaptive gains",
+            vec![
+                ("â0", &g[0], cu[0]),
+                ("â1", &g[1], cu[1]),
+                ("â2", &g[2], cu[2]),
+            ],
+            t,
+        ),
+        bottom[1],
+    );
+}
+
+/// `hil monitor --iface IFACE`.
+#[derive(clap::Args, Debug)]
+pub struct MonitorArgs {
+    /// CAN interface to watch (vcan0, can0).
+    #[arg(long)]
+    pub iface: String,
+    /// Screen updates per second.
+    #[arg(long, default_value_t = 10.0)]
+    pub redraw_hz: f64,
+}
+
+/// Run the terminal UI on `iface` until `q`.
+pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
+    use crate::bus::Bus;
+    use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
+    use std::time::{Duration, Instant};
+    if !(a.redraw_hz.is_finite() && a.redraw_hz > 0.0) {
+        anyhow::bail!("--redraw-hz must be positive, got {}", a.redraw_hz);
+    }
+    let mut bus =
+        crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut model = Model::new(crate::session::Scenario::default().controller.trajectory);
+    let mut tx = can_protocol::TxCounter::default();
+    let period = Duration::from_secs_f64(1.0 / a.redraw_hz);
+    let t0 = Instant::now();
+    let mut term = ratatui::init();
+    let mut paused = false;
+    let result = (|| -> anyhow::Result<()> {
+        let mut next = Instant::now();
+        loop {
+            while Instant::now() < next {
+                if let Some(f) = bus
+                    .recv_timeout(Duration::from_millis(2))
+                    .map_err(|e| anyhow::anyhow!("{e}"))?
+                {
+                    model.on_frame(t0.elapsed().as_micros() as u64, &f);
+                }
+            }
+            next += period;
+            if !paused {
+                term.draw(|f| draw(f, &model, paused))?;
+            }
+            while event::poll(Duration::ZERO)? {
+                if let Event::Key(k) = event::read()? {
+                    if k.kind != KeyEventKind::Press {
+                        continue;
+                    }
+                    let command = match k.code {
+                        KeyCode::Char('q') => return Ok(()),
+                        KeyCode::Char('p') => {
+                            paused = !paused;
+                            term.draw(|f| draw(f, &model, paused))?;
+                            None
+                        }
+                        KeyCode::Char('s') => Some(can_protocol::CommandKind::Start),
+                        KeyCode::Char('x') => Some(can_protocol::CommandKind::Stop),
+                        KeyCode::Char('r') => Some(can_protocol::CommandKind::FaultReset),
+                        _ => None,
+                    };
+                    if let Some(c) = command {
+                        let f = Message::Command(can_protocol::Command { command: c })
+                            .encode(tx.next_counter())
+                            .frame;
+                        bus.send(&f).map_err(|e| anyhow::anyhow!("{e}"))?;
+                    }
+                }
+            }
+        }
+    })();
+    ratatui::restore();
+    result
+}
