@@ -65,6 +65,10 @@ fn a_recorded_session_shows_state_counters_and_plots() {
     let ld = m.lambda_n.1 .0.back().unwrap().1;
     assert!((ld - 10.0).abs() < 2e-3, "{ld}");
 
+    // A command from the monitor follows the HIL's Command frames (CompensationOn, Start).
+    assert_eq!(m.next_command_counter(), 2);
+    assert_eq!(m.next_command_counter(), 3);
+
     // A repeated frame and a damaged one are counted by reason.
     let last = rec[n - 1];
     m.on_frame(last.t_us, &last.frame);

@@ -60,6 +60,7 @@ pub struct Model {
     /// The adaptive gains â0..â2.
     pub gains: [Series; 3],
     t_s: f64,
+    last_command_counter: Option<u8>,
 }
 
 impl Model {
@@ -84,7 +85,16 @@ impl Model {
             u_nm: Default::default(),
             gains: Default::default(),
             t_s: 0.0,
+            last_command_counter: None,
         }
+    }
+
+    /// The alive counter the monitor's next Command frame must carry: one past the last
+    /// Command seen on the bus (the node checks one counter per frame type, whoever sends).
+    pub fn next_command_counter(&mut self) -> u8 {
+        let c = self.last_command_counter.map_or(0, |c| c.wrapping_add(1));
+        self.last_command_counter = Some(c);
+        c
     }
 
     fn reject(&mut self, why: String) {
@@ -116,6 +126,9 @@ impl Model {
             Ok(v) => v,
             Err(e) => return self.reject(format!("{e:?}")),
         };
+        if v.kind() == FrameKind::Command && v.crc_ok() {
+            self.last_command_counter = Some(v.counter());
+        }
         let st = self.checkers[v.kind() as usize].check(&v);
         if !st.accepted() {
             return self.reject(crate::decode::e2e_name(st));
@@ -350,7 +363,6 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
     let mut bus =
         crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut model = Model::new(crate::session::Scenario::default().controller.trajectory);
-    let mut tx = can_protocol::TxCounter::default();
     let period = Duration::from_secs_f64(1.0 / a.redraw_hz);
     let t0 = Instant::now();
     let mut term = ratatui::init();
@@ -389,7 +401,7 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
                     };
                     if let Some(c) = command {
                         let f = Message::Command(can_protocol::Command { command: c })
-                            .encode(tx.next_counter())
+                            .encode(model.next_command_counter())
                             .frame;
                         bus.send(&f).map_err(|e| anyhow::anyhow!("{e}"))?;
                     }
