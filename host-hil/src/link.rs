@@ -75,12 +75,7 @@ impl LogFile {
         if self.error.is_some() {
             return;
         }
-        let w = &mut self.out;
-        let mut r = write!(w, "({t_s:.6}) {} {:03X}##1", self.iface, f.id());
-        for b in f.data() {
-            r = r.and_then(|()| write!(w, "{b:02X}"));
-        }
-        if let Err(e) = r.and_then(|()| writeln!(w)) {
+        if let Err(e) = crate::candump::write_line(&mut self.out, t_s, &self.iface, f) {
             self.error = Some(e.to_string());
         }
     }

@@ -44,6 +44,15 @@ enum Cmd {
     /// Throughput of the campaign's metrics-only path: N runs of the default scenario through
     /// the frames on one thread; prints the median real-time factor by wall and by on-CPU time.
     Bench(BenchArgs),
+    /// A recording (frames.log) as physical signals: CSV, one column per signal, E2E status
+    /// per frame.
+    Decode(host_hil::decode::DecodeArgs),
+    /// Play a recording's sensor stream to a controller again and compare its TorqueCmd
+    /// frames with the recorded ones (exit code 1 on any difference).
+    Replay(host_hil::replay::ReplayArgs),
+    /// Terminal view of the session on a CAN interface: state, counters, live plots; keys to
+    /// pause, send Start/Stop/FaultReset, quit.
+    Monitor(host_hil::monitor::MonitorArgs),
     /// Judge a run folder: completion, the acceptance thresholds, optionally a clean run and
     /// identity with a reference run; prints one line per criterion, exit code 0 only on PASS.
     Check(CheckArgs),
@@ -708,6 +717,9 @@ fn main() {
         Cmd::BusLoad => cmd_bus_load(),
         Cmd::Campaign(a) => cmd_campaign(a),
         Cmd::Bench(a) => cmd_bench(a),
+        Cmd::Decode(a) => host_hil::decode::cmd(a),
+        Cmd::Replay(a) => host_hil::replay::cmd(a),
+        Cmd::Monitor(a) => host_hil::monitor::cmd(a),
         Cmd::Check(a) => cmd_check(a),
         Cmd::Frames(a) => cmd_frames(a),
     };
