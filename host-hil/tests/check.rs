@@ -26,6 +26,8 @@ fn short_run(tag: &str) -> PathBuf {
         "on",
         "--duration",
         "0.5",
+        "--settle",
+        "0",
         "--quiet",
         "--out",
         dir.to_str().unwrap(),
@@ -73,6 +75,7 @@ fn a_threshold_missed_over_a_long_enough_window_fails_and_is_named() {
     edit_metrics(&dir, |m| {
         m.insert("sim_time_s".into(), 20.0.into());
         m.insert("pos_err_max_m".into(), 2e-3.into());
+        m.insert("contact_force_err_rms_n".into(), 0.05.into());
     });
     let o = hil(&["check", dir.to_str().unwrap()]);
     let out = stdout(&o);
@@ -115,7 +118,9 @@ fn a_different_torque_command_or_trace_fails_same_as() {
     assert!(hil(&["check", da, "--same-as", db]).status.success());
     // Change one data byte of one TorqueCmd frame of b's log.
     let log = std::fs::read_to_string(b.join("frames.log")).unwrap();
-    let at = log.find(" 110##1").expect("a TorqueCmd frame") + " 110##1".len();
+    // candump's FD form: "ID##", one flags digit, then the data.
+    let tag = format!(" {:03X}##", can_protocol::FrameKind::TorqueCmd.def().id);
+    let at = log.find(&tag).expect("a TorqueCmd frame") + tag.len() + 1;
     let mut bytes = log.into_bytes();
     bytes[at] = if bytes[at] == b'0' { b'1' } else { b'0' };
     std::fs::write(b.join("frames.log"), bytes).unwrap();

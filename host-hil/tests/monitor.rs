@@ -31,6 +31,8 @@ fn a_recorded_session_shows_state_counters_and_plots() {
             "on",
             "--duration",
             "0.5",
+            "--settle",
+            "0",
             "--quiet",
             "--out",
         ])

@@ -36,6 +36,8 @@ fn run_dir() -> &'static Path {
             "on",
             "--duration",
             "0.3",
+            "--settle",
+            "0",
             "--quiet",
             "--out",
             d.to_str().unwrap(),
