@@ -1,7 +1,9 @@
 //! README.md's table of the default run ("What the run shows"), generated from the recorded
 //! metrics of that run (`docs/figures/metrics_{on,off}.json`, which `scripts/update-figures`
 //! writes) and the acceptance thresholds of [`crate::acceptance`], between the markers
-//! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`.
+//! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`; and its table of
+//! the default campaign ("Robustness", markers `campaign`) from the recorded summaries of seeds
+//! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`).
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
 //! `cargo run -p host-hil --example update_readme` rewrites it.
 
@@ -13,6 +15,9 @@ use std::path::Path;
 
 /// The marker name of the generated table in README.md.
 pub const SECTION: &str = "run-metrics";
+
+/// The marker name of the generated campaign table in README.md.
+pub const CAMPAIGN_SECTION: &str = "campaign";
 
 /// `x` with two significant digits (no exponent; 0 as "0").
 fn sig2(x: f64) -> String {
@@ -153,6 +158,103 @@ pub fn write_table(on: &Metrics, off: &Metrics, w: &mut dyn Write) -> fmt::Resul
     )
 }
 
+/// Writes the campaign table from the summaries of seed 1 (`s1`) and seed 2 (`s2`), as
+/// `hil campaign` writes them (summary.json).
+pub fn write_campaign_table(
+    s1: &serde_json::Value,
+    s2: &serde_json::Value,
+    w: &mut dyn Write,
+) -> fmt::Result {
+    let get = |v: &serde_json::Value, path: &[&str]| {
+        path.iter()
+            .try_fold(v, |v, k| v.get(*k))
+            .and_then(|v| v.as_f64())
+    };
+    // Pass rates of 200 draws step by 0.5 %: one decimal.
+    let pct = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{:.1} %", 100.0 * x));
+    let draws = get(s1, &["draws"]).unwrap_or(0.0);
+    writeln!(
+        w,
+        "| {draws} draws, thresholds of the table above | on, seed 1 | on, seed 2 | off, seed 1 |"
+    )?;
+    writeln!(w, "|---|---|---|---|")?;
+    let rate = |v: &serde_json::Value, case: &str, t: Option<&str>| match t {
+        None => get(v, &[case, "pass_rate"]),
+        Some(t) => get(v, &[case, "pass_rate_per_threshold", t]),
+    };
+    let row = |w: &mut dyn Write, label: &str, t: Option<&str>| {
+        writeln!(
+            w,
+            "| {label} | {} | {} | {} |",
+            pct(rate(s1, "on", t)),
+            pct(rate(s2, "on", t)),
+            pct(rate(s1, "off", t))
+        )
+    };
+    row(w, "all five thresholds", None)?;
+    row(w, "max position error ≤ 1 mm", Some("pos_err_max_m"))?;
+    row(
+        w,
+        "RMS contact-force error ≤ 0.1 N",
+        Some("contact_force_err_rms_n"),
+    )?;
+    let faults = |v: &serde_json::Value, case: &str| {
+        let counts = v.get(case).and_then(|c| c.get("fault_counts"));
+        let list: Vec<String> = counts
+            .and_then(|c| c.as_object())
+            .map(|m| {
+                m.iter()
+                    .map(|(k, n)| format!("{} ({k})", n.as_u64().unwrap_or(0)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if list.is_empty() {
+            "0".to_string()
+        } else {
+            list.join(", ")
+        }
+    };
+    writeln!(
+        w,
+        "| runs ended by a controller fault | {} | {} | {} |",
+        faults(s1, "on"),
+        faults(s2, "on"),
+        faults(s1, "off")
+    )?;
+    let lim = |v: &serde_json::Value, case: &str| {
+        let p = |q: &str| get(v, &[case, "metrics", "u_limited_frac", q]);
+        match (p("p50"), p("max")) {
+            (Some(a), Some(b)) => format!("{} (max {})", pct(Some(a)), pct(Some(b))),
+            _ => "–".into(),
+        }
+    };
+    writeln!(
+        w,
+        "| median share of u at its limit | {} | {} | {} |",
+        lim(s1, "on"),
+        lim(s2, "on"),
+        lim(s1, "off")
+    )?;
+    let beats = |v: &serde_json::Value| pct(get(v, &["on_beats_off_pos_err_rms_rate"]));
+    writeln!(
+        w,
+        "| on beats off in position RMS | {} | {} | |",
+        beats(s1),
+        beats(s2)
+    )?;
+    writeln!(
+        w,
+        "\n(`docs/figures/campaign_summary.json` and `campaign_summary_seed2.json`, written by \
+         `scripts/update-figures`.)"
+    )
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+}
+
 fn read_metrics(path: &Path) -> Result<Metrics> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -166,9 +268,14 @@ pub fn regenerate(root: &Path) -> Result<String> {
         std::fs::read_to_string(root.join("README.md")).context("cannot read README.md")?;
     let on = read_metrics(&root.join("docs/figures/metrics_on.json"))?;
     let off = read_metrics(&root.join("docs/figures/metrics_off.json"))?;
+    let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
+    let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
     let mut out = String::new();
-    let write = |w: &mut dyn Write| write_table(&on, &off, w);
-    can_protocol::doc_tables::splice_sections(&readme, &[(SECTION, write)], &mut out)
+    let run = |w: &mut dyn Write| write_table(&on, &off, w);
+    let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
+    let sections: [(&'static str, &dyn Fn(&mut dyn Write) -> fmt::Result); 2] =
+        [(SECTION, &run), (CAMPAIGN_SECTION, &campaign)];
+    can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
     Ok(out)
 }
