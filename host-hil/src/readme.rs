@@ -262,6 +262,9 @@ fn read_metrics(path: &Path) -> Result<Metrics> {
         .with_context(|| format!("{}: not a hil metrics.json", path.display()))
 }
 
+/// A generated section's writer.
+type WriteSection<'a> = dyn Fn(&mut dyn Write) -> fmt::Result + 'a;
+
 /// README.md (at `root`) as it should be: the generated table from the recorded metrics.
 pub fn regenerate(root: &Path) -> Result<String> {
     let readme =
@@ -273,7 +276,7 @@ pub fn regenerate(root: &Path) -> Result<String> {
     let mut out = String::new();
     let run = |w: &mut dyn Write| write_table(&on, &off, w);
     let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
-    let sections: [(&'static str, &dyn Fn(&mut dyn Write) -> fmt::Result); 2] =
+    let sections: [(&'static str, &WriteSection); 2] =
         [(SECTION, &run), (CAMPAIGN_SECTION, &campaign)];
     can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
