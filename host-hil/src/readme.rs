@@ -3,7 +3,9 @@
 //! writes) and the acceptance thresholds of [`crate::acceptance`], between the markers
 //! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`; and its table of
 //! the default campaign ("Robustness", markers `campaign`) from the recorded summaries of seeds
-//! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`).
+//! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`); and its
+//! table of the firmware's cost (markers `firmware-cost`) from a recorded QEMU run
+//! (`docs/figures/firmware_metrics.json`).
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
 //! `cargo run -p host-hil --example update_readme` rewrites it.
 
@@ -18,6 +20,9 @@ pub const SECTION: &str = "run-metrics";
 
 /// The marker name of the generated campaign table in README.md.
 pub const CAMPAIGN_SECTION: &str = "campaign";
+
+/// The marker name of the generated firmware-cost table in README.md.
+pub const FIRMWARE_SECTION: &str = "firmware-cost";
 
 /// `x` with two significant digits (no exponent; 0 as "0").
 fn sig2(x: f64) -> String {
@@ -249,6 +254,78 @@ pub fn write_campaign_table(
     )
 }
 
+/// Writes the firmware-cost table from the metrics.json of a QEMU firmware-in-the-loop run
+/// (`docs/figures/firmware_metrics.json`, recorded by `scripts/update-figures --firmware`). The
+/// budget is the firmware's own (`STEP_BUDGET_UNITS` in firmware/src/profile.rs), which the
+/// host reports in the key `over_budget_<budget>`.
+pub fn write_firmware_table(m: &serde_json::Value, w: &mut dyn Write) -> fmt::Result {
+    let obj = |k: &str| m.get(k).and_then(|v| v.as_object());
+    let num = |o: Option<&serde_json::Map<String, serde_json::Value>>, k: &str| {
+        o.and_then(|o| o.get(k)).and_then(|v| v.as_f64())
+    };
+    let (run, win, cyc) = (
+        obj("firmware_step_run"),
+        obj("firmware_step"),
+        obj("firmware_cycle"),
+    );
+    let budget = run
+        .and_then(|o| {
+            o.keys()
+                .find_map(|k| k.strip_prefix("over_budget_")?.parse::<f64>().ok())
+        })
+        .unwrap_or(f64::NAN);
+    // Instructions at 170 MHz and one instruction per cycle.
+    let cell = |x: Option<f64>| {
+        x.map_or("–".to_string(), |x| {
+            format!("{} ({:.1} µs)", grouped(x), x / 170.0)
+        })
+    };
+    let over = |o: Option<&serde_json::Map<String, serde_json::Value>>| {
+        o.and_then(|o| o.iter().find(|(k, _)| k.starts_with("over_budget_")))
+            .and_then(|(_, v)| v.as_f64())
+    };
+    writeln!(
+        w,
+        "| per 1 ms cycle | mean | max | budget {:.0} µs = {} |",
+        budget / 170.0,
+        grouped(budget)
+    )?;
+    writeln!(w, "|---|---|---|---|")?;
+    let steps = num(run, "steps").unwrap_or(0.0);
+    writeln!(
+        w,
+        "| control step: decode the completing sensor frame, `Controller::step`, encode and queue TorqueCmd, all {} steps of the run | {} | {} | {} of {} steps over |",
+        grouped(steps),
+        cell(num(run, "mean")),
+        cell(num(run, "max")),
+        over(run).map_or("–".into(), grouped),
+        grouped(steps)
+    )?;
+    let last = num(win, "last_step").unwrap_or(0.0);
+    let first = last - num(win, "steps").unwrap_or(0.0) + 1.0;
+    writeln!(
+        w,
+        "| the same, steps {}–{} (the last window) | {} | {} | {} over |",
+        grouped(first),
+        grouped(last),
+        cell(num(win, "mean")),
+        cell(num(win, "max")),
+        over(win).map_or("–".into(), grouped)
+    )?;
+    let share = num(cyc, "mean").map_or("–".into(), |x| format!("{:.1} %", x / 170.0 / 10.0));
+    writeln!(
+        w,
+        "| the node's whole work per cycle (same window): four sensor frames, the step, Telemetry/Heartbeat/Status, ticks | {} | {} | {share} of the 1 ms cycle |",
+        cell(num(cyc, "mean")),
+        cell(num(cyc, "max"))
+    )?;
+    writeln!(
+        w,
+        "\n(`docs/figures/firmware_metrics.json`, the 20 s QEMU run recorded by \
+         `scripts/update-figures --firmware`.)"
+    )
+}
+
 fn read_json(path: &Path) -> Result<serde_json::Value> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -273,11 +350,16 @@ pub fn regenerate(root: &Path) -> Result<String> {
     let off = read_metrics(&root.join("docs/figures/metrics_off.json"))?;
     let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
     let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
+    let fw = read_json(&root.join("docs/figures/firmware_metrics.json"))?;
     let mut out = String::new();
     let run = |w: &mut dyn Write| write_table(&on, &off, w);
     let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
-    let sections: [(&'static str, &WriteSection); 2] =
-        [(SECTION, &run), (CAMPAIGN_SECTION, &campaign)];
+    let firmware = |w: &mut dyn Write| write_firmware_table(&fw, w);
+    let sections: [(&'static str, &WriteSection); 3] = [
+        (SECTION, &run),
+        (CAMPAIGN_SECTION, &campaign),
+        (FIRMWARE_SECTION, &firmware),
+    ];
     can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
     Ok(out)
