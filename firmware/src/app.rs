@@ -15,7 +15,7 @@ use embedded_hal::digital::OutputPin;
 
 /// The board interface, re-exported where the boards and binaries have always found it.
 pub use crate::port::{CanPort, Timebase};
-use crate::profile::{mark_step_begin, mark_step_end, StepStats};
+use crate::profile::{mark_step_begin, mark_step_end, StepStats, UNITS_PER_US};
 
 /// Steps between two profiling reports (1 s at the 1 kHz control rate).
 pub const REPORT_EVERY: u32 = 1000;
@@ -114,7 +114,11 @@ impl App {
             let stepped = steps != self.steps_seen;
             if stepped {
                 self.steps_seen = steps;
-                self.stats.add(dt.saturating_mul(io.time.units_per_tick()));
+                let units = dt.saturating_mul(io.time.units_per_tick());
+                self.stats.add(units);
+                // A step longer than the node's budget (by default the whole 1 ms cycle)
+                // latches CycleOverrun; its Fault frame goes out with this flush.
+                self.node.end_step(units / UNITS_PER_US, &mut self.out);
             }
             self.flush(io);
             if set_done {
@@ -263,16 +267,18 @@ mod tests {
         }
     }
 
-    /// Time set by the test; the counter advances by one per read.
+    /// Time set by the test; the counter advances by one per read, each tick worth
+    /// `units_per_tick` units (1 when left 0).
     #[derive(Default)]
     struct Clock {
         us: u64,
         ticks: u32,
+        units_per_tick: u32,
     }
     impl Timebase for Clock {
         const UNIT: &'static str = "ticks";
         fn units_per_tick(&self) -> u32 {
-            1
+            self.units_per_tick.max(1)
         }
         fn now_us(&mut self) -> u64 {
             self.us
@@ -308,7 +314,7 @@ mod tests {
             can: Port::default(),
             time: Clock {
                 us: 5_000_000,
-                ticks: 0,
+                ..Clock::default()
             },
             driver_enable: Pin::default(),
             led: Pin::default(),
@@ -378,6 +384,28 @@ mod tests {
         }
         assert!(sent2.contains(&FrameKind::Telemetry), "{sent2:?}");
         assert_eq!(app.node().control_steps(), 2);
+    }
+
+    #[test]
+    fn a_step_longer_than_its_budget_latches_cycle_overrun() {
+        let (mut app, mut io, mut ctr) = (App::new(ClockMode::Wall), io(), TxCounter::new());
+        cycle(&mut app, &mut io, 1000);
+        start(&mut app, &mut io, &mut ctr);
+        cycle(&mut app, &mut io, 1001);
+        assert_eq!(app.node().state(), NodeState::Running);
+        // One counter tick now worth 200 000 units: a step (≥ 1 tick) is ≥ 1 176 µs at
+        // 170 units per µs, past the default budget of one 1 ms cycle.
+        io.time.units_per_tick = 200_000;
+        io.can.tx.clear();
+        cycle(&mut app, &mut io, 1002);
+        assert_eq!(app.node().state(), NodeState::Fault);
+        assert_eq!(app.node().fault(), can_protocol::FaultCode::CycleOverrun);
+        assert!(!io.driver_enable.high);
+        assert!(io
+            .can
+            .tx
+            .iter()
+            .any(|f| FrameKind::from_id(f.id()) == Some(FrameKind::Fault)));
     }
 
     #[test]

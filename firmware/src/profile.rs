@@ -23,6 +23,10 @@ pub fn mark_step_end<T: Timebase>(t: &mut T, t0: u32) -> u32 {
 /// instructions under QEMU `-icount` correspond to it at one instruction per cycle.
 pub const STEP_BUDGET_UNITS: u32 = 3_400;
 
+/// Units of [`crate::port::Timebase::UNIT`] per µs: the STM32G474's 170 MHz core clock
+/// (`board::stm32g474::SYSCLK_HZ`), and under QEMU instructions counted at one per cycle.
+pub const UNITS_PER_US: u32 = 170;
+
 /// Running statistics of a per-step cost, in the board's counter ticks.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StepStats {
