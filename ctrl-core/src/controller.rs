@@ -661,11 +661,16 @@ impl Controller {
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
         let mut out = ControlOutput::default();
         self.step_into(m, &mut out);
+        self.bound_states();
         out
     }
 
     /// [`Controller::step`] writing its output into `out` (the firmware node's kept slot):
     /// no 108-byte return value to copy on the M4F.
+    ///
+    /// MUST be followed by [`Controller::bound_states`] before the next step (`step` does it;
+    /// the node does it after the torque frame is out, so the clamps cost the timed step
+    /// nothing).
     ///
     /// After τ, τ̇, the arms' terms and the hysteresis observer ([`Controller::observe`]), the
     /// paper's three steps, each its own function (all inlined: one body on the M4F):
@@ -721,7 +726,6 @@ impl Controller {
         for j in 0..4 {
             probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
         }
-        self.bound_states();
         let (e_f, target) = (lt.e_f, lt.target);
         *out = ControlOutput {
             u_nm: u,
@@ -957,7 +961,7 @@ impl Controller {
     /// they reach their bounds and stop there, so the loop recovers when the data does,
     /// without a Stop/Start. NaN passes through (the model-fault probe has already seen it).
     /// The bounds never act in a good run (`Gains::e_int_max_m_s` and below say by how much).
-    fn bound_states(&mut self) {
+    pub fn bound_states(&mut self) {
         let g = &self.cfg.gains;
         let (e_max, f_max) = (g.e_int_max_m_s, g.force_int_max_n_s);
         let (tc_max, tcd_max) = (g.tau_c_max_nm, g.tau_c_rate_max_nm_s);

@@ -11,6 +11,9 @@ pub trait ControlLaw {
     fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
         *out = self.step(m);
     }
+    /// Work of a step that its torque does not wait for, called by the node after the step's
+    /// `TorqueCmd` is out ([`crate::Node::send_deferred`]) and before the next step.
+    fn after_step(&mut self) {}
     /// Forget all dynamic state (called on `Start`).
     fn reset(&mut self);
     /// Hysteresis compensation on or off.
@@ -27,6 +30,9 @@ impl ControlLaw for Controller {
     }
     fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
         Controller::step_into(self, m, out)
+    }
+    fn after_step(&mut self) {
+        Controller::bound_states(self)
     }
     fn reset(&mut self) {
         Controller::reset(self)

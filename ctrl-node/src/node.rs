@@ -348,6 +348,9 @@ impl<L: ControlLaw> Node<L> {
         };
         let k = d.cycle;
         if d.telemetry {
+            // A step ran: its deferred part (the controller's state bounds), then the timed
+            // supervisor checks.
+            self.law.after_step();
             self.supervise(k, out);
         }
         if d.telemetry && FrameKind::Telemetry.def().schedule.due(k) {
