@@ -68,6 +68,40 @@ struct LogFile {
     iface: String,
     now_s: f64,
     error: Option<String>,
+    tap: Option<Tap>,
+}
+
+/// Frames handed to a live view in one message (about 64 cycles of 8 frames): one channel
+/// send per batch instead of per frame keeps the tap's cost on the session small.
+const TAP_BATCH_FRAMES: usize = 512;
+
+/// Batches a live view may hold unread before the session skips batches instead of
+/// waiting for it (the view loses frames, the session never waits).
+pub const TAP_QUEUE_BATCHES: usize = 64;
+
+/// Frames for a live view: what went into frames.log, stamped as there, in batches.
+#[derive(Debug, Default)]
+pub struct TapBatch {
+    /// (time s, frame), in log order.
+    pub frames: Vec<(f64, RawFrame)>,
+    /// Frames of earlier batches skipped because the view was behind.
+    pub skipped: u64,
+}
+
+/// The tap of a [`FrameLog`]: the batch being filled and where it goes.
+struct Tap {
+    tx: std::sync::mpsc::SyncSender<TapBatch>,
+    batch: TapBatch,
+}
+
+impl Tap {
+    fn send(&mut self) {
+        let b = std::mem::take(&mut self.batch);
+        let n = b.frames.len() as u64;
+        if let Err(std::sync::mpsc::TrySendError::Full(b)) = self.tx.try_send(b) {
+            self.batch.skipped = b.skipped + n;
+        }
+    }
 }
 
 impl LogFile {
@@ -77,6 +111,12 @@ impl LogFile {
         }
         if let Err(e) = crate::candump::write_line(&mut self.out, t_s, &self.iface, f) {
             self.error = Some(e.to_string());
+        }
+        if let Some(tap) = &mut self.tap {
+            tap.batch.frames.push((t_s, *f));
+            if tap.batch.frames.len() >= TAP_BATCH_FRAMES {
+                tap.send();
+            }
         }
     }
 }
@@ -95,6 +135,7 @@ impl FrameLog {
                 iface: iface.to_string(),
                 now_s: 0.0,
                 error: None,
+                tap: None,
             },
         )))))
     }
@@ -104,6 +145,17 @@ impl FrameLog {
         self.0
             .as_ref()
             .map(|m| f(&mut m.lock().unwrap_or_else(|p| p.into_inner())))
+    }
+
+    /// Also hand every frame written from now on to `tx` (a live view), in batches; a full
+    /// channel skips the batch. A log without a file (`None` path) hands out nothing.
+    pub fn set_tap(&self, tx: std::sync::mpsc::SyncSender<TapBatch>) {
+        self.with(|l| {
+            l.tap = Some(Tap {
+                tx,
+                batch: TapBatch::default(),
+            })
+        });
     }
 
     /// The time [`LoggedBus`] stamps the frames it sends with from now on.
@@ -142,6 +194,9 @@ impl FrameLog {
             return Err(e);
         }
         self.with(|l| {
+            if let Some(t) = &mut l.tap {
+                t.send();
+            }
             l.out.flush().map_err(|e| SessionError::Output {
                 path: l.path.display().to_string(),
                 error: e.to_string(),
@@ -250,7 +305,11 @@ pub struct CanLink {
     started: bool,
     hb_count: u32,
     stop_on_fault: bool,
+    commands: Option<MonitorCommands>,
 }
+
+/// Where a live view's commands come from; shared by the sessions of one `hil run`.
+pub type MonitorCommands = std::sync::Arc<std::sync::Mutex<std::sync::mpsc::Receiver<CommandKind>>>;
 
 impl CanLink {
     /// A link over `bus`; `compensation` is commanded at the start. `log` records what the
@@ -290,7 +349,14 @@ impl CanLink {
             started: false,
             hb_count: 0,
             stop_on_fault: false,
+            commands: None,
         }
+    }
+
+    /// Send the commands a live view puts on `rx` (its Start, Stop, FaultReset keys), each at
+    /// the start of the next cycle, with the link's own alive counter.
+    pub fn set_commands(&mut self, rx: MonitorCommands) {
+        self.commands = Some(rx);
     }
 
     /// End the session at the first `Fault` frame from the controller, with
@@ -596,6 +662,13 @@ impl Endpoint for CanLink {
     fn cycle(&mut self, k: u64, o: &PlantOutputs) -> Result<Reply, SessionError> {
         if k == 0 {
             self.preamble(o)?;
+        }
+        if let Some(rx) = self.commands.clone() {
+            // Poisoned: the view's thread panicked; its queue is still readable.
+            let rx = rx.lock().unwrap_or_else(|p| p.into_inner());
+            while let Ok(c) = rx.try_recv() {
+                self.command(c, o.t_s)?;
+            }
         }
         let r = self.cycle_inner(k, o);
         // A frame log that cannot be written stops the run at once, naming the file.

@@ -92,6 +92,10 @@ struct BenchArgs {
     /// Compensation of the runs.
     #[arg(long, value_enum, default_value = "on")]
     compensation: OnOff,
+    /// Measure what `hil run --monitor` costs instead: each run once with and once without a
+    /// live view (headless, 120×40, 10 Hz), both writing frames.log; prints the median ratio.
+    #[arg(long)]
+    monitor: bool,
 }
 
 #[derive(clap::Args)]
@@ -226,6 +230,11 @@ struct RunArgs {
     /// recording it and running on.
     #[arg(long)]
     stop_on_fault: bool,
+    /// Watch the session live in the terminal (as `hil monitor` shows a bus), fed from the
+    /// frames of frames.log; keys p pause, s Start, x Stop, r FaultReset, q close the view
+    /// (the run goes on). Implies --quiet.
+    #[arg(long)]
+    monitor: bool,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -355,7 +364,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             a.lockstep_timeout_s
         );
     }
-    let tr = Transport {
+    let mut tr = Transport {
         iface: a.iface.clone(),
         controller: a.controller,
         timing: a.timing,
@@ -394,15 +403,42 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         scn.settle_s = s;
     }
     host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
-    match a.compensation {
+    let view = if a.monitor {
+        let (tap, h) = host_hil::monitor::start(
+            ratatui::init(),
+            host_hil::monitor::terminal_key,
+            host_hil::monitor::DEFAULT_REDRAW_HZ,
+            scn.controller.trajectory,
+        );
+        tr.monitor = Some(tap);
+        Some(h)
+    } else {
+        None
+    };
+    let quiet = a.quiet || a.monitor;
+    let runs = (|| match a.compensation {
         Some(c) => {
             scn.compensation = c == OnOff::On;
-            let res = run_one(&scn, &a.out, a.quiet, &tr)?;
+            run_one(&scn, &a.out, quiet, &tr).map(|r| (r, None))
+        }
+        None => run_pair(&scn, &a.out, quiet, &tr, false).map(|(on, off)| (on, Some(off))),
+    })();
+    // The view ends when the sessions' taps are gone: this one is the last.
+    drop(tr);
+    if let Some(h) = view {
+        let r = h.join();
+        ratatui::restore();
+        match r {
+            Ok((_, _, r)) => r.context("monitor")?,
+            Err(_) => bail!("the monitor's thread panicked"),
+        };
+    }
+    match runs? {
+        (res, None) => {
             print_table(&[(if scn.compensation { "on" } else { "off" }, &res)]);
             println!("\nwrote {}", a.out.display());
         }
-        None => {
-            let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &tr, false)?;
+        (r_on, Some(r_off)) => {
             print_table(&[("on", &r_on), ("off", &r_off)]);
             let ratio =
                 |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
@@ -594,6 +630,9 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
         compensation: a.compensation == OnOff::On,
         ..Scenario::default()
     };
+    if a.monitor {
+        return bench_monitor(&scn, a.runs);
+    }
     let tr = host_hil::campaign::campaign_transport();
     let (mut wall, mut cpu, mut direct_cpu) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..a.runs {
@@ -642,6 +681,79 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
             scn.duration_s / d
         );
     }
+    Ok(())
+}
+
+/// `hil bench --monitor`: pairs of the same lockstep session (writing frames.log), one
+/// without and one with a headless live view; the median of the per-pair wall-time ratios.
+fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("hil-bench-monitor-{}", std::process::id()));
+    let once = |with_view: bool| -> Result<f64> {
+        std::fs::create_dir_all(&dir)?;
+        let mut tr = Transport::default();
+        let view = with_view.then(|| {
+            let term = ratatui::Terminal::new(ratatui::backend::TestBackend::new(120, 40))
+                .expect("a test backend cannot fail");
+            let (tap, h) = host_hil::monitor::start(
+                term,
+                || Ok(None),
+                host_hil::monitor::DEFAULT_REDRAW_HZ,
+                scn.controller.trajectory,
+            );
+            tr.monitor = Some(tap);
+            h
+        });
+        let w0 = std::time::Instant::now();
+        let r = host_hil::transport::run_session_with(
+            scn,
+            &tr,
+            Some(&dir),
+            &mut |_| Ok(()),
+            |_, _| {},
+        )?;
+        let w = w0.elapsed().as_secs_f64();
+        drop(tr);
+        if let Some(h) = view {
+            let (_, m, end) = h.join().map_err(|_| anyhow::anyhow!("view panicked"))?;
+            end?;
+            if m.frames == 0 {
+                bail!("the view saw no frames");
+            }
+        }
+        if !r.metrics.completed {
+            bail!("bench run stopped: {:?}", r.metrics.stop_cause);
+        }
+        Ok(w)
+    };
+    let (mut ratios, mut plain) = (Vec::new(), Vec::new());
+    for i in 0..runs {
+        // Alternate which goes first, so a drift in the host's load favours neither.
+        let (w_plain, w_view) = if i % 2 == 0 {
+            let p = once(false)?;
+            (p, once(true)?)
+        } else {
+            let v = once(true)?;
+            (once(false)?, v)
+        };
+        plain.push(w_plain);
+        ratios.push(w_view / w_plain);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let r = median(&mut ratios);
+    println!(
+        "{runs} pairs of {} s lockstep sessions writing frames.log (median without a view {:.1} ms): \
+         with a live view at {} Hz, median wall-time ratio {r:.3} ({:+.1} %; range {:.3}..{:.3})",
+        scn.duration_s,
+        median(&mut plain) * 1e3,
+        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        100.0 * (r - 1.0),
+        ratios[0],
+        ratios[ratios.len() - 1]
+    );
     Ok(())
 }
 

@@ -56,6 +56,18 @@ pub struct Transport {
     /// End the session at the first controller `Fault` frame (`hil campaign`); otherwise the
     /// fault is recorded and the run goes on.
     pub stop_on_fault: bool,
+    /// A live view of the session (`hil run --monitor`); needs a run folder (frames.log).
+    pub monitor: Option<MonitorTap>,
+}
+
+/// A live view's ends of a session: the frames of frames.log go to `frames`, the commands
+/// on `commands` go onto the bus.
+#[derive(Clone, Debug)]
+pub struct MonitorTap {
+    /// Where the frames go, in batches.
+    pub frames: std::sync::mpsc::SyncSender<crate::link::TapBatch>,
+    /// The view's Start, Stop and FaultReset.
+    pub commands: crate::link::MonitorCommands,
 }
 
 impl Transport {
@@ -82,6 +94,7 @@ impl Default for Transport {
             qemu_args: Vec::new(),
             watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
             stop_on_fault: false,
+            monitor: None,
         }
     }
 }
@@ -344,8 +357,14 @@ pub fn run_session_with(
         },
         TimingKind::Realtime => Timing::Realtime,
     };
+    if let Some(m) = &tr.monitor {
+        log.set_tap(m.frames.clone());
+    }
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     link.set_stop_on_fault(tr.stop_on_fault);
+    if let Some(m) = &tr.monitor {
+        link.set_commands(m.commands.clone());
+    }
     let res = session::run_with(scn, &mut link, sink, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
     // The run's own error (it stopped first) stays the one reported; a failure to send Stop

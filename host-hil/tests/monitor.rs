@@ -91,3 +91,149 @@ fn a_recorded_session_shows_state_counters_and_plots() {
     assert!(s.contains("repeated 1"), "{s}");
     assert!(s.contains("corrupted 1"), "{s}");
 }
+
+/// A live view of an in-process session (`hil run --monitor`): `keys` are the keys pressed,
+/// in order, from the first poll; returns the run folder's files and the view's end.
+fn session_with_view(
+    dir: &std::path::Path,
+    keys: Vec<host_hil::monitor::Key>,
+) -> (String, host_hil::monitor::Model, host_hil::monitor::LiveEnd) {
+    let scn = short_scenario();
+    let mut keys = keys.into_iter();
+    let term = Terminal::new(TestBackend::new(120, 40)).unwrap();
+    let (tap, h) = host_hil::monitor::start(
+        term,
+        move || Ok(keys.next()),
+        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        scn.controller.trajectory,
+    );
+    let tr = host_hil::transport::Transport {
+        monitor: Some(tap),
+        ..Default::default()
+    };
+    // Give the view its first key poll before the session's first cycle.
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    host_hil::case::run_case(&scn, dir, &tr, |_, _| {}).unwrap();
+    drop(tr);
+    let (term, model, end) = h.join().unwrap();
+    let buf = term.backend().buffer().clone();
+    let mut s = String::new();
+    for y in 0..buf.area.height {
+        for x in 0..buf.area.width {
+            s.push_str(buf[(x, y)].symbol());
+        }
+        s.push('\n');
+    }
+    (s, model, end.unwrap())
+}
+
+fn short_scenario() -> host_hil::session::Scenario {
+    host_hil::session::Scenario {
+        duration_s: 0.5,
+        settle_s: 0.0,
+        compensation: true,
+        ..Default::default()
+    }
+}
+
+fn read(d: &std::path::Path, f: &str) -> String {
+    std::fs::read_to_string(d.join(f)).unwrap()
+}
+
+/// metrics.json without its wall-clock figures.
+fn metrics_without_wall_clock(d: &std::path::Path) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_str(&read(d, "metrics.json")).unwrap();
+    fn strip(v: &mut serde_json::Value) {
+        if let Some(o) = v.as_object_mut() {
+            o.retain(|k, _| !WALL_CLOCK_KEYS.iter().any(|w| k.contains(w)));
+            o.values_mut().for_each(strip);
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+/// Keys of metrics.json that measure the host's wall clock, not the session: the run's
+/// length and the round-trip latencies of the link.
+const WALL_CLOCK_KEYS: [&str; 2] = ["wall_time_s", "latency_"];
+
+#[test]
+fn a_live_view_sees_every_frame_and_changes_no_result() {
+    use host_hil::monitor::{Key, LiveEnd};
+    let base = std::env::temp_dir().join(format!("hil-monitor-live-{}", std::process::id()));
+    let (plain, viewed) = (base.join("plain"), base.join("viewed"));
+    let tr = host_hil::transport::Transport::default();
+    host_hil::case::run_case(&short_scenario(), &plain, &tr, |_, _| {}).unwrap();
+    let (s, m, end) = session_with_view(&viewed, vec![Key::Pause]);
+    assert_eq!(end, LiveEnd::SessionEnded);
+    for f in ["trace.csv", "frames.log", "config.json"] {
+        assert!(
+            read(&plain, f) == read(&viewed, f),
+            "{f} differs with a view"
+        );
+    }
+    assert_eq!(
+        metrics_without_wall_clock(&plain),
+        metrics_without_wall_clock(&viewed)
+    );
+    // The view took every frame of frames.log, none skipped, and drew the end of the session.
+    let lines = read(&viewed, "frames.log").lines().count() as u64;
+    assert_eq!(m.frames, lines);
+    assert!(m.rejects.is_empty(), "{:?}", m.rejects);
+    assert!(s.contains("hil monitor (paused)"), "{s}");
+    assert!(s.contains(&format!("frames {lines}")), "{s}");
+    assert!(s.contains("t = 0.499 s"), "{s}");
+    std::fs::remove_dir_all(&base).ok();
+}
+
+#[test]
+fn the_views_keys_send_commands_into_the_session_and_q_leaves_it_running() {
+    use can_protocol::CommandKind::{FaultReset, Start, Stop};
+    use host_hil::monitor::{Key, LiveEnd};
+    let base = std::env::temp_dir().join(format!("hil-monitor-keys-{}", std::process::id()));
+    let d = base.join("keys");
+    let keys = vec![
+        Key::Command(Stop),
+        Key::Command(FaultReset),
+        Key::Command(Start),
+    ];
+    let (_, _, end) = session_with_view(&d, keys);
+    assert_eq!(end, LiveEnd::SessionEnded);
+    let (rec, _) = candump::read(&d.join("frames.log")).unwrap();
+    let commands: Vec<_> = rec
+        .iter()
+        .filter_map(|l| {
+            match can_protocol::FrameView::new(&l.frame)
+                .ok()?
+                .decode()
+                .ok()?
+                .message
+            {
+                can_protocol::Message::Command(c) => Some(c.command),
+                _ => None,
+            }
+        })
+        .collect();
+    // The HIL's CompensationOn and Start, the view's three, the HIL's final Stop.
+    assert_eq!(
+        commands,
+        vec![
+            can_protocol::CommandKind::CompensationOn,
+            Start,
+            Stop,
+            FaultReset,
+            Start,
+            Stop
+        ]
+    );
+    // q closes the view at once; the session runs to its end unchanged.
+    let q = base.join("q");
+    let (_, m, end) = session_with_view(&q, vec![Key::Quit]);
+    assert_eq!(end, LiveEnd::Quit);
+    assert_eq!(m.frames, 0);
+    assert_eq!(
+        metrics_without_wall_clock(&q)["completed"],
+        serde_json::Value::Bool(true)
+    );
+    std::fs::remove_dir_all(&base).ok();
+}

@@ -12,6 +12,10 @@ use ratatui::text::Line;
 use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
 use std::collections::{BTreeMap, VecDeque};
 
+/// Screen updates per second of a monitor: the slowest rate a bench engineer still reads as
+/// live.
+pub const DEFAULT_REDRAW_HZ: f64 = 10.0;
+
 /// Seconds of history the plots keep.
 pub const WINDOW_S: f64 = 5.0;
 
@@ -341,6 +345,119 @@ pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
     );
 }
 
+/// What a key does in the monitor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Key {
+    /// `p`: stop or resume redrawing (frames are still taken).
+    Pause,
+    /// `s` Start, `x` Stop, `r` FaultReset: send the command.
+    Command(can_protocol::CommandKind),
+    /// `q`: close the view.
+    Quit,
+}
+
+/// The monitor's key bindings (the help line of [`draw`]).
+pub fn key_action(code: ratatui::crossterm::event::KeyCode) -> Option<Key> {
+    use ratatui::crossterm::event::KeyCode;
+    match code {
+        KeyCode::Char('q') => Some(Key::Quit),
+        KeyCode::Char('p') => Some(Key::Pause),
+        KeyCode::Char('s') => Some(Key::Command(can_protocol::CommandKind::Start)),
+        KeyCode::Char('x') => Some(Key::Command(can_protocol::CommandKind::Stop)),
+        KeyCode::Char('r') => Some(Key::Command(can_protocol::CommandKind::FaultReset)),
+        _ => None,
+    }
+}
+
+/// Why [`live`] returned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LiveEnd {
+    /// The session ended (every sender of frames is gone).
+    SessionEnded,
+    /// The user pressed `q`; the session runs on without a view.
+    Quit,
+}
+
+/// Reason under which [`live`] counts frames the session skipped because the view was behind.
+pub const SKIPPED: &str = "skipped (view behind)";
+
+/// The live view of an in-process session (`hil run --monitor`): takes the session's frames
+/// from `frames` into `model`, redraws `term` every `1 / redraw_hz` s (unless paused), polls
+/// `keys` first and then once per redraw and sends Start/Stop/FaultReset into `commands`. Returns when the
+/// session ends (after a last redraw) or on `q`.
+///
+/// # Panics
+/// `redraw_hz` MUST be positive and finite.
+pub fn live<B: ratatui::backend::Backend>(
+    term: &mut ratatui::Terminal<B>,
+    model: &mut Model,
+    frames: &std::sync::mpsc::Receiver<crate::link::TapBatch>,
+    mut keys: impl FnMut() -> std::io::Result<Option<Key>>,
+    commands: &std::sync::mpsc::Sender<can_protocol::CommandKind>,
+    redraw_hz: f64,
+) -> std::io::Result<LiveEnd> {
+    use std::sync::mpsc::RecvTimeoutError;
+    use std::time::{Duration, Instant};
+    assert!(
+        redraw_hz.is_finite() && redraw_hz > 0.0,
+        "redraw_hz {redraw_hz}"
+    );
+    let period = Duration::from_secs_f64(1.0 / redraw_hz);
+    let mut paused = false;
+    let mut next = Instant::now() + period;
+    loop {
+        while let Some(k) = keys()? {
+            match k {
+                Key::Quit => return Ok(LiveEnd::Quit),
+                Key::Pause => {
+                    paused = !paused;
+                    term.draw(|f| draw(f, model, paused))?;
+                }
+                // A session that has ended no longer reads commands; nothing to do then.
+                Key::Command(c) => {
+                    let _ = commands.send(c);
+                }
+            }
+        }
+        let ended = loop {
+            match frames.recv_timeout(next.saturating_duration_since(Instant::now())) {
+                Ok(b) => {
+                    if b.skipped > 0 {
+                        *model.rejects.entry(SKIPPED.to_string()).or_default() += b.skipped;
+                    }
+                    for (t_s, f) in &b.frames {
+                        model.on_frame((t_s * 1e6) as u64, f);
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => break false,
+                Err(RecvTimeoutError::Disconnected) => break true,
+            }
+        };
+        next = Instant::now() + period;
+        if !paused || ended {
+            term.draw(|f| draw(f, model, paused))?;
+        }
+        if ended {
+            return Ok(LiveEnd::SessionEnded);
+        }
+    }
+}
+
+/// The keys pressed on the terminal since the last call, one per call (`None`: no more).
+pub fn terminal_key() -> std::io::Result<Option<Key>> {
+    use ratatui::crossterm::event::{self, Event, KeyEventKind};
+    while event::poll(std::time::Duration::ZERO)? {
+        if let Event::Key(k) = event::read()? {
+            if k.kind == KeyEventKind::Press {
+                if let Some(a) = key_action(k.code) {
+                    return Ok(Some(a));
+                }
+            }
+        }
+    }
+    Ok(None)
+}
+
 /// `hil monitor --iface IFACE`.
 #[derive(clap::Args, Debug)]
 pub struct MonitorArgs {
@@ -348,14 +465,13 @@ pub struct MonitorArgs {
     #[arg(long)]
     pub iface: String,
     /// Screen updates per second.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = DEFAULT_REDRAW_HZ)]
     pub redraw_hz: f64,
 }
 
 /// Run the terminal UI on `iface` until `q`.
 pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
     use crate::bus::Bus;
-    use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
     use std::time::{Duration, Instant};
     if !(a.redraw_hz.is_finite() && a.redraw_hz > 0.0) {
         anyhow::bail!("--redraw-hz must be positive, got {}", a.redraw_hz);
@@ -382,33 +498,56 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
             if !paused {
                 term.draw(|f| draw(f, &model, paused))?;
             }
-            while event::poll(Duration::ZERO)? {
-                if let Event::Key(k) = event::read()? {
-                    if k.kind != KeyEventKind::Press {
+            while let Some(k) = terminal_key()? {
+                let command = match k {
+                    Key::Quit => return Ok(()),
+                    Key::Pause => {
+                        paused = !paused;
+                        term.draw(|f| draw(f, &model, paused))?;
                         continue;
                     }
-                    let command = match k.code {
-                        KeyCode::Char('q') => return Ok(()),
-                        KeyCode::Char('p') => {
-                            paused = !paused;
-                            term.draw(|f| draw(f, &model, paused))?;
-                            None
-                        }
-                        KeyCode::Char('s') => Some(can_protocol::CommandKind::Start),
-                        KeyCode::Char('x') => Some(can_protocol::CommandKind::Stop),
-                        KeyCode::Char('r') => Some(can_protocol::CommandKind::FaultReset),
-                        _ => None,
-                    };
-                    if let Some(c) = command {
-                        let f = Message::Command(can_protocol::Command { command: c })
-                            .encode(model.next_command_counter())
-                            .frame;
-                        bus.send(&f).map_err(|e| anyhow::anyhow!("{e}"))?;
-                    }
-                }
+                    Key::Command(c) => c,
+                };
+                let f = Message::Command(can_protocol::Command { command })
+                    .encode(model.next_command_counter())
+                    .frame;
+                bus.send(&f).map_err(|e| anyhow::anyhow!("{e}"))?;
             }
         }
     })();
     ratatui::restore();
     result
+}
+
+/// What the thread of [`start`] hands back: the terminal (its last screen), the model and
+/// why the view ended.
+pub type LiveResult<B> = (ratatui::Terminal<B>, Model, std::io::Result<LiveEnd>);
+
+/// Start a live view on its own thread: [`live`] on `term` with `keys`, fed by the sessions
+/// run with the returned tap in their [`crate::transport::Transport`]. The view ends when
+/// every clone of the tap is dropped (or on `q`); join the handle for its result.
+pub fn start<B>(
+    mut term: ratatui::Terminal<B>,
+    keys: impl FnMut() -> std::io::Result<Option<Key>> + Send + 'static,
+    redraw_hz: f64,
+    trajectory: ctrl_core::trajectory::Sinusoid<f32>,
+) -> (
+    crate::transport::MonitorTap,
+    std::thread::JoinHandle<LiveResult<B>>,
+)
+where
+    B: ratatui::backend::Backend + Send + 'static,
+{
+    let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(crate::link::TAP_QUEUE_BATCHES);
+    let (cmd_tx, cmd_rx) = std::sync::mpsc::channel();
+    let tap = crate::transport::MonitorTap {
+        frames: frames_tx,
+        commands: std::sync::Arc::new(std::sync::Mutex::new(cmd_rx)),
+    };
+    let h = std::thread::spawn(move || {
+        let mut model = Model::new(trajectory);
+        let r = live(&mut term, &mut model, &frames_rx, keys, &cmd_tx, redraw_hz);
+        (term, model, r)
+    });
+    (tap, h)
 }
