@@ -416,13 +416,13 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         None
     };
     let quiet = a.quiet || a.monitor;
-    let runs = (|| match a.compensation {
+    let runs = match a.compensation {
         Some(c) => {
             scn.compensation = c == OnOff::On;
             run_one(&scn, &a.out, quiet, &tr).map(|r| (r, None))
         }
         None => run_pair(&scn, &a.out, quiet, &tr, false).map(|(on, off)| (on, Some(off))),
-    })();
+    };
     // The view ends when the sessions' taps are gone: this one is the last.
     drop(tr);
     if let Some(h) = view {
