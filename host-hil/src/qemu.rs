@@ -12,13 +12,18 @@
 //!
 //! A QEMU that cannot be started, exits, or stops answering is an error with the reason and the
 //! last log lines, never a hang; the child is killed when the bus is dropped.
+//!
+//! The QEMU command line is defined here once ([`QemuOptions::args`]): `hil` spawns it, and
+//! `hil qemu-cmd` ([`QemuCmdArgs`]) runs or prints it for `scripts/firmware-build --bench` and
+//! `firmware/runner` (`cargo run` in `firmware/`).
 
 use crate::bus::{Bus, BusError};
 use can_protocol::{FrameKind, RawFrame};
 use std::collections::VecDeque;
+use std::ffi::OsString;
 use std::io::{self, BufRead, BufReader, Read, Write};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, Command, Stdio};
+use std::process::{Child, ChildStderr, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::thread;
@@ -33,6 +38,31 @@ pub use can_protocol::uart::{DecodeStats, SYNC};
 const LOG_KEEP: usize = 40;
 /// Banner the firmware prints over semihosting once its UART is up.
 const BANNER: &str = "firmware qemu: up";
+
+/// The emulated board: ARM's MPS2 FPGA board with the AN386 image (Cortex-M4F), no display,
+/// and no monitor (`-nographic` would otherwise put it on stdio too).
+const MACHINE_ARGS: [&str; 7] = [
+    "-machine",
+    "mps2-an386",
+    "-cpu",
+    "cortex-m4",
+    "-nographic",
+    "-monitor",
+    "none",
+];
+/// UART0 on QEMU's stdin/stdout (the binary framing), a Ctrl-C on a terminal passed to the
+/// guest as a byte rather than stopping QEMU.
+const UART_ARGS: [&str; 4] = [
+    "-chardev",
+    "stdio,id=uart0,signal=off",
+    "-serial",
+    "chardev:uart0",
+];
+/// Semihosting served by QEMU itself: the firmware's log on QEMU's stderr, its command line
+/// from `-append`, its exit code as QEMU's.
+const SEMIHOSTING_ARGS: [&str; 2] = ["-semihosting-config", "enable=on,target=native"];
+/// The firmware's command-line word that tells it the `-icount` shift (firmware/src/bin/qemu.rs).
+const ICOUNT_SHIFT_WORD: &str = "icount_shift=";
 
 /// How to start QEMU.
 #[derive(Clone, Debug)]
@@ -56,6 +86,10 @@ pub struct QemuOptions {
     pub echo_log: bool,
     /// Extra arguments appended to the QEMU command line.
     pub extra_args: Vec<String>,
+    /// Words of the firmware's semihosting command line after `icount_shift=N`, e.g. `bench`
+    /// (runs the benchmarks and exits). MUST NOT contain an `icount_shift=` word: the shift is
+    /// [`Self::icount_shift`], so that QEMU and the firmware agree on it.
+    pub firmware_args: Vec<String>,
 }
 
 impl Default for QemuOptions {
@@ -68,6 +102,62 @@ impl Default for QemuOptions {
             silence_timeout: Duration::from_secs(3),
             echo_log: false,
             extra_args: Vec::new(),
+            firmware_args: Vec::new(),
+        }
+    }
+}
+
+impl QemuOptions {
+    /// The firmware's semihosting command line (`-append`): `icount_shift=N` when `-icount` is
+    /// on, then [`Self::firmware_args`]; `None` when that is empty.
+    pub fn firmware_cmdline(&self) -> Option<String> {
+        let words: Vec<String> = self
+            .icount_shift
+            .map(|s| format!("{ICOUNT_SHIFT_WORD}{s}"))
+            .into_iter()
+            .chain(self.firmware_args.iter().cloned())
+            .collect();
+        (!words.is_empty()).then(|| words.join(" "))
+    }
+
+    /// QEMU's arguments (after the program name): the board, UART0 on stdio, semihosting,
+    /// `-icount shift=N,sleep=off` (virtual time does not wait for the host clock while the
+    /// CPU sleeps), the firmware's command line, `-kernel` [`Self::image`], then
+    /// [`Self::extra_args`].
+    pub fn args(&self) -> Vec<OsString> {
+        let mut a: Vec<OsString> = MACHINE_ARGS
+            .iter()
+            .chain(&UART_ARGS)
+            .chain(&SEMIHOSTING_ARGS)
+            .map(OsString::from)
+            .collect();
+        if let Some(s) = self.icount_shift {
+            a.extend(["-icount".into(), format!("shift={s},sleep=off").into()]);
+        }
+        if let Some(line) = self.firmware_cmdline() {
+            a.extend(["-append".into(), line.into()]);
+        }
+        a.extend(["-kernel".into(), self.image.clone().into_os_string()]);
+        a.extend(self.extra_args.iter().map(OsString::from));
+        a
+    }
+
+    /// [`Self::qemu`] with [`Self::args`]; stdio is the caller's to set.
+    pub fn command(&self) -> Command {
+        let mut cmd = Command::new(&self.qemu);
+        cmd.args(self.args());
+        cmd
+    }
+
+    /// An error unless [`Self::image`] is a file.
+    fn check_image(&self) -> Result<(), BusError> {
+        if self.image.is_file() {
+            Ok(())
+        } else {
+            Err(BusError::Open(format!(
+                "QEMU firmware image {} not found: build it with scripts/firmware-build",
+                self.image.display()
+            )))
         }
     }
 }
@@ -166,114 +256,12 @@ pub struct QemuBus {
 impl QemuBus {
     /// Starts QEMU with `opts.image` and waits for the firmware's banner.
     pub fn spawn(opts: QemuOptions) -> Result<Self, BusError> {
-        if !opts.image.is_file() {
-            return Err(BusError::Open(format!(
-                "QEMU firmware image {} not found: build it with scripts/firmware-build",
-                opts.image.display()
-            )));
-        }
-        let mut cmd = Command::new(&opts.qemu);
-        cmd.args([
-            "-machine",
-            "mps2-an386",
-            "-cpu",
-            "cortex-m4",
-            "-nographic",
-            "-monitor",
-            "none",
-        ])
-        .args([
-            "-chardev",
-            "stdio,id=uart0,signal=off",
-            "-serial",
-            "chardev:uart0",
-        ])
-        .args(["-semihosting-config", "enable=on,target=native"]);
-        if let Some(s) = opts.icount_shift {
-            cmd.arg("-icount").arg(format!("shift={s},sleep=off"));
-            cmd.arg("-append").arg(format!("icount_shift={s}"));
-        }
-        cmd.arg("-kernel").arg(&opts.image).args(&opts.extra_args);
-        cmd.stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        let mut child = cmd.spawn().map_err(|e| {
-            BusError::Open(format!(
-                "cannot start {}: {e} (Debian: apt-get install qemu-system-arm; \
-                 scripts/firmware-build installs it)",
-                opts.qemu.display()
-            ))
-        })?;
-        let (Some(stdin), Some(stdout), Some(stderr)) =
-            (child.stdin.take(), child.stdout.take(), child.stderr.take())
-        else {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err(BusError::Open("QEMU started without stdio pipes".into()));
-        };
-
+        opts.check_image()?;
+        let (child, stdin, stdout, stderr) = start_qemu(&opts)?;
         let log = Arc::new(Mutex::new(LogState::default()));
-        let (up_tx, up_rx) = mpsc::channel::<()>();
-        {
-            let log = Arc::clone(&log);
-            let echo = opts.echo_log;
-            thread::Builder::new()
-                .name("qemu-log".into())
-                .spawn(move || {
-                    let mut up = Some(up_tx);
-                    for line in BufReader::new(stderr).lines() {
-                        let Ok(line) = line else { break };
-                        if echo {
-                            eprintln!("qemu: {line}");
-                        }
-                        if line.contains(BANNER) {
-                            if let Some(tx) = up.take() {
-                                let _ = tx.send(());
-                            }
-                        }
-                        let mut st = log.lock().unwrap_or_else(|p| p.into_inner());
-                        if let Some(r) = parse_step_line(&line) {
-                            st.step = Some(r);
-                            st.step_all.add(&r);
-                        }
-                        if let Some(r) = parse_cycle_line(&line) {
-                            st.cycle = Some(r);
-                        }
-                        if st.lines.len() == LOG_KEEP {
-                            st.lines.pop_front();
-                        }
-                        st.lines.push_back(line);
-                    }
-                })
-                .map_err(|e| BusError::Open(format!("cannot start the QEMU log thread: {e}")))?;
-        }
-
+        let up_rx = spawn_log_reader(stderr, Arc::clone(&log), opts.echo_log)?;
         let stats = Arc::new(Mutex::new(DecodeStats::default()));
-        let (frame_tx, rx) = mpsc::channel::<RawFrame>();
-        {
-            let stats = Arc::clone(&stats);
-            thread::Builder::new()
-                .name("qemu-uart".into())
-                .spawn(move || {
-                    let mut dec = Decoder::default();
-                    let mut out = stdout;
-                    let mut buf = [0u8; 4096];
-                    loop {
-                        let n = match out.read(&mut buf) {
-                            Ok(0) | Err(_) => break,
-                            Ok(n) => n,
-                        };
-                        let mut receiver_gone = false;
-                        dec.feed(&buf[..n], |f| receiver_gone |= frame_tx.send(f).is_err());
-                        if receiver_gone {
-                            return;
-                        }
-                        *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats();
-                    }
-                })
-                .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
-        }
-
+        let rx = spawn_uart_reader(stdout, Arc::clone(&stats))?;
         let mut bus = Self {
             child,
             stdin: Some(stdin),
@@ -285,38 +273,44 @@ impl QemuBus {
             sent_since_rx: false,
             torque_rx: 0,
         };
-        let deadline = Instant::now() + bus.opts.startup_timeout;
+        bus.wait_for_banner(&up_rx)?;
+        bus.last_rx = Instant::now();
+        Ok(bus)
+    }
+
+    /// Waits until the log reader has seen the firmware's banner: an error when QEMU exits
+    /// first or [`QemuOptions::startup_timeout`] passes.
+    fn wait_for_banner(&mut self, up_rx: &Receiver<()>) -> Result<(), BusError> {
+        let deadline = Instant::now() + self.opts.startup_timeout;
         loop {
             match up_rx.recv_timeout(Duration::from_millis(50)) {
-                Ok(()) => break,
+                Ok(()) => return Ok(()),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {
                     // stderr closed before the banner: QEMU is exiting; wait for its status.
                     let deadline = Instant::now() + Duration::from_secs(2);
                     while Instant::now() < deadline {
-                        if let Ok(Some(_)) = bus.child.try_wait() {
+                        if let Ok(Some(_)) = self.child.try_wait() {
                             break;
                         }
                         thread::sleep(Duration::from_millis(10));
                     }
                 }
             }
-            if let Ok(Some(st)) = bus.child.try_wait() {
+            if let Ok(Some(st)) = self.child.try_wait() {
                 return Err(BusError::Open(format!(
                     "QEMU exited ({st}) before the firmware came up{}",
-                    bus.log_tail()
+                    self.log_tail()
                 )));
             }
             if Instant::now() > deadline {
                 return Err(BusError::Open(format!(
                     "the firmware in QEMU did not come up within {:?}{}",
-                    bus.opts.startup_timeout,
-                    bus.log_tail()
+                    self.opts.startup_timeout,
+                    self.log_tail()
                 )));
             }
         }
-        bus.last_rx = Instant::now();
-        Ok(bus)
     }
 
     /// Starts QEMU with [`QemuOptions::default`] (the image at [`default_image`], `-icount
@@ -474,6 +468,105 @@ impl Drop for QemuBus {
     }
 }
 
+/// Starts QEMU ([`QemuOptions::command`]) with piped stdio.
+fn start_qemu(
+    opts: &QemuOptions,
+) -> Result<(Child, ChildStdin, ChildStdout, ChildStderr), BusError> {
+    let mut child = opts
+        .command()
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| {
+            BusError::Open(format!(
+                "cannot start {}: {e} (Debian: apt-get install qemu-system-arm; \
+                 scripts/firmware-build installs it)",
+                opts.qemu.display()
+            ))
+        })?;
+    let (Some(stdin), Some(stdout), Some(stderr)) =
+        (child.stdin.take(), child.stdout.take(), child.stderr.take())
+    else {
+        let _ = child.kill();
+        let _ = child.wait();
+        return Err(BusError::Open("QEMU started without stdio pipes".into()));
+    };
+    Ok((child, stdin, stdout, stderr))
+}
+
+/// The `qemu-log` thread: reads the firmware's log (QEMU's stderr) into `log`, parsing step
+/// and cycle reports, echoing the lines when `echo`. The returned channel gets one message
+/// when the banner arrives, and is closed when stderr ends.
+fn spawn_log_reader(
+    stderr: ChildStderr,
+    log: Arc<Mutex<LogState>>,
+    echo: bool,
+) -> Result<Receiver<()>, BusError> {
+    let (up_tx, up_rx) = mpsc::channel::<()>();
+    thread::Builder::new()
+        .name("qemu-log".into())
+        .spawn(move || {
+            let mut up = Some(up_tx);
+            for line in BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                if echo {
+                    eprintln!("qemu: {line}");
+                }
+                if line.contains(BANNER) {
+                    if let Some(tx) = up.take() {
+                        let _ = tx.send(());
+                    }
+                }
+                let mut st = log.lock().unwrap_or_else(|p| p.into_inner());
+                if let Some(r) = parse_step_line(&line) {
+                    st.step = Some(r);
+                    st.step_all.add(&r);
+                }
+                if let Some(r) = parse_cycle_line(&line) {
+                    st.cycle = Some(r);
+                }
+                if st.lines.len() == LOG_KEEP {
+                    st.lines.pop_front();
+                }
+                st.lines.push_back(line);
+            }
+        })
+        .map_err(|e| BusError::Open(format!("cannot start the QEMU log thread: {e}")))?;
+    Ok(up_rx)
+}
+
+/// The `qemu-uart` thread: decodes the frames on UART0 (QEMU's stdout) into the returned
+/// channel and keeps the decoder's counters in `stats`; it ends with stdout or when the
+/// receiver is dropped.
+fn spawn_uart_reader(
+    stdout: ChildStdout,
+    stats: Arc<Mutex<DecodeStats>>,
+) -> Result<Receiver<RawFrame>, BusError> {
+    let (frame_tx, rx) = mpsc::channel::<RawFrame>();
+    thread::Builder::new()
+        .name("qemu-uart".into())
+        .spawn(move || {
+            let mut dec = Decoder::default();
+            let mut out = stdout;
+            let mut buf = [0u8; 4096];
+            loop {
+                let n = match out.read(&mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => n,
+                };
+                let mut receiver_gone = false;
+                dec.feed(&buf[..n], |f| receiver_gone |= frame_tx.send(f).is_err());
+                if receiver_gone {
+                    return;
+                }
+                *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats();
+            }
+        })
+        .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
+    Ok(rx)
+}
+
 /// `firmware_step` / `firmware_cycle` of metrics.json.
 fn report_json(r: &StepReport) -> serde_json::Value {
     let unit = if r.instructions {
@@ -585,6 +678,73 @@ mod tests {
         assert_eq!(run.max_window_last_step, 2000);
         assert_eq!(run.over_budget, 4);
         assert!((run.mean() - (3_000_000.0 + 3_100_000.0 + 1_400_000.0) / 2500.0).abs() < 1e-9);
+    }
+
+    fn args_of(o: &QemuOptions) -> Vec<String> {
+        o.args()
+            .into_iter()
+            .map(|a| a.into_string().unwrap())
+            .collect()
+    }
+
+    /// The value after `flag`, if the flag is there.
+    fn value_of(args: &[String], flag: &str) -> Option<String> {
+        let i = args.iter().position(|a| a == flag)?;
+        args.get(i + 1).cloned()
+    }
+
+    #[test]
+    fn command_line_tells_the_firmware_the_icount_shift_qemu_runs_at() {
+        let default = QemuOptions {
+            image: "/fw/qemu.elf".into(),
+            ..QemuOptions::default()
+        };
+        let a = args_of(&default);
+        assert_eq!(value_of(&a, "-machine").as_deref(), Some("mps2-an386"));
+        assert_eq!(value_of(&a, "-serial").as_deref(), Some("chardev:uart0"));
+        assert_eq!(
+            value_of(&a, "-icount").as_deref(),
+            Some("shift=3,sleep=off")
+        );
+        assert_eq!(value_of(&a, "-append").as_deref(), Some("icount_shift=3"));
+        assert_eq!(value_of(&a, "-kernel").as_deref(), Some("/fw/qemu.elf"));
+
+        let bench = QemuOptions {
+            icount_shift: Some(0),
+            firmware_args: vec!["bench".into()],
+            extra_args: vec!["-S".into()],
+            ..default.clone()
+        };
+        let a = args_of(&bench);
+        assert_eq!(
+            value_of(&a, "-icount").as_deref(),
+            Some("shift=0,sleep=off")
+        );
+        assert_eq!(
+            value_of(&a, "-append").as_deref(),
+            Some("icount_shift=0 bench")
+        );
+        assert_eq!(
+            a.last().map(String::as_str),
+            Some("-S"),
+            "extra arguments last"
+        );
+
+        // Wall-clock timing: no -icount, and the firmware is not told a shift.
+        let wall = QemuOptions {
+            icount_shift: None,
+            ..default.clone()
+        };
+        let a = args_of(&wall);
+        assert!(!a.iter().any(|w| w == "-icount" || w == "-append"), "{a:?}");
+        let wall_bench = QemuOptions {
+            firmware_args: vec!["bench".into()],
+            ..wall
+        };
+        assert_eq!(
+            value_of(&args_of(&wall_bench), "-append").as_deref(),
+            Some("bench")
+        );
     }
 
     #[test]
