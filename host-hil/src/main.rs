@@ -59,6 +59,10 @@ enum Cmd {
     /// Print the CAN frame table (name, id, length, sender, schedule, data ID), or with --id NAME
     /// only that frame's identifier in hex as candump writes it.
     Frames(FramesArgs),
+    /// Run the firmware's QEMU image with the command line `hil` uses (stdio inherited), or
+    /// print it with --print; words after `--` are the firmware's command line (e.g. bench).
+    #[command(name = "qemu-cmd")]
+    Qemu(host_hil::qemu::QemuCmdArgs),
 }
 
 #[derive(clap::Args)]
@@ -722,6 +726,7 @@ fn main() {
         Cmd::Monitor(a) => host_hil::monitor::cmd(a),
         Cmd::Check(a) => cmd_check(a),
         Cmd::Frames(a) => cmd_frames(a),
+        Cmd::Qemu(a) => host_hil::qemu::cmd(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

@@ -149,16 +149,14 @@ impl QemuOptions {
         cmd
     }
 
-    /// An error unless [`Self::image`] is a file.
-    fn check_image(&self) -> Result<(), BusError> {
-        if self.image.is_file() {
-            Ok(())
-        } else {
-            Err(BusError::Open(format!(
+    /// What to do when [`Self::image`] is not a file; `None` when it is.
+    fn missing_image(&self) -> Option<String> {
+        (!self.image.is_file()).then(|| {
+            format!(
                 "QEMU firmware image {} not found: build it with scripts/firmware-build",
                 self.image.display()
-            )))
-        }
+            )
+        })
     }
 }
 
@@ -256,7 +254,9 @@ pub struct QemuBus {
 impl QemuBus {
     /// Starts QEMU with `opts.image` and waits for the firmware's banner.
     pub fn spawn(opts: QemuOptions) -> Result<Self, BusError> {
-        opts.check_image()?;
+        if let Some(m) = opts.missing_image() {
+            return Err(BusError::Open(m));
+        }
         let (child, stdin, stdout, stderr) = start_qemu(&opts)?;
         let log = Arc::new(Mutex::new(LogState::default()));
         let up_rx = spawn_log_reader(stderr, Arc::clone(&log), opts.echo_log)?;
@@ -468,6 +468,15 @@ impl Drop for QemuBus {
     }
 }
 
+/// Why QEMU did not start, and how to get it.
+fn cannot_start(opts: &QemuOptions, e: &io::Error) -> String {
+    format!(
+        "cannot start {}: {e} (Debian: apt-get install qemu-system-arm; \
+         scripts/firmware-build installs it)",
+        opts.qemu.display()
+    )
+}
+
 /// Starts QEMU ([`QemuOptions::command`]) with piped stdio.
 fn start_qemu(
     opts: &QemuOptions,
@@ -478,13 +487,7 @@ fn start_qemu(
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|e| {
-            BusError::Open(format!(
-                "cannot start {}: {e} (Debian: apt-get install qemu-system-arm; \
-                 scripts/firmware-build installs it)",
-                opts.qemu.display()
-            ))
-        })?;
+        .map_err(|e| BusError::Open(cannot_start(opts, &e)))?;
     let (Some(stdin), Some(stdout), Some(stderr)) =
         (child.stdin.take(), child.stdout.take(), child.stderr.take())
     else {
@@ -565,6 +568,103 @@ fn spawn_uart_reader(
         })
         .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
     Ok(rx)
+}
+
+/// `hil qemu-cmd`: runs the firmware image in QEMU with the command line `hil` uses, stdio
+/// inherited (UART0 on stdout, the firmware's log on stderr, QEMU's exit code as its own), or
+/// prints that command line. `scripts/firmware-build --bench` and `firmware/runner` run the
+/// image this way, so the command line exists only in [`QemuOptions::args`].
+#[derive(clap::Args, Debug)]
+pub struct QemuCmdArgs {
+    /// The firmware image.
+    #[arg(long, default_value_os_t = default_image())]
+    pub kernel: PathBuf,
+    /// `-icount shift=N`: one instruction is 2^N ns of virtual time; the firmware is told N
+    /// (`icount_shift=N` on its command line). Default: what `hil run --controller qemu` uses.
+    /// An `icount_shift=N` word among the firmware's words sets it too.
+    #[arg(long)]
+    pub icount_shift: Option<u8>,
+    /// Extra argument for qemu-system-arm (repeatable), appended, as `hil run --qemu-arg`.
+    #[arg(long = "qemu-arg", allow_hyphen_values = true)]
+    pub qemu_args: Vec<String>,
+    /// Print the command line (one line, shell-quoted) instead of running it.
+    #[arg(long)]
+    pub print: bool,
+    /// The firmware's command-line words (semihosting, `-append`), e.g. `bench`.
+    #[arg(last = true)]
+    pub firmware_args: Vec<String>,
+}
+
+impl QemuCmdArgs {
+    /// The options these arguments ask for. An `icount_shift=N` firmware word is taken as
+    /// `--icount-shift N`; one that is not a number, or that disagrees with `--icount-shift` or
+    /// with another such word, is an error naming both.
+    pub fn options(&self) -> anyhow::Result<QemuOptions> {
+        let mut shift = self
+            .icount_shift
+            .map(|n| (n, format!("--icount-shift {n}")));
+        let mut words = Vec::new();
+        for w in &self.firmware_args {
+            let Some(v) = w.strip_prefix(ICOUNT_SHIFT_WORD) else {
+                words.push(w.clone());
+                continue;
+            };
+            let n: u8 = v
+                .parse()
+                .map_err(|_| anyhow::anyhow!("firmware word {w:?}: the shift must be 0..=255"))?;
+            match &shift {
+                Some((m, from)) if *m != n => {
+                    anyhow::bail!("firmware word {w:?} contradicts {from}")
+                }
+                Some(_) => {}
+                None => shift = Some((n, format!("firmware word {w:?}"))),
+            }
+        }
+        let default = QemuOptions::default();
+        Ok(QemuOptions {
+            image: self.kernel.clone(),
+            icount_shift: shift.map(|(n, _)| n).or(default.icount_shift),
+            extra_args: self.qemu_args.clone(),
+            firmware_args: words,
+            ..default
+        })
+    }
+}
+
+/// Runs `hil qemu-cmd`: on success with `--print`; otherwise only returns on an error (the
+/// process becomes QEMU).
+pub fn cmd(a: QemuCmdArgs) -> anyhow::Result<()> {
+    use std::os::unix::process::CommandExt;
+    let opts = a.options()?;
+    if a.print {
+        println!("{}", shell_line(&opts));
+        return Ok(());
+    }
+    if let Some(m) = opts.missing_image() {
+        anyhow::bail!("{m}");
+    }
+    let e = opts.command().exec();
+    anyhow::bail!("{}", cannot_start(&opts, &e))
+}
+
+/// [`QemuOptions::qemu`] and [`QemuOptions::args`] as one line a POSIX shell reads back as
+/// the same words.
+pub fn shell_line(opts: &QemuOptions) -> String {
+    std::iter::once(opts.qemu.clone().into_os_string())
+        .chain(opts.args())
+        .map(|w| shell_word(&w.to_string_lossy()))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `w` as is when it has no character a shell treats specially, else in single quotes.
+fn shell_word(w: &str) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c);
+    if !w.is_empty() && w.chars().all(plain) {
+        w.to_string()
+    } else {
+        format!("'{}'", w.replace('\'', "'\\''"))
+    }
 }
 
 /// `firmware_step` / `firmware_cycle` of metrics.json.
@@ -745,6 +845,30 @@ mod tests {
             value_of(&args_of(&wall_bench), "-append").as_deref(),
             Some("bench")
         );
+    }
+
+    #[test]
+    fn the_printed_command_line_reads_back_as_the_same_words_in_a_shell() {
+        let opts = QemuOptions {
+            image: "/tmp/it's a \"b\" $HOME.elf".into(),
+            firmware_args: vec!["bench".into(), "x;y".into()],
+            extra_args: vec!["".into(), "-d".into()],
+            ..QemuOptions::default()
+        };
+        let line = shell_line(&opts);
+        let o = Command::new("sh")
+            .arg("-c")
+            .arg(format!("printf '%s\\n' {line}"))
+            .output()
+            .unwrap();
+        let back: Vec<String> = String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .map(String::from)
+            .collect();
+        let mut want = vec!["qemu-system-arm".to_string()];
+        want.extend(args_of(&opts));
+        assert_eq!(back, want, "{line}");
     }
 
     #[test]
