@@ -319,10 +319,22 @@ pub fn write_firmware_table(m: &serde_json::Value, w: &mut dyn Write) -> fmt::Re
         cell(num(cyc, "mean")),
         cell(num(cyc, "max"))
     )?;
+    let misses = m
+        .get("deadline_misses")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0);
+    let note = if misses > 0 {
+        format!(
+            " That run had {misses} lockstep deadline miss(es) (the host was loaded), after which \
+             its frames no longer match the SIL node's; the counts are the firmware's own."
+        )
+    } else {
+        String::new()
+    };
     writeln!(
         w,
         "\n(`docs/figures/firmware_metrics.json`, the 20 s QEMU run recorded by \
-         `scripts/update-figures --firmware`.)"
+         `scripts/update-figures --firmware`.{note})"
     )
 }
 
