@@ -1094,6 +1094,25 @@ mod tests {
         Sensed { tau, tau_dot, arms }
     }
 
+    /// Step 1's result for an object at rest on its reference: no error, ẍ1_c = 0, w_d = 0.
+    fn still() -> LinkTorque {
+        LinkTorque {
+            x: Vector2::zeros(),
+            xd: Vector2::zeros(),
+            target: RefSample {
+                x_m: 0.0,
+                xd_m_s: 0.0,
+                xdd_m_s2: 0.0,
+            },
+            e: 0.0,
+            s: 0.0,
+            x1dd_c: 0.0,
+            e_lambda: 0.0,
+            e_f: Vector2::zeros(),
+            w_d: [Vector2::zeros(); 2],
+        }
+    }
+
     /// The state of a controller at rest at the default start pose, as the plant starts.
     fn at_rest() -> (Controller, Measurement) {
         let c = ctl();
@@ -1120,21 +1139,7 @@ mod tests {
         let sn = sensed(&mut c, &m);
         c.tau_c_nm = sn.tau;
         c.tau_c_dot_nm_s = [0.0; 4];
-        let lt = LinkTorque {
-            x: Vector2::zeros(),
-            xd: Vector2::zeros(),
-            target: RefSample {
-                x_m: 0.0,
-                xd_m_s: 0.0,
-                xdd_m_s2: 0.0,
-            },
-            e: 0.0,
-            s: 0.0,
-            x1dd_c: 0.0,
-            e_lambda: 0.0,
-            e_f: Vector2::zeros(),
-            w_d: [Vector2::zeros(); 2],
-        };
+        let lt = still();
         let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &sn.tau);
         for j in 0..4 {
             assert!(near(u[j], 5.0, 1e-5), "joint {j}: {}", u[j]);
@@ -1167,21 +1172,7 @@ mod tests {
         let (mut c, m) = at_rest();
         let sn = sensed(&mut c, &m);
         c.tau_c_nm = sn.tau;
-        let lt = LinkTorque {
-            x: Vector2::zeros(),
-            xd: Vector2::zeros(),
-            target: RefSample {
-                x_m: 0.0,
-                xd_m_s: 0.0,
-                xdd_m_s2: 0.0,
-            },
-            e: 0.0,
-            s: 0.0,
-            x1dd_c: 0.0,
-            e_lambda: 0.0,
-            e_f: Vector2::zeros(),
-            w_d: [Vector2::zeros(); 2],
-        };
+        let lt = still();
         let mut tau_d = sn.tau;
         tau_d[1] += 100.0;
         let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &tau_d);
