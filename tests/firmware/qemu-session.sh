@@ -24,9 +24,11 @@ rm -rf "$out"
 mkdir -p "$out"
 [ -f target/firmware/qemu.elf ] || { echo "qemu-session: target/firmware/qemu.elf missing: run scripts/firmware-build" >&2; exit 1; }
 command -v qemu-system-arm >/dev/null || { echo "qemu-session: qemu-system-arm missing: scripts/firmware-build installs it" >&2; exit 1; }
-# A run that ends before the 5 s settled window measures nothing and `hil run` fails it: a
-# short run states the window it has (the whole run; no thresholds are judged below 10 s).
-settle=$(awk -v s="$secs" 'BEGIN{print (s > 5) ? 5 : 0}')
+# A run that ends before the 5 s settled window measures nothing and `hil run` fails it, so a
+# run shorter than 10 s states a window of its second half: `hil check` judges the settled
+# thresholds only over windows of 5 s or more (check::MIN_SETTLED_WINDOW_S), so none are judged
+# there, and the start transient never counts as settled.
+settle=$(awk -v s="$secs" 'BEGIN{print (s >= 10) ? 5 : s / 2}')
 cargo build --release -q -p host-hil
 t0=$(date +%s)
 ./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle "$settle" --out "$out/qemu" --quiet >/dev/null
