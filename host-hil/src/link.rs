@@ -206,6 +206,10 @@ impl FrameLog {
     }
 }
 
+/// How long the end of a session waits for the controller's CommandAck of its Stop: a
+/// generous multiple of the round trips measured over vcan0 in the VM (p99 ~4 ms, max ~11 ms).
+const STOP_ACK_WAIT: Duration = Duration::from_millis(500);
+
 /// A bus that records every frame it sends into a [`FrameLog`]: placed under the fault
 /// injector, it logs what actually went onto the wire (corrupted, duplicated, late; not the
 /// dropped ones).
@@ -654,6 +658,27 @@ impl CanLink {
     /// End of session: command Stop (torque off) and flush the frame log.
     pub fn stop(&mut self, sim_t_s: f64) -> Result<(), SessionError> {
         self.command(CommandKind::Stop, sim_t_s)?;
+        // Every command is answered (CommandAck): wait for the Stop's, briefly, so that the
+        // recording and the counters hold it as the bus does (a controller that never
+        // answers only ends the wait).
+        let ack_id = FrameKind::CommandAck.def().id;
+        let deadline = Instant::now() + STOP_ACK_WAIT;
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            match self.bus.recv_timeout(deadline - now) {
+                Ok(Some(f)) => {
+                    let is_ack = f.id() == ack_id;
+                    self.accept(&f, sim_t_s);
+                    if is_ack {
+                        break;
+                    }
+                }
+                Ok(None) | Err(_) => break,
+            }
+        }
         self.log.flush()
     }
 }
