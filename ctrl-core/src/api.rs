@@ -22,6 +22,20 @@ pub struct Measurement {
     pub lambda_n: f32,
 }
 
+/// One arm's joint sensors of a sample: what one `JointState` frame carries, in SI units.
+/// The input of [`crate::Controller::prepare_arm`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct ArmSample {
+    /// Link-side joint angles q of the arm's two joints.
+    pub q_rad: [f32; 2],
+    /// Link-side joint velocities q̇.
+    pub qd_rad_s: [f32; 2],
+    /// Motor-side angles q_m.
+    pub qm_rad: [f32; 2],
+    /// Motor-side velocities q̇_m.
+    pub qmd_rad_s: [f32; 2],
+}
+
 /// On-board telemetry of one step, for plotting.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Telemetry {

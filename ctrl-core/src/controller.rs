@@ -17,7 +17,7 @@
 // joint i); iterator zips over four arrays would hide that.
 #![allow(clippy::needless_range_loop)]
 
-use crate::api::{ControlOutput, Measurement, ModelFault, Telemetry};
+use crate::api::{ArmSample, ControlOutput, Measurement, ModelFault, Telemetry};
 use crate::hysteresis::Backlash;
 use crate::model::{
     chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint, ObjectParams,
@@ -376,6 +376,41 @@ fn wrist(arm: &ArmParams<f32>, t: &ArmTerms<f32>) -> Vector2<f32> {
     Vector2::new(arm.base_m[0] + t.j[(1, 0)], arm.base_m[1] - t.j[(0, 0)])
 }
 
+/// Work of the coming step done ahead from one arm's joint sample ([`Controller::prepare_arm`]).
+#[derive(Clone, Copy, Debug)]
+struct Prepared {
+    /// Bit patterns of the sample's q, q̇ and q_m the work below was done for; `None`: nothing
+    /// prepared (or already used: every step clears it).
+    key: Option<[u32; 6]>,
+    /// The arm's terms at (q, q̇); `None` where the Jacobian is singular.
+    terms: Option<ArmTerms<f32>>,
+    /// The hysteresis observer of the arm's joints advanced to the sample's τ; `None` before
+    /// the first step (whose start sets ŵ from the static state instead).
+    w_hat_nm: Option<[f32; 2]>,
+}
+
+impl Prepared {
+    const NONE: Self = Self {
+        key: None,
+        terms: None,
+        w_hat_nm: None,
+    };
+}
+
+/// The inputs the prepared work of arm `k` depends on, as bit patterns (a bit-for-bit match,
+/// so that a step with prepared work gives the same output as one without).
+#[inline(always)]
+fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2]) -> [u32; 6] {
+    [
+        q[0].to_bits(),
+        q[1].to_bits(),
+        qd[0].to_bits(),
+        qd[1].to_bits(),
+        qm[0].to_bits(),
+        qm[1].to_bits(),
+    ]
+}
+
 /// What step 1 ([`Controller::link_torque`]) hands to steps 2 and 3 and the output.
 #[derive(Clone, Copy, Debug)]
 struct LinkTorque {
@@ -430,6 +465,8 @@ pub struct Controller {
     dob_f_nm: [f32; 4],
     /// A crossing was in progress at the end of the last step.
     crossing: bool,
+    /// Per arm, what [`Controller::prepare_arm`] did ahead of the coming step.
+    prep: [Prepared; 2],
 }
 
 impl Controller {
@@ -458,6 +495,7 @@ impl Controller {
             dob_v_m_s: f32::NAN,
             dob_f_nm: [0.0; 4],
             crossing: false,
+            prep: [Prepared::NONE; 2],
         }
     }
 
@@ -489,6 +527,67 @@ impl Controller {
     /// Adaptive gains â0, â1, â2.
     pub fn adaptive_gains(&self) -> [f32; 3] {
         self.a_hat
+    }
+
+    /// Does the part of the coming step that depends on arm `k`'s joint sample alone (the
+    /// arm's kinematic and dynamic terms, and the hysteresis observer of its joints), so that
+    /// the step, run when the last frame of the sensor set arrives, has less left to do. The
+    /// node calls it when the arm's `JointState` arrives, before the `Forces` frame that
+    /// completes the set: the work is done while the rest of the set is still on the bus.
+    ///
+    /// A hint, never a change of result: the step uses the prepared work only where its
+    /// measurement holds bit for bit the same q, q̇ and q_m for that arm, computes it itself
+    /// otherwise, and forgets what was prepared. A step's output is the same whether this was
+    /// called, called with other data, called twice, or not at all (tested).
+    ///
+    /// # Panics
+    /// If `k > 1`.
+    pub fn prepare_arm(&mut self, k: usize, s: &ArmSample) {
+        let km = self.cfg.km_nm_rad;
+        let terms = self.cfg.arms[k].terms(
+            &Vector2::new(s.q_rad[0], s.q_rad[1]),
+            &Vector2::new(s.qd_rad_s[0], s.qd_rad_s[1]),
+            self.cfg.object.g_m_s2,
+        );
+        // The same expressions as in `step_into` and `observe`, so the same bits.
+        let w_hat_nm = self.started.then(|| {
+            let mut w = [0.0f32; 2];
+            for (i, w) in w.iter_mut().enumerate() {
+                let j = 2 * k + i;
+                let tau = km * (s.qm_rad[i] - s.q_rad[i]);
+                *w = self
+                    .cfg
+                    .hysteresis
+                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau);
+            }
+            w
+        });
+        self.prep[k] = Prepared {
+            key: Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad)),
+            terms,
+            w_hat_nm,
+        };
+    }
+
+    /// Whether arm `k`'s prepared work was done for the measurement `m`.
+    #[inline(always)]
+    fn prepared_for(&self, k: usize, m: &Measurement) -> bool {
+        let (a, b) = (2 * k, 2 * k + 1);
+        let Some(key) = self.prep[k].key else {
+            return false;
+        };
+        let now = sample_key(
+            [m.q_rad[a], m.q_rad[b]],
+            [m.qd_rad_s[a], m.qd_rad_s[b]],
+            [m.qm_rad[a], m.qm_rad[b]],
+        );
+        // Word by word, not `key == now`: the array comparison is a `memcmp` call on the M4F
+        // (~150 instructions per arm, measured under QEMU on 2026-12-17).
+        let mut diff = 0u32;
+        for i in 0..6 {
+            diff |= key[i] ^ now[i];
+        }
+        diff == 0
     }
 
     /// First step: latch the start of the smooth start and initialise the observers from the
@@ -687,22 +786,38 @@ impl Controller {
         }
         let qd0 = Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]);
         let gravity = self.cfg.object.g_m_s2;
+        // What `prepare_arm` did ahead for exactly this measurement, used once.
+        let ready = [self.prepared_for(0, m), self.prepared_for(1, m)];
+        let pre_w_hat = [
+            self.prep[0].w_hat_nm.filter(|_| ready[0]),
+            self.prep[1].w_hat_nm.filter(|_| ready[1]),
+        ];
         // Built in place here, not in a helper returning them: on the M4F an `Option` of the
         // two arms' terms returned from a function cost ~200 instructions of copies per step
         // (measured under QEMU on 2026-12-16).
         let arms = match (
-            self.cfg.arms[0].terms(&Vector2::new(m.q_rad[0], m.q_rad[1]), &qd0, gravity),
-            self.cfg.arms[1].terms(
-                &Vector2::new(m.q_rad[2], m.q_rad[3]),
-                &Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
-                gravity,
-            ),
+            if ready[0] {
+                self.prep[0].terms
+            } else {
+                self.cfg.arms[0].terms(&Vector2::new(m.q_rad[0], m.q_rad[1]), &qd0, gravity)
+            },
+            if ready[1] {
+                self.prep[1].terms
+            } else {
+                self.cfg.arms[1].terms(
+                    &Vector2::new(m.q_rad[2], m.q_rad[3]),
+                    &Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
+                    gravity,
+                )
+            },
         ) {
             (Some(a), Some(b)) => [a, b],
             // A singular Jacobian cannot be controlled through the task space: zero torque,
             // reported as a model fault (the node latches ModelSingular instead of sending
             // the zeros as a valid command).
             _ => {
+                self.prep[0].key = None;
+                self.prep[1].key = None;
                 *out = ControlOutput {
                     model_fault: ModelFault::Singular,
                     ..ControlOutput::default()
@@ -710,10 +825,12 @@ impl Controller {
                 return;
             }
         };
+        self.prep[0].key = None;
+        self.prep[1].key = None;
         if !self.started {
             self.start(m, &arms, &tau);
         }
-        self.observe(&tau);
+        self.observe(&tau, pre_w_hat);
         let lt = self.link_torque(m, &arms, qd0);
         let tau_d = self.transmission_torque(&arms, &tau, &lt);
         let (u, limited) = self.motor_torque(&arms, &tau, &tau_dot, &lt, &tau_d);
@@ -749,14 +866,18 @@ impl Controller {
         };
     }
 
-    /// The hysteresis observer: ŵ advanced along the measured τ.
+    /// The hysteresis observer: ŵ advanced along the measured τ (per arm, taken from `pre`
+    /// where `prepare_arm` already advanced it for this τ).
     #[inline(always)]
-    fn observe(&mut self, tau: &[f32; 4]) {
+    fn observe(&mut self, tau: &[f32; 4], pre: [Option<[f32; 2]>; 2]) {
         for j in 0..4 {
-            self.w_hat_nm[j] =
-                self.cfg
+            self.w_hat_nm[j] = match pre[j / 2] {
+                Some(w) => w[j % 2],
+                None => self
+                    .cfg
                     .hysteresis
-                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
+                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]),
+            };
             self.tau_obs_nm[j] = tau[j];
         }
     }
@@ -1090,7 +1211,7 @@ mod tests {
         if !c.started {
             c.start(m, &arms, &tau);
         }
-        c.observe(&tau);
+        c.observe(&tau, [None, None]);
         Sensed { tau, tau_dot, arms }
     }
 
@@ -1129,6 +1250,86 @@ mod tests {
         }
         m.lambda_n = cfg.lambda_d_n;
         (c, m)
+    }
+
+    fn arm_sample(m: &Measurement, k: usize) -> ArmSample {
+        let pick = |v: &[f32; 4]| [v[2 * k], v[2 * k + 1]];
+        ArmSample {
+            q_rad: pick(&m.q_rad),
+            qd_rad_s: pick(&m.qd_rad_s),
+            qm_rad: pick(&m.qm_rad),
+            qmd_rad_s: pick(&m.qmd_rad_s),
+        }
+    }
+
+    /// Every output bit of a step, NaN included.
+    fn bits(o: &ControlOutput) -> std::string::String {
+        std::format!("{o:?}")
+    }
+
+    #[test]
+    fn prepared_work_never_changes_a_step() {
+        // Two controllers see the same 600 measurements (a wandering pose, motor angles and
+        // forces, with a reset in the middle); the second is also handed `prepare_arm` calls:
+        // none, the right sample, a sample one bit off, the right one twice, a wrong one
+        // after the right one, or for the wrong arm. Their outputs must agree to the bit, and
+        // the right sample must actually be used.
+        let (mut plain, m0) = at_rest();
+        let mut hinted = plain.clone();
+        let mut rng = 0x2545_f491_u32;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let r = |v: u32| (v % 2001) as f32 * 1e-3 - 1.0;
+        let mut used = 0;
+        let mut m = m0;
+        for step in 0..600u32 {
+            m.t_s = step as f32 * 1e-3;
+            for j in 0..4 {
+                m.q_rad[j] += 2e-4 * r(next());
+                m.qd_rad_s[j] = 0.2 * r(next());
+                m.qm_rad[j] = m.q_rad[j] + 0.05 + 0.01 * r(next());
+                m.qmd_rad_s[j] = m.qd_rad_s[j] + 0.5 * r(next());
+                m.fe_n[j] = 5.0 * r(next());
+            }
+            m.lambda_n = 10.0 + r(next());
+            if step == 300 {
+                plain.reset();
+                hinted.reset();
+            }
+            for k in 0..2 {
+                let right = arm_sample(&m, k);
+                let mut off = right;
+                off.qm_rad[1] = f32::from_bits(off.qm_rad[1].to_bits() ^ 1);
+                match next() % 6 {
+                    0 => {}
+                    1 => hinted.prepare_arm(k, &right),
+                    2 => hinted.prepare_arm(k, &off),
+                    3 => {
+                        hinted.prepare_arm(k, &right);
+                        hinted.prepare_arm(k, &right);
+                    }
+                    4 => {
+                        hinted.prepare_arm(k, &right);
+                        hinted.prepare_arm(k, &off);
+                    }
+                    _ => hinted.prepare_arm(1 - k, &right),
+                }
+            }
+            used +=
+                usize::from(hinted.prepared_for(0, &m)) + usize::from(hinted.prepared_for(1, &m));
+            let (a, b) = (plain.step(&m), hinted.step(&m));
+            assert_eq!(bits(&a), bits(&b), "step {step}");
+            assert!(
+                hinted.prep.iter().all(|p| p.key.is_none()),
+                "a step forgets what was prepared"
+            );
+        }
+        // Cases 1 and 3 of six per arm: about a third of 1 200.
+        assert!(used > 250, "prepared work used {used} times");
     }
 
     #[test]

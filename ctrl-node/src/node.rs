@@ -21,7 +21,7 @@ use can_protocol::{
     FrameKind, FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, RejectReason,
     Sender, Status, StepCost, Telemetry, TorqueCmd, TxCounter, CYCLE_US, LOW_RATE_PERIOD,
 };
-use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement, ModelFault};
+use ctrl_core::{ArmSample, ControlOutput, Controller, ControllerConfig, Measurement, ModelFault};
 
 use crate::assembler::{Assembler, Offer, Part};
 use crate::law::ControlLaw;
@@ -438,7 +438,20 @@ impl<L: ControlLaw> Node<L> {
         }
         match part {
             Part::Start(cs, _) => self.take_cycle_start(&cs),
-            Part::Joint(arm, js, tag) => self.plausible.take(arm, &js, tag),
+            Part::Joint(arm, js, tag) => {
+                self.plausible.take(arm, &js, tag);
+                // The set is not complete yet (Forces comes last): the law may do this arm's
+                // share of the step now, while the rest of the set is on the bus.
+                if offer == Offer::Pending && self.sm.torque_enabled() {
+                    let sample = ArmSample {
+                        q_rad: js.q_rad,
+                        qd_rad_s: js.qd_rad_s,
+                        qm_rad: js.qm_rad,
+                        qmd_rad_s: js.qmd_rad_s,
+                    };
+                    self.law.prepare_arm(arm, &sample);
+                }
+            }
             Part::Forces(..) => {}
         }
         if offer == Offer::Complete {

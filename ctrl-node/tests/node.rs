@@ -1,7 +1,7 @@
 //! Node-level behaviour, including every fault reaction of `docs/protocol.md`, "Fault reactions".
 
 use can_protocol::*;
-use ctrl_core::{ControlOutput, Measurement};
+use ctrl_core::{ArmSample, ControlOutput, Measurement};
 use ctrl_node::{ControlLaw, Node, NodeConfig};
 
 /// A control law that records every call and returns a fixed output.
@@ -13,6 +13,8 @@ struct Probe {
     output: ControlOutput,
     /// When not empty: `output.e_track_m` of step i is `e_track_pattern[i % len]`.
     e_track_pattern: Vec<f32>,
+    /// `prepare_arm` calls: (steps taken before it, arm, sample).
+    prepared: Vec<(usize, usize, ArmSample)>,
 }
 
 impl ControlLaw for Probe {
@@ -32,6 +34,9 @@ impl ControlLaw for Probe {
         }
         self.steps.push(*m);
         self.output
+    }
+    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample) {
+        self.prepared.push((self.steps.len(), arm, *sample));
     }
     fn reset(&mut self) {
         self.resets += 1;
@@ -270,6 +275,42 @@ fn normal_operation_and_schedule() {
     assert_eq!(h.torque_cmds().last().unwrap().u_nm, [0.0; 4]);
     assert_eq!(h.steps(), 200);
     assert_eq!(h.node.counters().rejected_total(), 0);
+}
+
+#[test]
+fn joint_states_before_the_completing_frame_are_handed_to_the_law_ahead_of_its_step() {
+    // Arm `arm`'s part of the measurement of step `i` (the decoded, quantised sample).
+    let sample = |h: &Hil, i: usize, arm: usize| {
+        let m = &h.node.law().steps[i];
+        let pick = |v: &[f32; 4]| [v[2 * arm], v[2 * arm + 1]];
+        ArmSample {
+            q_rad: pick(&m.q_rad),
+            qd_rad_s: pick(&m.qd_rad_s),
+            qm_rad: pick(&m.qm_rad),
+            qmd_rad_s: pick(&m.qmd_rad_s),
+        }
+    };
+    // Ready: no step, so nothing to prepare.
+    let mut h = Hil::new();
+    h.cycle();
+    assert_eq!(h.node.state(), NodeState::Ready);
+    assert!(h.node.law().prepared.is_empty());
+    // Running, frames in the HIL's order (CycleStart, arm 1, arm 2, Forces): both arms
+    // prepared, with the samples that step then gets, before that step.
+    let mut h = Hil::running();
+    let (i, n) = (h.steps(), h.node.law().prepared.len());
+    h.cycle();
+    assert_eq!(h.steps(), i + 1);
+    assert_eq!(
+        h.node.law().prepared[n..],
+        [(i, 0, sample(&h, i, 0)), (i, 1, sample(&h, i, 1))]
+    );
+    // Forces before arm 2: arm 2's frame completes the set and runs the step itself, so only
+    // arm 1 is prepared.
+    let (i, n) = (h.steps(), h.node.law().prepared.len());
+    h.cycle_with(|_, f| f.swap(2, 3));
+    assert_eq!(h.steps(), i + 1);
+    assert_eq!(h.node.law().prepared[n..], [(i, 0, sample(&h, i, 0))]);
 }
 
 #[test]

@@ -32,7 +32,7 @@ fi
 cargo build --release -q -p host-hil
 if [ -n "${PROFILE_AFTER_WALL_S:-}" ]; then
     mon="$out/monitor.sock"
-    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
+    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle 0 --out "$out" --quiet \
         --qemu-arg=-singlestep --qemu-arg=-monitor --qemu-arg="unix:$mon,server,nowait" \
         --qemu-arg=-D --qemu-arg="$trace" >/dev/null &
     hil=$!
@@ -49,7 +49,7 @@ time.sleep(0.2)
 PY
     wait "$hil"
 else
-    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --out "$out" --quiet \
+    ./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle 0 --out "$out" --quiet \
         --qemu-arg=-singlestep --qemu-arg=-d --qemu-arg=exec,nochain --qemu-arg=-D --qemu-arg="$trace" >/dev/null
 fi
 python3 tests/firmware/step_profile.py "$trace" target/firmware/qemu.elf "$@"
