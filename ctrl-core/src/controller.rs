@@ -411,17 +411,54 @@ fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2]) -> [u32; 6] {
     ]
 }
 
+/// Everything of a step that needs no force measurement ([`Controller::kinematic`]): step 1
+/// up to the force loops, and what steps 2 and 3 and the disturbance observer take from it per
+/// arm. With both arms' samples and the time it can be done ahead of the `Forces` frame.
+#[derive(Clone, Copy, Debug)]
+struct Kinematic {
+    /// Object position and velocity (arm 1's wrist).
+    x: Vector2<f32>,
+    xd: Vector2<f32>,
+    /// The trajectory's own sample.
+    target: RefSample<f32>,
+    /// Position error against the blended reference.
+    e: f32,
+    /// Commanded object acceleration.
+    x1dd_c: f32,
+    /// ∫e and â after this step (the step stores them).
+    e_int_m_s: f32,
+    a_hat: [f32; 3],
+    /// Per arm: step 2's σ = J⁻¹·h·s and step 3's q̈ = J⁻¹·(h·ẍ1_c − J̇q̇).
+    sigma: [Vector2<f32>; 2],
+    qdd_hat: [Vector2<f32>; 2],
+    /// The disturbance observer's filtered ẋ1 after this step, and per arm its model
+    /// D·q̈_est + C q̇ + G without the Jᵀ F_e term (zeros when the observer is off).
+    dob_v_m_s: f32,
+    dob_model_nm: [Vector2<f32>; 2],
+}
+
+/// [`Kinematic`] done ahead, and the time it was done for.
+#[derive(Clone, Copy, Debug)]
+struct KinematicPre {
+    /// Bit pattern of the step's t_s. Valid only with both arms' [`Prepared`] matching the
+    /// step's measurement (it is built from them and dropped whenever one changes).
+    t_bits: u32,
+    kin: Kinematic,
+}
+
 /// What step 1 ([`Controller::link_torque`]) hands to steps 2 and 3 and the output.
 #[derive(Clone, Copy, Debug)]
 struct LinkTorque {
+    /// Per-arm σ and q̈ of steps 2 and 3 (from [`Kinematic`]).
+    sigma: [Vector2<f32>; 2],
+    qdd_hat: [Vector2<f32>; 2],
     /// Object position and velocity (arm 1's wrist).
     x: Vector2<f32>,
     xd: Vector2<f32>,
     /// The trajectory's own sample (the telemetry's error is against it, not the blend).
     target: RefSample<f32>,
-    /// Position error against the blended reference and the sliding variable.
+    /// Position error against the blended reference.
     e: f32,
-    s: f32,
     /// Commanded object acceleration.
     x1dd_c: f32,
     /// Force errors: λ − λ_d and arm 1's internal force minus F_Id.
@@ -467,6 +504,8 @@ pub struct Controller {
     crossing: bool,
     /// Per arm, what [`Controller::prepare_arm`] did ahead of the coming step.
     prep: [Prepared; 2],
+    /// The step's force-free part, done ahead once both arms were prepared.
+    kin_pre: Option<KinematicPre>,
 }
 
 impl Controller {
@@ -496,6 +535,7 @@ impl Controller {
             dob_f_nm: [0.0; 4],
             crossing: false,
             prep: [Prepared::NONE; 2],
+            kin_pre: None,
         }
     }
 
@@ -534,6 +574,9 @@ impl Controller {
     /// the step, run when the last frame of the sensor set arrives, has less left to do. The
     /// node calls it when the arm's `JointState` arrives, before the `Forces` frame that
     /// completes the set: the work is done while the rest of the set is still on the bus.
+    /// Once both arms are prepared (and the controller has started), everything else that
+    /// needs no force measurement is done too ([`Controller::kinematic`], for the step at
+    /// `t_s`).
     ///
     /// A hint, never a change of result: the step uses the prepared work only where its
     /// measurement holds bit for bit the same q, q̇ and q_m for that arm, computes it itself
@@ -542,7 +585,7 @@ impl Controller {
     ///
     /// # Panics
     /// If `k > 1`.
-    pub fn prepare_arm(&mut self, k: usize, s: &ArmSample) {
+    pub fn prepare_arm(&mut self, k: usize, s: &ArmSample, t_s: f32) {
         let km = self.cfg.km_nm_rad;
         let terms = self.cfg.arms[k].terms(
             &Vector2::new(s.q_rad[0], s.q_rad[1]),
@@ -567,6 +610,22 @@ impl Controller {
             terms,
             w_hat_nm,
         };
+        self.kin_pre = None;
+        if let (true, Some(key0), Some(_), Some(a), Some(b)) = (
+            self.started,
+            self.prep[0].key,
+            self.prep[1].key,
+            self.prep[0].terms,
+            self.prep[1].terms,
+        ) {
+            // Arm 1's q̇ is in its key (words 2 and 3).
+            let qd0 = Vector2::new(f32::from_bits(key0[2]), f32::from_bits(key0[3]));
+            let kin = self.kinematic(&[a, b], qd0, t_s);
+            self.kin_pre = Some(KinematicPre {
+                t_bits: t_s.to_bits(),
+                kin,
+            });
+        }
     }
 
     /// Whether arm `k`'s prepared work was done for the measurement `m`.
@@ -679,27 +738,21 @@ impl Controller {
 
     /// The link-torque disturbance observer (`Gains::dob_tau_s`): per joint
     /// f̂ ← f̂ + a·(ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) − f̂), with the measured wrist forces and q̈
-    /// from a filtered derivative of ẋ1, added to w_d in proportion to the compensation level.
+    /// from a filtered derivative of ẋ1 (`model_nm`: D q̈ + C q̇ + G per arm, from
+    /// [`Controller::kinematic`]), added to w_d in proportion to the compensation level.
     /// `update` false holds f̂ (conditional integration).
+    #[inline(always)]
     fn disturbance_observer(
         &mut self,
         arms: &[ArmTerms<f32>; 2],
         fe: &[Vector2<f32>; 2],
-        x1d_m_s: f32,
+        model_nm: &[Vector2<f32>; 2],
         update: bool,
         w_d: &mut [Vector2<f32>; 2],
     ) {
-        if !self.dob_v_m_s.is_finite() {
-            self.dob_v_m_s = x1d_m_s;
-        }
         let a = self.k.a_dob;
-        let x1dd_est = (x1d_m_s - self.dob_v_m_s) * self.k.inv_dob_tau;
-        self.dob_v_m_s += a * (x1d_m_s - self.dob_v_m_s);
-        let h = self.k.con.h;
         for k in 0..2 {
-            let t = &arms[k];
-            let qdd = t.j_inv * (h * x1dd_est - t.jd_qd);
-            let model = t.d * qdd + t.c_qd + t.g + t.j.transpose() * fe[k];
+            let model = model_nm[k] + arms[k].j.transpose() * fe[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 if update {
@@ -792,6 +845,9 @@ impl Controller {
             self.prep[0].w_hat_nm.filter(|_| ready[0]),
             self.prep[1].w_hat_nm.filter(|_| ready[1]),
         ];
+        let t_bits = m.t_s.to_bits();
+        let pre_kin =
+            ready[0] && ready[1] && matches!(self.kin_pre, Some(ref p) if p.t_bits == t_bits);
         // Built in place here, not in a helper returning them: on the M4F an `Option` of the
         // two arms' terms returned from a function cost ~200 instructions of copies per step
         // (measured under QEMU on 2026-12-16).
@@ -818,6 +874,7 @@ impl Controller {
             _ => {
                 self.prep[0].key = None;
                 self.prep[1].key = None;
+                self.kin_pre = None;
                 *out = ControlOutput {
                     model_fault: ModelFault::Singular,
                     ..ControlOutput::default()
@@ -831,9 +888,13 @@ impl Controller {
             self.start(m, &arms, &tau);
         }
         self.observe(&tau, pre_w_hat);
-        let lt = self.link_torque(m, &arms, qd0);
-        let tau_d = self.transmission_torque(&arms, &tau, &lt);
-        let (u, limited) = self.motor_torque(&arms, &tau, &tau_dot, &lt, &tau_d);
+        let kin = match self.kin_pre.take() {
+            Some(p) if pre_kin => p.kin,
+            _ => self.kinematic(&arms, qd0, m.t_s),
+        };
+        let lt = self.link_torque(m, &arms, &kin);
+        let tau_d = self.transmission_torque(&tau, &lt);
+        let (u, limited) = self.motor_torque(&tau, &tau_dot, &lt, &tau_d);
         // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
         // is built from (a saturated u can look finite when its input is not), and the measured
         // force errors, which the integrators ignore while a crossing holds them.
@@ -882,50 +943,104 @@ impl Controller {
         }
     }
 
-    /// Step 1: the desired link torque w_d (paper eqs. 11, 41–42): the sliding variable s of
-    /// the position loop, the adaptive robust term, the integral force loops, the closed
-    /// chain's inverse dynamics, and the disturbance observer's estimate on top.
+    /// The part of a step that needs no force measurement, from the arms' terms, arm 1's q̇
+    /// and the time, without changing any state: step 1's position loop (reference, error,
+    /// sliding variable, the adaptive robust term and its adaptation law, ẍ1_c), and per arm
+    /// σ, q̈ and the disturbance observer's kinematic model. What it would change (∫e, â, the
+    /// observer's filtered ẋ1) it returns; [`Controller::link_torque`] stores it.
     #[inline(always)]
-    fn link_torque(
-        &mut self,
-        m: &Measurement,
-        arms: &[ArmTerms<f32>; 2],
-        qd0: Vector2<f32>,
-    ) -> LinkTorque {
+    fn kinematic(&self, arms: &[ArmTerms<f32>; 2], qd0: Vector2<f32>, t_s: f32) -> Kinematic {
         // Borrowed, not copied: the configuration is ~360 bytes, a memcpy of ~280 instructions
         // per step on the M4F.
         let cfg = &self.cfg;
         let g = &cfg.gains;
         let dt = cfg.dt_s;
-        let t = m.t_s - self.t0_s;
+        let t = t_s - self.t0_s;
         let x = wrist(&cfg.arms[0], &arms[0]);
         let xd = arms[0].j * qd0;
-        let target = cfg.trajectory.at(m.t_s);
+        let target = cfg.trajectory.at(t_s);
         let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
         let e = x[0] - r.x_m;
         let e_dot = xd[0] - r.xd_m_s;
         let s = e_dot + g.lambda1_per_s * e + g.ki_per_s2 * self.e_int_m_s;
         // Conditional integration: the integrators hold while a backlash crossing is under way.
-        let integrate = !self.crossing;
-        if integrate {
-            self.e_int_m_s += e * dt;
-        }
+        let e_int_m_s = if self.crossing {
+            self.e_int_m_s
+        } else {
+            self.e_int_m_s + e * dt
+        };
 
         // Adaptive robust term (42): regressor (1, ‖x‖, ‖ẋ‖²), dead zone `adapt_deadzone_m_s`.
         let reg = [1.0, x.norm_squared().sqrt_l(), xd.norm_squared()];
         let rho = (self.a_hat[0] * reg[0] + self.a_hat[1] * reg[1] + self.a_hat[2] * reg[2])
             * sat(s * self.k.inv_phi);
         let dz = self.k.adapt_deadzone;
+        let mut a_hat = self.a_hat;
         if s.abs() > dz {
             for k in 0..3 {
-                self.a_hat[k] = clamp(
-                    self.a_hat[k] + g.kappa * reg[k] * (s.abs() - dz) * dt,
+                a_hat[k] = clamp(
+                    a_hat[k] + g.kappa * reg[k] * (s.abs() - dz) * dt,
                     0.0,
                     g.a_max[k],
                 );
             }
         }
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
+
+        let h = self.k.con.h;
+        let mut sigma = [Vector2::zeros(); 2];
+        let mut qdd_hat = [Vector2::zeros(); 2];
+        for k in 0..2 {
+            sigma[k] = arms[k].j_inv * h * s;
+            qdd_hat[k] = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+        }
+        // The disturbance observer's q̈ from a filtered derivative of ẋ1.
+        let mut dob_v_m_s = self.dob_v_m_s;
+        let mut dob_model_nm = [Vector2::zeros(); 2];
+        if g.dob_tau_s > 0.0 {
+            if !dob_v_m_s.is_finite() {
+                dob_v_m_s = xd[0];
+            }
+            let x1dd_est = (xd[0] - dob_v_m_s) * self.k.inv_dob_tau;
+            dob_v_m_s += self.k.a_dob * (xd[0] - dob_v_m_s);
+            for k in 0..2 {
+                let t = &arms[k];
+                let qdd = t.j_inv * (h * x1dd_est - t.jd_qd);
+                dob_model_nm[k] = t.d * qdd + t.c_qd + t.g;
+            }
+        }
+        Kinematic {
+            x,
+            xd,
+            target,
+            e,
+            x1dd_c,
+            e_int_m_s,
+            a_hat,
+            sigma,
+            qdd_hat,
+            dob_v_m_s,
+            dob_model_nm,
+        }
+    }
+
+    /// Step 1: the desired link torque w_d (paper eqs. 11, 41–42): the sliding variable s of
+    /// the position loop and the adaptive robust term ([`Controller::kinematic`], whose state
+    /// changes are stored here), the integral force loops, the closed chain's inverse
+    /// dynamics, and the disturbance observer's estimate on top.
+    #[inline(always)]
+    fn link_torque(
+        &mut self,
+        m: &Measurement,
+        arms: &[ArmTerms<f32>; 2],
+        kin: &Kinematic,
+    ) -> LinkTorque {
+        let integrate = !self.crossing;
+        self.e_int_m_s = kin.e_int_m_s;
+        self.a_hat = kin.a_hat;
+        let cfg = &self.cfg;
+        let g = &cfg.gains;
+        let dt = cfg.dt_s;
 
         // Force loops (integral form).
         let fe = [
@@ -943,22 +1058,24 @@ impl Controller {
         }
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let mut w_d = chain_inverse_with(&cfg.object, &self.k.con, arms, x1dd_c, lambda_c, f_c);
+        let mut w_d = chain_inverse_with(&cfg.object, &self.k.con, arms, kin.x1dd_c, lambda_c, f_c);
         let dob_on = g.dob_tau_s > 0.0;
         // Compensation level, ramped over comp_ramp_s on every switch.
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
         self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
         if dob_on {
-            self.disturbance_observer(arms, &fe, xd[0], integrate, &mut w_d);
+            self.dob_v_m_s = kin.dob_v_m_s;
+            self.disturbance_observer(arms, &fe, &kin.dob_model_nm, integrate, &mut w_d);
         }
         LinkTorque {
-            x,
-            xd,
-            target,
-            e,
-            s,
-            x1dd_c,
+            sigma: kin.sigma,
+            qdd_hat: kin.qdd_hat,
+            x: kin.x,
+            xd: kin.xd,
+            target: kin.target,
+            e: kin.e,
+            x1dd_c: kin.x1dd_c,
             e_lambda,
             e_f,
             w_d,
@@ -970,19 +1087,13 @@ impl Controller {
     /// of `Gains::reversal_band_nm`), minus the robust term γ·sat(σ), blended with the
     /// uncompensated τ_d = w_d by the compensation level.
     #[inline(always)]
-    fn transmission_torque(
-        &mut self,
-        arms: &[ArmTerms<f32>; 2],
-        tau: &[f32; 4],
-        lt: &LinkTorque,
-    ) -> [f32; 4] {
+    fn transmission_torque(&mut self, tau: &[f32; 4], lt: &LinkTorque) -> [f32; 4] {
         let g = &self.cfg.gains;
         let hyst = self.cfg.hysteresis;
         let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
-        let h = self.k.con.h;
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
-            let sigma = arms[k].j_inv * h * lt.s;
+            let sigma = lt.sigma[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = lt.w_d[k][i];
@@ -1012,7 +1123,6 @@ impl Controller {
     #[inline(always)]
     fn motor_torque(
         &mut self,
-        arms: &[ArmTerms<f32>; 2],
         tau: &[f32; 4],
         tau_dot: &[f32; 4],
         lt: &LinkTorque,
@@ -1025,12 +1135,11 @@ impl Controller {
         let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
         let inv_p_tau_phi = self.k.inv_p_tau_phi;
         let headroom = g.u_headroom_frac;
-        let h = self.k.con.h;
         let mut u = [0.0f32; 4];
         let mut limited = false;
         let mut crossing = false;
         for k in 0..2 {
-            let qdd_hat = arms[k].j_inv * (h * lt.x1dd_c - arms[k].jd_qd);
+            let qdd_hat = lt.qdd_hat[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 let jm_bar = self.k.jm_bar;
@@ -1083,6 +1192,8 @@ impl Controller {
     /// without a Stop/Start. NaN passes through (the model-fault probe has already seen it).
     /// The bounds never act in a good run (`Gains::e_int_max_m_s` and below say by how much).
     pub fn bound_states(&mut self) {
+        // What was prepared from the unbounded states is stale.
+        self.kin_pre = None;
         let g = &self.cfg.gains;
         let (e_max, f_max) = (g.e_int_max_m_s, g.force_int_max_n_s);
         let (tc_max, tcd_max) = (g.tau_c_max_nm, g.tau_c_rate_max_nm_s);
@@ -1225,8 +1336,9 @@ mod tests {
                 xd_m_s: 0.0,
                 xdd_m_s2: 0.0,
             },
+            sigma: [Vector2::zeros(); 2],
+            qdd_hat: [Vector2::zeros(); 2],
             e: 0.0,
-            s: 0.0,
             x1dd_c: 0.0,
             e_lambda: 0.0,
             e_f: Vector2::zeros(),
@@ -1272,8 +1384,9 @@ mod tests {
         // Two controllers see the same 600 measurements (a wandering pose, motor angles and
         // forces, with a reset in the middle); the second is also handed `prepare_arm` calls:
         // none, the right sample, a sample one bit off, the right one twice, a wrong one
-        // after the right one, or for the wrong arm. Their outputs must agree to the bit, and
-        // the right sample must actually be used.
+        // after the right one, or for the wrong arm, mostly for the step's time and sometimes
+        // for the next; and now and then the states are bounded in between. Their outputs
+        // must agree to the bit, and the right samples must actually be used.
         let (mut plain, m0) = at_rest();
         let mut hinted = plain.clone();
         let mut rng = 0x2545_f491_u32;
@@ -1284,7 +1397,7 @@ mod tests {
             rng
         };
         let r = |v: u32| (v % 2001) as f32 * 1e-3 - 1.0;
-        let mut used = 0;
+        let (mut used, mut used_kin) = (0, 0);
         let mut m = m0;
         for step in 0..600u32 {
             m.t_s = step as f32 * 1e-3;
@@ -1304,32 +1417,47 @@ mod tests {
                 let right = arm_sample(&m, k);
                 let mut off = right;
                 off.qm_rad[1] = f32::from_bits(off.qm_rad[1].to_bits() ^ 1);
+                let t = if next() % 4 == 0 { m.t_s + 1e-3 } else { m.t_s };
                 match next() % 6 {
                     0 => {}
-                    1 => hinted.prepare_arm(k, &right),
-                    2 => hinted.prepare_arm(k, &off),
+                    1 => hinted.prepare_arm(k, &right, t),
+                    2 => hinted.prepare_arm(k, &off, t),
                     3 => {
-                        hinted.prepare_arm(k, &right);
-                        hinted.prepare_arm(k, &right);
+                        hinted.prepare_arm(k, &right, t);
+                        hinted.prepare_arm(k, &right, t);
                     }
                     4 => {
-                        hinted.prepare_arm(k, &right);
-                        hinted.prepare_arm(k, &off);
+                        hinted.prepare_arm(k, &right, t);
+                        hinted.prepare_arm(k, &off, t);
                     }
-                    _ => hinted.prepare_arm(1 - k, &right),
+                    _ => hinted.prepare_arm(1 - k, &right, t),
                 }
             }
+            if next() % 10 == 0 {
+                // Bounding the states between preparing and stepping drops what was prepared
+                // from them (`step` bounds after each step, so both see the same states).
+                hinted.bound_states();
+                plain.bound_states();
+            }
+            let both = hinted.prepared_for(0, &m) && hinted.prepared_for(1, &m);
             used +=
                 usize::from(hinted.prepared_for(0, &m)) + usize::from(hinted.prepared_for(1, &m));
+            let t_bits = m.t_s.to_bits();
+            used_kin += usize::from(both && hinted.kin_pre.is_some_and(|p| p.t_bits == t_bits));
             let (a, b) = (plain.step(&m), hinted.step(&m));
             assert_eq!(bits(&a), bits(&b), "step {step}");
             assert!(
-                hinted.prep.iter().all(|p| p.key.is_none()),
+                hinted.prep.iter().all(|p| p.key.is_none()) && hinted.kin_pre.is_none(),
                 "a step forgets what was prepared"
             );
         }
         // Cases 1 and 3 of six per arm: about a third of 1 200.
-        assert!(used > 250, "prepared work used {used} times");
+        assert!(used > 250, "prepared arm work used {used} times");
+        // Both arms right, at the step's time, not bounded since: ~1/9 · 3/4 · 9/10 of 600.
+        assert!(
+            used_kin > 20,
+            "prepared force-free part used {used_kin} times"
+        );
     }
 
     #[test]
@@ -1341,7 +1469,7 @@ mod tests {
         c.tau_c_nm = sn.tau;
         c.tau_c_dot_nm_s = [0.0; 4];
         let lt = still();
-        let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &sn.tau);
+        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &sn.tau);
         for j in 0..4 {
             assert!(near(u[j], 5.0, 1e-5), "joint {j}: {}", u[j]);
         }
@@ -1353,7 +1481,7 @@ mod tests {
         c.tau_c_nm = sn.tau;
         let mut tau_d = sn.tau;
         tau_d[2] += 0.01;
-        let (u, _) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &tau_d);
+        let (u, _) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &tau_d);
         // The nominal J_m is 5.5 kg·m² (the true plant's 5 plus 10 %), K_m 100 N·m/rad.
         assert_eq!((c.cfg.jm_kg_m2, c.cfg.km_nm_rad), (5.5, 100.0));
         let (a, dt, lam, jm_bar) = (225.0f64, 1e-3, 50.0, 5.5 / 100.0);
@@ -1376,7 +1504,7 @@ mod tests {
         let lt = still();
         let mut tau_d = sn.tau;
         tau_d[1] += 100.0;
-        let (u, limited) = c.motor_torque(&sn.arms, &sn.tau, &sn.tau_dot, &lt, &tau_d);
+        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &tau_d);
         assert!(!limited, "the clamp at u_max must not be needed");
         assert!(u[1] <= 180.0 + 2.0 * 0.5 && u[1] > 170.0, "u = {}", u[1]);
         assert!(c.tau_c_dot_nm_s[1] > 0.0 && c.tau_c_dot_nm_s[1] < 5.0);
@@ -1387,7 +1515,7 @@ mod tests {
         c2.k = Derived::new(&c2.cfg);
         let sn2 = sensed(&mut c2, &m);
         c2.tau_c_nm = sn2.tau;
-        let (u2, limited2) = c2.motor_torque(&sn2.arms, &sn2.tau, &sn2.tau_dot, &lt, &tau_d);
+        let (u2, limited2) = c2.motor_torque(&sn2.tau, &sn2.tau_dot, &lt, &tau_d);
         assert!(limited2 && u2[1] == 200.0, "u = {}", u2[1]);
     }
 

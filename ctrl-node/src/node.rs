@@ -449,7 +449,7 @@ impl<L: ControlLaw> Node<L> {
                         qm_rad: js.qm_rad,
                         qmd_rad_s: js.qmd_rad_s,
                     };
-                    self.law.prepare_arm(arm, &sample);
+                    self.law.prepare_arm(arm, &sample, self.law_time.s());
                 }
             }
             Part::Forces(..) => {}

@@ -35,7 +35,7 @@ impl ControlLaw for Probe {
         self.steps.push(*m);
         self.output
     }
-    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample) {
+    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample, _t_s: f32) {
         self.prepared.push((self.steps.len(), arm, *sample));
     }
     fn reset(&mut self) {
