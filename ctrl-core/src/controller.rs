@@ -931,16 +931,19 @@ impl Controller {
     /// where `prepare_arm` already advanced it for this τ).
     #[inline(always)]
     fn observe(&mut self, tau: &[f32; 4], pre: [Option<[f32; 2]>; 2]) {
-        for j in 0..4 {
-            self.w_hat_nm[j] = match pre[j / 2] {
-                Some(w) => w[j % 2],
-                None => self
-                    .cfg
-                    .hysteresis
-                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]),
-            };
-            self.tau_obs_nm[j] = tau[j];
+        for (k, pre) in pre.iter().enumerate() {
+            let j = 2 * k;
+            if let Some(w) = pre {
+                self.w_hat_nm[j] = w[0];
+                self.w_hat_nm[j + 1] = w[1];
+            } else {
+                let h = &self.cfg.hysteresis;
+                self.w_hat_nm[j] = h.advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
+                self.w_hat_nm[j + 1] =
+                    h.advance(self.w_hat_nm[j + 1], self.tau_obs_nm[j + 1], tau[j + 1]);
+            }
         }
+        self.tau_obs_nm = *tau;
     }
 
     /// The part of a step that needs no force measurement, from the arms' terms, arm 1's q̇

@@ -790,10 +790,27 @@ fn is_supervisor_fault(code: FaultCode) -> bool {
     )
 }
 
+/// The TorqueCmd signal range, N·m, in f32 at compile time (converting the table's f64 at run
+/// time is a soft-float call per bound on the M4F).
+const TORQUE_RANGE_NM: (f32, f32) = {
+    let s = &can_protocol::DEFS[FrameKind::TorqueCmd as usize].signals
+        [can_protocol::field::torque_cmd::U1_NM];
+    (s.min as f32, s.max as f32)
+};
+
 /// Clamp to the TorqueCmd signal range, so the torque in force equals what went on the bus.
+/// NaN stays NaN (as with `f32::clamp`).
 fn clamp_to_protocol(u: [f32; 4]) -> [f32; 4] {
-    let s = &FrameKind::TorqueCmd.def().signals[can_protocol::field::torque_cmd::U1_NM];
-    u.map(|x| x.clamp(s.min as f32, s.max as f32))
+    let (lo, hi) = TORQUE_RANGE_NM;
+    u.map(|x| {
+        if x < lo {
+            lo
+        } else if x > hi {
+            hi
+        } else {
+            x
+        }
+    })
 }
 
 /// The law's time: whole seconds and µs, advanced by the simulation-time steps of accepted

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Where the firmware's instructions go: attributes a QEMU instruction trace to functions.
 
-Usage: step_profile.py TRACE ELF [--top N] [--callers NAME]... [--worst N] [--cycles]
+Usage: step_profile.py TRACE ELF [--top N] [--callers NAME]... [--worst N] [--cycles] [--series]
 
 TRACE is a `qemu-system-arm -singlestep -d exec,nochain -D TRACE` log of the QEMU image (one
 line per executed instruction; tests/firmware/profile-step.sh records one from a HIL session).
@@ -22,6 +22,9 @@ instruction itself (llvm-symbolizer --inlining). Two views:
   (includes decoding the other frames of a cycle, the UART, the idle loop's wake-ups).
 
 Figures are inclusive (a function's count includes its callees) and per step.
+
+--series prints the instruction count of every measured step in order (where in the run the
+costly steps are).
 
 --cycles adds an estimate of the Cortex-M4F *cycles* of every measured step from the same trace:
 each executed instruction (disassembled with llvm-objdump) costs its cycles from the Cortex-M4
@@ -221,6 +224,9 @@ def main():
     want_cycles = "--cycles" in args
     if want_cycles:
         args.remove("--cycles")
+    want_series = "--series" in args
+    if want_series:
+        args.remove("--series")
     if "--worst" in args:
         i = args.index("--worst")
         worst_n = int(args[i + 1])
@@ -384,6 +390,9 @@ def main():
     n = len(step_windows)
     if n == 0:
         sys.exit("step_profile.py: no measured control step found in the trace")
+    if want_series:
+        # Every measured step in order (the first is the session's first control step).
+        print("instructions per measured step, in order: " + " ".join(map(str, step_windows)))
     step_windows.sort()
     print(f"measured steps: {n}, instructions min {step_windows[0]} median "
           f"{step_windows[n // 2]} max {step_windows[-1]} (trace lines repeating the previous "
