@@ -379,9 +379,11 @@ fn wrist(arm: &ArmParams<f32>, t: &ArmTerms<f32>) -> Vector2<f32> {
 /// Work of the coming step done ahead from one arm's joint sample ([`Controller::prepare_arm`]).
 #[derive(Clone, Copy, Debug)]
 struct Prepared {
-    /// Bit patterns of the sample's q, q̇ and q_m the work below was done for; `None`: nothing
-    /// prepared (or already used: every step clears it).
-    key: Option<[u32; 6]>,
+    /// Bit patterns of the sample (q, q̇, q_m, q̇_m) the work below was done for; `None`:
+    /// nothing prepared (or already used: every step clears it).
+    key: Option<[u32; 8]>,
+    /// The sample itself.
+    sample: ArmSample,
     /// The arm's terms at (q, q̇); `None` where the Jacobian is singular.
     terms: Option<ArmTerms<f32>>,
     /// The hysteresis observer of the arm's joints advanced to the sample's τ; `None` before
@@ -392,15 +394,21 @@ struct Prepared {
 impl Prepared {
     const NONE: Self = Self {
         key: None,
+        sample: ArmSample {
+            q_rad: [0.0; 2],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.0; 2],
+            qmd_rad_s: [0.0; 2],
+        },
         terms: None,
         w_hat_nm: None,
     };
 }
 
-/// The inputs the prepared work of arm `k` depends on, as bit patterns (a bit-for-bit match,
+/// An arm's sample as bit patterns (a bit-for-bit match,
 /// so that a step with prepared work gives the same output as one without).
 #[inline(always)]
-fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2]) -> [u32; 6] {
+fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2], qmd: [f32; 2]) -> [u32; 8] {
     [
         q[0].to_bits(),
         q[1].to_bits(),
@@ -408,6 +416,8 @@ fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2]) -> [u32; 6] {
         qd[1].to_bits(),
         qm[0].to_bits(),
         qm[1].to_bits(),
+        qmd[0].to_bits(),
+        qmd[1].to_bits(),
     ]
 }
 
@@ -428,39 +438,43 @@ struct Kinematic {
     /// ∫e and â after this step (the step stores them).
     e_int_m_s: f32,
     a_hat: [f32; 3],
-    /// Per arm: step 2's σ = J⁻¹·h·s and step 3's q̈ = J⁻¹·(h·ẍ1_c − J̇q̇).
+    /// Per arm: step 2's σ = J⁻¹·h·s.
     sigma: [Vector2<f32>; 2],
-    qdd_hat: [Vector2<f32>; 2],
+    /// Per joint, step 3's H_m = J_m·q̈ + τ (q̈ = J⁻¹·(h·ẍ1_c − J̇q̇)) and the bounds of the
+    /// command filter's τ̈_c from the torque headroom ([`Controller::headroom`]).
+    h_m_nm: [f32; 4],
+    bounds: [(f32, f32); 4],
     /// The disturbance observer's filtered ẋ1 after this step, and per arm its model
     /// D·q̈_est + C q̇ + G without the Jᵀ F_e term (zeros when the observer is off).
     dob_v_m_s: f32,
     dob_model_nm: [Vector2<f32>; 2],
 }
 
-/// [`Kinematic`] done ahead, and the time it was done for.
-#[derive(Clone, Copy, Debug)]
-struct KinematicPre {
-    /// Bit pattern of the step's t_s. Valid only with both arms' [`Prepared`] matching the
-    /// step's measurement (it is built from them and dropped whenever one changes).
-    t_bits: u32,
-    kin: Kinematic,
+impl Kinematic {
+    const ZERO: Self = Self {
+        x: Vector2::new(0.0, 0.0),
+        xd: Vector2::new(0.0, 0.0),
+        target: RefSample {
+            x_m: 0.0,
+            xd_m_s: 0.0,
+            xdd_m_s2: 0.0,
+        },
+        e: 0.0,
+        x1dd_c: 0.0,
+        e_int_m_s: 0.0,
+        a_hat: [0.0; 3],
+        sigma: [Vector2::new(0.0, 0.0); 2],
+        h_m_nm: [0.0; 4],
+        bounds: [(0.0, 0.0); 4],
+        dob_v_m_s: 0.0,
+        dob_model_nm: [Vector2::new(0.0, 0.0); 2],
+    };
 }
 
-/// What step 1 ([`Controller::link_torque`]) hands to steps 2 and 3 and the output.
+/// What step 1 ([`Controller::link_torque`]) adds to the step's [`Kinematic`] part for steps
+/// 2 and 3 and the output.
 #[derive(Clone, Copy, Debug)]
 struct LinkTorque {
-    /// Per-arm σ and q̈ of steps 2 and 3 (from [`Kinematic`]).
-    sigma: [Vector2<f32>; 2],
-    qdd_hat: [Vector2<f32>; 2],
-    /// Object position and velocity (arm 1's wrist).
-    x: Vector2<f32>,
-    xd: Vector2<f32>,
-    /// The trajectory's own sample (the telemetry's error is against it, not the blend).
-    target: RefSample<f32>,
-    /// Position error against the blended reference.
-    e: f32,
-    /// Commanded object acceleration.
-    x1dd_c: f32,
     /// Force errors: λ − λ_d and arm 1's internal force minus F_Id.
     e_lambda: f32,
     e_f: Vector2<f32>,
@@ -504,8 +518,13 @@ pub struct Controller {
     crossing: bool,
     /// Per arm, what [`Controller::prepare_arm`] did ahead of the coming step.
     prep: [Prepared; 2],
-    /// The step's force-free part, done ahead once both arms were prepared.
-    kin_pre: Option<KinematicPre>,
+    /// The step's force-free part: done ahead once both arms were prepared, or by the step
+    /// itself; steps 1–3 read it here (no copy of its ~140 bytes per step).
+    kin: Kinematic,
+    /// Bit pattern of the t_s `kin` was prepared for; `None`: not prepared (or used). Valid
+    /// only with both arms' [`Prepared`] matching the step's measurement (it is built from
+    /// them and dropped whenever one changes, and when the states are bounded).
+    kin_key: Option<u32>,
 }
 
 impl Controller {
@@ -535,7 +554,8 @@ impl Controller {
             dob_f_nm: [0.0; 4],
             crossing: false,
             prep: [Prepared::NONE; 2],
-            kin_pre: None,
+            kin: Kinematic::ZERO,
+            kin_key: None,
         }
     }
 
@@ -606,25 +626,31 @@ impl Controller {
             w
         });
         self.prep[k] = Prepared {
-            key: Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad)),
+            key: Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad, s.qmd_rad_s)),
+            sample: *s,
             terms,
             w_hat_nm,
         };
-        self.kin_pre = None;
-        if let (true, Some(key0), Some(_), Some(a), Some(b)) = (
+        self.kin_key = None;
+        if let (true, Some(_), Some(_), Some(a), Some(b)) = (
             self.started,
             self.prep[0].key,
             self.prep[1].key,
             self.prep[0].terms,
             self.prep[1].terms,
         ) {
-            // Arm 1's q̇ is in its key (words 2 and 3).
-            let qd0 = Vector2::new(f32::from_bits(key0[2]), f32::from_bits(key0[3]));
-            let kin = self.kinematic(&[a, b], qd0, t_s);
-            self.kin_pre = Some(KinematicPre {
-                t_bits: t_s.to_bits(),
-                kin,
-            });
+            let (s0, s1) = (&self.prep[0].sample, &self.prep[1].sample);
+            let mut tau = [0.0f32; 4];
+            let mut tau_dot = [0.0f32; 4];
+            for (k, s) in [s0, s1].into_iter().enumerate() {
+                for i in 0..2 {
+                    tau[2 * k + i] = km * (s.qm_rad[i] - s.q_rad[i]);
+                    tau_dot[2 * k + i] = km * (s.qmd_rad_s[i] - s.qd_rad_s[i]);
+                }
+            }
+            let qd0 = Vector2::new(s0.qd_rad_s[0], s0.qd_rad_s[1]);
+            self.kin = self.kinematic(&[a, b], qd0, t_s, &tau, &tau_dot);
+            self.kin_key = Some(t_s.to_bits());
         }
     }
 
@@ -639,11 +665,12 @@ impl Controller {
             [m.q_rad[a], m.q_rad[b]],
             [m.qd_rad_s[a], m.qd_rad_s[b]],
             [m.qm_rad[a], m.qm_rad[b]],
+            [m.qmd_rad_s[a], m.qmd_rad_s[b]],
         );
         // Word by word, not `key == now`: the array comparison is a `memcmp` call on the M4F
         // (~150 instructions per arm, measured under QEMU on 2026-12-17).
         let mut diff = 0u32;
-        for i in 0..6 {
+        for i in 0..8 {
             diff |= key[i] ^ now[i];
         }
         diff == 0
@@ -738,7 +765,7 @@ impl Controller {
 
     /// The link-torque disturbance observer (`Gains::dob_tau_s`): per joint
     /// f̂ ← f̂ + a·(ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) − f̂), with the measured wrist forces and q̈
-    /// from a filtered derivative of ẋ1 (`model_nm`: D q̈ + C q̇ + G per arm, from
+    /// from a filtered derivative of ẋ1 (D q̈ + C q̇ + G per arm from
     /// [`Controller::kinematic`]), added to w_d in proportion to the compensation level.
     /// `update` false holds f̂ (conditional integration).
     #[inline(always)]
@@ -746,13 +773,12 @@ impl Controller {
         &mut self,
         arms: &[ArmTerms<f32>; 2],
         fe: &[Vector2<f32>; 2],
-        model_nm: &[Vector2<f32>; 2],
         update: bool,
         w_d: &mut [Vector2<f32>; 2],
     ) {
         let a = self.k.a_dob;
         for k in 0..2 {
-            let model = model_nm[k] + arms[k].j.transpose() * fe[k];
+            let model = self.kin.dob_model_nm[k] + arms[k].j.transpose() * fe[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 if update {
@@ -761,6 +787,33 @@ impl Controller {
                 }
                 w_d[k][i] += self.comp_level * self.dob_f_nm[j];
             }
+        }
+    }
+
+    /// Torque headroom of joint `j`'s command filter acceleration, from step 3's H_m and the
+    /// measured τ, τ̇: u is affine in τ̈_c, u = u₀ + c_u·τ̈_c (the P_τ term's slope left out,
+    /// covered by the margin), so |u| ≤ f·u_max bounds τ̈_c to `[lo, hi]`; `lo > hi` (1, −1)
+    /// means no bound (`Gains::u_headroom_frac` 0). (Computing the bound only where the
+    /// unbounded u comes near it was measured on 2026-12-16 under QEMU: the mean step fell, the
+    /// worst one, which the budget is about, rose by ~330 instructions.)
+    #[inline(always)]
+    fn headroom(&self, j: usize, h_m: f32, tau: f32, tau_dot: f32) -> (f32, f32) {
+        let g = &self.cfg.gains;
+        if g.u_headroom_frac > 0.0 {
+            let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
+            let dt = self.cfg.dt_s;
+            let jm_bar = self.k.jm_bar;
+            let e0 = tau - (self.tau_c_nm[j] + self.tau_c_dot_nm_s[j] * dt);
+            let ed0 = tau_dot - self.tau_c_dot_nm_s[j];
+            let s0 = ed0 + lambda_tau * e0;
+            let u0 = h_m
+                - jm_bar * lambda_tau * ed0
+                - k_tau * s0
+                - p_tau * sat(s0 * self.k.inv_p_tau_phi);
+            let lim = g.u_headroom_frac * self.cfg.u_max_nm;
+            ((-lim - u0) * self.k.inv_c_u, (lim - u0) * self.k.inv_c_u)
+        } else {
+            (1.0, -1.0)
         }
     }
 
@@ -846,8 +899,7 @@ impl Controller {
             self.prep[1].w_hat_nm.filter(|_| ready[1]),
         ];
         let t_bits = m.t_s.to_bits();
-        let pre_kin =
-            ready[0] && ready[1] && matches!(self.kin_pre, Some(ref p) if p.t_bits == t_bits);
+        let pre_kin = ready[0] && ready[1] && self.kin_key == Some(t_bits);
         // Built in place here, not in a helper returning them: on the M4F an `Option` of the
         // two arms' terms returned from a function cost ~200 instructions of copies per step
         // (measured under QEMU on 2026-12-16).
@@ -874,7 +926,7 @@ impl Controller {
             _ => {
                 self.prep[0].key = None;
                 self.prep[1].key = None;
-                self.kin_pre = None;
+                self.kin_key = None;
                 *out = ControlOutput {
                     model_fault: ModelFault::Singular,
                     ..ControlOutput::default()
@@ -888,28 +940,29 @@ impl Controller {
             self.start(m, &arms, &tau);
         }
         self.observe(&tau, pre_w_hat);
-        let kin = match self.kin_pre.take() {
-            Some(p) if pre_kin => p.kin,
-            _ => self.kinematic(&arms, qd0, m.t_s),
-        };
-        let lt = self.link_torque(m, &arms, &kin);
+        self.kin_key = None;
+        if !pre_kin {
+            self.kin = self.kinematic(&arms, qd0, m.t_s, &tau, &tau_dot);
+        }
+        let lt = self.link_torque(m, &arms);
         let tau_d = self.transmission_torque(&tau, &lt);
-        let (u, limited) = self.motor_torque(&tau, &tau_dot, &lt, &tau_d);
+        let (u, limited) = self.motor_torque(&tau, &tau_dot, &tau_d);
         // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
         // is built from (a saturated u can look finite when its input is not), and the measured
         // force errors, which the integrators ignore while a crossing holds them.
         let w_d = &lt.w_d;
-        let mut probe = lt.x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
+        let kin = &self.kin;
+        let mut probe = kin.x1dd_c + w_d[0][0] + w_d[0][1] + w_d[1][0] + w_d[1][1];
         probe += lt.e_lambda + lt.e_f[0] + lt.e_f[1];
         for j in 0..4 {
             probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
         }
-        let (e_f, target) = (lt.e_f, lt.target);
+        let (e_f, target) = (lt.e_f, kin.target);
         *out = ControlOutput {
             u_nm: u,
             telemetry: Telemetry {
-                e_m: lt.x[0] - target.x_m,
-                ed_m_s: lt.xd[0] - target.xd_m_s,
+                e_m: kin.x[0] - target.x_m,
+                ed_m_s: kin.xd[0] - target.xd_m_s,
                 e_lambda_n: lt.e_lambda,
                 e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
             },
@@ -918,7 +971,7 @@ impl Controller {
             w_hat_nm: self.w_hat_nm,
             gains: self.a_hat,
             torque_limited: limited,
-            e_track_m: lt.e,
+            e_track_m: kin.e,
             model_fault: if probe.is_finite() {
                 ModelFault::None
             } else {
@@ -951,8 +1004,18 @@ impl Controller {
     /// sliding variable, the adaptive robust term and its adaptation law, ẍ1_c), and per arm
     /// σ, q̈ and the disturbance observer's kinematic model. What it would change (∫e, â, the
     /// observer's filtered ẋ1) it returns; [`Controller::link_torque`] stores it.
-    #[inline(always)]
-    fn kinematic(&self, arms: &[ArmTerms<f32>; 2], qd0: Vector2<f32>, t_s: f32) -> Kinematic {
+    ///
+    /// Out of line: one copy serves `prepare_arm` and the step's own fallback (flash: the
+    /// QEMU image was within 1 KiB of its 128 KiB with two inlined copies, 2026-12-17).
+    #[inline(never)]
+    fn kinematic(
+        &self,
+        arms: &[ArmTerms<f32>; 2],
+        qd0: Vector2<f32>,
+        t_s: f32,
+        tau: &[f32; 4],
+        tau_dot: &[f32; 4],
+    ) -> Kinematic {
         // Borrowed, not copied: the configuration is ~360 bytes, a memcpy of ~280 instructions
         // per step on the M4F.
         let cfg = &self.cfg;
@@ -992,10 +1055,16 @@ impl Controller {
 
         let h = self.k.con.h;
         let mut sigma = [Vector2::zeros(); 2];
-        let mut qdd_hat = [Vector2::zeros(); 2];
+        let mut h_m_nm = [0.0f32; 4];
+        let mut bounds = [(0.0f32, 0.0f32); 4];
         for k in 0..2 {
             sigma[k] = arms[k].j_inv * h * s;
-            qdd_hat[k] = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+            let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+            for i in 0..2 {
+                let j = 2 * k + i;
+                h_m_nm[j] = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
+                bounds[j] = self.headroom(j, h_m_nm[j], tau[j], tau_dot[j]);
+            }
         }
         // The disturbance observer's q̈ from a filtered derivative of ẋ1.
         let mut dob_v_m_s = self.dob_v_m_s;
@@ -1021,7 +1090,8 @@ impl Controller {
             e_int_m_s,
             a_hat,
             sigma,
-            qdd_hat,
+            h_m_nm,
+            bounds,
             dob_v_m_s,
             dob_model_nm,
         }
@@ -1032,15 +1102,10 @@ impl Controller {
     /// changes are stored here), the integral force loops, the closed chain's inverse
     /// dynamics, and the disturbance observer's estimate on top.
     #[inline(always)]
-    fn link_torque(
-        &mut self,
-        m: &Measurement,
-        arms: &[ArmTerms<f32>; 2],
-        kin: &Kinematic,
-    ) -> LinkTorque {
+    fn link_torque(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2]) -> LinkTorque {
         let integrate = !self.crossing;
-        self.e_int_m_s = kin.e_int_m_s;
-        self.a_hat = kin.a_hat;
+        self.e_int_m_s = self.kin.e_int_m_s;
+        self.a_hat = self.kin.a_hat;
         let cfg = &self.cfg;
         let g = &cfg.gains;
         let dt = cfg.dt_s;
@@ -1061,28 +1126,24 @@ impl Controller {
         }
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let mut w_d = chain_inverse_with(&cfg.object, &self.k.con, arms, kin.x1dd_c, lambda_c, f_c);
+        let mut w_d = chain_inverse_with(
+            &cfg.object,
+            &self.k.con,
+            arms,
+            self.kin.x1dd_c,
+            lambda_c,
+            f_c,
+        );
         let dob_on = g.dob_tau_s > 0.0;
         // Compensation level, ramped over comp_ramp_s on every switch.
         let target_rate = if self.compensation { 1.0 } else { 0.0 };
         let ramp = self.k.ramp;
         self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
         if dob_on {
-            self.dob_v_m_s = kin.dob_v_m_s;
-            self.disturbance_observer(arms, &fe, &kin.dob_model_nm, integrate, &mut w_d);
+            self.dob_v_m_s = self.kin.dob_v_m_s;
+            self.disturbance_observer(arms, &fe, integrate, &mut w_d);
         }
-        LinkTorque {
-            sigma: kin.sigma,
-            qdd_hat: kin.qdd_hat,
-            x: kin.x,
-            xd: kin.xd,
-            target: kin.target,
-            e: kin.e,
-            x1dd_c: kin.x1dd_c,
-            e_lambda,
-            e_f,
-            w_d,
-        }
+        LinkTorque { e_lambda, e_f, w_d }
     }
 
     /// Step 2: the desired transmission torque τ_d (paper eq. 40): w_d through the inverse
@@ -1096,7 +1157,7 @@ impl Controller {
         let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
-            let sigma = lt.sigma[k];
+            let sigma = self.kin.sigma[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = lt.w_d[k][i];
@@ -1120,7 +1181,8 @@ impl Controller {
     }
 
     /// Step 3: the motor torque u (paper eqs. 43–45) that makes τ follow the command filter's
-    /// τ_c, with the filter's acceleration bounded by the torque headroom; u clamped to
+    /// τ_c, with the filter's acceleration bounded by the torque headroom (both from
+    /// [`Controller::kinematic`]: H_m and the bounds need no force measurement); u clamped to
     /// ±u_max (`true`: a clamp was active). Also decides whether a backlash crossing is under
     /// way (`Gains::freeze_cross_nm`), which holds step 1's integrators on the next step.
     #[inline(always)]
@@ -1128,25 +1190,21 @@ impl Controller {
         &mut self,
         tau: &[f32; 4],
         tau_dot: &[f32; 4],
-        lt: &LinkTorque,
         tau_d: &[f32; 4],
     ) -> ([f32; 4], bool) {
         let cfg = &self.cfg;
         let g = &cfg.gains;
-        let dt = cfg.dt_s;
         let (lambda_tau, k_tau, p_tau) = (g.lambda_tau_per_s, g.k_tau, g.p_tau_nm);
-        let (jm, u_max, freeze_cross) = (cfg.jm_kg_m2, cfg.u_max_nm, g.freeze_cross_nm);
+        let (u_max, freeze_cross) = (cfg.u_max_nm, g.freeze_cross_nm);
         let inv_p_tau_phi = self.k.inv_p_tau_phi;
-        let headroom = g.u_headroom_frac;
         let mut u = [0.0f32; 4];
         let mut limited = false;
         let mut crossing = false;
         for k in 0..2 {
-            let qdd_hat = lt.qdd_hat[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 let jm_bar = self.k.jm_bar;
-                let h_m = jm * qdd_hat[i] + tau[j];
+                let h_m = self.kin.h_m_nm[j];
                 // u of step 3 for a τ̈_c, with the filter state it gives.
                 let u_for = |a: f32, (tc, tcd): (f32, f32)| {
                     let e_tau = tau[j] - tc;
@@ -1155,24 +1213,7 @@ impl Controller {
                     let v_tau_dot = a - lambda_tau * e_tau_dot;
                     jm_bar * v_tau_dot + h_m - k_tau * s_tau - p_tau * sat(s_tau * inv_p_tau_phi)
                 };
-                // Torque headroom of the filter's acceleration: u is affine in τ̈_c,
-                // u = u₀ + c_u·τ̈_c (the P_τ term's slope left out, covered by the margin), so
-                // |u| ≤ f·u_max bounds τ̈_c to [lo, hi]. (Computing the bound only where the
-                // unbounded u comes near it was measured on 2026-12-16 under QEMU: the mean step
-                // fell, the worst one, which the budget is about, rose by ~330 instructions.)
-                let (lo, hi) = if headroom > 0.0 {
-                    let e0 = tau[j] - (self.tau_c_nm[j] + self.tau_c_dot_nm_s[j] * dt);
-                    let ed0 = tau_dot[j] - self.tau_c_dot_nm_s[j];
-                    let s0 = ed0 + lambda_tau * e0;
-                    let u0 = h_m
-                        - jm_bar * lambda_tau * ed0
-                        - k_tau * s0
-                        - p_tau * sat(s0 * inv_p_tau_phi);
-                    let lim = headroom * u_max;
-                    ((-lim - u0) * self.k.inv_c_u, (lim - u0) * self.k.inv_c_u)
-                } else {
-                    (1.0, -1.0)
-                };
+                let (lo, hi) = self.kin.bounds[j];
                 let tau_c_dd = self.command_filter_accel(j, tau_d[j], lo, hi);
                 let next = self.command_filter_next(j, tau_c_dd);
                 let raw = u_for(tau_c_dd, next);
@@ -1196,7 +1237,7 @@ impl Controller {
     /// The bounds never act in a good run (`Gains::e_int_max_m_s` and below say by how much).
     pub fn bound_states(&mut self) {
         // What was prepared from the unbounded states is stale.
-        self.kin_pre = None;
+        self.kin_key = None;
         let g = &self.cfg.gains;
         let (e_max, f_max) = (g.e_int_max_m_s, g.force_int_max_n_s);
         let (tc_max, tcd_max) = (g.tau_c_max_nm, g.tau_c_rate_max_nm_s);
@@ -1329,20 +1370,16 @@ mod tests {
         Sensed { tau, tau_dot, arms }
     }
 
-    /// Step 1's result for an object at rest on its reference: no error, ẍ1_c = 0, w_d = 0.
-    fn still() -> LinkTorque {
+    /// Step 1 for an object at rest on its reference: no error, ẍ1_c = 0 (so q̈ = 0 and
+    /// H_m = τ), w_d = 0, and the headroom bounds of `c`'s state, set in `c`.
+    fn still(c: &mut Controller, sn: &Sensed) -> LinkTorque {
+        let bounds = core::array::from_fn(|j| c.headroom(j, sn.tau[j], sn.tau[j], sn.tau_dot[j]));
+        c.kin = Kinematic {
+            h_m_nm: sn.tau,
+            bounds,
+            ..Kinematic::ZERO
+        };
         LinkTorque {
-            x: Vector2::zeros(),
-            xd: Vector2::zeros(),
-            target: RefSample {
-                x_m: 0.0,
-                xd_m_s: 0.0,
-                xdd_m_s2: 0.0,
-            },
-            sigma: [Vector2::zeros(); 2],
-            qdd_hat: [Vector2::zeros(); 2],
-            e: 0.0,
-            x1dd_c: 0.0,
             e_lambda: 0.0,
             e_f: Vector2::zeros(),
             w_d: [Vector2::zeros(); 2],
@@ -1386,7 +1423,7 @@ mod tests {
     fn prepared_work_never_changes_a_step() {
         // Two controllers see the same 600 measurements (a wandering pose, motor angles and
         // forces, with a reset in the middle); the second is also handed `prepare_arm` calls:
-        // none, the right sample, a sample one bit off, the right one twice, a wrong one
+        // none, the right sample, a sample one bit off (q_m or q̇_m), the right one twice, a wrong one
         // after the right one, or for the wrong arm, mostly for the step's time and sometimes
         // for the next; and now and then the states are bounded in between. Their outputs
         // must agree to the bit, and the right samples must actually be used.
@@ -1419,7 +1456,11 @@ mod tests {
             for k in 0..2 {
                 let right = arm_sample(&m, k);
                 let mut off = right;
-                off.qm_rad[1] = f32::from_bits(off.qm_rad[1].to_bits() ^ 1);
+                if next() % 2 == 0 {
+                    off.qm_rad[1] = f32::from_bits(off.qm_rad[1].to_bits() ^ 1);
+                } else {
+                    off.qmd_rad_s[0] = f32::from_bits(off.qmd_rad_s[0].to_bits() ^ 1);
+                }
                 let t = if next() % 4 == 0 { m.t_s + 1e-3 } else { m.t_s };
                 match next() % 6 {
                     0 => {}
@@ -1446,11 +1487,11 @@ mod tests {
             used +=
                 usize::from(hinted.prepared_for(0, &m)) + usize::from(hinted.prepared_for(1, &m));
             let t_bits = m.t_s.to_bits();
-            used_kin += usize::from(both && hinted.kin_pre.is_some_and(|p| p.t_bits == t_bits));
+            used_kin += usize::from(both && hinted.kin_key == Some(t_bits));
             let (a, b) = (plain.step(&m), hinted.step(&m));
             assert_eq!(bits(&a), bits(&b), "step {step}");
             assert!(
-                hinted.prep.iter().all(|p| p.key.is_none()) && hinted.kin_pre.is_none(),
+                hinted.prep.iter().all(|p| p.key.is_none()) && hinted.kin_key.is_none(),
                 "a step forgets what was prepared"
             );
         }
@@ -1471,8 +1512,8 @@ mod tests {
         let sn = sensed(&mut c, &m);
         c.tau_c_nm = sn.tau;
         c.tau_c_dot_nm_s = [0.0; 4];
-        let lt = still();
-        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &sn.tau);
+        still(&mut c, &sn);
+        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &sn.tau);
         for j in 0..4 {
             assert!(near(u[j], 5.0, 1e-5), "joint {j}: {}", u[j]);
         }
@@ -1482,9 +1523,10 @@ mod tests {
         // e_τ = −a·dt², ė_τ = −a·dt, s_τ = ė_τ + Λ_τ·e_τ:
         // u = J̄_m(a − Λ_τ·ė_τ) + τ − K_τ·s_τ − P_τ·sat(s_τ/φ_τ).
         c.tau_c_nm = sn.tau;
+        still(&mut c, &sn);
         let mut tau_d = sn.tau;
         tau_d[2] += 0.01;
-        let (u, _) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &tau_d);
+        let (u, _) = c.motor_torque(&sn.tau, &sn.tau_dot, &tau_d);
         // The nominal J_m is 5.5 kg·m² (the true plant's 5 plus 10 %), K_m 100 N·m/rad.
         assert_eq!((c.cfg.jm_kg_m2, c.cfg.km_nm_rad), (5.5, 100.0));
         let (a, dt, lam, jm_bar) = (225.0f64, 1e-3, 50.0, 5.5 / 100.0);
@@ -1504,10 +1546,10 @@ mod tests {
         let (mut c, m) = at_rest();
         let sn = sensed(&mut c, &m);
         c.tau_c_nm = sn.tau;
-        let lt = still();
+        still(&mut c, &sn);
         let mut tau_d = sn.tau;
         tau_d[1] += 100.0;
-        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &lt, &tau_d);
+        let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &tau_d);
         assert!(!limited, "the clamp at u_max must not be needed");
         assert!(u[1] <= 180.0 + 2.0 * 0.5 && u[1] > 170.0, "u = {}", u[1]);
         assert!(c.tau_c_dot_nm_s[1] > 0.0 && c.tau_c_dot_nm_s[1] < 5.0);
@@ -1518,7 +1560,10 @@ mod tests {
         c2.k = Derived::new(&c2.cfg);
         let sn2 = sensed(&mut c2, &m);
         c2.tau_c_nm = sn2.tau;
-        let (u2, limited2) = c2.motor_torque(&sn2.tau, &sn2.tau_dot, &lt, &tau_d);
+        let (u2, limited2) = {
+            still(&mut c2, &sn2);
+            c2.motor_torque(&sn2.tau, &sn2.tau_dot, &tau_d)
+        };
         assert!(limited2 && u2[1] == 200.0, "u = {}", u2[1]);
     }
 
