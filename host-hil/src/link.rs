@@ -239,18 +239,50 @@ impl Bus for LoggedBus {
         self.inner.recv_timeout(timeout)
     }
 
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
+    }
+
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         self.inner.report()
+    }
+}
+
+/// Frame counts by [`FrameKind`] (index = discriminant): counted per frame without a name
+/// lookup; [`KindCounts::by_name`] gives the map `metrics.json` holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct KindCounts([u64; FrameKind::ALL.len()]);
+
+impl KindCounts {
+    /// Count one frame of `kind`.
+    fn bump(&mut self, kind: FrameKind) {
+        self.0[kind as usize] += 1;
+    }
+    /// Frames of `kind` counted.
+    pub fn get(&self, kind: FrameKind) -> u64 {
+        self.0[kind as usize]
+    }
+    /// All frames counted.
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+    /// The counts by frame name, only the frames counted at least once.
+    pub fn by_name(&self) -> BTreeMap<String, u64> {
+        FrameKind::ALL
+            .iter()
+            .filter(|k| self.get(**k) > 0)
+            .map(|k| (k.def().name.to_string(), self.get(*k)))
+            .collect()
     }
 }
 
 /// Counters of the link, reported in `metrics.json`.
 #[derive(Clone, Debug, Default)]
 pub struct LinkStats {
-    /// Frames sent by the plant, by frame name.
-    pub tx: BTreeMap<String, u64>,
-    /// Frames received and accepted, by frame name.
-    pub rx: BTreeMap<String, u64>,
+    /// Frames sent by the plant, by frame.
+    pub tx: KindCounts,
+    /// Frames received and accepted, by frame.
+    pub rx: KindCounts,
     /// Frames received and rejected, by reason.
     pub rejected: BTreeMap<String, u64>,
     /// Cycles whose command did not arrive in time.
@@ -273,8 +305,8 @@ pub struct LinkStats {
     /// The controller's control-step cost from its last Status frame (a firmware board's own
     /// DWT figure; `None` from a host node, or before the board's first report window).
     pub controller_step_cost: Option<can_protocol::StepCost>,
-    /// Frames sent with a saturated or NaN signal, by frame name.
-    pub tx_flagged: BTreeMap<String, u64>,
+    /// Frames sent with a saturated or NaN signal, by frame.
+    pub tx_flagged: KindCounts,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
     pub due_frames_missing: u64,
 }
@@ -310,6 +342,8 @@ pub struct CanLink {
     hb_count: u32,
     stop_on_fault: bool,
     commands: Option<MonitorCommands>,
+    /// Round-trip latencies are recorded (the default).
+    measure_latency: bool,
 }
 
 /// Where a live view's commands come from; shared by the sessions of one `hil run`.
@@ -354,7 +388,23 @@ impl CanLink {
             hb_count: 0,
             stop_on_fault: false,
             commands: None,
+            measure_latency: true,
         }
+    }
+
+    /// Record round-trip latencies (`latency_*` in `metrics.json`; on by default). Off, a
+    /// lockstep link over a bus that [answers inline](Bus::answers_inline) reads no clock
+    /// per cycle: its latency would only time the inline node's step on this thread, and it
+    /// waits for nothing that could time out (the metrics-only path of `hil campaign`).
+    pub fn set_measure_latency(&mut self, on: bool) {
+        self.measure_latency = on;
+    }
+
+    /// The cycle needs no clock: lockstep over a bus that answers inline, no latency recorded.
+    fn clock_free(&self) -> bool {
+        matches!(self.timing, Timing::Lockstep { .. })
+            && !self.measure_latency
+            && self.bus.answers_inline()
     }
 
     /// Send the commands a live view puts on `rx` (its Start, Stop, FaultReset keys), each at
@@ -395,11 +445,13 @@ impl CanLink {
         self.bus
             .send(&enc.frame)
             .map_err(|e| SessionError::Endpoint(e.to_string()))?;
-        let name = FrameKind::from_id(enc.frame.id()).map_or("?", |k| k.def().name);
-        bump(&mut self.stats.tx, name);
-        if !enc.report.is_clean() {
-            // A plant value outside a signal's range went out saturated (or NaN as invalid).
-            bump(&mut self.stats.tx_flagged, name);
+        // `enc` comes from `Message::encode`: its identifier is a protocol frame's.
+        if let Some(kind) = FrameKind::from_id(enc.frame.id()) {
+            self.stats.tx.bump(kind);
+            if !enc.report.is_clean() {
+                // A plant value outside a signal's range went out saturated (or NaN as invalid).
+                self.stats.tx_flagged.bump(kind);
+            }
         }
         Ok(())
     }
@@ -443,7 +495,7 @@ impl CanLink {
                 return None;
             }
         };
-        bump(&mut self.stats.rx, view.def().name);
+        self.stats.rx.bump(view.kind());
         match msg {
             Message::TorqueCmd(c) => {
                 self.last.u_nm = c.u_nm.map(f64::from);
@@ -480,19 +532,26 @@ impl CanLink {
         None
     }
 
-    /// Receive until the torque command for `cycle` arrives or `deadline` passes.
+    /// Receive until the torque command for `cycle` arrives or `deadline` passes (`None`: a
+    /// bus that answers inline, which never waits: until it has nothing more).
     fn await_command(
         &mut self,
         cycle: u32,
-        deadline: Instant,
+        deadline: Option<Instant>,
         sim_t_s: f64,
     ) -> Result<bool, SessionError> {
         loop {
-            let now = Instant::now();
-            if now >= deadline {
-                return Ok(false);
-            }
-            match self.bus.recv_timeout(deadline - now) {
+            let wait = match deadline {
+                Some(deadline) => {
+                    let now = Instant::now();
+                    if now >= deadline {
+                        return Ok(false);
+                    }
+                    deadline - now
+                }
+                None => Duration::ZERO,
+            };
+            match self.bus.recv_timeout(wait) {
                 Ok(Some(f)) => {
                     if self.accept(&f, sim_t_s) == Some(cycle) {
                         return Ok(true);
@@ -576,7 +635,7 @@ impl CanLink {
             Timing::Lockstep { timeout } => timeout.max(Duration::from_secs(2)),
             Timing::Realtime => Duration::from_secs(2),
         };
-        if !self.await_command(0, Instant::now() + wait, o.t_s)? {
+        if !self.await_command(0, Some(Instant::now() + wait), o.t_s)? {
             return Err(SessionError::Endpoint(format!(
                 "the controller did not answer the first sensor set within {:.1} s",
                 wait.as_secs_f64()
@@ -602,7 +661,7 @@ impl CanLink {
         }
         // The frames due in this cycle and how many of each had arrived before (fixed-size:
         // this runs every cycle, so no allocation).
-        let mut due: [(&'static str, u64); 3] = [("", 0); 3];
+        let mut due: [(FrameKind, u64); 3] = [(FrameKind::Telemetry, 0); 3];
         let mut n_due = 0;
         for k in [
             FrameKind::Telemetry,
@@ -610,28 +669,32 @@ impl CanLink {
             FrameKind::Status,
         ] {
             if k.def().schedule.due(cycle) {
-                let name = k.def().name;
-                due[n_due] = (name, self.stats.rx.get(name).copied().unwrap_or(0));
+                due[n_due] = (k, self.stats.rx.get(k));
                 n_due += 1;
             }
         }
         let due = &due[..n_due];
+        let clock_free = self.clock_free();
         let mut deadline = None;
         loop {
-            let missing = due
-                .iter()
-                .any(|(n, b)| self.stats.rx.get(*n).copied().unwrap_or(0) == *b);
+            let missing = due.iter().any(|(k, b)| self.stats.rx.get(*k) == *b);
             if !missing {
                 return Ok(());
             }
-            let deadline =
-                *deadline.get_or_insert_with(|| Instant::now() + Duration::from_millis(200));
-            let now = Instant::now();
-            if now >= deadline {
-                self.stats.due_frames_missing += 1;
-                return Ok(());
-            }
-            match self.bus.recv_timeout(deadline - now) {
+            // A bus that answers inline never waits: no deadline, nothing to time.
+            let wait = if clock_free {
+                Duration::ZERO
+            } else {
+                let deadline =
+                    *deadline.get_or_insert_with(|| Instant::now() + Duration::from_millis(200));
+                let now = Instant::now();
+                if now >= deadline {
+                    self.stats.due_frames_missing += 1;
+                    return Ok(());
+                }
+                deadline - now
+            };
+            match self.bus.recv_timeout(wait) {
                 Ok(Some(f)) => {
                     self.accept(&f, sim_t_s);
                 }
@@ -720,31 +783,35 @@ impl CanLink {
                 if due > now {
                     std::thread::sleep(due - now);
                 }
-                due
+                Some(due)
             }
-            Timing::Lockstep { .. } => Instant::now(),
+            Timing::Lockstep { .. } => None,
         };
         self.send_sensors(cycle, o)?;
-        let sent = Instant::now();
-        let deadline = match self.timing {
-            Timing::Lockstep { timeout } => sent + timeout,
-            Timing::Realtime => {
+        let sent = (!self.clock_free()).then(Instant::now);
+        let deadline = match (self.timing, sent) {
+            (_, None) => None,
+            (Timing::Lockstep { timeout }, Some(sent)) => Some(sent + timeout),
+            (Timing::Realtime, Some(sent)) => {
                 // The end of the cycle; but a plant that itself started the cycle late (the host
                 // stalled) gives the controller most of a cycle still, and counts an overrun of
                 // its own instead of blaming the controller.
+                let cycle_start = cycle_start.unwrap_or(sent);
                 let cycle = Duration::from_micros(u64::from(can_protocol::CYCLE_US));
                 if sent > cycle_start + cycle / 2 {
                     self.stats.plant_overruns += 1;
                 }
-                (cycle_start + cycle).max(sent + cycle * 9 / 10)
+                Some((cycle_start + cycle).max(sent + cycle * 9 / 10))
             }
         };
         let got = self.await_command(cycle, deadline, t)?;
         self.check_fault()?;
         if got {
-            self.stats
-                .latency_us
-                .add(sent.elapsed().as_secs_f64() * 1e6);
+            if let (true, Some(sent)) = (self.measure_latency, sent) {
+                self.stats
+                    .latency_us
+                    .add(sent.elapsed().as_secs_f64() * 1e6);
+            }
             self.consecutive_misses = 0;
             if matches!(self.timing, Timing::Lockstep { .. }) {
                 self.await_due(cycle, t)?;
@@ -771,13 +838,13 @@ impl CanLink {
         use serde_json::{json, Value};
         let s = &self.stats;
         let lat = &s.latency_us;
-        let total_tx: u64 = s.tx.values().sum();
-        let total_rx: u64 = s.rx.values().sum();
+        let total_tx = s.tx.total();
+        let total_rx = s.rx.total();
         let total_rej: u64 = s.rejected.values().sum();
         let mut m = serde_json::Map::new();
-        m.insert("frames_tx".into(), json!(s.tx));
-        m.insert("frames_tx_saturated".into(), json!(s.tx_flagged));
-        m.insert("frames_rx".into(), json!(s.rx));
+        m.insert("frames_tx".into(), json!(s.tx.by_name()));
+        m.insert("frames_tx_saturated".into(), json!(s.tx_flagged.by_name()));
+        m.insert("frames_rx".into(), json!(s.rx.by_name()));
         m.insert(
             "frames_total".into(),
             json!(total_tx + total_rx + total_rej),

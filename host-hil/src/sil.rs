@@ -124,6 +124,10 @@ impl Bus for InlineNode {
         Ok(())
     }
 
+    fn answers_inline(&self) -> bool {
+        true
+    }
+
     fn recv_timeout(&mut self, _timeout: Duration) -> Result<Option<RawFrame>, BusError> {
         // The node answered synchronously: whatever it sent is here now. If nothing is, the
         // plant gives up on this cycle: one cycle passes for the node.

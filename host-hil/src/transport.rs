@@ -318,13 +318,15 @@ pub fn run_session(
 }
 
 /// Run a scenario through frames without keeping a trace (metrics only, as `hil campaign`
-/// does): no `dir`, so no frames.log, and the rows are dropped as they are made.
+/// does): no `dir`, so no frames.log, and the rows are dropped as they are made. Over the
+/// inline node no round-trip latency is recorded (it would time only the node's step on this
+/// thread; see [`CanLink::set_measure_latency`]): `latency_*` are null there.
 pub fn run_session_metrics(
     scn: &Scenario,
     tr: &Transport,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
-    run_session_with(scn, tr, None, &mut |_| Ok(()), progress)
+    run_session_inner(scn, tr, None, &mut |_| Ok(()), progress, false)
 }
 
 /// Run a scenario through frames over the transport, handing every row to `sink`
@@ -336,6 +338,18 @@ pub fn run_session_with(
     dir: Option<&Path>,
     sink: &mut dyn FnMut(&session::TraceRow) -> Result<(), session::SessionError>,
     progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
+    run_session_inner(scn, tr, dir, sink, progress, true)
+}
+
+/// [`run_session_with`], recording round-trip latencies or not.
+fn run_session_inner(
+    scn: &Scenario,
+    tr: &Transport,
+    dir: Option<&Path>,
+    sink: &mut dyn FnMut(&session::TraceRow) -> Result<(), session::SessionError>,
+    progress: impl FnMut(u64, u64),
+    latency: bool,
 ) -> Result<RunResult> {
     let log_path = dir.map(|d| d.join("frames.log"));
     let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
@@ -360,8 +374,11 @@ pub fn run_session_with(
     if let Some(m) = &tr.monitor {
         log.set_tap(m.frames.clone());
     }
+    // Metrics only: no latency over the inline node; a real bus or process keeps it.
+    let latency = latency || !bus.answers_inline();
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     link.set_stop_on_fault(tr.stop_on_fault);
+    link.set_measure_latency(latency);
     if let Some(m) = &tr.monitor {
         link.set_commands(m.commands.clone());
     }

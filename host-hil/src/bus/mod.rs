@@ -36,6 +36,13 @@ pub trait Bus: Send {
     /// Receive the next frame from the other nodes, waiting at most `timeout`;
     /// `Ok(None)` on timeout.
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<RawFrame>, BusError>;
+    /// Whether the peer answers inside the calls: every frame it sends in reply to one it got
+    /// is queued before [`Bus::send`] returns, and [`Bus::recv_timeout`] never waits (the
+    /// inline node). A lockstep link then has nothing to time out on and reads no clock per
+    /// cycle. Default `false`: a real bus, a thread or a process on the other side.
+    fn answers_inline(&self) -> bool {
+        false
+    }
     /// What the transport itself wants in `metrics.json` (e.g. the QEMU firmware's step cost).
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         serde_json::Map::new()
