@@ -65,9 +65,41 @@ impl FrameKind {
     pub fn def(self) -> &'static FrameDef {
         &DEFS[self as usize]
     }
-    /// The frame with identifier `id`.
+    /// The frame with identifier `id`. One `match` on the table's identifiers (a compare
+    /// tree, no scan of [`DEFS`]: every received frame asks, on the node and on the HIL).
+    #[inline]
     pub fn from_id(id: u16) -> Option<FrameKind> {
-        DEFS.iter().find(|d| d.id == id).map(|d| d.kind)
+        use FrameKind as K;
+        const fn id_of(k: FrameKind) -> u16 {
+            DEFS[k as usize].id
+        }
+        const FAULT: u16 = id_of(K::Fault);
+        const COMMAND: u16 = id_of(K::Command);
+        const CYCLE_START: u16 = id_of(K::CycleStart);
+        const JOINT_STATE_ARM1: u16 = id_of(K::JointStateArm1);
+        const JOINT_STATE_ARM2: u16 = id_of(K::JointStateArm2);
+        const FORCES: u16 = id_of(K::Forces);
+        const TORQUE_CMD: u16 = id_of(K::TorqueCmd);
+        const HEARTBEAT_CTRL: u16 = id_of(K::HeartbeatCtrl);
+        const HEARTBEAT_HIL: u16 = id_of(K::HeartbeatHil);
+        const STATUS: u16 = id_of(K::Status);
+        const TELEMETRY: u16 = id_of(K::Telemetry);
+        const COMMAND_ACK: u16 = id_of(K::CommandAck);
+        match id {
+            FAULT => Some(K::Fault),
+            COMMAND => Some(K::Command),
+            CYCLE_START => Some(K::CycleStart),
+            JOINT_STATE_ARM1 => Some(K::JointStateArm1),
+            JOINT_STATE_ARM2 => Some(K::JointStateArm2),
+            FORCES => Some(K::Forces),
+            TORQUE_CMD => Some(K::TorqueCmd),
+            HEARTBEAT_CTRL => Some(K::HeartbeatCtrl),
+            HEARTBEAT_HIL => Some(K::HeartbeatHil),
+            STATUS => Some(K::Status),
+            TELEMETRY => Some(K::Telemetry),
+            COMMAND_ACK => Some(K::CommandAck),
+            _ => None,
+        }
     }
     /// The frame's identifier.
     pub fn id(self) -> u16 {
@@ -1294,6 +1326,16 @@ mod tests {
             assert_eq!(a.def().signals, b.def().signals);
             assert_eq!(a.def().reserved, b.def().reserved);
             assert_eq!(a.def().len, b.def().len);
+        }
+    }
+
+    #[test]
+    fn from_id_finds_exactly_the_table_identifiers() {
+        // Every u16: the match agrees with a scan of the table (a kind missing from the match,
+        // or an identifier typed into it twice, fails here).
+        for id in 0..=u16::MAX {
+            let scan = DEFS.iter().find(|d| d.id == id).map(|d| d.kind);
+            assert_eq!(FrameKind::from_id(id), scan, "id {id:#x}");
         }
     }
 
