@@ -10,11 +10,13 @@ pub const INIT: u8 = 0xFF;
 /// Final XOR value.
 pub const XOR_OUT: u8 = 0xFF;
 
-/// Table-driven CRC, built at compile time from [`POLY`].
-const TABLE: [u8; 256] = build_table();
+/// Table-driven CRC, built at compile time from [`POLY`]: `TABLES[0]` is the byte table T
+/// (register after one byte), `TABLES[k]` is T applied k + 1 times (the register after a byte
+/// followed by k zero bytes), for slicing by four.
+const TABLES: [[u8; 256]; 4] = build_tables();
 
-const fn build_table() -> [u8; 256] {
-    let mut t = [0u8; 256];
+const fn build_tables() -> [[u8; 256]; 4] {
+    let mut t = [[0u8; 256]; 4];
     let mut i = 0;
     while i < 256 {
         let mut c = i as u8;
@@ -27,15 +29,38 @@ const fn build_table() -> [u8; 256] {
             };
             k += 1;
         }
-        t[i] = c;
+        t[0][i] = c;
         i += 1;
+    }
+    let mut n = 1;
+    while n < 4 {
+        let mut i = 0;
+        while i < 256 {
+            t[n][i] = t[0][t[n - 1][i] as usize];
+            i += 1;
+        }
+        n += 1;
     }
     t
 }
 
 /// Feed `data` into a running (un-finalised) CRC register.
+///
+/// Four bytes per step: the register update is linear over GF(2), so after bytes b0..b3 it
+/// is T⁴(reg ⊕ b0) ⊕ T³(b1) ⊕ T²(b2) ⊕ T(b3), four independent table loads instead of a
+/// chain of four dependent ones (the same value as byte by byte, tested against a bitwise
+/// reference for every length up to 64).
 pub fn update(reg: u8, data: &[u8]) -> u8 {
-    data.iter().fold(reg, |c, &b| TABLE[(c ^ b) as usize])
+    let [t1, t2, t3, t4] = &TABLES;
+    let mut words = data.chunks_exact(4);
+    let mut c = reg;
+    for w in &mut words {
+        c = t4[(c ^ w[0]) as usize] ^ t3[w[1] as usize] ^ t2[w[2] as usize] ^ t1[w[3] as usize];
+    }
+    words
+        .remainder()
+        .iter()
+        .fold(c, |c, &b| t1[(c ^ b) as usize])
 }
 
 /// CRC-8/SAE-J1850 of `data`.
@@ -100,6 +125,11 @@ mod tests {
         let data: [u8; 64] = core::array::from_fn(|i| (i as u8).wrapping_mul(37) ^ 0x5A);
         for n in 0..data.len() {
             assert_eq!(crc8(&data[..n]), crc8_bitwise(&data[..n]));
+            // Every start offset too: a running register fed in pieces (as e2e_crc does).
+            for k in 0..=n {
+                let reg = update(update(INIT, &data[..k]), &data[k..n]);
+                assert_eq!(reg ^ XOR_OUT, crc8_bitwise(&data[..n]), "{k}/{n}");
+            }
         }
     }
 
