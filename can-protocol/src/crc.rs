@@ -10,13 +10,15 @@ pub const INIT: u8 = 0xFF;
 /// Final XOR value.
 pub const XOR_OUT: u8 = 0xFF;
 
-/// Table-driven CRC, built at compile time from [`POLY`]: `TABLES[0]` is the byte table T
-/// (register after one byte), `TABLES[k]` is T applied k + 1 times (the register after a byte
-/// followed by k zero bytes), for slicing by four.
-const TABLES: [[u8; 256]; 4] = build_tables();
+/// Table-driven CRC, built at compile time from [`POLY`]: T, the register after one byte.
+const TABLE: [u8; 256] = build_table();
 
-const fn build_tables() -> [[u8; 256]; 4] {
-    let mut t = [[0u8; 256]; 4];
+/// T², T³, T⁴ (T applied 2, 3, 4 times: the register after a byte followed by 1, 2, 3 zero
+/// bytes), for slicing by four.
+const SLICES: [[u8; 256]; 3] = build_slices();
+
+const fn build_table() -> [u8; 256] {
+    let mut t = [0u8; 256];
     let mut i = 0;
     while i < 256 {
         let mut c = i as u8;
@@ -29,14 +31,20 @@ const fn build_tables() -> [[u8; 256]; 4] {
             };
             k += 1;
         }
-        t[0][i] = c;
+        t[i] = c;
         i += 1;
     }
-    let mut n = 1;
-    while n < 4 {
+    t
+}
+
+const fn build_slices() -> [[u8; 256]; 3] {
+    let mut t = [[0u8; 256]; 3];
+    let mut n = 0;
+    while n < 3 {
         let mut i = 0;
         while i < 256 {
-            t[n][i] = t[0][t[n - 1][i] as usize];
+            let prev = if n == 0 { TABLE[i] } else { t[n - 1][i] };
+            t[n][i] = TABLE[prev as usize];
             i += 1;
         }
         n += 1;
@@ -46,21 +54,36 @@ const fn build_tables() -> [[u8; 256]; 4] {
 
 /// Feed `data` into a running (un-finalised) CRC register.
 ///
-/// Four bytes per step: the register update is linear over GF(2), so after bytes b0..b3 it
-/// is T⁴(reg ⊕ b0) ⊕ T³(b1) ⊕ T²(b2) ⊕ T(b3), four independent table loads instead of a
-/// chain of four dependent ones (the same value as byte by byte, tested against a bitwise
-/// reference for every length up to 64).
+/// On hosts four bytes per step ([`update_sliced`]); on the M4F (`target_arch = "arm"`) byte by
+/// byte ([`update_bytewise`]): there slicing measured more instructions per control step under
+/// QEMU (mean 3 668 → 3 742 over steps 4001–5000 of `tests/firmware/qemu-session.sh 5`, on
+/// 2026-12-17), and the 768 bytes of extra tables stay out of its flash. Both give the same
+/// value (tested against a bitwise reference).
+#[inline]
 pub fn update(reg: u8, data: &[u8]) -> u8 {
-    let [t1, t2, t3, t4] = &TABLES;
+    if cfg!(target_arch = "arm") {
+        update_bytewise(reg, data)
+    } else {
+        update_sliced(reg, data)
+    }
+}
+
+/// [`update`] one byte per table load: a chain of dependent loads.
+fn update_bytewise(reg: u8, data: &[u8]) -> u8 {
+    data.iter().fold(reg, |c, &b| TABLE[(c ^ b) as usize])
+}
+
+/// [`update`] four bytes per step: the register update is linear over GF(2), so after bytes
+/// b0..b3 it is T⁴(reg ⊕ b0) ⊕ T³(b1) ⊕ T²(b2) ⊕ T(b3), four independent table loads instead
+/// of a chain of four dependent ones.
+fn update_sliced(reg: u8, data: &[u8]) -> u8 {
+    let [t2, t3, t4] = &SLICES;
     let mut words = data.chunks_exact(4);
     let mut c = reg;
     for w in &mut words {
-        c = t4[(c ^ w[0]) as usize] ^ t3[w[1] as usize] ^ t2[w[2] as usize] ^ t1[w[3] as usize];
+        c = t4[(c ^ w[0]) as usize] ^ t3[w[1] as usize] ^ t2[w[2] as usize] ^ TABLE[w[3] as usize];
     }
-    words
-        .remainder()
-        .iter()
-        .fold(c, |c, &b| t1[(c ^ b) as usize])
+    update_bytewise(c, words.remainder())
 }
 
 /// CRC-8/SAE-J1850 of `data`.
@@ -125,10 +148,12 @@ mod tests {
         let data: [u8; 64] = core::array::from_fn(|i| (i as u8).wrapping_mul(37) ^ 0x5A);
         for n in 0..data.len() {
             assert_eq!(crc8(&data[..n]), crc8_bitwise(&data[..n]));
-            // Every start offset too: a running register fed in pieces (as e2e_crc does).
-            for k in 0..=n {
-                let reg = update(update(INIT, &data[..k]), &data[k..n]);
-                assert_eq!(reg ^ XOR_OUT, crc8_bitwise(&data[..n]), "{k}/{n}");
+            // Both loops, and a running register fed in pieces (as e2e_crc does) at every split.
+            for f in [update_bytewise, update_sliced] {
+                for k in 0..=n {
+                    let reg = f(f(INIT, &data[..k]), &data[k..n]);
+                    assert_eq!(reg ^ XOR_OUT, crc8_bitwise(&data[..n]), "{k}/{n}");
+                }
             }
         }
     }
