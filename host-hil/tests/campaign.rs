@@ -367,6 +367,39 @@ fn a_controller_fault_ends_a_campaign_run_as_not_completed() {
 }
 
 #[test]
+fn metrics_only_over_the_inline_node_counts_the_same_frames_and_times_nothing() {
+    // The metrics-only path reads no clock per cycle over the inline node: no latency, but
+    // the same metrics and the same frame counters, by name, as the run that keeps its trace.
+    let scn = Scenario {
+        duration_s: 1.0,
+        settle_s: 0.5,
+        ..Scenario::default()
+    };
+    let tr = host_hil::campaign::campaign_transport();
+    let full = host_hil::transport::run_session(&scn, &tr, None, |_, _| {}).unwrap();
+    let lean = host_hil::transport::run_session_metrics(&scn, &tr, |_, _| {}).unwrap();
+    assert!(full.metrics.completed && lean.metrics.completed);
+    let strip = |m: &host_hil::session::Metrics| {
+        let mut v = serde_json::to_value(m).unwrap();
+        v.as_object_mut().unwrap().remove("wall_time_s");
+        v
+    };
+    assert_eq!(strip(&full.metrics), strip(&lean.metrics));
+    for key in ["latency_p50_us", "latency_p99_us", "latency_max_us"] {
+        assert!(full.extra[key].as_f64().is_some(), "{key} measured");
+        assert!(lean.extra[key].is_null(), "{key}: {}", lean.extra[key]);
+    }
+    for key in ["frames_tx", "frames_rx", "frames_total", "deadline_misses"] {
+        assert_eq!(full.extra[key], lean.extra[key], "{key}");
+    }
+    let tx = &lean.extra["frames_tx"];
+    // Wire cycle 0 and 1000 periods: 1001 sensor sets; commands: compensation, Start, Stop.
+    assert_eq!(tx["CycleStart"], 1001, "{tx}");
+    assert_eq!(tx["Command"], 3, "{tx}");
+    assert_eq!(lean.extra["frames_rx"]["TorqueCmd"], 1001);
+}
+
+#[test]
 fn hil_run_stop_on_fault_ends_where_the_campaign_would() {
     let dir = tmp("sof");
     let o = hil(&[
