@@ -50,6 +50,18 @@ pub fn e2e_crc(data_id: u16, payload: &[u8]) -> u8 {
     update(reg, payload) ^ XOR_OUT
 }
 
+/// The E2E CRC of a cycle-bound frame (a sensor part whose alive counter is its cycle's tag,
+/// `k mod 256`): over the 16-bit data ID (low byte first), then bits 8..31 of its cycle `k`
+/// (three bytes, least significant first; not sent: the receiver knows them), then `payload`.
+/// Bits 0..7 of `k` are the alive counter, in `payload`, so the CRC covers all 32 bits of the
+/// cycle and a part replayed 256·n cycles late fails it.
+pub fn e2e_crc_in_cycle(data_id: u16, cycle: u32, payload: &[u8]) -> u8 {
+    let reg = update(INIT, &data_id.to_le_bytes());
+    let [_, c8, c16, c24] = cycle.to_le_bytes();
+    let reg = update(reg, &[c8, c16, c24]);
+    update(reg, payload) ^ XOR_OUT
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -111,5 +123,29 @@ mod tests {
         joined[..2].copy_from_slice(&0xC100u16.to_le_bytes());
         joined[2..].copy_from_slice(&p);
         assert_eq!(e2e_crc(0xC100, &p), crc8(&joined));
+    }
+
+    #[test]
+    fn cycle_high_bits_enter_the_crc_after_the_data_id() {
+        let p = [7u8, 2, 3, 4];
+        let k = 0x1234_5607u32;
+        let joined = [0x01, 0xC1, 0x56, 0x34, 0x12, 7, 2, 3, 4];
+        assert_eq!(e2e_crc_in_cycle(0xC101, k, &p), crc8(&joined));
+        // Only bits 8..31 enter (bits 0..7 are the alive counter in the payload).
+        assert_eq!(
+            e2e_crc_in_cycle(0xC101, k, &p),
+            e2e_crc_in_cycle(0xC101, k ^ 0xFF, &p)
+        );
+        // Every cycle 256·n back, n < 256, changes the CRC: the difference lies in the 8 bits
+        // of one byte, which CRC-8 always detects.
+        for n in 1..256u32 {
+            let old = k.wrapping_sub(n << 8);
+            if (old >> 16) == (k >> 16) {
+                assert_ne!(
+                    e2e_crc_in_cycle(0xC101, old, &p),
+                    e2e_crc_in_cycle(0xC101, k, &p)
+                );
+            }
+        }
     }
 }

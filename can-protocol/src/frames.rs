@@ -73,6 +73,26 @@ impl FrameKind {
     pub fn id(self) -> u16 {
         self.def().id
     }
+    /// Whether the frame is bound to its cycle: a sensor part whose alive counter is the cycle
+    /// tag `k mod 256` and whose payload does not carry the cycle (JointStateArm1,
+    /// JointStateArm2, Forces). Its E2E CRC also covers bits 8..31 of `k`
+    /// ([`crate::crc::e2e_crc_in_cycle`]). CycleStart and TorqueCmd carry the whole cycle in
+    /// their payload, which the CRC covers anyway.
+    pub const fn cycle_bound(self) -> bool {
+        matches!(
+            self,
+            FrameKind::JointStateArm1 | FrameKind::JointStateArm2 | FrameKind::Forces
+        )
+    }
+}
+
+/// The cycle a cycle-bound frame with tag `tag` belongs to, seen from cycle `reference`: the
+/// cycle `≡ tag (mod 256)` nearest to it, from `reference − 128` to `reference + 127`
+/// (wrapping). With `reference` the receiver's current cycle k, a part of k or k + 1 gets its
+/// own cycle, also where the tag wraps 255 → 0 and the high bits differ.
+pub const fn cycle_of_tag(tag: u8, reference: u32) -> u32 {
+    let d = tag.wrapping_sub(reference as u8) as i8;
+    reference.wrapping_add(d as i32 as u32)
 }
 
 /// Length of one control cycle in µs.
@@ -919,7 +939,24 @@ impl Message {
         }
     }
 
+    /// Encode as a frame of cycle `cycle` with its tag `cycle mod 256` as alive counter (the
+    /// HIL's sensor frames): a cycle-bound frame ([`FrameKind::cycle_bound`]) is sealed with
+    /// the cycle's high bits ([`seal_in_cycle`]); any other equals `encode(cycle as u8)`.
+    pub fn encode_in_cycle(&self, cycle: u32) -> Encoded {
+        let mut e = self.encode(cycle as u8);
+        let kind = self.kind();
+        if kind.cycle_bound() {
+            let mut d = [0u8; crate::MAX_DATA_LEN];
+            let n = e.frame.data().len();
+            d[..n].copy_from_slice(e.frame.data());
+            seal_in_cycle(kind.def(), &mut d[..n], cycle);
+            e.frame = RawFrame::new(kind.id(), &d[..n]).expect("the frame's id and length");
+        }
+        e
+    }
+
     /// Decode a raw frame: identifier, length, CRC, reserved bits and every signal are checked.
+    /// A cycle-bound frame is checked as [`FrameView::new`] checks it (a cycle below 256).
     pub fn decode(raw: &RawFrame) -> Result<Decoded, DecodeError> {
         FrameView::new(raw)?.decode()
     }
@@ -934,22 +971,73 @@ pub fn encode_sensor_set(
     joints: &[JointState; 2],
     forces: &Forces,
 ) -> [Encoded; 4] {
-    let tag = cycle as u8;
-    let j = |i: usize, arm| Message::JointState(JointState { arm, ..joints[i] }).encode(tag);
+    let j = |i: usize, arm| Message::JointState(JointState { arm, ..joints[i] });
     [
-        Message::CycleStart(CycleStart { cycle, sim_time_us }).encode(tag),
-        j(0, Arm::Arm1),
-        j(1, Arm::Arm2),
-        Message::Forces(*forces).encode(tag),
+        Message::CycleStart(CycleStart { cycle, sim_time_us }).encode_in_cycle(cycle),
+        j(0, Arm::Arm1).encode_in_cycle(cycle),
+        j(1, Arm::Arm2).encode_in_cycle(cycle),
+        Message::Forces(*forces).encode_in_cycle(cycle),
     ]
 }
 
 /// Write the E2E CRC of `payload` (a frame of type `def`, alive counter already in byte 1)
 /// into byte 0. Fault injection uses it to build frames with bad values but a good CRC.
+/// A cycle-bound frame ([`FrameKind::cycle_bound`]) is sealed as a frame of a cycle below 256
+/// (high bits 0), like [`Message::encode`]; [`seal_in_cycle`] seals it for any cycle.
 /// Does nothing on an empty slice.
 pub fn seal(def: &FrameDef, payload: &mut [u8]) {
+    seal_in_cycle(def, payload, 0);
+}
+
+/// [`seal`] for a frame of cycle `cycle`: a cycle-bound frame's CRC covers bits 8..31 of
+/// `cycle`; any other frame is sealed as by [`seal`].
+pub fn seal_in_cycle(def: &FrameDef, payload: &mut [u8], cycle: u32) {
     if let Some((crc, rest)) = payload.split_first_mut() {
-        *crc = crate::crc::e2e_crc(def.data_id, rest);
+        *crc = frame_crc(def, cycle, rest);
+    }
+}
+
+/// The E2E CRC of a `def` frame whose bytes 1.. are `rest`, as a frame of cycle `cycle` (used
+/// only by cycle-bound frames).
+#[inline(always)]
+fn frame_crc(def: &FrameDef, cycle: u32, rest: &[u8]) -> u8 {
+    if def.kind.cycle_bound() {
+        crate::crc::e2e_crc_in_cycle(def.data_id, cycle, rest)
+    } else {
+        crate::crc::e2e_crc(def.data_id, rest)
+    }
+}
+
+/// What a bus observer (a log decoder, a monitor) knows of the cycle: the cycle of the last
+/// `CycleStart` with a good CRC, the reference for checking cycle-bound frames
+/// ([`FrameView::in_cycle`]). It follows the HIL's stream without judging it (no continuity
+/// check: that is the receiving node's job).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CycleFollower(Option<u32>);
+
+impl CycleFollower {
+    /// Nothing seen yet.
+    pub const fn new() -> Self {
+        Self(None)
+    }
+    /// The cycle of the last good `CycleStart`.
+    pub fn cycle(&self) -> Option<u32> {
+        self.0
+    }
+    /// A view of `raw` (cycle-bound frames checked in the cycle their tag gives next to the
+    /// last `CycleStart`, or as a frame of a cycle below 256 before any); a good `CycleStart`
+    /// becomes the reference.
+    pub fn view<'a>(&mut self, raw: &'a RawFrame) -> Result<FrameView<'a>, DecodeError> {
+        let v = match self.0 {
+            Some(k) => FrameView::in_cycle(raw, k),
+            None => FrameView::new(raw),
+        }?;
+        if v.kind() == FrameKind::CycleStart && v.crc_ok() {
+            if let Ok(Message::CycleStart(cs)) = v.decode().map(|d| d.message) {
+                self.0 = Some(cs.cycle);
+            }
+        }
+        Ok(v)
     }
 }
 
@@ -964,17 +1052,35 @@ pub struct FrameView<'a> {
 }
 
 impl<'a> FrameView<'a> {
-    /// Check identifier and length.
+    /// Check identifier and length. A cycle-bound frame ([`FrameKind::cycle_bound`]) is
+    /// checked as a frame of the cycle below 256 its tag names (the CRC's cycle high bits 0,
+    /// as [`Message::encode`] makes it); a receiver that knows its cycle uses
+    /// [`FrameView::in_cycle`].
     pub fn new(raw: &'a RawFrame) -> Result<Self, DecodeError> {
+        Self::checked(raw, None)
+    }
+    /// [`FrameView::new`] for a receiver in cycle `reference`: a cycle-bound frame's CRC is
+    /// checked with the high bits of [`cycle_of_tag`]`(its tag, reference)`, so a part of the
+    /// current or the next cycle passes and one replayed 256·n cycles late fails
+    /// (`crc_ok()` false). Other frames are checked as by [`FrameView::new`].
+    pub fn in_cycle(raw: &'a RawFrame, reference: u32) -> Result<Self, DecodeError> {
+        Self::checked(raw, Some(reference))
+    }
+    #[inline(always)]
+    fn checked(raw: &'a RawFrame, reference: Option<u32>) -> Result<Self, DecodeError> {
         let kind = FrameKind::from_id(raw.id()).ok_or(DecodeError::UnknownId)?;
         let def = kind.def();
         let d = raw.data();
         if d.len() != def.len as usize {
             return Err(DecodeError::WrongLength);
         }
-        let crc_ok = d
-            .split_first()
-            .is_some_and(|(c, rest)| *c == crate::crc::e2e_crc(def.data_id, rest));
+        let crc_ok = d.split_first().is_some_and(|(c, rest)| {
+            let cycle = match (reference, rest.first()) {
+                (Some(r), Some(&tag)) => cycle_of_tag(tag, r),
+                _ => 0,
+            };
+            *c == frame_crc(def, cycle, rest)
+        });
         Ok(Self { def, raw, crc_ok })
     }
     /// Which frame.
@@ -1537,10 +1643,76 @@ mod tests {
             FrameKind::Forces,
         ];
         for (e, k) in set.iter().zip(kinds) {
-            let d = Message::decode(&e.frame).unwrap();
+            let d = FrameView::in_cycle(&e.frame, 0x1_0203)
+                .unwrap()
+                .decode()
+                .unwrap();
             assert_eq!(d.counter, 0x03);
             assert_eq!(d.message.kind(), k);
+            // The parts are bound to their cycle: seen from 256 cycles later (same tag) or
+            // as a frame of cycle 3 their CRC fails; CycleStart carries its cycle anyway.
+            for other in [0x1_0303, 0x1_0103, 0x2_0203, 0x03] {
+                let v = FrameView::in_cycle(&e.frame, other).unwrap();
+                assert_eq!(v.crc_ok(), !k.cycle_bound(), "{k:?} from {other:#x}");
+            }
+            assert_eq!(FrameView::new(&e.frame).unwrap().crc_ok(), !k.cycle_bound());
         }
+        // Seen from the cycle before (the part of the next cycle arrives early) it passes.
+        assert!(FrameView::in_cycle(&set[3].frame, 0x1_0202)
+            .unwrap()
+            .crc_ok());
+        // Below cycle 256 a part encoded alone equals the sensor set's.
+        let small = encode_sensor_set(200, 5, &[js, js], &Forces::default());
+        assert_eq!(
+            small[3].frame,
+            Message::Forces(Forces::default()).encode(200).frame
+        );
+        assert!(FrameView::new(&small[3].frame).unwrap().crc_ok());
+    }
+
+    #[test]
+    fn cycle_of_tag_is_the_nearest_cycle_with_that_tag() {
+        assert_eq!(cycle_of_tag(0x05, 0x305), 0x305);
+        assert_eq!(cycle_of_tag(0x06, 0x305), 0x306);
+        // The tag wraps 255 → 0 into the next 256 block.
+        assert_eq!(cycle_of_tag(0x00, 0x2FF), 0x300);
+        assert_eq!(cycle_of_tag(0xFF, 0x300), 0x2FF);
+        assert_eq!(cycle_of_tag(0x85, 0x305), 0x285, "128 back");
+        assert_eq!(cycle_of_tag(0x84, 0x305), 0x384, "127 on");
+        assert_eq!(
+            cycle_of_tag(0x00, u32::MAX),
+            0,
+            "wraps with the 32-bit cycle"
+        );
+        assert_eq!(cycle_of_tag(0xFF, 0), u32::MAX);
+        for r in [0u32, 1, 255, 256, 0x1234_5678, u32::MAX] {
+            for t in 0..=255u8 {
+                let c = cycle_of_tag(t, r);
+                assert_eq!(c as u8, t);
+                assert!((c.wrapping_sub(r).wrapping_add(128)) < 256, "{r} {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn cycle_follower_checks_parts_in_the_cycle_of_the_last_cycle_start() {
+        let js = JointState {
+            arm: Arm::Arm1,
+            q_rad: [0.1, 0.2],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.1, 0.2],
+            qmd_rad_s: [0.0; 2],
+        };
+        let set = |k| encode_sensor_set(k, k * 1000, &[js, js], &Forces::default());
+        let mut f = CycleFollower::new();
+        for k in [0u32, 1, 254, 255, 256, 257, 70_000] {
+            for e in set(k) {
+                assert!(f.view(&e.frame).unwrap().crc_ok(), "cycle {k}");
+            }
+            assert_eq!(f.cycle(), Some(k));
+        }
+        // A part of cycle 70 000 − 256 does not pass in cycle 70 000.
+        assert!(!f.view(&set(70_000 - 256)[1].frame).unwrap().crc_ok());
     }
 
     /// The word-wise reserved-bit check agrees with a byte-wise one for every bit of every frame.

@@ -71,9 +71,10 @@ pub mod uart;
 pub use codes::{CommandKind, DecodeError, FaultCode, NodeState, RejectReason};
 pub use e2e::{E2eChecker, E2eStatus, TxCounter};
 pub use frames::{
-    encode_sensor_set, Arm, Command, CommandAck, CycleStart, Decoded, EncodeReport, Encoded, Fault,
-    Forces, FrameDef, FrameKind, FrameView, Heartbeat, JointState, Message, Status, StepCost,
-    Telemetry, TorqueCmd, CYCLE_US, DEFS, LOW_RATE_PERIOD, STEP_COST_NOT_AVAILABLE,
+    cycle_of_tag, encode_sensor_set, Arm, Command, CommandAck, CycleFollower, CycleStart, Decoded,
+    EncodeReport, Encoded, Fault, Forces, FrameDef, FrameKind, FrameView, Heartbeat, JointState,
+    Message, Status, StepCost, Telemetry, TorqueCmd, CYCLE_US, DEFS, LOW_RATE_PERIOD,
+    STEP_COST_NOT_AVAILABLE,
 };
 pub use raw::{RawFrame, RawFrameError, MAX_DATA_LEN};
 pub use signal::{EncodeFlag, Schedule, Sender, Signal, SignalKind};

@@ -368,13 +368,26 @@ impl<L: ControlLaw> Node<L> {
     }
 
     fn accept(&mut self, frame: &RawFrame, out: &mut impl FrameSink) {
-        let view = match FrameView::new(frame) {
+        // A sensor part is bound to its cycle: its CRC is checked with the high bits of the
+        // cycle its tag names next to the node's (current or next), so one replayed 256·n
+        // cycles late fails it (`BadCrc`) and leaves the E2E state to the genuine one.
+        let view = match self.cycle_ref {
+            Some((k, _)) => FrameView::in_cycle(frame, k),
+            None => FrameView::new(frame),
+        };
+        let view = match view {
             Ok(v) => v,
             Err(e) => return self.reject(e.into()),
         };
+        if view.kind().cycle_bound() && self.cycle_ref.is_none() {
+            // No cycle yet (power-up, fault reset): the part's cycle, and so its CRC, is unknown.
+            return self.reject(RejectReason::CycleMismatch);
+        }
         let Some(checker) = self.rx.get(view.kind()) else {
             return self.reject(RejectReason::UnexpectedFrame);
         };
+        // To undo the check for a CycleStart that is not the reference (below).
+        let (e2e_before, lost_before) = (*checker, self.counters.lost_frames);
         match checker.check(&view) {
             E2eStatus::Ok => {}
             E2eStatus::Lost(n) => {
@@ -404,6 +417,13 @@ impl<L: ControlLaw> Node<L> {
         let part = match decoded.message {
             Message::CycleStart(cs) => {
                 if !self.continues(&cs) {
+                    if self.sm.torque_enabled() {
+                        // Not the reference (a replayed or forged one): it must not take the
+                        // alive counter of the genuine CycleStart (which would then be
+                        // `Repeated`), nor count frames lost.
+                        self.rx.cycle_start = e2e_before;
+                        self.counters.lost_frames = lost_before;
+                    }
                     return self.reject(RejectReason::CycleMismatch);
                 }
                 Part::Start(cs, c)

@@ -356,12 +356,15 @@ fn time_and_cycle_jumps_in_running_never_reach_the_law() {
         r.cycle();
     }
     assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
-    // Both CycleStarts and the second cycle's forces (the node is still in the cycle before
-    // the first; the first one's parts wait as the next cycle's and are dropped); the second
-    // cycle's joint states are 256 cycles old: their angles jump further than any joint moves.
+    // Both CycleStarts (the node stays in the cycle before the first; the first one's parts
+    // wait as the next cycle's and are dropped); the second cycle's parts are bound to a cycle
+    // 256 back, so their CRC fails in the node's cycle.
     let c = r.node.counters();
-    assert_eq!(c.rejected(RejectReason::CycleMismatch), 3);
-    assert_eq!(c.rejected(RejectReason::Implausible), 2);
+    assert_eq!(c.rejected(RejectReason::CycleMismatch), 2);
+    assert_eq!(c.rejected(RejectReason::BadCrc), 3);
+    // The two rejected CycleStarts do not move their checker: the next genuine one counts both
+    // cycles' CycleStarts lost, each part stream the one cycle whose parts failed their CRC.
+    assert_eq!(c.lost_frames, 2 + 3);
     let t = r.law_times();
     assert!(strictly_increasing(&t), "{t:?}");
     assert!(t.iter().all(|&t| t > 0.99), "{t:?}");
@@ -490,8 +493,16 @@ fn one_forged_joint_state_does_not_lock_the_node_out_of_its_data() {
     let mut j = joints(r.k);
     j[0].q_rad[0] += 1.0;
     let forged = encode_sensor_set(r.k, r.t_us, &j, &forces());
-    r.deliver(&forged[1].frame); // arm 1's joint state of the coming cycle, 1 rad off
-    for _ in 0..10 {
+    // The first cycle starts (a part before the first CycleStart has no known cycle and is
+    // rejected), then arm 1's joint state of that cycle comes 1 rad off, before the genuine one.
+    let genuine = set(r.k, r.t_us);
+    r.deliver(&genuine[0]);
+    r.deliver(&forged[1].frame);
+    for f in &genuine[1..] {
+        r.deliver(f);
+    }
+    r.advance();
+    for _ in 0..9 {
         r.cycle();
     }
     // The forged part completes the first set (it came with the right tag); one genuine frame
@@ -500,4 +511,235 @@ fn one_forged_joint_state_does_not_lock_the_node_out_of_its_data() {
     assert_eq!(c.rejected(RejectReason::Implausible), 1);
     assert!(c.sensor_sets >= 9, "{c:?}");
     assert_eq!(r.node.state(), NodeState::Ready);
+}
+
+/// Sensor frames of cycle `k` whose values tell the cycles apart and pass every plausibility
+/// check even 1 024 cycles apart: the arms creep (1 µrad per cycle at the 1 mrad/s they report)
+/// and the contact force runs through 0 .. 25.5 N in steps of 0.1 N.
+fn creeping_set(k: u32, t_us: u32) -> [RawFrame; 4] {
+    let q = 0.3 + (k % 4096) as f32 * 1e-6;
+    let js = |arm| JointState {
+        arm,
+        q_rad: [q, -q],
+        qd_rad_s: [1e-3, -1e-3],
+        qm_rad: [q + 0.01, -q - 0.01],
+        qmd_rad_s: [1e-3, -1e-3],
+    };
+    let f = Forces {
+        fe_n: [10.0, 0.0, -10.0, 0.0],
+        lambda_n: creeping_lambda_n(k),
+    };
+    encode_sensor_set(k, t_us, &[js(Arm::Arm1), js(Arm::Arm2)], &f).map(|e| e.frame)
+}
+
+/// Equal within half the force resolution (1 mN); creeping forces of different cycles differ
+/// by at least 10 mN.
+fn same_n(a: f32, b: f32) -> bool {
+    (a - b).abs() < 5e-4
+}
+
+fn creeping_lambda_n(k: u32) -> f32 {
+    (k % 256) as f32 * 0.1 + (k / 256 % 8) as f32 * 0.01
+}
+
+impl Rig {
+    /// A rig in Running whose next cycle is `k` (simulation time k ms), on creeping data.
+    fn running_at(k: u32) -> Self {
+        let mut r = Self::new(None, 5_000_000);
+        r.k = k;
+        r.t_us = k.wrapping_mul(1000);
+        r.deliver_all(&creeping_set(r.k, r.t_us));
+        r.advance();
+        assert_eq!(r.node.state(), NodeState::Ready);
+        r.command(CommandKind::Start);
+        assert_eq!(r.node.state(), NodeState::Running);
+        r.creep();
+        r
+    }
+    fn deliver_all(&mut self, frames: &[RawFrame]) {
+        for f in frames {
+            self.deliver(f);
+        }
+    }
+    /// One genuine cycle on creeping data.
+    fn creep(&mut self) {
+        self.deliver_all(&creeping_set(self.k, self.t_us));
+        self.advance();
+    }
+    /// The contact force of the law's last step.
+    fn last_lambda_n(&self) -> f32 {
+        self.node.law().steps.last().expect("a step ran").lambda_n
+    }
+    /// The link angle q1 of the law's last step.
+    fn last_q_rad(&self) -> f32 {
+        self.node.law().steps.last().expect("a step ran").q_rad[0]
+    }
+}
+
+/// Cycle k with the three parts of cycle `old` (k − 256·n: same tag, same alive counters) sent
+/// right after `CycleStart(k)` and before the genuine parts: the replays are rejected as
+/// `BadCrc`, and the step of cycle k runs on the genuine data. Before the cycle was bound into
+/// the CRC they passed E2E and the tag, the law used them and the genuine parts were `Repeated`.
+fn replayed_parts_are_rejected_and_the_genuine_ones_used(r: &mut Rig, old: u32) {
+    let k = r.k;
+    assert_eq!(old as u8, k as u8);
+    let steps = r.node.law().steps.len();
+    let bad_crc = r.node.counters().rejected(RejectReason::BadCrc);
+    let genuine = creeping_set(k, r.t_us);
+    let old = creeping_set(old, old.wrapping_mul(1000));
+    r.deliver(&genuine[0]);
+    r.deliver_all(&old[1..]);
+    r.deliver_all(&genuine[1..]);
+    r.advance();
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::BadCrc), bad_crc + 3, "{c:?}");
+    assert_eq!(c.rejected(RejectReason::Repeated), 0, "{c:?}");
+    assert_eq!(r.node.law().steps.len(), steps + 1, "cycle {k} stepped");
+    assert!(
+        same_n(r.last_lambda_n(), creeping_lambda_n(k)),
+        "genuine forces of {k}"
+    );
+    let q = 0.3 + (k % 4096) as f32 * 1e-6;
+    assert!((r.last_q_rad() - q).abs() < 1.5e-6, "genuine joints of {k}");
+    assert_eq!(
+        r.node.law().steps.last().unwrap().t_s,
+        r.t_us as f32 * 1e-6 - 1e-3
+    );
+}
+
+#[test]
+fn a_sensor_frame_replayed_256_or_512_cycles_late_is_rejected() {
+    let mut r = Rig::running_at(2000);
+    for back in [256, 512, 256 * 7] {
+        let old = r.k - back;
+        replayed_parts_are_rejected_and_the_genuine_ones_used(&mut r, old);
+        r.creep();
+    }
+    // Replayed parts that arrive early, while the node is still in the cycle before theirs
+    // (where the genuine parts of the next cycle are kept), are rejected too.
+    let k = r.k;
+    let old = creeping_set(k - 256, 0);
+    r.deliver_all(&old[1..]);
+    r.creep();
+    assert!(same_n(r.last_lambda_n(), creeping_lambda_n(k)));
+    // A replayed CycleStart in Running does not continue the last one, and it does not take the
+    // alive counter of the genuine one that follows.
+    let k = r.k;
+    let steps = r.node.law().steps.len();
+    let old = creeping_set(k - 256, r.t_us.wrapping_sub(256_000));
+    r.deliver(&old[0]);
+    r.creep();
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::CycleMismatch), 1, "{c:?}");
+    assert_eq!(c.rejected(RejectReason::BadCrc), 3 * 3 + 3, "{c:?}");
+    assert_eq!(c.rejected_total(), 3 * 3 + 3 + 1, "{c:?}");
+    assert_eq!(r.node.law().steps.len(), steps + 1, "cycle {k} stepped");
+    assert!(same_n(r.last_lambda_n(), creeping_lambda_n(k)));
+    assert_eq!((c.lost_frames, c.incomplete_sets), (0, 0));
+    assert_eq!(r.node.state(), NodeState::Running);
+}
+
+/// Across the tag's wrap (cycle 255 → 256, where the next cycle's high bits differ from the
+/// current one's): parts of cycle 256 that come before `CycleStart(256)` are kept and used,
+/// and the parts of cycle 0 (same tag) replayed there are rejected.
+#[test]
+fn the_cycle_binding_holds_across_the_tag_wrap() {
+    let mut r = Rig::running_at(250);
+    while r.k < 256 {
+        r.creep();
+    }
+    let steps = r.node.law().steps.len();
+    // Cycle 256: its parts first (the node is still in cycle 255), then the replays of cycle 0,
+    // then its CycleStart.
+    let genuine = creeping_set(256, r.t_us);
+    let old = creeping_set(0, 0);
+    r.deliver_all(&genuine[1..]);
+    r.deliver_all(&old[1..]);
+    r.deliver(&genuine[0]);
+    r.advance();
+    assert_eq!(r.node.law().steps.len(), steps + 1);
+    assert!(same_n(r.last_lambda_n(), creeping_lambda_n(256)));
+    // Cycle 257..: the replays of cycle 1 after its CycleStart.
+    replayed_parts_are_rejected_and_the_genuine_ones_used(&mut r, 1);
+    for _ in 0..3 {
+        r.creep();
+    }
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::BadCrc), 6, "{c:?}");
+    assert_eq!(c.rejected_total(), 6, "{c:?}");
+    assert_eq!((c.lost_frames, c.incomplete_sets), (0, 0));
+    let l: Vec<f32> = r.node.law().steps.iter().map(|m| m.lambda_n).collect();
+    let want: Vec<f32> = (251..r.k).map(creeping_lambda_n).collect();
+    assert_eq!(l.len(), want.len(), "every cycle stepped once: {l:?}");
+    assert!(
+        l.iter().zip(&want).all(|(&a, &b)| same_n(a, b)),
+        "each on its own forces: {l:?}"
+    );
+}
+
+/// A node that keeps its cycle across Stop/Start follows a HIL that restarts its cycle (the
+/// first CycleStart of the new stream becomes the reference, its set completes one cycle
+/// later); parts of the old stream with the same tag are then rejected. After a long gap
+/// (watchdog, FaultReset) the first CycleStart is the reference again; parts before it have no
+/// known cycle and are rejected (`CycleMismatch`).
+#[test]
+fn the_cycle_binding_resynchronises_after_stop_start_and_a_long_gap() {
+    let mut r = Rig::running_at(3000);
+    for _ in 0..5 {
+        r.creep();
+    }
+    r.command(CommandKind::Stop);
+    assert_eq!(r.node.state(), NodeState::Ready);
+    // The HIL restarts at cycle 8 (time 8 ms).
+    let old_k = r.k;
+    r.k = 8;
+    r.t_us = 8000;
+    for _ in 0..3 {
+        r.creep();
+    }
+    // Cycle 8: its CycleStart is out of sequence (the E2E checker resynchronises on it) and
+    // its parts, seen from the old cycle, fail their CRC; cycle 9: its CycleStart does not
+    // continue the old one and becomes the reference, its parts resynchronise their checkers;
+    // cycle 10 completes. (Before the binding: the same two cycles, all four frames of cycle 8
+    // `WrongSequence`.)
+    let c = r.node.counters();
+    assert_eq!(c.rejected(RejectReason::WrongSequence), 1 + 3, "{c:?}");
+    assert_eq!(c.rejected(RejectReason::BadCrc), 3, "{c:?}");
+    assert_eq!(c.rejected(RejectReason::CycleMismatch), 1, "{c:?}");
+    assert!(r.node.synced());
+    r.command(CommandKind::Start);
+    assert_eq!(r.node.state(), NodeState::Running);
+    // A part of the old stream with the current tag: 256·n cycles from the new one.
+    let stale = old_k + (r.k.wrapping_sub(old_k) & 0xFF);
+    replayed_parts_are_rejected_and_the_genuine_ones_used(&mut r, stale);
+    r.creep();
+    assert_eq!(r.node.state(), NodeState::Running);
+    let total = r.node.counters().rejected_total();
+    // A long gap: the watchdog trips, FaultReset forgets the cycle.
+    r.wait(300_000);
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+    r.command(CommandKind::FaultReset);
+    assert_eq!(r.node.state(), NodeState::Init);
+    r.k += 300;
+    r.t_us += 300_000;
+    let next = creeping_set(r.k, r.t_us);
+    r.deliver_all(&next[1..]);
+    assert_eq!(
+        r.node.counters().rejected(RejectReason::CycleMismatch),
+        1 + 3,
+        "parts before the first CycleStart"
+    );
+    r.deliver(&next[0]);
+    r.advance();
+    r.creep();
+    assert_eq!(r.node.state(), NodeState::Ready);
+    // Parts replayed from before the gap (same tag, 256 back) are rejected in the new cycle.
+    let k = r.k;
+    let old = creeping_set(k - 256, 0);
+    r.deliver_all(&old[1..]);
+    r.creep();
+    let c = r.node.counters();
+    assert_eq!(c.rejected_total(), total + 3 + 3, "{c:?}");
+    assert_eq!(c.rejected(RejectReason::BadCrc), 3 + 3 + 3, "{c:?}");
+    assert!(r.node.synced());
 }

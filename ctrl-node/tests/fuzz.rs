@@ -71,8 +71,15 @@ fn seed(salt: u64) -> Rng {
 const LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
 
 /// A frame the decoders must survive: random, a protocol frame with random bytes and a good
-/// CRC, or a valid frame with a few bits flipped (resealed or not).
-fn hostile_frame(rng: &mut Rng) -> RawFrame {
+/// CRC, or a valid frame with a few bits flipped (resealed or not). A good CRC is good for a
+/// receiver in cycle `reference` (a cycle-bound frame: in the cycle its tag names next to it;
+/// `None`: as `FrameView::new` checks it).
+fn hostile_frame(rng: &mut Rng, reference: Option<u32>) -> RawFrame {
+    let cycle = |d: &[u8]| {
+        let tag = d.get(1).copied().unwrap_or(0);
+        reference.map_or(u32::from(tag), |r| cycle_of_tag(tag, r))
+    };
+    let seal = |def: &FrameDef, d: &mut [u8]| frames::seal_in_cycle(def, d, cycle(d));
     let kind = FrameKind::ALL[rng.below(FrameKind::ALL.len() as u64) as usize];
     let def = kind.def();
     match rng.below(4) {
@@ -87,15 +94,17 @@ fn hostile_frame(rng: &mut Rng) -> RawFrame {
         }
         1 => {
             let mut d = rng.bytes(def.len as usize);
-            frames::seal(def, &mut d);
+            seal(def, &mut d);
             RawFrame::new(def.id, &d).unwrap()
         }
         _ => {
             let mut d = rng.bytes(def.len as usize);
-            frames::seal(def, &mut d);
+            seal(def, &mut d);
             // Start from a frame that decodes when there is one nearby: re-encode it.
-            let base = Message::decode(&RawFrame::new(def.id, &d).unwrap())
-                .map(|m| m.message.encode(d[1]).frame)
+            let raw = RawFrame::new(def.id, &d).unwrap();
+            let base = FrameView::in_cycle(&raw, cycle(&d))
+                .and_then(|v| v.decode())
+                .map(|m| m.message.encode_in_cycle(cycle(&d)).frame)
                 .unwrap_or_else(|_| RawFrame::new(def.id, &d).unwrap());
             let mut d = base.data().to_vec();
             for _ in 0..=rng.below(3) {
@@ -103,7 +112,7 @@ fn hostile_frame(rng: &mut Rng) -> RawFrame {
                 d[i] ^= 1 << rng.below(8);
             }
             if rng.chance(70) {
-                frames::seal(def, &mut d);
+                seal(def, &mut d);
             }
             RawFrame::new(def.id, &d).unwrap()
         }
@@ -116,7 +125,7 @@ fn decoders_never_panic_and_what_decodes_round_trips() {
     let mut checkers = FrameKind::ALL.map(E2eChecker::new);
     let (mut n, mut decoded) = (0u64, 0u64);
     while n < b.frames && (!n.is_multiple_of(1024) || Instant::now() < b.until) {
-        let f = hostile_frame(&mut rng);
+        let f = hostile_frame(&mut rng, None);
         n += 1;
         if let Ok(v) = FrameView::new(&f) {
             let status = checkers[v.kind() as usize].check(&v);
@@ -145,7 +154,7 @@ fn uart_deframer_never_panics_and_recovers_every_clean_frame() {
     let mut wire = [0u8; uart::MAX_WIRE_LEN];
     while n < b.frames && (!n.is_multiple_of(1024) || Instant::now() < b.until) {
         n += 1;
-        let f = hostile_frame(&mut rng);
+        let f = hostile_frame(&mut rng, None);
         let len = uart::encode(&f, &mut wire);
         let mut bytes = wire[..len].to_vec();
         let garbled = rng.chance(30);
@@ -257,19 +266,20 @@ impl Traffic {
                 let b = 2 + self.rng.below(d.len() as u64 - 2) as usize;
                 d[b] ^= 1 << self.rng.below(8);
                 let def = FrameKind::from_id(set[i].id()).unwrap().def();
-                frames::seal(def, &mut d);
+                frames::seal_in_cycle(def, &mut d, self.k.wrapping_sub(1));
                 set[i] = RawFrame::new(set[i].id(), &d).unwrap();
             }
             frames = set;
         } else if r < 76 {
-            // A replay from up to 600 frames back, as sent or with the current cycle's tag.
+            // A replay from up to 600 frames back, as sent or forged with the current cycle's
+            // tag (and, for a cycle-bound frame, sealed in the current cycle).
             if !self.history.is_empty() {
                 let i = self.rng.below(self.history.len() as u64) as usize;
                 let mut d = self.history[i].data().to_vec();
                 let kind = FrameKind::from_id(self.history[i].id());
                 if let (true, Some(kind)) = (self.rng.chance(50) && d.len() > 1, kind) {
                     d[1] = self.k as u8;
-                    frames::seal(kind.def(), &mut d);
+                    frames::seal_in_cycle(kind.def(), &mut d, self.k);
                 }
                 frames.push(RawFrame::new(self.history[i].id(), &d).unwrap());
             }
@@ -302,7 +312,7 @@ impl Traffic {
                 .frame,
             );
         } else if r < 86 {
-            frames.push(hostile_frame(&mut self.rng));
+            frames.push(hostile_frame(&mut self.rng, Some(self.k.wrapping_sub(1))));
         } else if r < 97 {
             // Commands, mostly the ones that get a node running again.
             let kinds = [

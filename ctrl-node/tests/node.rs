@@ -182,11 +182,12 @@ impl Hil {
     }
 }
 
-/// The frame with its bytes edited and the CRC recomputed (bad values, good CRC).
-fn tampered(f: &RawFrame, edit: impl FnOnce(&mut [u8])) -> RawFrame {
+/// The frame of cycle `k` with its bytes edited and the CRC recomputed (bad values, good CRC).
+fn tampered(f: &RawFrame, k: u32, edit: impl FnOnce(&mut [u8])) -> RawFrame {
     let mut d = f.data().to_vec();
     edit(&mut d);
-    can_protocol::frames::seal(FrameKind::from_id(f.id()).unwrap().def(), &mut d);
+    let def = FrameKind::from_id(f.id()).unwrap().def();
+    can_protocol::frames::seal_in_cycle(def, &mut d, k);
     RawFrame::new(f.id(), &d).unwrap()
 }
 
@@ -481,15 +482,15 @@ fn nan_signal_is_rejected() {
     rejected_cycle(RejectReason::InvalidSignal, |k, f| {
         let mut js = joint(Arm::Arm1, k);
         js.qd_rad_s[1] = f32::NAN;
-        f[1] = Message::JointState(js).encode(k as u8).frame;
+        f[1] = Message::JointState(js).encode_in_cycle(k).frame;
     });
 }
 
 #[test]
 fn out_of_range_signal_is_rejected() {
-    rejected_cycle(RejectReason::OutOfRange, |_, f| {
+    rejected_cycle(RejectReason::OutOfRange, |k, f| {
         let lambda = FrameKind::Forces.def().signals[6];
-        f[3] = tampered(&f[3], |d| lambda.write_raw(d, 1_000_001));
+        f[3] = tampered(&f[3], k, |d| lambda.write_raw(d, 1_000_001));
     });
 }
 

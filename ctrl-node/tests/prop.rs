@@ -108,7 +108,9 @@ fn run(actions: Vec<Action>) -> Result<u32, TestCaseError> {
             Action::Sealed(i, mut d) => {
                 let def = FrameKind::ALL[i].def();
                 d.truncate(def.len as usize);
-                can_protocol::frames::seal(def, &mut d);
+                // A cycle-bound frame: sealed in the cycle its tag names next to the HIL's.
+                let tag = d.get(1).copied().unwrap_or(0);
+                can_protocol::frames::seal_in_cycle(def, &mut d, cycle_of_tag(tag, k));
                 node.on_frame(&RawFrame::new(def.id, &d).unwrap(), &mut sink);
             }
             Action::Cycle(skip, drop, flip) => {
