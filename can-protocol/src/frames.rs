@@ -1024,6 +1024,11 @@ impl CycleFollower {
     pub fn cycle(&self) -> Option<u32> {
         self.0
     }
+    /// The cycle a cycle-bound frame with tag `tag` is checked in: [`cycle_of_tag`] next to the
+    /// last `CycleStart`, or `tag` itself before any (as [`FrameView::new`] checks it).
+    pub fn cycle_of(&self, tag: u8) -> u32 {
+        self.0.map_or(u32::from(tag), |k| cycle_of_tag(tag, k))
+    }
     /// A view of `raw` (cycle-bound frames checked in the cycle their tag gives next to the
     /// last `CycleStart`, or as a frame of a cycle below 256 before any); a good `CycleStart`
     /// becomes the reference.

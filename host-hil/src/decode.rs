@@ -6,7 +6,9 @@
 //! PlotJuggler skips them); a signal at its invalid marker (SNA) is `nan`.
 
 use crate::candump::Logged;
-use can_protocol::{DecodeError, E2eChecker, E2eStatus, FrameKind, FrameView, SignalKind, DEFS};
+use can_protocol::{
+    CycleFollower, DecodeError, E2eChecker, E2eStatus, FrameKind, SignalKind, DEFS,
+};
 use std::collections::BTreeMap;
 use std::io::Write;
 
@@ -62,6 +64,8 @@ pub fn write_csv<W: Write>(frames: &[Logged], w: &mut W) -> std::io::Result<Summ
     let mut sum = Summary::default();
     writeln!(w, "{}", header())?;
     let mut checkers = FrameKind::ALL.map(E2eChecker::new);
+    // Sensor parts are checked in the cycle of the last CycleStart (their CRC covers it).
+    let mut cycle = CycleFollower::new();
     let decs: Vec<Vec<usize>> = DEFS
         .iter()
         .map(|d| d.signals.iter().map(|s| decimals(s.factor)).collect())
@@ -73,7 +77,7 @@ pub fn write_csv<W: Write>(frames: &[Logged], w: &mut W) -> std::io::Result<Summ
         let f = &l.frame;
         let _ = write!(line, "{:.6},0x{:03X}", l.t_s(), f.id());
         sum.frames += 1;
-        let view = FrameView::new(f);
+        let view = cycle.view(f);
         let (name, e2e, decode) = match &view {
             Ok(v) => {
                 let e2e = e2e_name(checkers[v.kind() as usize].check(v));

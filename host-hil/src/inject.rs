@@ -3,7 +3,7 @@
 //! Deterministic for a given seed, so a fault run is as reproducible as a clean one.
 
 use crate::bus::{Bus, BusError};
-use can_protocol::{FrameKind, FrameView, Message, RawFrame};
+use can_protocol::{CycleFollower, FrameKind, Message, RawFrame};
 use std::time::Duration;
 
 /// What to inject. Probabilities are per frame; times are simulation seconds.
@@ -103,6 +103,8 @@ pub struct FaultyBus {
     inj: Injection,
     rng: u64,
     t_s: f64,
+    /// The cycle of the last CycleStart sent (sensor parts are sealed in their cycle).
+    cycle: CycleFollower,
     held: Vec<RawFrame>,
     /// What was injected so far.
     pub injected: Injected,
@@ -116,6 +118,7 @@ impl FaultyBus {
             inj,
             rng: inj.seed ^ 0x9E37_79B9_7F4A_7C15,
             t_s: 0.0,
+            cycle: CycleFollower::new(),
             held: Vec::new(),
             injected: Injected::default(),
         }
@@ -143,8 +146,10 @@ impl FaultyBus {
     }
 
     fn noisy(&mut self, f: &RawFrame) -> RawFrame {
-        let Ok(v) = FrameView::new(f) else { return *f };
+        let Ok(v) = self.cycle.view(f) else { return *f };
         let Ok(d) = v.decode() else { return *f };
+        // The part's own cycle (its tag next to the last CycleStart), to seal it in again.
+        let cycle = self.cycle.cycle_of(d.counter);
         let msg = match d.message {
             Message::JointState(mut js) if self.inj.noise_rad > 0.0 => {
                 let s = self.inj.noise_rad;
@@ -166,7 +171,7 @@ impl FaultyBus {
             }
             _ => return *f,
         };
-        msg.encode(d.counter).frame
+        msg.encode_in_cycle(cycle).frame
     }
 }
 
@@ -214,7 +219,9 @@ impl Bus for FaultyBus {
 impl FaultyBus {
     fn send_inner(&mut self, frame: &RawFrame) -> Result<(), BusError> {
         if frame.id() == FrameKind::CycleStart.id() {
-            if let Ok(Message::CycleStart(cs)) = FrameView::new(frame)
+            if let Ok(Message::CycleStart(cs)) = self
+                .cycle
+                .view(frame)
                 .and_then(|v| v.decode())
                 .map(|d| d.message)
             {
@@ -261,5 +268,66 @@ impl FaultyBus {
             self.inner.send(&f)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_protocol::{encode_sensor_set, Arm, Forces, FrameView, JointState};
+    use std::sync::{Arc, Mutex};
+
+    /// Records what reaches the wire.
+    struct Wire(Arc<Mutex<Vec<RawFrame>>>);
+    impl Bus for Wire {
+        fn send(&mut self, f: &RawFrame) -> Result<(), BusError> {
+            self.0.lock().unwrap().push(*f);
+            Ok(())
+        }
+        fn recv_timeout(&mut self, _: Duration) -> Result<Option<RawFrame>, BusError> {
+            Ok(None)
+        }
+    }
+
+    /// Noisy sensor parts are sealed again in their own cycle (their CRC covers its high bits),
+    /// so past cycle 255 they still pass a receiver in that cycle; sealed as frames of a cycle
+    /// below 256 they failed it.
+    #[test]
+    fn noisy_sensor_parts_stay_bound_to_their_cycle() {
+        let wire = Arc::new(Mutex::new(vec![]));
+        let inj = Injection::parse("noise_rad=1e-3,noise_n=0.5,seed=3").unwrap();
+        let mut bus = FaultyBus::new(Box::new(Wire(wire.clone())), inj);
+        let js = |arm| JointState {
+            arm,
+            q_rad: [0.3, -0.3],
+            qd_rad_s: [0.0; 2],
+            qm_rad: [0.31, -0.31],
+            qmd_rad_s: [0.0; 2],
+        };
+        let forces = Forces {
+            fe_n: [10.0, 0.0, -10.0, 0.0],
+            lambda_n: 10.0,
+        };
+        let cycles = [254u32, 255, 256, 257, 70_000];
+        for &k in &cycles {
+            for e in encode_sensor_set(k, k * 1000, &[js(Arm::Arm1), js(Arm::Arm2)], &forces) {
+                bus.send(&e.frame).unwrap();
+            }
+        }
+        let sent = wire.lock().unwrap();
+        assert_eq!(sent.len(), 4 * cycles.len());
+        for (set, &k) in sent.chunks(4).zip(&cycles) {
+            for f in &set[1..] {
+                let v = FrameView::in_cycle(f, k).unwrap();
+                assert!(v.crc_ok(), "cycle {k}: {f:?}");
+                let m = v.decode().unwrap().message;
+                let clean = match m {
+                    Message::JointState(j) => j.q_rad == [0.3, -0.3],
+                    Message::Forces(fo) => fo.lambda_n == 10.0,
+                    _ => unreachable!(),
+                };
+                assert!(!clean, "cycle {k}: no noise in {m:?}");
+            }
+        }
     }
 }

@@ -310,6 +310,11 @@ pub struct CanLink {
     hb_count: u32,
     stop_on_fault: bool,
     commands: Option<MonitorCommands>,
+    /// The wire cycle of the last sensor set sent, and of the last `TorqueCmd` taken: a
+    /// `TorqueCmd` is taken only for a cycle not before the last taken and not after the last
+    /// sent.
+    sent_cycle: Option<u32>,
+    torque_cycle: Option<u32>,
 }
 
 /// Where a live view's commands come from; shared by the sessions of one `hil run`.
@@ -354,6 +359,8 @@ impl CanLink {
             hb_count: 0,
             stop_on_fault: false,
             commands: None,
+            sent_cycle: None,
+            torque_cycle: None,
         }
     }
 
@@ -421,6 +428,13 @@ impl CanLink {
                 return None;
             }
         };
+        if view.kind() == FrameKind::TorqueCmd && view.crc_ok() && !self.fresh_torque(f) {
+            // A TorqueCmd for a cycle already answered or not yet sent (one replayed from an
+            // earlier cycle: its alive counter may be the genuine one's): dropped before its
+            // E2E check, so the genuine one still passes it.
+            bump(&mut self.stats.rejected, "CycleMismatch");
+            return None;
+        }
         let Some(check) = self.rx_check.get_mut(&f.id()) else {
             // A frame the plant itself sends (an echo), or another node's: not ours to use.
             bump(&mut self.stats.rejected, "UnexpectedFrame");
@@ -446,6 +460,7 @@ impl CanLink {
         bump(&mut self.stats.rx, view.def().name);
         match msg {
             Message::TorqueCmd(c) => {
+                self.torque_cycle = Some(c.cycle);
                 self.last.u_nm = c.u_nm.map(f64::from);
                 return Some(c.cycle);
             }
@@ -478,6 +493,17 @@ impl CanLink {
             _ => {}
         }
         None
+    }
+
+    /// Whether the TorqueCmd `f` (good CRC) answers a cycle not before the last one taken (a
+    /// duplicate of that one is left to the E2E check: `Repeated`) and not after the last one
+    /// sent (wrapping comparisons: the 32-bit cycle).
+    fn fresh_torque(&self, f: &RawFrame) -> bool {
+        let sig = &FrameKind::TorqueCmd.def().signals[can_protocol::field::torque_cmd::CYCLE];
+        let c = sig.read_raw(f.data()) as u32;
+        let not_after = |a: u32, b: u32| b.wrapping_sub(a) < 1 << 31;
+        self.sent_cycle.is_some_and(|s| not_after(c, s))
+            && self.torque_cycle.is_none_or(|l| not_after(l, c))
     }
 
     /// Receive until the torque command for `cycle` arrives or `deadline` passes.
@@ -529,6 +555,7 @@ impl CanLink {
             &[joint(0, Arm::Arm1), joint(1, Arm::Arm2)],
             &forces,
         );
+        self.sent_cycle = Some(cycle);
         for enc in set {
             self.send_encoded(enc, t)?;
         }
@@ -831,5 +858,101 @@ impl CanLink {
             }),
         );
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::BusError;
+    use can_protocol::TorqueCmd;
+    use std::collections::VecDeque;
+
+    /// A controller that answers every sensor set with `TorqueCmd(k)`, u = k mN·m, and, once
+    /// it has sent 256 of them, first replays the one of 256 answers back (the same alive
+    /// counter as the genuine one, an old cycle and torque).
+    #[derive(Default)]
+    struct Replayer {
+        rx: VecDeque<RawFrame>,
+        cycle: u32,
+        tx: TxCounter,
+        sent: Vec<RawFrame>,
+        heard: bool,
+    }
+
+    fn torque_nm(k: u32) -> f32 {
+        k as f32 * 1e-3
+    }
+
+    impl Bus for Replayer {
+        fn send(&mut self, f: &RawFrame) -> Result<(), BusError> {
+            match Message::decode(f).map(|d| d.message) {
+                Ok(Message::CycleStart(cs)) => self.cycle = cs.cycle,
+                _ if f.id() == FrameKind::Forces.id() => {
+                    let k = self.cycle;
+                    let cmd = Message::TorqueCmd(TorqueCmd {
+                        cycle: k,
+                        u_nm: [torque_nm(k); 4],
+                    })
+                    .encode(self.tx.next_counter())
+                    .frame;
+                    if self.sent.len() >= 256 {
+                        self.rx.push_back(self.sent[self.sent.len() - 256]);
+                    }
+                    self.sent.push(cmd);
+                    self.rx.push_back(cmd);
+                }
+                _ => {}
+            }
+            Ok(())
+        }
+        fn recv_timeout(&mut self, _: Duration) -> Result<Option<RawFrame>, BusError> {
+            if !self.heard {
+                // The controller is on the bus (the preamble waits for any frame of it).
+                self.heard = true;
+                let hb = Message::Heartbeat(Heartbeat {
+                    sender: Sender::Controller,
+                    state: NodeState::Init,
+                    count: 0,
+                });
+                return Ok(Some(hb.encode(0).frame));
+            }
+            Ok(self.rx.pop_front())
+        }
+    }
+
+    /// A TorqueCmd replayed from 256 answers back passed the HIL's E2E check (same alive
+    /// counter), its torque was applied and the genuine one was rejected as `Repeated`.
+    #[test]
+    fn a_torque_cmd_replayed_from_an_earlier_cycle_is_rejected_and_the_genuine_one_used() {
+        let mut link = CanLink::new(
+            Box::new(Replayer::default()),
+            Timing::Realtime,
+            MissPolicy::default(),
+            true,
+            FrameLog::create(None, "test").unwrap(),
+        );
+        let o = PlantOutputs::default();
+        for k in 0..300u64 {
+            let r = link.cycle(k, &o).unwrap();
+            // Plant period k is wire cycle k + 1.
+            let want = f64::from(torque_nm(k as u32 + 1));
+            // Within half the torque resolution (1 mN·m); the replay's is 256 mN·m off.
+            assert!(
+                r.u_nm.iter().all(|u| (u - want).abs() < 5e-4),
+                "period {k}: {r:?}"
+            );
+        }
+        let s = link.stats();
+        // Wire cycles 0..=300 were answered; those from 256 on were preceded by a replay.
+        assert_eq!(
+            s.rejected.get("CycleMismatch"),
+            Some(&(301 - 256)),
+            "{:?}",
+            s.rejected
+        );
+        assert_eq!(s.rejected.len(), 1, "{:?}", s.rejected);
+        assert_eq!(s.rx.get("TorqueCmd"), Some(&301));
+        assert_eq!(s.deadline_misses, 0);
     }
 }

@@ -537,9 +537,10 @@ fn an_io_error_names_the_file_and_stops_the_run_at_once() {
 }
 
 /// Sensor frames (CycleStart, JointStateArm1/2, Forces) in a frames.log, and how many of them
-/// fail their CRC.
+/// fail their CRC (sensor parts checked in the cycle of the last CycleStart, as bound).
 fn sensor_frames(log: &str) -> (u64, u64) {
     let (mut n, mut bad) = (0, 0);
+    let mut cycle = can_protocol::CycleFollower::new();
     for line in log.lines() {
         let mut parts = line.split_whitespace();
         let _t = parts.next();
@@ -558,7 +559,7 @@ fn sensor_frames(log: &str) -> (u64, u64) {
             .collect();
         let raw = can_protocol::RawFrame::new(id, &bytes).unwrap();
         n += 1;
-        if can_protocol::frames::Message::decode(&raw).is_err() {
+        if cycle.view(&raw).and_then(|v| v.decode()).is_err() {
             bad += 1;
         }
     }

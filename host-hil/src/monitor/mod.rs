@@ -4,7 +4,7 @@
 //! renders it with ratatui (tested on ratatui's `TestBackend`).
 
 use can_protocol::bus_load::{frame_bits, DATA_BPS, NOMINAL_BPS};
-use can_protocol::{E2eChecker, FaultCode, FrameKind, FrameView, Message, NodeState, RawFrame};
+use can_protocol::{CycleFollower, E2eChecker, FaultCode, FrameKind, Message, NodeState, RawFrame};
 use ratatui::layout::{Constraint, Direction, Layout};
 use ratatui::style::{Color, Style};
 use ratatui::symbols::Marker;
@@ -36,6 +36,8 @@ impl Series {
 #[derive(Debug)]
 pub struct Model {
     checkers: [E2eChecker; FrameKind::ALL.len()],
+    /// Sensor parts are checked in the cycle of the last CycleStart (their CRC covers it).
+    cycle: CycleFollower,
     x1d_of_t: ctrl_core::trajectory::Sinusoid<f32>,
     /// The controller's state (heartbeat or status), if heard.
     pub state: Option<NodeState>,
@@ -72,6 +74,7 @@ impl Model {
     pub fn new(trajectory: ctrl_core::trajectory::Sinusoid<f32>) -> Self {
         Self {
             checkers: FrameKind::ALL.map(E2eChecker::new),
+            cycle: CycleFollower::new(),
             x1d_of_t: trajectory,
             state: None,
             fault: FaultCode::None,
@@ -126,7 +129,7 @@ impl Model {
         while self.bits.front().is_some_and(|b| b.0 + 1_000_000 < t_us) {
             self.bits.pop_front();
         }
-        let v = match FrameView::new(f) {
+        let v = match self.cycle.view(f) {
             Ok(v) => v,
             Err(e) => return self.reject(format!("{e:?}")),
         };
