@@ -3,7 +3,9 @@
 //!
 //! `cargo run -p can-protocol --example cantools_frames -- OUT.jsonl [FRAMES_PER_TYPE]`
 //!
-//! Each line: `{"id": 257, "data": "hex", "expect": {"signal": input value, ...}}`. Physical
+//! Each line: `{"id": 257, "cycle": k, "data": "hex", "expect": {"signal": input value, ...}}`
+//! (`cycle`: the cycle a frame with `E2E_CycleBound` = 1 is sealed in, `k mod 256` its alive
+//! counter; every frame's counter is `k mod 256`). Physical
 //! inputs are the values handed to the encoder (possibly outside the range: the checker clamps
 //! them to the DBC range and expects saturation); ±∞ is written as ±1e300.
 
@@ -178,8 +180,11 @@ fn main() {
         for case in 0..per_type {
             let v = inputs(def, &mut rng, case);
             let msg = build(kind, &v);
-            let counter = rng.below(256) as u8;
-            let enc = msg.encode(counter);
+            // A cycle-bound frame is sealed in a random cycle with its tag as the alive counter
+            // (the record gives the cycle: its bits 8..31 enter the CRC).
+            let cycle = rng.next() as u32;
+            let counter = cycle as u8;
+            let enc = msg.encode_in_cycle(cycle);
             let hex: String = enc
                 .frame
                 .data()
@@ -188,7 +193,7 @@ fn main() {
                 .collect();
             write!(
                 out,
-                "{{\"id\": {}, \"data\": \"{hex}\", \"expect\": {{\"alive_counter\": {counter}",
+                "{{\"id\": {}, \"cycle\": {cycle}, \"data\": \"{hex}\", \"expect\": {{\"alive_counter\": {counter}",
                 def.id
             )
             .unwrap();

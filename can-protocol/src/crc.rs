@@ -125,6 +125,28 @@ mod tests {
         assert_eq!(e2e_crc(0xC100, &p), crc8(&joined));
     }
 
+    /// The smallest n for which a frame of some cycle k − 256·n has the CRC of cycle k (same
+    /// tag, same payload `p`), and that k. The CRC difference of two cycles depends only on
+    /// d = hi(k) XOR hi(k − 256·n) (linearity), and d only on hi(k)'s bits up to the end of
+    /// the borrow chain of the subtraction, so hi(k) = 2^b + lo, lo < 16 (and hi(k) = lo, where
+    /// the 24 bits wrap) cover every cycle for n < 16; the search stops at the first hit.
+    fn first_undetected_replay(p: &[u8]) -> (u32, u32) {
+        let tag = u32::from(p[0]);
+        for n in 1..=16u32 {
+            for b in 4..=24 {
+                for lo in 0..16u32 {
+                    let hi = if b < 24 { 1 << b } else { 0 } | lo;
+                    let k = hi << 8 | tag;
+                    let old = k.wrapping_sub(n << 8);
+                    if e2e_crc_in_cycle(0xC101, old, p) == e2e_crc_in_cycle(0xC101, k, p) {
+                        return (n, k);
+                    }
+                }
+            }
+        }
+        (0, 0)
+    }
+
     #[test]
     fn cycle_high_bits_enter_the_crc_after_the_data_id() {
         let p = [7u8, 2, 3, 4];
@@ -136,16 +158,8 @@ mod tests {
             e2e_crc_in_cycle(0xC101, k, &p),
             e2e_crc_in_cycle(0xC101, k ^ 0xFF, &p)
         );
-        // Every cycle 256·n back, n < 256, changes the CRC: the difference lies in the 8 bits
-        // of one byte, which CRC-8 always detects.
-        for n in 1..256u32 {
-            let old = k.wrapping_sub(n << 8);
-            if (old >> 16) == (k >> 16) {
-                assert_ne!(
-                    e2e_crc_in_cycle(0xC101, old, &p),
-                    e2e_crc_in_cycle(0xC101, k, &p)
-                );
-            }
-        }
+        // A replay 256·n cycles late, n ≤ 15, fails at every cycle; from n = 16 on some cycles
+        // let one through (an 8-bit CRC over 24 implicit bits; docs/protocol.md, E2E).
+        assert_eq!(first_undetected_replay(&p), (16, 0x40_0007));
     }
 }

@@ -44,6 +44,9 @@ pub fn message_comment(kind: FrameKind) -> &'static str {
 pub fn signal_what(kind: FrameKind, sig: &str) -> Option<&'static str> {
     use FrameKind as K;
     Some(match (kind, sig) {
+        (K::JointStateArm1 | K::JointStateArm2 | K::Forces, "crc") => {
+            "E2E CRC-8/SAE-J1850 over E2E_DataID (low, high), bits 8..31 of the cycle k (3 bytes, low first, not sent: E2E_CycleBound) and bytes 1.."
+        }
         (_, "crc") => "E2E CRC-8/SAE-J1850 over E2E_DataID (low, high) and bytes 1..",
         (_, "alive_counter") => "E2E alive counter, +1 per frame (sensor frames: cycle k mod 256)",
         (K::Fault, "fault_code") => "Latched fault code",
@@ -211,7 +214,7 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
     }
     writeln!(
         w,
-        "CM_ \"CAN FD, 11-bit ids, BRS, {} kbit/s nominal / {} kbit/s data, cycle 1 ms. E2E: byte 0 = CRC-8/SAE-J1850 (0x1D, init 0xFF, xor 0xFF) over E2E_DataID (low, high) and bytes 1.., byte 1 = alive counter. A signed physical signal whose raw value is the most negative one (value description SNA) carries no value: the sender had NaN, the receiver rejects the frame. See docs/protocol.md.\";",
+        "CM_ \"CAN FD, 11-bit ids, BRS, {} kbit/s nominal / {} kbit/s data, cycle 1 ms. E2E: byte 0 = CRC-8/SAE-J1850 (0x1D, init 0xFF, xor 0xFF) over E2E_DataID (low, high) and bytes 1.., byte 1 = alive counter; in a message with E2E_CycleBound = 1 (a sensor part of cycle k, alive counter k mod 256) the CRC covers bits 8..31 of k (3 bytes, low first) between E2E_DataID and byte 1. A signed physical signal whose raw value is the most negative one (value description SNA) carries no value: the sender had NaN, the receiver rejects the frame. See docs/protocol.md.\";",
         NOMINAL_BPS / 1000,
         DATA_BPS / 1000
     )?;
@@ -266,6 +269,7 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
     writeln!(w, "BA_DEF_ BO_ \"GenMsgCycleTime\" INT 0 65535;")?;
     writeln!(w, "BA_DEF_ BO_ \"GenMsgSlotOffset\" INT 0 65535;")?;
     writeln!(w, "BA_DEF_ BO_ \"E2E_DataID\" INT 0 65535;")?;
+    writeln!(w, "BA_DEF_ BO_ \"E2E_CycleBound\" INT 0 1;")?;
     writeln!(w, "BA_DEF_DEF_ \"BusType\" \"CAN FD\";")?;
     writeln!(w, "BA_DEF_DEF_ \"DBName\" \"\";")?;
     writeln!(w, "BA_DEF_DEF_ \"Baudrate\" {NOMINAL_BPS};")?;
@@ -276,6 +280,7 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
     writeln!(w, "BA_DEF_DEF_ \"GenMsgCycleTime\" 0;")?;
     writeln!(w, "BA_DEF_DEF_ \"GenMsgSlotOffset\" 0;")?;
     writeln!(w, "BA_DEF_DEF_ \"E2E_DataID\" 0;")?;
+    writeln!(w, "BA_DEF_DEF_ \"E2E_CycleBound\" 0;")?;
     writeln!(w, "BA_ \"BusType\" \"CAN FD\";")?;
     writeln!(w, "BA_ \"DBName\" \"{DB_NAME}\";")?;
     writeln!(w, "BA_ \"Baudrate\" {NOMINAL_BPS};")?;
@@ -295,6 +300,9 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
             writeln!(w, "BA_ \"GenMsgSlotOffset\" BO_ {} {};", d.id, offset)?;
         }
         writeln!(w, "BA_ \"E2E_DataID\" BO_ {} {};", d.id, d.data_id)?;
+        if d.kind.cycle_bound() {
+            writeln!(w, "BA_ \"E2E_CycleBound\" BO_ {} 1;", d.id)?;
+        }
     }
     for d in &DEFS {
         for s in d.signals {

@@ -3,7 +3,12 @@
 //! Sender: byte 1 carries an 8-bit alive counter that advances by one per frame sent (wrapping
 //! 255 → 0; profile 1 uses a 4-bit counter, we use the whole byte so that lost-frame counts and
 //! the cycle pairing of sensor frames reach 255 cycles). Byte 0 carries CRC-8/SAE-J1850 over
-//! the frame's 16-bit data ID (low byte, high byte) and bytes 1.. (see [`crate::crc`]).
+//! the frame's 16-bit data ID (low byte, high byte) and bytes 1.. (see [`crate::crc`]); for
+//! the cycle-bound sensor parts ([`crate::FrameKind::cycle_bound`]) also over bits 8..31 of
+//! their cycle, between the two ([`crate::crc::e2e_crc_in_cycle`]), so that the 8-bit counter
+//! wrapping does not let a part of cycle k − 256 pass as one of cycle k. The checker takes the
+//! CRC verdict of the [`FrameView`] it is given: a receiver that knows its cycle builds it with
+//! [`FrameView::in_cycle`].
 //!
 //! Receiver: one [`E2eChecker`] per frame type classifies every frame as
 //! [`E2eStatus::Ok`], [`E2eStatus::Repeated`], [`E2eStatus::Lost`], [`E2eStatus::WrongSequence`]

@@ -1675,6 +1675,17 @@ mod tests {
         assert!(FrameView::new(&small[3].frame).unwrap().crc_ok());
     }
 
+    /// The worked example of docs/protocol.md ("E2E protection"): Forces of cycle 0x0001_2345,
+    /// every signal 0: CRC over 03 C1 | 23 01 00 | 45 00×14 = 0x07 (0x34 without the cycle).
+    #[test]
+    fn worked_example_of_the_cycle_binding() {
+        let f = Message::Forces(Forces::default()).encode_in_cycle(0x0001_2345);
+        let mut want = [0u8; 16];
+        want[..2].copy_from_slice(&[0x07, 0x45]);
+        assert_eq!(f.frame.data(), &want);
+        assert_eq!(crate::crc::e2e_crc(0xC103, &want[1..]), 0x34);
+    }
+
     #[test]
     fn cycle_of_tag_is_the_nearest_cycle_with_that_tag() {
         assert_eq!(cycle_of_tag(0x05, 0x305), 0x305);

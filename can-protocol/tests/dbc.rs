@@ -153,6 +153,13 @@ fn dbc_matches_rust_definitions() {
             "{}",
             d.name
         );
+        // Only the cycle-bound sensor parts carry E2E_CycleBound = 1 (the default is 0).
+        assert_eq!(
+            attr(m, "E2E_CycleBound"),
+            d.kind.cycle_bound().then_some("1"),
+            "{}",
+            d.name
+        );
         let cycle: u32 = attr(m, "GenMsgCycleTime").unwrap().parse().unwrap();
         let (want_cycle, want_slot) = match d.schedule {
             Schedule::EveryCycle => (1, None),

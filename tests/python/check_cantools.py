@@ -6,7 +6,9 @@ usage: check_cantools.py PROTOCOL.dbc FRAMES.jsonl
 
 Per frame:
   * the CRC byte is recomputed here (CRC-8/SAE-J1850, poly 0x1D, init 0xFF, xorout 0xFF, over
-    the message's E2E_DataID attribute, low byte first, then bytes 1..) and must match;
+    the message's E2E_DataID attribute, low byte first, then, for a message with
+    E2E_CycleBound = 1, bits 8..31 of the record's cycle as three bytes, low first, then bytes
+    1..) and must match;
   * the message must be CAN FD with the right length;
   * every signal decoded by cantools must equal the intended input clamped to the DBC range
     [min, max], within half a resolution step (integers: exactly).
@@ -51,7 +53,11 @@ def main() -> int:
                 errors.append(f"{where}: length {len(data)} != DBC {msg.length}")
                 continue
             data_id = msg.dbc.attributes["E2E_DataID"].value
-            want_crc = crc8_j1850(bytes([data_id & 0xFF, data_id >> 8]) + data[1:])
+            implicit = bytes([data_id & 0xFF, data_id >> 8])
+            bound = msg.dbc.attributes.get("E2E_CycleBound")
+            if bound is not None and bound.value == 1:
+                implicit += (rec["cycle"] >> 8).to_bytes(3, "little")
+            want_crc = crc8_j1850(implicit + data[1:])
             if data[0] != want_crc:
                 errors.append(f"{where}: CRC {data[0]:#04x}, independent CRC {want_crc:#04x}")
             decoded = msg.decode(data, decode_choices=False, scaling=True)
