@@ -991,6 +991,7 @@ pub fn seal(def: &FrameDef, payload: &mut [u8]) {
 
 /// [`seal`] for a frame of cycle `cycle`: a cycle-bound frame's CRC covers bits 8..31 of
 /// `cycle`; any other frame is sealed as by [`seal`].
+#[inline]
 pub fn seal_in_cycle(def: &FrameDef, payload: &mut [u8], cycle: u32) {
     if let Some((crc, rest)) = payload.split_first_mut() {
         *crc = frame_crc(def, cycle, rest);
@@ -998,14 +999,21 @@ pub fn seal_in_cycle(def: &FrameDef, payload: &mut [u8], cycle: u32) {
 }
 
 /// The E2E CRC of a `def` frame whose bytes 1.. are `rest`, as a frame of cycle `cycle` (used
-/// only by cycle-bound frames).
+/// only by cycle-bound frames). The bound case is out of line, so that the unbound frames'
+/// CRC (the controller's own frames, encoded in its hot path) inlines as it did before there
+/// was a bound case.
 #[inline(always)]
 fn frame_crc(def: &FrameDef, cycle: u32, rest: &[u8]) -> u8 {
     if def.kind.cycle_bound() {
-        crate::crc::e2e_crc_in_cycle(def.data_id, cycle, rest)
+        bound_crc(def.data_id, cycle, rest)
     } else {
         crate::crc::e2e_crc(def.data_id, rest)
     }
+}
+
+#[inline(never)]
+fn bound_crc(data_id: u16, cycle: u32, rest: &[u8]) -> u8 {
+    crate::crc::e2e_crc_in_cycle(data_id, cycle, rest)
 }
 
 /// What a bus observer (a log decoder, a monitor) knows of the cycle: the cycle of the last
