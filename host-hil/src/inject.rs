@@ -1,5 +1,6 @@
-//! Fault injection on the plant's side of the bus: dropped, duplicated, corrupted and delayed
-//! sensor frames, sensor noise, sensor frames that stop, and a controller that goes silent.
+//! Fault injection on the plant's side of the bus: dropped, duplicated, corrupted, delayed and
+//! replayed sensor frames, sensor noise, sensor frames that stop, and a controller that goes
+//! silent.
 //! Deterministic for a given seed, so a fault run is as reproducible as a clean one.
 
 use crate::bus::{Bus, BusError};
@@ -20,6 +21,9 @@ pub struct Injection {
     pub corrupt: f64,
     /// Probability that a sensor frame is held back and sent after the next cycle's frames.
     pub delay: f64,
+    /// Probability that a sensor part (JointState, Forces) is preceded by the same part of 256
+    /// cycles before: a replay with the genuine part's tag and alive counter.
+    pub replay: f64,
     /// Standard deviation of noise added to angles, rad (and ×10 to velocities, rad/s).
     pub noise_rad: f64,
     /// Standard deviation of noise added to forces, N.
@@ -58,13 +62,14 @@ impl Injection {
                 "duplicate" => inj.duplicate = prob(v)?,
                 "corrupt" => inj.corrupt = prob(v)?,
                 "delay" => inj.delay = prob(v)?,
+                "replay" => inj.replay = prob(v)?,
                 "noise_rad" => inj.noise_rad = num(v)?.abs(),
                 "noise_n" => inj.noise_n = num(v)?.abs(),
                 "sensors_stop_s" => inj.sensors_stop_s = Some(num(v)?),
                 "controller_silent_s" => inj.controller_silent_s = Some(num(v)?),
                 _ => {
                     return Err(format!(
-                        "unknown injection `{k}` (seed, drop, duplicate, corrupt, delay, noise_rad, noise_n, sensors_stop_s, controller_silent_s)"
+                        "unknown injection `{k}` (seed, drop, duplicate, corrupt, delay, replay, noise_rad, noise_n, sensors_stop_s, controller_silent_s)"
                     ))
                 }
             }
@@ -93,6 +98,8 @@ pub struct Injected {
     pub corrupted: u64,
     /// Frames delayed.
     pub delayed: u64,
+    /// Frames of 256 cycles before sent again.
+    pub replayed: u64,
     /// Controller frames swallowed after `controller_silent_s`.
     pub silenced: u64,
 }
@@ -106,6 +113,9 @@ pub struct FaultyBus {
     /// The cycle of the last CycleStart sent (sensor parts are sealed in their cycle).
     cycle: CycleFollower,
     held: Vec<RawFrame>,
+    /// Per sensor part (JointStateArm1, JointStateArm2, Forces) and tag: the part last sent
+    /// with that tag, i.e. 256 cycles before the coming one.
+    sent_by_tag: Vec<[Option<RawFrame>; 256]>,
     /// What was injected so far.
     pub injected: Injected,
 }
@@ -120,6 +130,7 @@ impl FaultyBus {
             t_s: 0.0,
             cycle: CycleFollower::new(),
             held: Vec::new(),
+            sent_by_tag: vec![[None; 256]; 3],
             injected: Injected::default(),
         }
     }
@@ -209,7 +220,7 @@ impl Bus for FaultyBus {
             serde_json::json!({
                 "config": self.inj,
                 "dropped": i.dropped, "duplicated": i.duplicated, "corrupted": i.corrupted,
-                "delayed": i.delayed, "silenced": i.silenced,
+                "delayed": i.delayed, "replayed": i.replayed, "silenced": i.silenced,
             }),
         );
         m
@@ -242,6 +253,22 @@ impl FaultyBus {
         if self.chance(self.inj.drop) {
             self.injected.dropped += 1;
             return Ok(());
+        }
+        let part = match FrameKind::from_id(frame.id()) {
+            Some(FrameKind::JointStateArm1) => Some(0),
+            Some(FrameKind::JointStateArm2) => Some(1),
+            Some(FrameKind::Forces) => Some(2),
+            _ => None,
+        };
+        let slots = part.and_then(|i| self.sent_by_tag.get_mut(i));
+        if let (Some(slots), Some(&tag)) = (slots, frame.data().get(1)) {
+            let old = slots[usize::from(tag)].replace(*frame);
+            if let Some(old) = old {
+                if self.chance(self.inj.replay) {
+                    self.injected.replayed += 1;
+                    self.inner.send(&old)?;
+                }
+            }
         }
         let mut f = if self.inj.noise_rad > 0.0 || self.inj.noise_n > 0.0 {
             self.noisy(frame)

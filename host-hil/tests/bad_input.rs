@@ -698,3 +698,54 @@ fn memory_stays_flat_in_the_length_of_the_run() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Sensor parts replayed from 256 cycles before, with the genuine parts' tags and alive
+/// counters, are rejected by the controller and change nothing: the trace equals the clean
+/// run's. (Before the parts were bound to their cycle, the replays were used and the genuine
+/// parts rejected as repeated.)
+#[test]
+fn replayed_sensor_parts_change_nothing() {
+    let cfg = settled_from(&tmp("replay-cfg"), 0.1);
+    let run = |tag: &str, inject: Option<&str>| {
+        let dir = tmp(tag);
+        let mut args = vec![
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--compensation",
+            "on",
+            "--duration",
+            "0.8",
+            "--lockstep-timeout-s",
+            "0.05",
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        if let Some(i) = inject {
+            args.extend(["--inject", i]);
+        }
+        let o = hil(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        dir
+    };
+    let clean = run("replay-clean", None);
+    let replayed = run("replay-on", Some("replay=0.2,seed=11"));
+    let m = metrics(&replayed);
+    let n = m["injected"]["replayed"].as_u64().unwrap();
+    // 3 parts per cycle from cycle 256 on, 20 % of them.
+    assert!(n > 100, "{m}");
+    assert!(
+        m["controller_rejected"]["total"].as_u64().unwrap() > 0,
+        "{m}"
+    );
+    assert_eq!(m["deadline_misses"], 0, "{m}");
+    let trace = |d: &Path| std::fs::read(d.join("trace.csv")).unwrap();
+    assert!(
+        trace(&clean) == trace(&replayed),
+        "the replays changed the trace"
+    );
+    for d in [clean, replayed] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
