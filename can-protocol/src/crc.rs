@@ -98,6 +98,18 @@ pub fn e2e_crc(data_id: u16, payload: &[u8]) -> u8 {
     update(reg, payload) ^ XOR_OUT
 }
 
+/// The E2E CRC of a cycle-bound frame (a sensor part whose alive counter is its cycle's tag,
+/// `k mod 256`): over the 16-bit data ID (low byte first), then bits 8..31 of its cycle `k`
+/// (three bytes, least significant first; not sent: the receiver knows them), then `payload`.
+/// Bits 0..7 of `k` are the alive counter, in `payload`, so the CRC covers all 32 bits of the
+/// cycle and a part replayed 256·n cycles late fails it.
+pub fn e2e_crc_in_cycle(data_id: u16, cycle: u32, payload: &[u8]) -> u8 {
+    let reg = update(INIT, &data_id.to_le_bytes());
+    let [_, c8, c16, c24] = cycle.to_le_bytes();
+    let reg = update(reg, &[c8, c16, c24]);
+    update(reg, payload) ^ XOR_OUT
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,5 +178,43 @@ mod tests {
         joined[..2].copy_from_slice(&0xC100u16.to_le_bytes());
         joined[2..].copy_from_slice(&p);
         assert_eq!(e2e_crc(0xC100, &p), crc8(&joined));
+    }
+
+    /// The smallest n for which a frame of some cycle k − 256·n has the CRC of cycle k (same
+    /// tag, same payload `p`), and that k. The CRC difference of two cycles depends only on
+    /// d = hi(k) XOR hi(k − 256·n) (linearity), and d only on hi(k)'s bits up to the end of
+    /// the borrow chain of the subtraction, so hi(k) = 2^b + lo, lo < 16 (and hi(k) = lo, where
+    /// the 24 bits wrap) cover every cycle for n < 16; the search stops at the first hit.
+    fn first_undetected_replay(p: &[u8]) -> (u32, u32) {
+        let tag = u32::from(p[0]);
+        for n in 1..=16u32 {
+            for b in 4..=24 {
+                for lo in 0..16u32 {
+                    let hi = if b < 24 { 1 << b } else { 0 } | lo;
+                    let k = hi << 8 | tag;
+                    let old = k.wrapping_sub(n << 8);
+                    if e2e_crc_in_cycle(0xC101, old, p) == e2e_crc_in_cycle(0xC101, k, p) {
+                        return (n, k);
+                    }
+                }
+            }
+        }
+        (0, 0)
+    }
+
+    #[test]
+    fn cycle_high_bits_enter_the_crc_after_the_data_id() {
+        let p = [7u8, 2, 3, 4];
+        let k = 0x1234_5607u32;
+        let joined = [0x01, 0xC1, 0x56, 0x34, 0x12, 7, 2, 3, 4];
+        assert_eq!(e2e_crc_in_cycle(0xC101, k, &p), crc8(&joined));
+        // Only bits 8..31 enter (bits 0..7 are the alive counter in the payload).
+        assert_eq!(
+            e2e_crc_in_cycle(0xC101, k, &p),
+            e2e_crc_in_cycle(0xC101, k ^ 0xFF, &p)
+        );
+        // A replay 256·n cycles late, n ≤ 15, fails at every cycle; from n = 16 on some cycles
+        // let one through (an 8-bit CRC over 24 implicit bits; docs/protocol.md, E2E).
+        assert_eq!(first_undetected_replay(&p), (16, 0x40_0007));
     }
 }

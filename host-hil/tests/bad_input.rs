@@ -537,9 +537,10 @@ fn an_io_error_names_the_file_and_stops_the_run_at_once() {
 }
 
 /// Sensor frames (CycleStart, JointStateArm1/2, Forces) in a frames.log, and how many of them
-/// fail their CRC.
+/// fail their CRC (sensor parts checked in the cycle of the last CycleStart, as bound).
 fn sensor_frames(log: &str) -> (u64, u64) {
     let (mut n, mut bad) = (0, 0);
+    let mut cycle = can_protocol::CycleFollower::new();
     for line in log.lines() {
         let mut parts = line.split_whitespace();
         let _t = parts.next();
@@ -558,7 +559,7 @@ fn sensor_frames(log: &str) -> (u64, u64) {
             .collect();
         let raw = can_protocol::RawFrame::new(id, &bytes).unwrap();
         n += 1;
-        if can_protocol::frames::Message::decode(&raw).is_err() {
+        if cycle.view(&raw).and_then(|v| v.decode()).is_err() {
             bad += 1;
         }
     }
@@ -696,4 +697,55 @@ fn memory_stays_flat_in_the_length_of_the_run() {
         "peak RSS {long} kB for 60 s against {short} kB for 6 s"
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Sensor parts replayed from 256 cycles before, with the genuine parts' tags and alive
+/// counters, are rejected by the controller and change nothing: the trace equals the clean
+/// run's. (Before the parts were bound to their cycle, the replays were used and the genuine
+/// parts rejected as repeated.)
+#[test]
+fn replayed_sensor_parts_change_nothing() {
+    let cfg = settled_from(&tmp("replay-cfg"), 0.1);
+    let run = |tag: &str, inject: Option<&str>| {
+        let dir = tmp(tag);
+        let mut args = vec![
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--compensation",
+            "on",
+            "--duration",
+            "0.8",
+            "--lockstep-timeout-s",
+            "0.05",
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        if let Some(i) = inject {
+            args.extend(["--inject", i]);
+        }
+        let o = hil(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        dir
+    };
+    let clean = run("replay-clean", None);
+    let replayed = run("replay-on", Some("replay=0.2,seed=11"));
+    let m = metrics(&replayed);
+    let n = m["injected"]["replayed"].as_u64().unwrap();
+    // 3 parts per cycle from cycle 256 on, 20 % of them.
+    assert!(n > 100, "{m}");
+    assert!(
+        m["controller_rejected"]["total"].as_u64().unwrap() > 0,
+        "{m}"
+    );
+    assert_eq!(m["deadline_misses"], 0, "{m}");
+    let trace = |d: &Path| std::fs::read(d.join("trace.csv")).unwrap();
+    assert!(
+        trace(&clean) == trace(&replayed),
+        "the replays changed the trace"
+    );
+    for d in [clean, replayed] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
