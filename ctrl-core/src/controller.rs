@@ -625,19 +625,19 @@ impl Controller {
             }
             w
         });
-        self.prep[k] = Prepared {
-            key: Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad, s.qmd_rad_s)),
-            sample: *s,
-            terms,
-            w_hat_nm,
-        };
+        // Field by field: a whole `Prepared` built and moved in is a `memcpy` call on the M4F.
+        let p = &mut self.prep[k];
+        p.key = Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad, s.qmd_rad_s));
+        p.sample = *s;
+        p.terms = terms;
+        p.w_hat_nm = w_hat_nm;
         self.kin_key = None;
         if let (true, Some(_), Some(_), Some(a), Some(b)) = (
             self.started,
             self.prep[0].key,
             self.prep[1].key,
-            self.prep[0].terms,
-            self.prep[1].terms,
+            &self.prep[0].terms,
+            &self.prep[1].terms,
         ) {
             let (s0, s1) = (&self.prep[0].sample, &self.prep[1].sample);
             let mut tau = [0.0f32; 4];
@@ -649,7 +649,7 @@ impl Controller {
                 }
             }
             let qd0 = Vector2::new(s0.qd_rad_s[0], s0.qd_rad_s[1]);
-            self.kin = self.kinematic(&[a, b], qd0, t_s, &tau, &tau_dot);
+            self.kin = self.kinematic([a, b], qd0, t_s, &tau, &tau_dot);
             self.kin_key = Some(t_s.to_bits());
         }
     }
@@ -942,7 +942,7 @@ impl Controller {
         self.observe(&tau, pre_w_hat);
         self.kin_key = None;
         if !pre_kin {
-            self.kin = self.kinematic(&arms, qd0, m.t_s, &tau, &tau_dot);
+            self.kin = self.kinematic([&arms[0], &arms[1]], qd0, m.t_s, &tau, &tau_dot);
         }
         let lt = self.link_torque(m, &arms);
         let tau_d = self.transmission_torque(&tau, &lt);
@@ -1010,7 +1010,7 @@ impl Controller {
     #[inline(never)]
     fn kinematic(
         &self,
-        arms: &[ArmTerms<f32>; 2],
+        arms: [&ArmTerms<f32>; 2],
         qd0: Vector2<f32>,
         t_s: f32,
         tau: &[f32; 4],
