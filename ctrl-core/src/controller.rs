@@ -1022,7 +1022,7 @@ impl Controller {
         let g = &cfg.gains;
         let dt = cfg.dt_s;
         let t = t_s - self.t0_s;
-        let x = wrist(&cfg.arms[0], &arms[0]);
+        let x = wrist(&cfg.arms[0], arms[0]);
         let xd = arms[0].j * qd0;
         let target = cfg.trajectory.at(t_s);
         let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
