@@ -2,22 +2,12 @@
 //! state, rejects by reason, deadline misses, latency and the plot titles, from the frames.
 
 use host_hil::candump;
-use host_hil::monitor::{draw, Model};
+use host_hil::monitor::Model;
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
 
 fn screen(m: &Model) -> String {
-    let mut term = Terminal::new(TestBackend::new(120, 40)).unwrap();
-    term.draw(|f| draw(f, m, false)).unwrap();
-    let buf = term.backend().buffer().clone();
-    let mut s = String::new();
-    for y in 0..buf.area.height {
-        for x in 0..buf.area.width {
-            s.push_str(buf[(x, y)].symbol());
-        }
-        s.push('\n');
-    }
-    s
+    host_hil::monitor::screen_text(m, false)
 }
 
 #[test]
@@ -116,14 +106,7 @@ fn session_with_view(
     host_hil::case::run_case(&scn, dir, &tr, |_, _| {}).unwrap();
     drop(tr);
     let (term, model, end) = h.join().unwrap();
-    let buf = term.backend().buffer().clone();
-    let mut s = String::new();
-    for y in 0..buf.area.height {
-        for x in 0..buf.area.width {
-            s.push_str(buf[(x, y)].symbol());
-        }
-        s.push('\n');
-    }
+    let s = host_hil::monitor::buffer_text(term.backend().buffer());
     (s, model, end.unwrap())
 }
 
@@ -236,4 +219,24 @@ fn the_views_keys_send_commands_into_the_session_and_q_leaves_it_running() {
         serde_json::Value::Bool(true)
     );
     std::fs::remove_dir_all(&base).ok();
+}
+
+#[test]
+fn a_headless_monitor_checks_its_arguments() {
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = run(&["monitor", "--iface", "vcan0", "--headless-s", "0"]);
+    assert!(!ok && err.contains("--headless-s"), "{err}");
+    let (ok, err) = run(&["monitor", "--iface", "vcan0", "--headless-s", "nan"]);
+    assert!(!ok && err.contains("--headless-s"), "{err}");
+    let (ok, err) = run(&["monitor", "--iface", "vcan0", "--screen", "/tmp/x"]);
+    assert!(!ok && err.contains("--headless-s"), "{err}");
 }

@@ -193,6 +193,20 @@ def cmd_check(a):
             host_line = ("identical" if t_host.read_bytes() == t_mem.read_bytes() else
                          "different (expected when the VM's CPU model differs: libm FMA vs SSE2 paths)")
 
+    # The live view, headless, on the real-time run: its verdict is hil's exit code (frames seen,
+    # the controller heard, no frame rejected by the monitor).
+    mon = load_json(run / "monitor.json")
+    mon_detail = (f"exit {session.get('monitor_rc')}; {mon.get('frames')} frames, state {mon.get('state')}, "
+                  f"rejects {mon.get('rejects')}, {mon.get('redraws')} redraws, "
+                  f"plotted u {mon.get('plotted_points', {}).get('u')}"
+                  if "__error__" not in mon else f"exit {session.get('monitor_rc')}; {mon['__error__']}")
+    if session.get("monitor_rc") not in (0, None):
+        log = run / "monitor.log"
+        tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
+        if tail:
+            mon_detail += f"; {tail[0][:160]}"
+    crit("hil monitor --headless-s on vcan0 (real-time run)", session.get("monitor_rc") == 0, mon_detail)
+
     # Real time: printed only.
     mk, misses = find(rflat, MISS_KEYS)
     pk50, p50 = find(rflat, P50_KEYS)

@@ -6,6 +6,8 @@
 #   realtime/            the same with --timing realtime, 10 s
 #   capture.log          candump -L of vcan0 during the lockstep run (the observers' stop frame removed)
 #   alive.json           the python-can listener's verdict on the alive counters (alive_check.py)
+#   monitor.json, monitor.txt  `hil monitor --headless-s` during the real-time run: its summary and
+#                        last screen
 #   session.json         exit codes and wall times of the runs, each phase's budget, which ran out
 #   phase                the phase running now (name, start time, budget): what run.sh reports
 #                        when the VM as a whole times out
@@ -190,6 +192,15 @@ for a in "${hil_args[@]}"; do
     fi
     case "$a" in --duration) skip=1 ;; --duration=*) ;; *) rt_args+=("$a") ;; esac
 done
+# The live view, headless (no terminal in the VM), watches the real-time run from before its
+# start: `hil monitor` itself judges (exit 0: frames seen, the controller heard, none rejected).
+mon_s=$((rt_seconds + 10))
+say "hil monitor --iface $iface --headless-s $mon_s (during the real-time run)"
+"$hil" monitor --iface "$iface" --headless-s "$mon_s" --screen "$out/monitor.txt" \
+    >"$out/monitor.json" 2>"$out/monitor.log" &
+mon_pid=$!
+pids+=("$mon_pid")
+sleep 1
 say "hil run --iface $iface --controller $controller --timing realtime --duration $rt_seconds"
 t=$(now)
 set +e
@@ -201,9 +212,15 @@ set -e
 rt_wall=$(since "$t")
 say "real-time run: exit $rt_rc after ${rt_wall}s"
 [ "$rt_rc" -eq 0 ] || tail -n 20 "$out/realtime.log" >&2
+set +e
+wait "$mon_pid"
+mon_rc=$?
+set -e
+say "headless monitor: exit $mon_rc: $(head -c 400 "$out/monitor.json")"
+[ "$mon_rc" -eq 0 ] || tail -n 5 "$out/monitor.log" >&2
 
 rm -f "$out/phase"
-printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "nproc": %d, "calib_wall_per_sim_s": %s, "budgets_s": {"inproc": %d, "lockstep": %d, "observers": %d, "realtime": %d}, "timed_out_phase": %s, "timed_out_reached_s": %s}\n' \
-    "${VCAN_WHERE:-?}" "$rt_seconds" "$ip_rc" "$ip_wall" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$(nproc)" \
+printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "monitor_rc": %d, "nproc": %d, "calib_wall_per_sim_s": %s, "budgets_s": {"inproc": %d, "lockstep": %d, "observers": %d, "realtime": %d}, "timed_out_phase": %s, "timed_out_reached_s": %s}\n' \
+    "${VCAN_WHERE:-?}" "$rt_seconds" "$ip_rc" "$ip_wall" "$ls_rc" "$ls_wall" "$al_rc" "$rt_rc" "$rt_wall" "$mon_rc" "$(nproc)" \
     "$rate" "$b_inproc" "$b_lockstep" "$b_drain" "$b_rt" \
     "$([ -n "$timed_out" ] && printf '"%s"' "$timed_out" || echo null)" "${reached:-null}" >"$out/session.json"

@@ -470,14 +470,116 @@ pub struct MonitorArgs {
     /// Screen updates per second.
     #[arg(long, default_value_t = DEFAULT_REDRAW_HZ)]
     pub redraw_hz: f64,
+    /// No terminal: watch for this many seconds (wall time) with the view drawn into an
+    /// in-memory screen, then print what was seen as JSON; exits non-zero when no frame came,
+    /// no controller was heard or the monitor rejected a frame (the vcan VM test's check).
+    #[arg(long)]
+    pub headless_s: Option<f64>,
+    /// With --headless-s: write the last screen here, as text.
+    #[arg(long, requires = "headless_s")]
+    pub screen: Option<std::path::PathBuf>,
 }
 
-/// Run the terminal UI on `iface` until `q`.
+/// Screen size of a headless view, characters.
+pub const HEADLESS_SIZE: (u16, u16) = (120, 40);
+
+/// The view of `m` drawn on a headless screen of [`HEADLESS_SIZE`], as text (one line per row).
+pub fn screen_text(m: &Model, paused: bool) -> String {
+    let mut term = ratatui::Terminal::new(ratatui::backend::TestBackend::new(
+        HEADLESS_SIZE.0,
+        HEADLESS_SIZE.1,
+    ))
+    .expect("a test backend cannot fail");
+    term.draw(|f| draw(f, m, paused))
+        .expect("a test backend cannot fail");
+    buffer_text(term.backend().buffer())
+}
+
+/// A drawn screen as text, one line per row.
+pub fn buffer_text(buf: &ratatui::buffer::Buffer) -> String {
+    let mut s = String::new();
+    for y in 0..buf.area.height {
+        for x in 0..buf.area.width {
+            s.push_str(buf[(x, y)].symbol());
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// `hil monitor --headless-s S`: the model fed from `iface` for `secs` of wall time, drawn at
+/// `redraw_hz` into a headless screen; the summary as JSON on stdout.
+fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
+    use crate::bus::Bus;
+    use std::time::{Duration, Instant};
+    if !(secs.is_finite() && secs > 0.0 && secs <= 86_400.0) {
+        anyhow::bail!("--headless-s must be in (0, 86400] s, got {secs}");
+    }
+    let mut bus =
+        crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut model = Model::new(crate::session::Scenario::default().controller.trajectory);
+    let period = Duration::from_secs_f64(1.0 / a.redraw_hz);
+    let t0 = Instant::now();
+    let end = t0 + Duration::from_secs_f64(secs);
+    let mut next = t0 + period;
+    let mut redraws = 0u64;
+    while Instant::now() < end {
+        if let Some(f) = bus
+            .recv_timeout(Duration::from_millis(2))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+        {
+            model.on_frame(t0.elapsed().as_micros() as u64, &f);
+        }
+        if Instant::now() >= next {
+            // Drawn as the terminal view would be (its cost included), and dropped.
+            screen_text(&model, false);
+            redraws += 1;
+            next += period;
+        }
+    }
+    let screen = screen_text(&model, false);
+    if let Some(p) = &a.screen {
+        std::fs::write(p, &screen).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    let summary = serde_json::json!({
+        "iface": a.iface,
+        "watched_s": secs,
+        "redraws": redraws,
+        "frames": model.frames,
+        "state": model.state.map(|s| format!("{s:?}")),
+        "fault": format!("{:?}", model.fault),
+        "rejects": model.rejects,
+        "deadline_misses": model.deadline_misses,
+        "latency_us": model.latency_us,
+        "plotted_points": {
+            "x1": model.x1.0 .0.len(),
+            "lambda": model.lambda_n.0 .0.len(),
+            "u": model.u_nm[0].0.len(),
+            "gains": model.gains[0].0.len(),
+        },
+    });
+    println!("{summary}");
+    if model.frames == 0 {
+        anyhow::bail!("no frame on {} in {secs} s", a.iface);
+    }
+    if model.state.is_none() {
+        anyhow::bail!("no controller heartbeat or status heard on {}", a.iface);
+    }
+    if !model.rejects.is_empty() {
+        anyhow::bail!("the monitor rejected frames: {:?}", model.rejects);
+    }
+    Ok(())
+}
+
+/// Run the terminal UI on `iface` until `q` (or headless, `--headless-s`).
 pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
     use crate::bus::Bus;
     use std::time::{Duration, Instant};
     if !(a.redraw_hz.is_finite() && a.redraw_hz > 0.0) {
         anyhow::bail!("--redraw-hz must be positive, got {}", a.redraw_hz);
+    }
+    if let Some(secs) = a.headless_s {
+        return headless(&a, secs);
     }
     let mut bus =
         crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
