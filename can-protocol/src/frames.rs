@@ -634,9 +634,11 @@ pub enum Message {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct EncodeReport {
-    /// Signals clamped to their range.
+    /// Signals clamped to their range, as a bit mask: bit i set for signal i of the frame's
+    /// table (`count_ones()` is how many).
     pub saturated: u32,
-    /// Signals that were NaN (sent as the invalid marker; the receiver rejects the frame).
+    /// Signals that were NaN (sent as the invalid marker; the receiver rejects the frame), as
+    /// a bit mask like `saturated`.
     pub nan: u32,
 }
 
