@@ -194,7 +194,7 @@ fn main() {
             write!(
                 out,
                 "{{\"id\": {}, \"cycle\": {cycle}, \"data\": \"{hex}\", \"expect\": {{\"alive_counter\": {counter}",
-                def.id
+                def.id.as_raw()
             )
             .unwrap();
             for (s, x) in def.signals.iter().zip(&v).skip(2) {

@@ -71,7 +71,7 @@ pub struct FrameLoad {
     /// Frame name.
     pub name: &'static str,
     /// Identifier.
-    pub id: u16,
+    pub id: crate::StandardId,
     /// Payload bytes.
     pub len: u8,
     /// When it is sent.
@@ -174,7 +174,7 @@ pub fn priority_events_us() -> f64 {
         .filter(|d| d.schedule == Schedule::EveryCycle)
         .map(|d| d.id)
         .min()
-        .unwrap_or(0);
+        .unwrap_or(crate::StandardId::ZERO);
     budget()
         .filter(|f| f.schedule == Schedule::Event && f.id < first_loop_id)
         .map(|f| f.time_us)

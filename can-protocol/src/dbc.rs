@@ -193,7 +193,14 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
     writeln!(w, "BS_:\n")?;
     writeln!(w, "BU_: HIL CTRL\n")?;
     for d in &DEFS {
-        writeln!(w, "BO_ {} {}: {} {}", d.id, d.name, d.len, node(d.sender))?;
+        writeln!(
+            w,
+            "BO_ {} {}: {} {}",
+            d.id.as_raw(),
+            d.name,
+            d.len,
+            node(d.sender)
+        )?;
         for s in d.signals {
             writeln!(
                 w,
@@ -230,7 +237,7 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
         write!(
             w,
             "CM_ BO_ {} \"{} Sent by {}, ",
-            d.id,
+            d.id.as_raw(),
             message_comment(d.kind),
             node_long(d.sender)
         )?;
@@ -250,7 +257,7 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
             writeln!(
                 w,
                 "CM_ SG_ {} {} \"{}\";",
-                d.id,
+                d.id.as_raw(),
                 s.name,
                 SignalComment { def: d, sig: s }
             )?;
@@ -286,37 +293,64 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
     writeln!(w, "BA_ \"Baudrate\" {NOMINAL_BPS};")?;
     writeln!(w, "BA_ \"BaudrateCANFD\" {DATA_BPS};")?;
     for d in &DEFS {
-        writeln!(w, "BA_ \"VFrameFormat\" BO_ {} 14;", d.id)?;
-        writeln!(w, "BA_ \"CANFD_BRS\" BO_ {} 1;", d.id)?;
+        writeln!(w, "BA_ \"VFrameFormat\" BO_ {} 14;", d.id.as_raw())?;
+        writeln!(w, "BA_ \"CANFD_BRS\" BO_ {} 1;", d.id.as_raw())?;
         let event = d.schedule == Schedule::Event;
-        writeln!(w, "BA_ \"GenMsgSendType\" BO_ {} {};", d.id, event as u8)?;
+        writeln!(
+            w,
+            "BA_ \"GenMsgSendType\" BO_ {} {};",
+            d.id.as_raw(),
+            event as u8
+        )?;
         writeln!(
             w,
             "BA_ \"GenMsgCycleTime\" BO_ {} {};",
-            d.id,
+            d.id.as_raw(),
             cycle_ms(d.schedule)
         )?;
         if let Schedule::Slotted { offset, .. } = d.schedule {
-            writeln!(w, "BA_ \"GenMsgSlotOffset\" BO_ {} {};", d.id, offset)?;
+            writeln!(
+                w,
+                "BA_ \"GenMsgSlotOffset\" BO_ {} {};",
+                d.id.as_raw(),
+                offset
+            )?;
         }
-        writeln!(w, "BA_ \"E2E_DataID\" BO_ {} {};", d.id, d.data_id)?;
+        writeln!(w, "BA_ \"E2E_DataID\" BO_ {} {};", d.id.as_raw(), d.data_id)?;
         if d.kind.cycle_bound() {
-            writeln!(w, "BA_ \"E2E_CycleBound\" BO_ {} 1;", d.id)?;
+            writeln!(w, "BA_ \"E2E_CycleBound\" BO_ {} 1;", d.id.as_raw())?;
         }
     }
     for d in &DEFS {
         for s in d.signals {
             match s.name {
-                "state" => value_table(w, d.id, s.name, None, NodeState::ALL, NodeState::code)?,
-                "fault_code" => {
-                    value_table(w, d.id, s.name, None, FaultCode::ALL, FaultCode::code)?
-                }
-                "command" => {
-                    value_table(w, d.id, s.name, None, CommandKind::ALL, CommandKind::code)?
-                }
+                "state" => value_table(
+                    w,
+                    d.id.as_raw(),
+                    s.name,
+                    None,
+                    NodeState::ALL,
+                    NodeState::code,
+                )?,
+                "fault_code" => value_table(
+                    w,
+                    d.id.as_raw(),
+                    s.name,
+                    None,
+                    FaultCode::ALL,
+                    FaultCode::code,
+                )?,
+                "command" => value_table(
+                    w,
+                    d.id.as_raw(),
+                    s.name,
+                    None,
+                    CommandKind::ALL,
+                    CommandKind::code,
+                )?,
                 "last_reject" => value_table(
                     w,
-                    d.id,
+                    d.id.as_raw(),
                     s.name,
                     Some("None"),
                     RejectReason::ALL,
@@ -325,14 +359,14 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
                 "step_mean_cycles" | "step_max_cycles" | "steps_over_budget" => writeln!(
                     w,
                     "VAL_ {} {} {} \"SNA\" ;",
-                    d.id,
+                    d.id.as_raw(),
                     s.name,
                     crate::STEP_COST_NOT_AVAILABLE
                 )?,
                 _ => {}
             }
             if let Some(raw) = s.invalid_marker() {
-                writeln!(w, "VAL_ {} {} {raw} \"SNA\" ;", d.id, s.name)?;
+                writeln!(w, "VAL_ {} {} {raw} \"SNA\" ;", d.id.as_raw(), s.name)?;
             }
         }
     }

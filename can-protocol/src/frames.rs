@@ -12,7 +12,7 @@ use crate::signal::{
     counter_sig, crc_sig, phys, phys_full, reserved_bits, uint, EncodeFlag, Schedule, Sender,
     Signal,
 };
-use crate::RawFrame;
+use crate::{RawFrame, StandardId};
 
 /// Every frame of the protocol. The discriminant indexes [`DEFS`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -68,23 +68,23 @@ impl FrameKind {
     /// The frame with identifier `id`. One `match` on the table's identifiers (a compare
     /// tree, no scan of [`DEFS`]: every received frame asks, on the node and on the HIL).
     #[inline]
-    pub fn from_id(id: u16) -> Option<FrameKind> {
+    pub fn from_id(id: StandardId) -> Option<FrameKind> {
         use FrameKind as K;
-        const fn id_of(k: FrameKind) -> u16 {
+        const fn id_of(k: FrameKind) -> StandardId {
             DEFS[k as usize].id
         }
-        const FAULT: u16 = id_of(K::Fault);
-        const COMMAND: u16 = id_of(K::Command);
-        const CYCLE_START: u16 = id_of(K::CycleStart);
-        const JOINT_STATE_ARM1: u16 = id_of(K::JointStateArm1);
-        const JOINT_STATE_ARM2: u16 = id_of(K::JointStateArm2);
-        const FORCES: u16 = id_of(K::Forces);
-        const TORQUE_CMD: u16 = id_of(K::TorqueCmd);
-        const HEARTBEAT_CTRL: u16 = id_of(K::HeartbeatCtrl);
-        const HEARTBEAT_HIL: u16 = id_of(K::HeartbeatHil);
-        const STATUS: u16 = id_of(K::Status);
-        const TELEMETRY: u16 = id_of(K::Telemetry);
-        const COMMAND_ACK: u16 = id_of(K::CommandAck);
+        const FAULT: StandardId = id_of(K::Fault);
+        const COMMAND: StandardId = id_of(K::Command);
+        const CYCLE_START: StandardId = id_of(K::CycleStart);
+        const JOINT_STATE_ARM1: StandardId = id_of(K::JointStateArm1);
+        const JOINT_STATE_ARM2: StandardId = id_of(K::JointStateArm2);
+        const FORCES: StandardId = id_of(K::Forces);
+        const TORQUE_CMD: StandardId = id_of(K::TorqueCmd);
+        const HEARTBEAT_CTRL: StandardId = id_of(K::HeartbeatCtrl);
+        const HEARTBEAT_HIL: StandardId = id_of(K::HeartbeatHil);
+        const STATUS: StandardId = id_of(K::Status);
+        const TELEMETRY: StandardId = id_of(K::Telemetry);
+        const COMMAND_ACK: StandardId = id_of(K::CommandAck);
         match id {
             FAULT => Some(K::Fault),
             COMMAND => Some(K::Command),
@@ -102,7 +102,7 @@ impl FrameKind {
         }
     }
     /// The frame's identifier.
-    pub fn id(self) -> u16 {
+    pub fn id(self) -> StandardId {
         self.def().id
     }
     /// Whether the frame is bound to its cycle: a sensor part whose alive counter is the cycle
@@ -141,7 +141,7 @@ pub struct FrameDef {
     /// Frame name (also the DBC message name).
     pub name: &'static str,
     /// 11-bit identifier (lower = higher priority).
-    pub id: u16,
+    pub id: StandardId,
     /// Payload length in bytes (a legal CAN FD length).
     pub len: u8,
     /// 16-bit E2E data ID that enters the CRC.
@@ -303,10 +303,14 @@ const fn def(
     schedule: Schedule,
     signals: &'static [Signal],
 ) -> FrameDef {
+    // DEFS is a `const`: an identifier beyond 11 bits in the table stops the build here.
+    let Some(std_id) = StandardId::new(id) else {
+        panic!("frame table: identifier beyond 11 bits");
+    };
     FrameDef {
         kind,
         name,
-        id,
+        id: std_id,
         len,
         data_id: data_id(id),
         sender,
@@ -316,7 +320,9 @@ const fn def(
     }
 }
 
-/// The frame table, indexed by [`FrameKind`]. Identifiers: fault highest, then commands,
+/// The frame table, indexed by [`FrameKind`]. Being a `const`, it is checked by the compiler:
+/// every identifier is built by [`StandardId::new`] in const context, so one beyond 11 bits
+/// is a compile error, not a run-time one. Identifiers: fault highest, then commands,
 /// then the cyclic control loop, then heartbeats/status, telemetry; the command
 /// acknowledgement lowest (it reports; the command it answers already acted).
 pub const DEFS: [FrameDef; 12] = [
@@ -1450,9 +1456,9 @@ mod tests {
 
     #[test]
     fn from_id_finds_exactly_the_table_identifiers() {
-        // Every u16: the match agrees with a scan of the table (a kind missing from the match,
-        // or an identifier typed into it twice, fails here).
-        for id in 0..=u16::MAX {
+        // Every 11-bit identifier: the match agrees with a scan of the table (a kind missing
+        // from the match, or an identifier typed into it twice, fails here).
+        for id in (0..=0x7FF).map(|raw| StandardId::new(raw).unwrap()) {
             let scan = DEFS.iter().find(|d| d.id == id).map(|d| d.kind);
             assert_eq!(FrameKind::from_id(id), scan, "id {id:#x}");
         }
@@ -1460,12 +1466,12 @@ mod tests {
 
     #[test]
     fn table_is_consistent() {
-        let mut ids = [0u16; 12];
+        let mut ids = [StandardId::ZERO; 12];
         for (i, (d, k)) in DEFS.iter().zip(FrameKind::ALL).enumerate() {
             assert_eq!(d.kind, k, "DEFS is indexed by FrameKind");
             assert_eq!(k.def().kind, k);
             assert_eq!(FrameKind::from_id(d.id), Some(k));
-            assert!(d.id <= 0x7FF && is_fd_len(d.len as usize), "{}", d.name);
+            assert!(is_fd_len(d.len as usize), "{}", d.name);
             ids[i] = d.id;
             assert_eq!(d.signals[0].kind, SignalKind::Crc);
             assert_eq!((d.signals[0].start_bit, d.signals[0].bits), (0, 8));
@@ -1847,7 +1853,7 @@ mod tests {
         ];
         for m in msgs {
             for junk in [0usize, 8, 24, 64] {
-                let mut f = RawFrame::new(0x7FF, &[0xFF; 64][..junk]).unwrap();
+                let mut f = RawFrame::new(StandardId::MAX, &[0xFF; 64][..junk]).unwrap();
                 let r = m.encode_into(9, &mut f);
                 let e = m.encode(9);
                 assert_eq!((f, r), (e.frame, e.report), "{m:?} over {junk} bytes");
@@ -1908,7 +1914,7 @@ mod tests {
         let msgs = sample_messages();
         let cs = msgs[2].encode(0).frame;
         assert_eq!(
-            Message::decode(&RawFrame::new(0x7FF, &[0; 8]).unwrap()),
+            Message::decode(&RawFrame::new(StandardId::MAX, &[0; 8]).unwrap()),
             Err(DecodeError::UnknownId)
         );
         assert_eq!(

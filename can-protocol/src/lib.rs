@@ -5,6 +5,7 @@
 //! - [`frames`]: the frame table ([`DEFS`], one `const` signal table per frame), typed
 //!   messages, [`Message::encode`] (saturating, flagged) and [`Message::decode`] (checked).
 //! - [`field`]: named signal indices per frame (`field::torque_cmd::U1_NM`).
+//! - [`id`]: the 11-bit identifier type [`StandardId`].
 //! - [`e2e`]: alive counters and the receiver-side [`E2eChecker`].
 //! - [`crc`]: CRC-8/SAE-J1850 over data ID and payload.
 //! - [`bus_load`]: worst-case bus load computed from the table.
@@ -18,6 +19,9 @@
 //!   flagged in [`EncodeReport::saturated`] (bit i for signal i, see [`field`]), a NaN is sent
 //!   as the invalid marker and flagged in [`EncodeReport::nan`] (the receiver then rejects the
 //!   frame); nothing wraps.
+//! - A [`RawFrame`]'s identifier is a [`StandardId`], 11 bits by construction: an identifier
+//!   from outside is checked once, by [`StandardId::new`], where it enters; the frame table's
+//!   are checked by the compiler.
 //! - [`FrameView::new`] succeeds only for a known identifier with that frame's exact length; it
 //!   computes the CRC check once.
 //! - [`Message::decode`] never panics, for any identifier and bytes: every problem is a
@@ -26,7 +30,7 @@
 //!
 //! ```
 //! use can_protocol::field::torque_cmd::{U2_NM, U3_NM};
-//! use can_protocol::{DecodeError, FrameKind, FrameView, Message, RawFrame, TorqueCmd};
+//! use can_protocol::{DecodeError, FrameKind, FrameView, Message, RawFrame, StandardId, TorqueCmd};
 //!
 //! // Encode saturates and flags: 900 N·m is beyond the ±500 N·m of the torque signal.
 //! let cmd = Message::TorqueCmd(TorqueCmd { cycle: 7, u_nm: [1.5, -900.0, f32::NAN, 0.0] });
@@ -46,7 +50,7 @@
 //! // FrameView::new checks identifier and length; decode never panics on garbage.
 //! let short = RawFrame::new(FrameKind::TorqueCmd.id(), &[0; 8]).unwrap();
 //! assert_eq!(FrameView::new(&short).err(), Some(DecodeError::WrongLength));
-//! for id in [0x000, 0x110, 0x7FF] {
+//! for id in [0x000, 0x110, 0x7FF].map(|raw| StandardId::new(raw).unwrap()) {
 //!     for len in [0, 8, 16, 64] {
 //!         let _ = Message::decode(&RawFrame::new(id, &vec![0xFF; len]).unwrap());
 //!     }
@@ -64,6 +68,7 @@ pub mod doc_tables;
 pub mod e2e;
 pub mod field;
 pub mod frames;
+pub mod id;
 pub mod raw;
 pub mod signal;
 pub mod uart;
@@ -76,5 +81,6 @@ pub use frames::{
     Message, Status, StepCost, Telemetry, TorqueCmd, CYCLE_US, DEFS, LOW_RATE_PERIOD,
     STEP_COST_NOT_AVAILABLE,
 };
+pub use id::StandardId;
 pub use raw::{RawFrame, RawFrameError, MAX_DATA_LEN};
 pub use signal::{EncodeFlag, Schedule, Sender, Signal, SignalKind};

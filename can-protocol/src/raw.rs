@@ -1,5 +1,7 @@
 //! A raw CAN FD frame: an 11-bit identifier and 0..=64 data bytes of a legal CAN FD length.
 
+use crate::StandardId;
+
 /// Largest CAN FD payload.
 pub const MAX_DATA_LEN: usize = 64;
 
@@ -7,8 +9,6 @@ pub const MAX_DATA_LEN: usize = 64;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum RawFrameError {
-    /// The identifier does not fit in 11 bits.
-    IdOutOfRange,
     /// The length is not one of 0..=8, 12, 16, 20, 24, 32, 48, 64.
     IllegalLength,
 }
@@ -20,7 +20,7 @@ pub const fn is_fd_len(len: usize) -> bool {
 
 /// A CAN FD frame with a standard (11-bit) identifier, as it crosses any bus.
 ///
-/// Invariant: the identifier fits in 11 bits, the length is a legal CAN FD length and every
+/// Invariant: the identifier fits in 11 bits (it is a [`StandardId`]), the length is a legal CAN FD length and every
 /// data byte beyond the length is zero (so the derived `PartialEq` compares frames). Aligned to
 /// 4 bytes so that copies and clears of a frame run word by word.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -28,7 +28,7 @@ pub const fn is_fd_len(len: usize) -> bool {
 pub struct RawFrame {
     // The data first, at offset 0: word-aligned for copies from and into aligned buffers.
     data: [u8; MAX_DATA_LEN],
-    id: u16,
+    id: StandardId,
     len: u8,
 }
 
@@ -36,15 +36,12 @@ impl RawFrame {
     /// Identifier 0 with no data (a legal frame; the starting value of frame buffers).
     pub const EMPTY: RawFrame = RawFrame {
         data: [0; MAX_DATA_LEN],
-        id: 0,
+        id: StandardId::ZERO,
         len: 0,
     };
 
-    /// A frame with identifier `id` and payload `data`.
-    pub fn new(id: u16, data: &[u8]) -> Result<Self, RawFrameError> {
-        if id > 0x7FF {
-            return Err(RawFrameError::IdOutOfRange);
-        }
+    /// A frame with identifier `id` and payload `data`; fails only on an illegal length.
+    pub fn new(id: StandardId, data: &[u8]) -> Result<Self, RawFrameError> {
         if !is_fd_len(data.len()) {
             return Err(RawFrameError::IllegalLength);
         }
@@ -57,7 +54,7 @@ impl RawFrame {
         })
     }
     /// The 11-bit identifier.
-    pub fn id(&self) -> u16 {
+    pub fn id(&self) -> StandardId {
         self.id
     }
     /// The payload (its length is a legal CAN FD length).
@@ -73,12 +70,9 @@ impl RawFrame {
     #[inline(always)]
     pub(crate) fn reset<const CLEAR: usize>(
         &mut self,
-        id: u16,
+        id: StandardId,
         len: usize,
     ) -> Result<&mut [u8; MAX_DATA_LEN], RawFrameError> {
-        if id > 0x7FF {
-            return Err(RawFrameError::IdOutOfRange);
-        }
         if !is_fd_len(len) {
             return Err(RawFrameError::IllegalLength);
         }
@@ -95,7 +89,7 @@ impl RawFrame {
 
 impl core::fmt::Debug for RawFrame {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "RawFrame({:03X}#", self.id)?;
+        write!(f, "RawFrame({:03X}#", self.id.as_raw())?;
         for b in self.data() {
             write!(f, "{b:02X}")?;
         }
@@ -106,30 +100,36 @@ impl core::fmt::Debug for RawFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn id(raw: u16) -> StandardId {
+        StandardId::new(raw).unwrap()
+    }
+
     #[test]
-    fn rejects_bad_id_and_length() {
-        assert_eq!(RawFrame::new(0x800, &[]), Err(RawFrameError::IdOutOfRange));
+    fn rejects_bad_length() {
         assert_eq!(
-            RawFrame::new(0x10, &[0; 9]),
+            RawFrame::new(id(0x10), &[0; 9]),
             Err(RawFrameError::IllegalLength)
         );
-        let f = RawFrame::new(0x7FF, &[1; 12]).unwrap();
+        let f = RawFrame::new(StandardId::MAX, &[1; 12]).unwrap();
         assert_eq!(f.data().len(), 12);
-        assert_eq!(f.id(), 0x7FF);
+        assert_eq!(f.id(), StandardId::MAX);
     }
 
     #[test]
     fn reset_clears_what_the_old_frame_held() {
-        let mut f = RawFrame::new(0x10, &[0xFF; 64]).unwrap();
-        assert_eq!(f.reset::<8>(0x800, 8), Err(RawFrameError::IdOutOfRange));
-        assert_eq!(f.reset::<8>(0x10, 9), Err(RawFrameError::IllegalLength));
-        f.reset::<8>(0x20, 12).unwrap()[..12].fill(7);
-        assert_eq!(f, RawFrame::new(0x20, &[7; 12]).unwrap());
+        let mut f = RawFrame::new(id(0x10), &[0xFF; 64]).unwrap();
+        assert_eq!(f.reset::<8>(id(0x10), 9), Err(RawFrameError::IllegalLength));
+        f.reset::<8>(id(0x20), 12).unwrap()[..12].fill(7);
+        assert_eq!(f, RawFrame::new(id(0x20), &[7; 12]).unwrap());
         // Longer than CLEAR and than the old frame.
-        f.reset::<8>(0x30, 48).unwrap();
-        assert_eq!(f, RawFrame::new(0x30, &[0; 48]).unwrap());
-        f.reset::<8>(0x7FF, 0).unwrap();
-        assert_eq!(f, RawFrame::new(0x7FF, &[]).unwrap());
-        assert_eq!(RawFrame::EMPTY, RawFrame::new(0, &[]).unwrap());
+        f.reset::<8>(id(0x30), 48).unwrap();
+        assert_eq!(f, RawFrame::new(id(0x30), &[0; 48]).unwrap());
+        f.reset::<8>(StandardId::MAX, 0).unwrap();
+        assert_eq!(f, RawFrame::new(StandardId::MAX, &[]).unwrap());
+        assert_eq!(
+            RawFrame::EMPTY,
+            RawFrame::new(StandardId::ZERO, &[]).unwrap()
+        );
     }
 }

@@ -19,7 +19,7 @@
 //! Used by the firmware's QEMU board (`firmware/src/board/qemu.rs`) and by the host's
 //! `host-hil/src/qemu.rs`: one definition for both ends.
 
-use crate::{raw::is_fd_len, RawFrame, MAX_DATA_LEN};
+use crate::{raw::is_fd_len, RawFrame, StandardId, MAX_DATA_LEN};
 
 /// The byte that starts every frame.
 pub const SYNC: u8 = 0xA5;
@@ -47,7 +47,7 @@ pub fn encode(frame: &RawFrame, out: &mut [u8; MAX_WIRE_LEN]) -> usize {
     let data = frame.data();
     let n = data.len();
     out[0] = SYNC;
-    out[1..3].copy_from_slice(&frame.id().to_le_bytes());
+    out[1..3].copy_from_slice(&frame.id().as_raw().to_le_bytes());
     out[3] = n as u8;
     out[4..4 + n].copy_from_slice(data);
     let crc = crc16(&out[1..4 + n]);
@@ -165,13 +165,14 @@ impl Decoder {
             if self.have < 4 {
                 return None;
             }
-            let id = u16::from_le_bytes([self.buf[1], self.buf[2]]);
+            // The identifier enters here: one beyond 11 bits is a header error.
+            let id = StandardId::new(u16::from_le_bytes([self.buf[1], self.buf[2]]));
             let len = usize::from(self.buf[3]);
-            if id > 0x7FF || !is_fd_len(len) {
+            let (Some(id), true) = (id, is_fd_len(len)) else {
                 self.stats.header_errors = self.stats.header_errors.wrapping_add(1);
                 self.shift(1);
                 continue;
-            }
+            };
             let need = 4 + len + 2;
             if self.have < need {
                 return None;
@@ -201,6 +202,10 @@ impl Decoder {
 mod tests {
     use super::*;
 
+    fn id(raw: u16) -> StandardId {
+        StandardId::new(raw).unwrap()
+    }
+
     fn wire(f: &RawFrame) -> ([u8; MAX_WIRE_LEN], usize) {
         let mut b = [0u8; MAX_WIRE_LEN];
         let n = encode(f, &mut b);
@@ -212,10 +217,10 @@ mod tests {
     #[test]
     fn fast_path_equals_full_rescan() {
         let frames = [
-            RawFrame::new(0x123, &[SYNC; 12]).unwrap(),
-            RawFrame::new(0x7FF, &[]).unwrap(),
-            RawFrame::new(0x10, &[1, 2, 3, SYNC, 5, 6, 7, 8]).unwrap(),
-            RawFrame::new(0x20, &[0x5A; 64]).unwrap(),
+            RawFrame::new(id(0x123), &[SYNC; 12]).unwrap(),
+            RawFrame::new(id(0x7FF), &[]).unwrap(),
+            RawFrame::new(id(0x10), &[1, 2, 3, SYNC, 5, 6, 7, 8]).unwrap(),
+            RawFrame::new(id(0x20), &[0x5A; 64]).unwrap(),
         ];
         let mut bytes = std::vec::Vec::new();
         let mut seed = 12345u32;
@@ -271,8 +276,8 @@ mod tests {
 
     #[test]
     fn round_trip_and_resync() {
-        let a = RawFrame::new(0x123, &[7; 12]).unwrap();
-        let b = RawFrame::new(0x7FF, &[]).unwrap();
+        let a = RawFrame::new(id(0x123), &[7; 12]).unwrap();
+        let b = RawFrame::new(id(0x7FF), &[]).unwrap();
         let mut bytes = std::vec![0x00, SYNC, 0xFF, 0xFF];
         let (w, n) = wire(&a);
         bytes.extend_from_slice(&w[..n]);

@@ -131,7 +131,7 @@ fn dbc_matches_rust_definitions() {
     for d in &DEFS {
         let m = msgs
             .iter()
-            .find(|m| m.id == d.id)
+            .find(|m| m.id == d.id.as_raw())
             .unwrap_or_else(|| panic!("{} missing", d.name));
         assert_eq!(m.name, d.name);
         assert_eq!(m.len, d.len, "{}", d.name);
@@ -236,7 +236,7 @@ fn every_message_and_signal_has_a_comment_with_unit_and_sender() {
             can_protocol::Sender::Hil => "HIL",
             can_protocol::Sender::Controller => "CTRL",
         };
-        let m = comment(&format!("CM_ BO_ {} ", d.id))
+        let m = comment(&format!("CM_ BO_ {} ", d.id.as_raw()))
             .unwrap_or_else(|| panic!("no comment on message {}", d.name));
         assert!(m.contains(&format!("Sent by {sender}")), "{}: {m}", d.name);
         for s in d.signals {
@@ -245,7 +245,7 @@ fn every_message_and_signal_has_a_comment_with_unit_and_sender() {
                 can_protocol::dbc::signal_what(d.kind, s.name).is_some(),
                 "signal {what} has no description in can_protocol::dbc::signal_what"
             );
-            let c = comment(&format!("CM_ SG_ {} {} ", d.id, s.name))
+            let c = comment(&format!("CM_ SG_ {} {} ", d.id.as_raw(), s.name))
                 .unwrap_or_else(|| panic!("no comment on signal {what}"));
             assert!(c.contains(&format!("Sent by {sender}.")), "{what}: {c}");
             if s.unit.is_empty() {
@@ -278,7 +278,7 @@ fn invalid_marker_is_the_sna_value_description() {
         for s in d.signals {
             let line = DBC
                 .lines()
-                .find(|l| l.starts_with(&format!("VAL_ {} {} ", d.id, s.name)));
+                .find(|l| l.starts_with(&format!("VAL_ {} {} ", d.id.as_raw(), s.name)));
             match s.invalid_marker() {
                 Some(raw) => {
                     n += 1;

@@ -191,8 +191,9 @@ proptest! {
     }
 
     #[test]
-    fn decoding_arbitrary_frames_never_panics(id in 0u16..=0x7FF, len_idx in 0usize..16, data in prop::collection::vec(any::<u8>(), 64)) {
+    fn decoding_arbitrary_frames_never_panics(raw_id in 0u16..=0x7FF, len_idx in 0usize..16, data in prop::collection::vec(any::<u8>(), 64)) {
         const LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+        let id = StandardId::new(raw_id).unwrap();
         let f = RawFrame::new(id, &data[..LENS[len_idx]]).unwrap();
         let r = Message::decode(&f);
         if FrameKind::from_id(id).is_none() {

@@ -137,7 +137,7 @@ fn cycle_start(frame: &RawFrame) -> Option<CycleStart> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use can_protocol::CycleStart;
+    use can_protocol::{CycleStart, StandardId};
 
     fn cs(cycle: u32, t_us: u32) -> RawFrame {
         Message::CycleStart(CycleStart {
@@ -163,7 +163,10 @@ mod tests {
             "2 ms of silence beyond the grace count"
         );
         // Any other frame leaves the silence counting (the plant's sensor data has stopped).
-        c.on_frame(&RawFrame::new(0x141, &[0; 8]).unwrap(), 3_000);
+        c.on_frame(
+            &RawFrame::new(StandardId::new(0x141).unwrap(), &[0; 8]).unwrap(),
+            3_000,
+        );
         assert_eq!(c.now_us(3_000), 9_100);
         // The next cycle ends it; the clock does not go back to the plant's 8 ms.
         c.on_frame(&cs(8, 8_000), 3_000);

@@ -93,11 +93,11 @@ impl<const N: usize> FrameSink for FrameBuf<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use can_protocol::{Command, CommandKind, TorqueCmd};
+    use can_protocol::{Command, CommandKind, StandardId, TorqueCmd};
 
     #[test]
     fn closure_and_buffer_sinks() {
-        let f = RawFrame::new(0x100, &[1, 2]).unwrap();
+        let f = RawFrame::new(StandardId::new(0x100).unwrap(), &[1, 2]).unwrap();
         let mut got = 0;
         let mut s = |_: RawFrame| got += 1;
         s.send(&f);
@@ -122,8 +122,8 @@ mod tests {
         });
         let mut b = FrameBuf::<2>::new();
         // Slots that held longer frames before.
-        b.send(&RawFrame::new(0x7FF, &[0xFF; 64]).unwrap());
-        b.send(&RawFrame::new(0x7FF, &[0xFF; 64]).unwrap());
+        b.send(&RawFrame::new(StandardId::new(0x7FF).unwrap(), &[0xFF; 64]).unwrap());
+        b.send(&RawFrame::new(StandardId::new(0x7FF).unwrap(), &[0xFF; 64]).unwrap());
         b.clear();
         let mut v = std::vec::Vec::new();
         let mut c = |f: RawFrame| v.push(f);

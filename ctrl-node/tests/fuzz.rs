@@ -87,7 +87,7 @@ fn hostile_frame(rng: &mut Rng, reference: Option<u32>) -> RawFrame {
             let id = if rng.chance(50) {
                 def.id
             } else {
-                rng.below(0x800) as u16
+                StandardId::new(rng.below(0x800) as u16).unwrap()
             };
             let len = LENS[rng.below(16) as usize];
             RawFrame::new(id, &rng.bytes(len)).unwrap()
@@ -174,7 +174,7 @@ fn uart_deframer_never_panics_and_recovers_every_clean_frame() {
         let mut out = vec![];
         dec.feed(&bytes, |f| out.push(f));
         for g in &out {
-            assert!(g.id() <= 0x7FF && LENS.contains(&g.data().len()));
+            assert!(LENS.contains(&g.data().len()));
         }
         if !garbled {
             // A clean frame after a clean one comes out whole (a garbled one before it may

@@ -547,7 +547,7 @@ fn unknown_and_unexpected_ids_are_rejected() {
     let mut h = Hil::running();
     let steps = h.steps();
     h.cycle_with(|k, f| {
-        f.push(RawFrame::new(0x7FF, &[0; 8]).unwrap());
+        f.push(RawFrame::new(StandardId::new(0x7FF).unwrap(), &[0; 8]).unwrap());
         f.push(
             Message::TorqueCmd(TorqueCmd {
                 cycle: k,
@@ -563,7 +563,7 @@ fn unknown_and_unexpected_ids_are_rejected() {
     assert_eq!(h.steps(), steps + 1);
     // An unknown id instead of a sensor frame: that cycle does not run.
     rejected_cycle_on(&mut h, RejectReason::UnknownId, |_, f| {
-        f[2] = RawFrame::new(0x555, f[2].data()).unwrap()
+        f[2] = RawFrame::new(StandardId::new(0x555).unwrap(), f[2].data()).unwrap()
     });
 }
 

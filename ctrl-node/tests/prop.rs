@@ -45,7 +45,7 @@ impl ControlLaw for Probe {
 #[derive(Clone, Debug)]
 enum Action {
     /// Any id, any legal length, any bytes.
-    Raw(u16, usize, Vec<u8>),
+    Raw(StandardId, usize, Vec<u8>),
     /// A protocol frame of kind `k` with random bytes and a correct CRC.
     Sealed(usize, Vec<u8>),
     /// The next cycle (plus `skip` cycles, possibly a jump back): tick by the elapsed time,
@@ -61,7 +61,7 @@ fn action() -> impl Strategy<Value = Action> {
     const LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
     let skip = prop_oneof![8 => Just(0i32), 1 => 1i32..4, 1 => -3i32..0];
     prop_oneof![
-        1 => (0u16..=0x7FF, 0usize..16, prop::collection::vec(any::<u8>(), 64)).prop_map(|(i, l, d)| Action::Raw(i, LENS[l], d)),
+        1 => (0u16..=0x7FF, 0usize..16, prop::collection::vec(any::<u8>(), 64)).prop_map(|(i, l, d)| Action::Raw(StandardId::new(i).unwrap(), LENS[l], d)),
         1 => (0usize..11, prop::collection::vec(any::<u8>(), 64)).prop_map(|(k, d)| Action::Sealed(k, d)),
         12 => (skip, 0usize..12, prop::option::weighted(0.2, (0usize..4, 0usize..24, 0u8..8)))
             .prop_map(|(s, d, f)| Action::Cycle(s, d, f)),

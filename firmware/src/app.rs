@@ -8,7 +8,7 @@
 //! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
 //! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
-use can_protocol::{FaultCode, FrameKind, NodeState, StepCost};
+use can_protocol::{FaultCode, FrameKind, NodeState, StandardId, StepCost};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
@@ -24,7 +24,7 @@ pub const REPORT_EVERY: u32 = 1000;
 const OUT_FRAMES: usize = 8;
 
 /// The identifier of the cycle-start frame, from can-protocol's frame table.
-pub fn cycle_start_id() -> u16 {
+pub fn cycle_start_id() -> StandardId {
     FrameKind::CycleStart.id()
 }
 

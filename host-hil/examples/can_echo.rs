@@ -4,17 +4,19 @@
 //! answer, that it never receives its own frames, that a receive timeout returns in time, and prints
 //! the round-trip times. Exit code 0 on success. Used by tests/vcan to prove the transport.
 
-use can_protocol::RawFrame;
+use can_protocol::{RawFrame, StandardId};
 use host_hil::bus::socketcan::SocketCanBus;
 use host_hil::bus::Bus;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 const LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
-const PING_ID: u16 = 0x321;
+const PING_ID: StandardId = StandardId::new(0x321).unwrap();
+/// The server's answer to a ping: the ping's identifier + 1.
+const PONG_ID: StandardId = StandardId::new(0x322).unwrap();
 /// Before the exchange the pinger says hello until the server answers ready (either may start first).
-const HELLO_ID: u16 = 0x310;
-const READY_ID: u16 = 0x311;
+const HELLO_ID: StandardId = StandardId::new(0x310).unwrap();
+const READY_ID: StandardId = StandardId::new(0x311).unwrap();
 
 fn payload(i: usize) -> Vec<u8> {
     let len = LENS[i % LENS.len()];
@@ -38,7 +40,7 @@ fn serve(bus: &mut SocketCanBus, n: usize) -> Result<(), String> {
         }
         let mut data = f.data().to_vec();
         data.reverse();
-        let reply = RawFrame::new(PING_ID + 1, &data).map_err(|e| format!("{e:?}"))?;
+        let reply = RawFrame::new(PONG_ID, &data).map_err(|e| format!("{e:?}"))?;
         bus.send(&reply).map_err(|e| e.to_string())?;
         answered += 1;
     }
@@ -87,10 +89,10 @@ fn ping(bus: &mut SocketCanBus, n: usize) -> Result<(), String> {
         }
         let mut want = data.clone();
         want.reverse();
-        if reply.id() != PING_ID + 1 || reply.data() != want.as_slice() {
+        if reply.id() != PONG_ID || reply.data() != want.as_slice() {
             return Err(format!(
                 "ping: frame {i}: got {reply:?}, want id {:03X} data {want:02X?}",
-                PING_ID + 1
+                PONG_ID
             ));
         }
     }

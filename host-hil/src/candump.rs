@@ -2,12 +2,12 @@
 //! `socketcan` crate's candump code (`socketcan::dump`), so `frames.log` is what `candump -l`
 //! writes and what `canplayer`, cantools and python-can read.
 
-use crate::bus::socketcan::SocketCanBus;
+use crate::bus::socketcan::{socketcan_id, SocketCanBus};
 use anyhow::{Context, Result};
 use can_protocol::RawFrame;
 use socketcan::dump::{CanDumpRecord, Reader};
 use socketcan::id::FdFlags;
-use socketcan::{CanAnyFrame, CanFdFrame, StandardId};
+use socketcan::{CanAnyFrame, CanFdFrame};
 use std::path::Path;
 
 /// One frame of a recording.
@@ -29,11 +29,10 @@ impl Logged {
 /// The candump record of `frame` at `t_s` on `iface`: a CAN FD frame with bit-rate switch.
 ///
 /// # Panics
-/// MUST hold: `frame`'s id is 11 bit and its length a CAN FD length, which [`RawFrame`]
-/// guarantees by construction.
+/// MUST hold: `frame`'s length is a CAN FD length, which [`RawFrame`] guarantees by
+/// construction (its id is a [`can_protocol::StandardId`], 11-bit by type).
 pub fn record(t_s: f64, iface: &str, frame: &RawFrame) -> CanDumpRecord {
-    let id = StandardId::new(frame.id()).expect("RawFrame ids are 11-bit");
-    let fd = CanFdFrame::with_flags(id, frame.data(), FdFlags::BRS)
+    let fd = CanFdFrame::with_flags(socketcan_id(frame.id()), frame.data(), FdFlags::BRS)
         .expect("RawFrame payloads are CAN FD lengths");
     CanDumpRecord {
         t_us: (t_s.max(0.0) * 1e6).round() as u64,
@@ -87,7 +86,7 @@ mod tests {
 
     #[test]
     fn a_line_is_candump_fd_format_and_reads_back() {
-        let f = RawFrame::new(0x101, &[0xAB; 24]).unwrap();
+        let f = RawFrame::new(can_protocol::StandardId::new(0x101).unwrap(), &[0xAB; 24]).unwrap();
         let mut buf = Vec::new();
         write_line(&mut buf, 1.234567, "vcan0", &f).unwrap();
         let s = String::from_utf8(buf).unwrap();
@@ -118,7 +117,11 @@ mod tests {
         );
         assert_eq!(
             got[1].frame,
-            RawFrame::new(0x020, &[0xC7, 0x00, 0x04]).unwrap()
+            RawFrame::new(
+                can_protocol::StandardId::new(0x020).unwrap(),
+                &[0xC7, 0x00, 0x04]
+            )
+            .unwrap()
         );
         assert_eq!(got[1].t_us, 2_000_000);
     }

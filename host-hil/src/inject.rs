@@ -4,7 +4,7 @@
 //! Deterministic for a given seed, so a fault run is as reproducible as a clean one.
 
 use crate::bus::{Bus, BusError};
-use can_protocol::{CycleFollower, FrameKind, Message, RawFrame};
+use can_protocol::{CycleFollower, FrameKind, Message, RawFrame, StandardId};
 use std::time::Duration;
 
 /// What to inject. Probabilities are per frame; times are simulation seconds.
@@ -186,7 +186,7 @@ impl FaultyBus {
     }
 }
 
-fn is_sensor(id: u16) -> bool {
+fn is_sensor(id: StandardId) -> bool {
     matches!(
         FrameKind::from_id(id),
         Some(

@@ -330,7 +330,7 @@ pub struct CanLink {
     log: FrameLog,
     tx_hb: TxCounter,
     tx_cmd: TxCounter,
-    rx_check: BTreeMap<u16, E2eChecker>,
+    rx_check: BTreeMap<can_protocol::StandardId, E2eChecker>,
     stats: LinkStats,
     last: Reply,
     consecutive_misses: u32,

@@ -547,7 +547,7 @@ fn sensor_frames(log: &str) -> (u64, u64) {
         let _iface = parts.next();
         let frame = parts.next().expect("frame");
         let (id, data) = frame.split_once("##").expect("FD frame");
-        let id = u16::from_str_radix(id, 16).unwrap();
+        let id = can_protocol::StandardId::new(u16::from_str_radix(id, 16).unwrap()).unwrap();
         let name = can_protocol::FrameKind::from_id(id).map(|k| k.def().name);
         let sensor = ["CycleStart", "JointStateArm1", "JointStateArm2", "Forces"];
         if !name.is_some_and(|n| sensor.contains(&n)) {

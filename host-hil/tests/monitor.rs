@@ -48,7 +48,7 @@ fn a_recorded_session_shows_state_counters_and_plots() {
     // Cut right after a TorqueCmd, so no cycle is pending at the cut.
     let n = 1 + rec[..rec.len() - 20]
         .iter()
-        .rposition(|l| l.frame.id() == 0x110)
+        .rposition(|l| l.frame.id() == can_protocol::FrameKind::TorqueCmd.id())
         .unwrap();
     for l in &rec[..n] {
         m.on_frame(l.t_us, &l.frame);
@@ -81,8 +81,14 @@ fn a_recorded_session_shows_state_counters_and_plots() {
         &can_protocol::RawFrame::new(rec[n - 2].frame.id(), &data).unwrap(),
     );
     // The rest of the session without its TorqueCmd frames: every cycle is a deadline miss.
-    let cycles = rec[n..].iter().filter(|l| l.frame.id() == 0x100).count() as u64;
-    for l in rec[n..].iter().filter(|l| l.frame.id() != 0x110) {
+    let cycles = rec[n..]
+        .iter()
+        .filter(|l| l.frame.id() == can_protocol::FrameKind::CycleStart.id())
+        .count() as u64;
+    for l in rec[n..]
+        .iter()
+        .filter(|l| l.frame.id() != can_protocol::FrameKind::TorqueCmd.id())
+    {
         m.on_frame(l.t_us, &l.frame);
     }
     assert!(cycles >= 2);

@@ -18,7 +18,7 @@ use core::cell::RefCell;
 use core::convert::Infallible;
 use core::num::{NonZeroU16, NonZeroU8};
 
-use can_protocol::RawFrame;
+use can_protocol::{RawFrame, StandardId};
 use cortex_m::peripheral::{DCB, DWT};
 use critical_section::Mutex;
 use ctrl_node::can_bus::{BusMonitor, BusReading, BusUpdate};
@@ -26,7 +26,7 @@ use embedded_hal::digital::{ErrorType, OutputPin, StatefulOutputPin};
 use fdcan::config::{DataBitTiming, FrameTransmissionConfig, NominalBitTiming};
 use fdcan::filter::{Action, Filter, FilterType, StandardFilter, StandardFilterSlot};
 use fdcan::frame::{FrameFormat, TxFrameHeader};
-use fdcan::id::StandardId;
+use fdcan::id::StandardId as FdcanId;
 use fdcan::interrupt::{Interrupt, InterruptLine, Interrupts};
 use fdcan::{FdCan, Fifo0, Fifo1, NormalOperationMode, Rx, Tx};
 use heapless::Deque;
@@ -215,7 +215,7 @@ static RX_DROPPED: Mutex<RefCell<u32>> = Mutex::new(RefCell::new(0));
 /// Brings FDCAN1 up in normal mode: FD with BRS, the timings above, TDC on; the cycle-start id
 /// goes to FIFO 1 (so that data frames can never crowd the trigger out), everything else to
 /// FIFO 0. RX runs in the FDCAN1_IT0 interrupt into a heapless queue.
-pub fn init_fdcan(rcc: &pac::RCC, cycle_start_id: u16) -> FdCanPort {
+pub fn init_fdcan(rcc: &pac::RCC, cycle_start_id: StandardId) -> FdCanPort {
     rcc.apb1enr1().modify(|_, w| w.fdcanen().set_bit());
     let mut can = FdCan::new(Can1).into_config_mode();
     let nz16 = |v: u16| NonZeroU16::new(v).unwrap_or(NonZeroU16::MIN);
@@ -242,7 +242,7 @@ pub fn init_fdcan(rcc: &pac::RCC, cycle_start_id: u16) -> FdCanPort {
         .write(|w| unsafe { w.tdco().bits(TDC_OFFSET).tdcf().bits(0) });
     can.set_frame_transmit(FrameTransmissionConfig::AllowFdCanAndBRS);
     can.set_automatic_retransmit(true);
-    let id = StandardId::new(cycle_start_id).unwrap_or(StandardId::ZERO);
+    let id = fdcan_id(cycle_start_id);
     can.set_standard_filter(
         StandardFilterSlot::_0,
         Filter {
@@ -276,6 +276,12 @@ pub fn init_fdcan(rcc: &pac::RCC, cycle_start_id: u16) -> FdCanPort {
     }
 }
 
+/// The fdcan crate's form of a protocol identifier. Both types hold `0..=0x7FF`, so the
+/// fallback is never taken; it keeps the conversion free of a panic path.
+fn fdcan_id(id: StandardId) -> FdcanId {
+    FdcanId::new(id.as_raw()).unwrap_or(FdcanId::ZERO)
+}
+
 fn drain<F: fdcan::FifoNr>(
     rx: &mut Rx<Can1, NormalOperationMode, F>,
     q: &mut Deque<RawFrame, RX_QUEUE>,
@@ -284,14 +290,16 @@ fn drain<F: fdcan::FifoNr>(
     let mut buf = [0u8; 64];
     while let Ok(r) = rx.receive(&mut buf) {
         let info = r.unwrap();
+        // The identifier enters the protocol's type here; one it refused (none: fdcan's is
+        // 11-bit too) would be dropped and counted like a frame that does not fit.
         let id = match info.id {
-            fdcan::id::Id::Standard(s) => s.as_raw(),
+            fdcan::id::Id::Standard(s) => StandardId::new(s.as_raw()),
             // Extended ids are not part of the protocol; the filter does not pass them anyway.
             fdcan::id::Id::Extended(_) => continue,
         };
         let len = usize::from(info.len).min(buf.len());
-        match RawFrame::new(id, &buf[..len]) {
-            Ok(f) if q.push_back(f).is_ok() => {}
+        match id.map(|id| RawFrame::new(id, &buf[..len])) {
+            Some(Ok(f)) if q.push_back(f).is_ok() => {}
             _ => *dropped = dropped.wrapping_add(1),
         }
     }
@@ -377,9 +385,6 @@ impl CanPort for FdCanPort {
         critical_section::with(|cs| RX_QUEUE_.borrow_ref_mut(cs).pop_front())
     }
     fn send(&mut self, frame: &RawFrame) -> bool {
-        let Some(id) = StandardId::new(frame.id()) else {
-            return false;
-        };
         if self.tx.tx_queue_is_full() {
             self.bus.on_tx_overflow();
             return false;
@@ -387,7 +392,7 @@ impl CanPort for FdCanPort {
         let header = TxFrameHeader {
             len: frame.data().len() as u8,
             frame_format: FrameFormat::Fdcan,
-            id: id.into(),
+            id: fdcan_id(frame.id()).into(),
             bit_rate_switching: true,
             marker: None,
         };

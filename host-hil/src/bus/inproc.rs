@@ -93,8 +93,14 @@ mod tests {
     fn frames_cross_in_order_and_time_out_when_idle() {
         let (mut a, mut b) = InProcBus::pair();
         for i in 0..3u8 {
-            a.send(&RawFrame::new(0x100 + i as u16, &[i]).unwrap())
-                .unwrap();
+            a.send(
+                &RawFrame::new(
+                    can_protocol::StandardId::new(0x100 + i as u16).unwrap(),
+                    &[i],
+                )
+                .unwrap(),
+            )
+            .unwrap();
         }
         for i in 0..3u8 {
             assert_eq!(

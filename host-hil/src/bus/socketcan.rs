@@ -392,10 +392,21 @@ impl SocketCanBus {
             CanAnyFrame::Remote(_) | CanAnyFrame::Error(_) => return None,
         };
         match id {
-            Id::Standard(sid) => RawFrame::new(sid.as_raw(), data).ok(),
+            // The identifier enters the protocol's type here (the socketcan one is 11-bit too).
+            Id::Standard(sid) => {
+                RawFrame::new(can_protocol::StandardId::new(sid.as_raw())?, data).ok()
+            }
             Id::Extended(_) => None,
         }
     }
+}
+
+/// The socketcan (embedded-can) form of a protocol identifier.
+///
+/// # Panics
+/// Never: both types hold exactly `0..=0x7FF`.
+pub(crate) fn socketcan_id(id: can_protocol::StandardId) -> StandardId {
+    StandardId::new(id.as_raw()).expect("both identifier types are 11-bit")
 }
 
 /// `d` rounded up to whole milliseconds (poll(2) takes milliseconds; rounding down would turn a
@@ -407,18 +418,13 @@ fn ceil_ms(d: Duration) -> Duration {
 
 impl Bus for SocketCanBus {
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
-        let id = StandardId::new(frame.id()).ok_or_else(|| {
-            BusError::Io(io::Error::new(
-                ErrorKind::InvalidInput,
-                "identifier does not fit in 11 bits",
-            ))
-        })?;
-        let fd = CanFdFrame::with_flags(id, frame.data(), FdFlags::BRS).ok_or_else(|| {
-            BusError::Io(io::Error::new(
-                ErrorKind::InvalidInput,
-                "payload longer than 64 bytes",
-            ))
-        })?;
+        let fd = CanFdFrame::with_flags(socketcan_id(frame.id()), frame.data(), FdFlags::BRS)
+            .ok_or_else(|| {
+                BusError::Io(io::Error::new(
+                    ErrorKind::InvalidInput,
+                    "payload longer than 64 bytes",
+                ))
+            })?;
         if self.reopen.is_down() && !self.try_reopen() {
             self.errors.stats.dropped_while_down += 1;
             return Ok(());
@@ -663,7 +669,7 @@ mod tests {
             eprintln!("skipped: cannot change vcan0 (not root?)");
             return;
         }
-        let f = RawFrame::new(0x123, &[1, 2, 3]).unwrap();
+        let f = RawFrame::new(can_protocol::StandardId::new(0x123).unwrap(), &[1, 2, 3]).unwrap();
         let sent = a.send(&f);
         let got = b.recv_timeout(Duration::from_millis(300));
         assert!(ip("up"), "ip link set vcan0 up");
@@ -704,7 +710,11 @@ mod tests {
         };
         for len in [0usize, 1, 8, 12, 16, 20, 24, 32, 48, 64] {
             let data: Vec<u8> = (0..len).map(|i| (i * 7 + len) as u8).collect();
-            let f = RawFrame::new(0x100 + len as u16, &data).unwrap();
+            let f = RawFrame::new(
+                can_protocol::StandardId::new(0x100 + len as u16).unwrap(),
+                &data,
+            )
+            .unwrap();
             a.send(&f).unwrap();
             let got = b.recv_timeout(Duration::from_secs(2)).unwrap();
             assert_eq!(got, Some(f));
