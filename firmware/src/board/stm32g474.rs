@@ -290,16 +290,20 @@ fn drain<F: fdcan::FifoNr>(
     let mut buf = [0u8; 64];
     while let Ok(r) = rx.receive(&mut buf) {
         let info = r.unwrap();
-        // The identifier enters the protocol's type here; one it refused (none: fdcan's is
-        // 11-bit too) would be dropped and counted like a frame that does not fit.
-        let id = match info.id {
-            fdcan::id::Id::Standard(s) => StandardId::new(s.as_raw()),
+        let raw_id = match info.id {
+            fdcan::id::Id::Standard(s) => s.as_raw(),
             // Extended ids are not part of the protocol; the filter does not pass them anyway.
             fdcan::id::Id::Extended(_) => continue,
         };
+        // The identifier enters the protocol's type here; one it refused (none: fdcan's is
+        // 11-bit too) is dropped and counted like a frame that does not fit.
+        let Some(id) = StandardId::new(raw_id) else {
+            *dropped = dropped.wrapping_add(1);
+            continue;
+        };
         let len = usize::from(info.len).min(buf.len());
-        match id.map(|id| RawFrame::new(id, &buf[..len])) {
-            Some(Ok(f)) if q.push_back(f).is_ok() => {}
+        match RawFrame::new(id, &buf[..len]) {
+            Ok(f) if q.push_back(f).is_ok() => {}
             _ => *dropped = dropped.wrapping_add(1),
         }
     }
