@@ -109,6 +109,15 @@ def capture_counter_gaps(lines):
     return bad
 
 
+def last_log_line(run, phase, session):
+    """"; LAST LINE" of run/PHASE.log when the phase's exit code (PHASE_rc) is set and not 0."""
+    if session.get(f"{phase}_rc") in (0, None):
+        return ""
+    log = run / f"{phase}.log"
+    tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
+    return f"; {tail[0][:160]}" if tail else ""
+
+
 def cmd_check(a):
     run, inproc = Path(a.run), Path(a.inproc)
     results = []  # (name, ok, detail)
@@ -200,11 +209,7 @@ def cmd_check(a):
                   f"rejects {mon.get('rejects')}, {mon.get('redraws')} redraws, "
                   f"plotted u {mon.get('plotted_points', {}).get('u')}"
                   if "__error__" not in mon else f"exit {session.get('monitor_rc')}; {mon['__error__']}")
-    if session.get("monitor_rc") not in (0, None):
-        log = run / "monitor.log"
-        tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
-        if tail:
-            mon_detail += f"; {tail[0][:160]}"
+    mon_detail += last_log_line(run, "monitor", session)
     crit("hil monitor --headless-s on vcan0 (real-time run)", session.get("monitor_rc") == 0, mon_detail)
 
     # Real time: printed only.
@@ -214,11 +219,7 @@ def cmd_check(a):
     rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; "
                f"deadline misses {misses} ({mk}), latency p50 {p50} ({pk50}), p99 {p99} ({pk99})"
                if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
-    if session.get("realtime_rc") not in (0, None):
-        log = run / "realtime.log"
-        tail = log.read_text().strip().splitlines()[-1:] if log.exists() else []
-        if tail:
-            rt_line += f"; {tail[0][:160]}"
+    rt_line += last_log_line(run, "realtime", session)
 
     width = max(len(r[0]) for r in results)
     print()
