@@ -18,6 +18,8 @@ pub mod qemu;
 pub mod readme;
 pub mod replay;
 pub mod report;
+pub mod rng;
+pub mod sensors;
 pub mod session;
 pub mod sil;
 pub mod transport;

@@ -140,6 +140,14 @@ struct CampaignArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Sensor model of every draw: a preset (ideal, typical, harsh) or a JSON file (default:
+    /// the base scenario's, ideal); each draw gets its own noise seed.
+    #[arg(long, value_parser = parse_sensors)]
+    sensors: Option<host_hil::sensors::SensorConfig>,
+}
+
+fn parse_sensors(s: &str) -> Result<host_hil::sensors::SensorConfig, String> {
+    host_hil::sensors::SensorConfig::from_arg(s)
 }
 
 #[derive(Subcommand)]
@@ -192,6 +200,10 @@ struct RunArgs {
     /// A scenario file (a config.json written by an earlier run).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Sensor model: a preset (ideal, typical, harsh; docs/sensors.md) or a JSON file holding
+    /// one (as config.json's plant.sensors); default: the scenario's (ideal).
+    #[arg(long, value_parser = parse_sensors)]
+    sensors: Option<host_hil::sensors::SensorConfig>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -406,6 +418,9 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     if let Some(s) = a.settle {
         scn.settle_s = s;
     }
+    if let Some(s) = a.sensors {
+        scn.plant.sensors = s;
+    }
     host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
     let view = if a.monitor {
         let (tap, h) = host_hil::monitor::start(
@@ -525,6 +540,9 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
             bail!("--duration must be a positive number of seconds, got {d}");
         }
         base.duration_s = d;
+    }
+    if let Some(s) = a.sensors {
+        base.plant.sensors = s;
     }
     host_hil::validate::check_scenario(&base)
         .map_err(|e| anyhow::anyhow!("invalid base scenario: {e}"))?;

@@ -535,6 +535,7 @@ pub fn run_with(
         omega_rad_s: f64::from(traj.omega_rad_s),
         offset_m: f64::from(traj.offset_m),
     };
+    let mut sensors = crate::sensors::Sensors::new(scn.plant.sensors, scn.plant.dt_s);
     let mut error = None;
     let mut steps = 0u64;
     for k in 0..n {
@@ -545,7 +546,9 @@ pub fn run_with(
                 break;
             }
         };
-        let reply = match endpoint.cycle(k, &o) {
+        // The controller sees what the sensors measure; the trace and metrics keep the truth.
+        let measured = sensors.measure(&o);
+        let reply = match endpoint.cycle(k, &measured) {
             Ok(r) => r,
             Err(e) => {
                 error = Some(e);

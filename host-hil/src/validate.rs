@@ -70,6 +70,7 @@ pub fn check_plant(p: &PlantConfig) -> Result<(), String> {
             p.substeps, SUBSTEPS.0, SUBSTEPS.1
         ));
     }
+    p.sensors.check().map_err(|e| format!("plant.{e}"))?;
     Ok(())
 }
 

@@ -118,10 +118,19 @@ pub fn fault_number(name: &str) -> Option<u8> {
         .map(|c| c.code())
 }
 
+/// Mixed into the campaign seed for the draws' sensor-noise seeds.
+const SENSOR_SEED_SALT: u64 = 0x5E45_0125_0000_0000;
+
 impl Campaign {
     /// The scenario of draw `index` with compensation on or off, and its factor values.
     pub fn scenario(&self, index: u64, compensation: bool) -> (Scenario, Vec<f64>) {
-        let (plant, factors) = self.spread.draw(&self.base.plant, self.seed, index);
+        let (mut plant, factors) = self.spread.draw(&self.base.plant, self.seed, index);
+        if !plant.sensors.is_ideal() {
+            // Each draw's own sensor noise, from (seed, index) like its factors, on a stream
+            // apart from theirs.
+            let key = self.seed ^ SENSOR_SEED_SALT;
+            plant.sensors.seed = crate::rng::DrawRng::new(key, index).next_u64();
+        }
         let scn = Scenario {
             plant,
             compensation,

@@ -72,7 +72,7 @@ macro_rules! factor {
 }
 
 /// Every factor, in the order they are drawn and written.
-pub const FACTORS: [Factor; 19] = [
+pub const FACTORS: [Factor; 27] = [
     factor!("arm1_m1_kg", "arm 1, link 1 mass", |c| Some(
         &mut c.arms[0].m1_kg
     )),
@@ -131,6 +131,47 @@ pub const FACTORS: [Factor; 19] = [
     factor!("x1_0_m", "initial object position x1(0)", |c| Some(
         &mut c.x1_0_m
     )),
+    // The sensors' factors act only where the base plant has that sensor model (`--sensors`).
+    factor!("link_noise_rad", "link encoder noise σ", |c| c
+        .sensors
+        .link_encoder
+        .as_mut()
+        .map(|e| &mut e.noise_rad)),
+    factor!("motor_noise_rad", "motor encoder noise σ", |c| c
+        .sensors
+        .motor_encoder
+        .as_mut()
+        .map(|e| &mut e.noise_rad)),
+    factor!("force_noise_n", "force sensor noise σ", |c| c
+        .sensors
+        .force
+        .as_mut()
+        .map(|f| &mut f.noise_n)),
+    factor!("force_bias1_n", "bias of the F_e1x sensor", |c| c
+        .sensors
+        .force
+        .as_mut()
+        .map(|f| &mut f.bias_n[0])),
+    factor!("force_bias2_n", "bias of the F_e1y sensor", |c| c
+        .sensors
+        .force
+        .as_mut()
+        .map(|f| &mut f.bias_n[1])),
+    factor!("force_bias3_n", "bias of the F_e2x sensor", |c| c
+        .sensors
+        .force
+        .as_mut()
+        .map(|f| &mut f.bias_n[2])),
+    factor!("force_bias4_n", "bias of the F_e2y sensor", |c| c
+        .sensors
+        .force
+        .as_mut()
+        .map(|f| &mut f.bias_n[3])),
+    factor!(
+        "force_bias5_n",
+        "bias of the contact-force (λ) sensor",
+        |c| c.sensors.force.as_mut().map(|f| &mut f.bias_n[4])
+    ),
 ];
 
 /// The factors a campaign draws; factors not named keep the base plant's value.
@@ -142,7 +183,8 @@ pub struct Spread {
 
 impl Default for Spread {
     /// The default study: masses, J_m, K_m ×U(0.7, 1.3); hysteresis a, b, c ×U(0.8, 1.2);
-    /// disturbance amplitudes ×U(0, 2) at U(1.5, 4) rad/s; x1(0) U(0, 0.15) m.
+    /// disturbance amplitudes ×U(0, 2) at U(1.5, 4) rad/s; x1(0) U(0, 0.15) m; with force
+    /// sensors, their noise ×U(0.5, 1.5) and biases U(−0.1, 0.1) N.
     fn default() -> Self {
         let u = |lo, hi, mode| FactorSpec {
             dist: Dist::Uniform { lo, hi },
@@ -168,6 +210,13 @@ impl Default for Spread {
             f.insert(format!("dist{j}_omega_rad_s"), u(1.5, 4.0, Mode::Absolute));
         }
         f.insert("x1_0_m".into(), u(0.0, 0.15, Mode::Absolute));
+        // With a sensor model (`--sensors typical`): force noise ×U(0.5, 1.5) and every force
+        // bias drawn within the presets' tolerance.
+        f.insert("force_noise_n".into(), u(0.5, 1.5, Mode::Scale));
+        let b = crate::sensors::PRESET_FORCE_BIAS_MAX_N;
+        for i in 1..=5 {
+            f.insert(format!("force_bias{i}_n"), u(-b, b, Mode::Absolute));
+        }
         Self { factors: f }
     }
 }
@@ -339,36 +388,7 @@ impl Spread {
     }
 }
 
-/// SplitMix64 step.
-fn splitmix(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The random numbers of one draw: SplitMix64 started from a key that hashes (seed, index).
-pub struct DrawRng(u64);
-
-impl DrawRng {
-    /// The generator of draw `index` of the campaign seeded `seed`.
-    pub fn new(seed: u64, index: u64) -> Self {
-        let mut s = seed;
-        let mut k = splitmix(&mut s) ^ index;
-        Self(splitmix(&mut k))
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        splitmix(&mut self.0)
-    }
-
-    /// Uniform in [0, 1) with 53 random bits.
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-}
+pub use crate::rng::DrawRng;
 
 #[cfg(test)]
 mod tests {
@@ -378,7 +398,9 @@ mod tests {
     fn default_round_trips_through_toml() {
         let s = Spread::default();
         assert_eq!(Spread::parse(&s.to_toml(), false).unwrap(), s);
-        assert_eq!(s.factors.len(), FACTORS.len());
+        // Every factor but the encoders' noise (the presets have none to scale).
+        assert_eq!(s.factors.len(), FACTORS.len() - 2);
+        assert!(!s.factors.contains_key("link_noise_rad"));
     }
 
     #[test]
@@ -389,7 +411,22 @@ mod tests {
         let (_, b) = s.draw(&base, 1, 5);
         let (_, c) = s.draw(&base, 1, 6);
         let (_, d) = s.draw(&base, 2, 5);
-        assert_eq!(a, b);
+        // Bit for bit (the sensor factors of ideal sensors are NaN).
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b));
+        // Ideal sensors: no sensor factor acts.
+        assert!(a[19..].iter().all(|x| x.is_nan()));
+        // With a sensor model the biases are drawn within their tolerance, the draws before
+        // them unchanged.
+        let typical = PlantConfig {
+            sensors: crate::sensors::SensorConfig::TYPICAL,
+            ..base
+        };
+        let (p, t) = s.draw(&typical, 1, 5);
+        assert_eq!(bits(&t[..19]), bits(&a[..19]));
+        let bias = p.sensors.force.unwrap().bias_n;
+        assert!(bias.iter().all(|b| b.abs() <= crate::sensors::PRESET_FORCE_BIAS_MAX_N));
+        assert_ne!(bias, crate::sensors::PRESET_FORCE_BIAS_N);
         assert_ne!(a, c);
         assert_ne!(a, d);
         // Within the default ranges.
