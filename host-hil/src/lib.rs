@@ -18,6 +18,7 @@ pub mod qemu;
 pub mod readme;
 pub mod replay;
 pub mod report;
+pub mod rt;
 pub mod session;
 pub mod sil;
 pub mod transport;

@@ -58,8 +58,46 @@ impl Default for MissPolicy {
 /// after injection: the log is what was on the bus. Both stamp frames with the link's one
 /// time base ([`FrameLog::set_time`]). The first write error is kept and stops the session
 /// ([`FrameLog::error`]); later frames are not written.
+///
+/// A log made by [`FrameLog::create`] writes on the calling thread (lockstep, where waiting
+/// for the disk only slows the run down). One made by [`FrameLog::create_queued`] (real time)
+/// hands every frame through a bounded queue to a writer thread of its own, which formats,
+/// writes and feeds the live view: the loop never waits for the disk nor allocates; a frame
+/// that finds the queue full is counted, and the log's flush then fails naming how many.
 #[derive(Clone, Default)]
-pub struct FrameLog(Option<std::sync::Arc<std::sync::Mutex<LogFile>>>);
+pub struct FrameLog(Option<std::sync::Arc<LogInner>>);
+
+/// Where a [`FrameLog`]'s frames go.
+enum LogInner {
+    /// Written on the calling thread.
+    Direct(std::sync::Mutex<LogFile>),
+    /// Queued to a writer thread.
+    Queued(QueuedLog),
+}
+
+/// The loop's end of a queued [`FrameLog`].
+struct QueuedLog {
+    tx: std::sync::mpsc::SyncSender<LogMsg>,
+    path: std::path::PathBuf,
+    /// [`FrameLog::set_time`]'s time, as f64 bits.
+    now_s: std::sync::atomic::AtomicU64,
+    /// Frames that found the queue full.
+    dropped: std::sync::atomic::AtomicU64,
+    /// The writer's first write error (set once; `failed` says so without a lock).
+    failed: std::sync::atomic::AtomicBool,
+    error: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+}
+
+/// A message to the writer thread of a queued [`FrameLog`].
+enum LogMsg {
+    Frame(f64, RawFrame),
+    Tap(std::sync::mpsc::SyncSender<TapBatch>),
+    Flush(std::sync::mpsc::SyncSender<Result<(), String>>),
+}
+
+/// Frames a queued [`FrameLog`] holds for its writer: about 8 s of the loop's frames (8 a
+/// cycle), 5 MB, allocated (and with locked memory, faulted in) once at the start.
+pub const FRAME_QUEUE: usize = 65_536;
 
 /// The file behind a [`FrameLog`].
 struct LogFile {
@@ -105,6 +143,17 @@ impl Tap {
 }
 
 impl LogFile {
+    fn open(p: &std::path::Path, iface: &str) -> std::io::Result<Self> {
+        Ok(LogFile {
+            out: std::io::BufWriter::new(std::fs::File::create(p)?),
+            path: p.to_path_buf(),
+            iface: iface.to_string(),
+            now_s: 0.0,
+            error: None,
+            tap: None,
+        })
+    }
+
     fn write(&mut self, t_s: f64, f: &RawFrame) {
         if self.error.is_some() {
             return;
@@ -119,90 +168,216 @@ impl LogFile {
             }
         }
     }
+
+    fn set_tap(&mut self, tx: std::sync::mpsc::SyncSender<TapBatch>) {
+        self.tap = Some(Tap {
+            tx,
+            batch: TapBatch::default(),
+        });
+    }
+
+    fn flush(&mut self) -> Result<(), String> {
+        if let Some(e) = &self.error {
+            return Err(e.clone());
+        }
+        if let Some(t) = &mut self.tap {
+            t.send();
+        }
+        self.out.flush().map_err(|e| e.to_string())
+    }
+}
+
+/// The writer thread of a queued [`FrameLog`]: until every sender is gone.
+fn log_writer(
+    mut file: LogFile,
+    rx: std::sync::mpsc::Receiver<LogMsg>,
+    error: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    failed: impl Fn(),
+) {
+    let mut reported = false;
+    for msg in rx {
+        match msg {
+            LogMsg::Frame(t, f) => file.write(t, &f),
+            LogMsg::Tap(tx) => file.set_tap(tx),
+            LogMsg::Flush(reply) => {
+                let _ = reply.send(file.flush());
+            }
+        }
+        if let (false, Some(e)) = (reported, &file.error) {
+            reported = true;
+            *error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.clone());
+            failed();
+        }
+    }
+    let _ = file.flush();
 }
 
 impl FrameLog {
-    /// A log into `path`, naming the interface `iface`; `None` path logs nothing.
+    /// A log into `path`, naming the interface `iface`, written on the calling thread; `None`
+    /// path logs nothing.
     pub fn create(path: Option<&std::path::Path>, iface: &str) -> std::io::Result<Self> {
         let Some(p) = path else {
             return Ok(Self(None));
         };
-        let out = std::io::BufWriter::new(std::fs::File::create(p)?);
-        Ok(Self(Some(std::sync::Arc::new(std::sync::Mutex::new(
-            LogFile {
-                out,
-                path: p.to_path_buf(),
-                iface: iface.to_string(),
-                now_s: 0.0,
-                error: None,
-                tap: None,
-            },
+        let f = LogFile::open(p, iface)?;
+        Ok(Self(Some(std::sync::Arc::new(LogInner::Direct(
+            std::sync::Mutex::new(f),
         )))))
     }
 
-    fn with<R>(&self, f: impl FnOnce(&mut LogFile) -> R) -> Option<R> {
-        // A poisoned lock: a panic elsewhere already ends the run; the file is still usable.
-        self.0
-            .as_ref()
-            .map(|m| f(&mut m.lock().unwrap_or_else(|p| p.into_inner())))
+    /// A log into `path` whose frames a writer thread of its own writes, through a queue of
+    /// [`FRAME_QUEUE`] frames (see [`FrameLog`]); `None` path logs nothing.
+    pub fn create_queued(path: Option<&std::path::Path>, iface: &str) -> std::io::Result<Self> {
+        let Some(p) = path else {
+            return Ok(Self(None));
+        };
+        let file = LogFile::open(p, iface)?;
+        let (tx, rx) = std::sync::mpsc::sync_channel(FRAME_QUEUE);
+        let error = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let inner = std::sync::Arc::new(LogInner::Queued(QueuedLog {
+            tx,
+            path: p.to_path_buf(),
+            now_s: Default::default(),
+            dropped: Default::default(),
+            failed: Default::default(),
+            error: error.clone(),
+        }));
+        // The writer holds the log weakly: when the loop's clones are gone, so is the sender,
+        // and the writer ends after the last frame.
+        let weak = std::sync::Arc::downgrade(&inner);
+        std::thread::Builder::new()
+            .name("hil-frames-log".into())
+            .spawn(move || {
+                log_writer(file, rx, error, move || {
+                    if let Some(i) = weak.upgrade() {
+                        if let LogInner::Queued(q) = &*i {
+                            q.failed.store(true, std::sync::atomic::Ordering::Release);
+                        }
+                    }
+                })
+            })?;
+        Ok(Self(Some(inner)))
     }
 
     /// Also hand every frame written from now on to `tx` (a live view), in batches; a full
     /// channel skips the batch. A log without a file (`None` path) hands out nothing.
     pub fn set_tap(&self, tx: std::sync::mpsc::SyncSender<TapBatch>) {
-        self.with(|l| {
-            l.tap = Some(Tap {
-                tx,
-                batch: TapBatch::default(),
-            })
-        });
+        match self.0.as_deref() {
+            None => {}
+            Some(LogInner::Direct(m)) => m.lock().unwrap_or_else(|p| p.into_inner()).set_tap(tx),
+            Some(LogInner::Queued(q)) => {
+                let _ = q.tx.send(LogMsg::Tap(tx));
+            }
+        }
     }
 
     /// The time [`LoggedBus`] stamps the frames it sends with from now on.
     pub fn set_time(&self, t_s: f64) {
-        self.with(|l| l.now_s = t_s);
+        match self.0.as_deref() {
+            None => {}
+            // A poisoned lock: a panic elsewhere already ends the run; the file is still usable.
+            Some(LogInner::Direct(m)) => m.lock().unwrap_or_else(|p| p.into_inner()).now_s = t_s,
+            Some(LogInner::Queued(q)) => q
+                .now_s
+                .store(t_s.to_bits(), std::sync::atomic::Ordering::Relaxed),
+        }
     }
 
     /// Record one frame at time `t_s` (sim time in lockstep, wall time since the plant's
     /// start in real time).
     pub fn record(&self, t_s: f64, f: &RawFrame) {
-        self.with(|l| l.write(t_s, f));
+        match self.0.as_deref() {
+            None => {}
+            Some(LogInner::Direct(m)) => m.lock().unwrap_or_else(|p| p.into_inner()).write(t_s, f),
+            Some(LogInner::Queued(q)) => {
+                // Full (the writer is behind): counted, never waited for.
+                let _ =
+                    q.tx.try_send(LogMsg::Frame(t_s, *f))
+                        .map_err(|_| q.dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
+            }
+        }
     }
 
     /// Record one frame at the time last set by [`FrameLog::set_time`].
     pub fn record_now(&self, f: &RawFrame) {
-        self.with(|l| {
-            let t = l.now_s;
-            l.write(t, f)
-        });
+        match self.0.as_deref() {
+            None => {}
+            Some(LogInner::Direct(m)) => {
+                let mut l = m.lock().unwrap_or_else(|p| p.into_inner());
+                let t = l.now_s;
+                l.write(t, f)
+            }
+            Some(LogInner::Queued(q)) => self.record(
+                f64::from_bits(q.now_s.load(std::sync::atomic::Ordering::Relaxed)),
+                f,
+            ),
+        }
     }
 
     /// The first write error, naming the file.
     pub fn error(&self) -> Option<SessionError> {
-        self.with(|l| {
-            l.error.as_ref().map(|e| SessionError::Output {
-                path: l.path.display().to_string(),
-                error: e.clone(),
-            })
+        let (path, error) = match self.0.as_deref()? {
+            LogInner::Direct(m) => {
+                let l = m.lock().unwrap_or_else(|p| p.into_inner());
+                (l.path.clone(), l.error.clone()?)
+            }
+            LogInner::Queued(q) => {
+                if !q.failed.load(std::sync::atomic::Ordering::Acquire) {
+                    return None;
+                }
+                let e = q.error.lock().unwrap_or_else(|p| p.into_inner()).clone()?;
+                (q.path.clone(), e)
+            }
+        };
+        Some(SessionError::Output {
+            path: path.display().to_string(),
+            error,
         })
-        .flatten()
     }
 
-    /// Flush to disk; the error names the file.
+    /// Frames a queued log could not take because its queue was full (0 for a direct one).
+    pub fn dropped(&self) -> u64 {
+        match self.0.as_deref() {
+            Some(LogInner::Queued(q)) => q.dropped.load(std::sync::atomic::Ordering::Relaxed),
+            _ => 0,
+        }
+    }
+
+    /// Flush to disk (a queued log: everything queued so far, waiting for its writer); the
+    /// error names the file. A queued log that dropped frames fails here, saying how many.
     pub fn flush(&self) -> Result<(), SessionError> {
         if let Some(e) = self.error() {
             return Err(e);
         }
-        self.with(|l| {
-            if let Some(t) = &mut l.tap {
-                t.send();
+        let (path, r) = match self.0.as_deref() {
+            None => return Ok(()),
+            Some(LogInner::Direct(m)) => {
+                let mut l = m.lock().unwrap_or_else(|p| p.into_inner());
+                (l.path.clone(), l.flush())
             }
-            l.out.flush().map_err(|e| SessionError::Output {
-                path: l.path.display().to_string(),
-                error: e.to_string(),
-            })
+            Some(LogInner::Queued(q)) => {
+                let (tx, rx) = std::sync::mpsc::sync_channel(1);
+                let r = match q.tx.send(LogMsg::Flush(tx)) {
+                    Ok(()) => rx
+                        .recv()
+                        .unwrap_or_else(|_| Err("its writer thread ended".into())),
+                    Err(_) => Err("its writer thread ended".into()),
+                };
+                let dropped = self.dropped();
+                let r = r.and_then(|()| match dropped {
+                    0 => Ok(()),
+                    n => Err(format!(
+                        "{n} frames not written: its writer thread fell more than \
+                         {FRAME_QUEUE} frames behind the loop"
+                    )),
+                });
+                (q.path.clone(), r)
+            }
+        };
+        r.map_err(|error| SessionError::Output {
+            path: path.display().to_string(),
+            error,
         })
-        .unwrap_or(Ok(()))
     }
 }
 
@@ -294,8 +469,9 @@ pub struct LinkStats {
     pub faults: Vec<(u32, String)>,
     /// The controller's last reported state.
     pub controller_state: Option<NodeState>,
-    /// The controller's own counters from its last status: rejected frames, lost frames, last reason.
-    pub controller_rejects: (u16, u16, Option<String>),
+    /// The controller's own counters from its last status: rejected frames, lost frames, last
+    /// reason (kept as the enum: a Status frame is decoded in the loop, which must not allocate).
+    pub controller_rejects: (u16, u16, Option<can_protocol::RejectReason>),
     /// Real time: cycles the plant itself started more than half a cycle late.
     pub plant_overruns: u64,
     /// Status frames that reported an active torque limit.
@@ -309,6 +485,73 @@ pub struct LinkStats {
     pub tx_flagged: KindCounts,
     /// Lockstep cycles in which a due telemetry/heartbeat/status frame did not arrive.
     pub due_frames_missing: u64,
+    /// Real time: the longest stall of the plant, the largest gap between two consecutive
+    /// sensor sets less one cycle, µs, and the sim time of the set that ended it.
+    pub longest_stall: Option<(f64, f64)>,
+    /// What had happened when the first fault frame arrived: the first link in the chain of
+    /// an early stop ([`LinkStats::first_cause`]).
+    pub first_fault: Option<FaultContext>,
+    /// The sim time of the first deadline miss.
+    pub first_miss_s: Option<f64>,
+}
+
+/// The state of the link when the controller's first fault frame arrived.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FaultContext {
+    /// The fault code's name.
+    pub code: String,
+    /// The wire cycle the fault frame names.
+    pub cycle: u32,
+    /// Sim time at which the plant received it, s.
+    pub t_s: f64,
+    /// Deadline misses before it.
+    pub misses_before: u64,
+    /// Real time: the plant's wake-ups more than half a cycle late before it.
+    pub late_cycles_before: u64,
+    /// Real time: the longest stall before it (µs, sim time), as [`LinkStats::longest_stall`].
+    pub stall_before: Option<(f64, f64)>,
+}
+
+impl LinkStats {
+    /// The first link of the chain that ended a run early, if the link saw one: the first
+    /// fault the controller reported, with the misses and the longest stall of the plant
+    /// before it; without a fault, the deadline misses. `None` when the link saw neither.
+    pub fn first_cause(&self) -> Option<String> {
+        let stall = |st: Option<(f64, f64)>| {
+            st.filter(|(us, _)| *us > 0.0).map(|(us, at)| {
+                format!(
+                    "longest stall of the plant {:.1} ms (at t = {at:.3} s)",
+                    us * 1e-3
+                )
+            })
+        };
+        if let Some(f) = &self.first_fault {
+            let mut after = vec![format!("{} deadline misses", f.misses_before)];
+            if f.late_cycles_before > 0 || f.stall_before.is_some() {
+                after.push(format!(
+                    "{} plant cycles late by more than half a cycle",
+                    f.late_cycles_before
+                ));
+            }
+            after.extend(stall(f.stall_before));
+            return Some(format!(
+                "controller fault {} at t = {:.3} s (wire cycle {}), after {}",
+                f.code,
+                f.t_s,
+                f.cycle,
+                after.join(", ")
+            ));
+        }
+        let t = self.first_miss_s?;
+        let mut s = format!(
+            "{} deadline misses, the first at t = {t:.3} s",
+            self.deadline_misses
+        );
+        if let Some(st) = stall(self.longest_stall) {
+            s += &format!(", {st}");
+        }
+        Some(s)
+    }
 }
 
 fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
@@ -349,6 +592,12 @@ pub struct CanLink {
     /// sent.
     sent_cycle: Option<u32>,
     torque_cycle: Option<u32>,
+    /// Real time: the pacing of the plant's cycles (started at the end of the preamble).
+    pacer: Option<crate::rt::Pacer>,
+    /// Real time: spin this long before each cycle's deadline.
+    spin: Duration,
+    /// Real time: when the last sensor set went out.
+    last_set_sent: Option<Instant>,
 }
 
 /// Where a live view's commands come from; shared by the sessions of one `hil run`.
@@ -396,6 +645,9 @@ impl CanLink {
             measure_latency: true,
             sent_cycle: None,
             torque_cycle: None,
+            pacer: None,
+            spin: Duration::ZERO,
+            last_set_sent: None,
         }
     }
 
@@ -418,6 +670,17 @@ impl CanLink {
     /// the start of the next cycle, with the link's own alive counter.
     pub fn set_commands(&mut self, rx: MonitorCommands) {
         self.commands = Some(rx);
+    }
+
+    /// Real time: wake `spin` before each cycle's deadline and spin to it (default: none).
+    pub fn set_spin(&mut self, spin: Duration) {
+        self.spin = spin;
+    }
+
+    /// Real time: the wake-ups of the plant's cycles so far (`None` in lockstep, or before
+    /// the first cycle).
+    pub fn wake_stats(&self) -> Option<&crate::rt::WakeStats> {
+        self.pacer.as_ref().map(crate::rt::Pacer::stats)
     }
 
     /// End the session at the first `Fault` frame from the controller, with
@@ -529,18 +792,26 @@ impl CanLink {
                 self.stats.status_torque_limited += u64::from(s.torque_limited);
                 self.stats.controller_supervisor_trips = s.supervisor_trips;
                 self.stats.controller_step_cost = s.step_cost;
-                self.stats.controller_rejects = (
-                    s.reject_count,
-                    s.lost_count,
-                    s.last_reject.map(|r| format!("{r:?}")),
-                );
+                self.stats.controller_rejects = (s.reject_count, s.lost_count, s.last_reject);
                 self.stats.controller_state = Some(s.state);
             }
             Message::Heartbeat(h) => self.stats.controller_state = Some(h.state),
             Message::Fault(fault) if fault.code != FaultCode::None => {
-                self.stats
-                    .faults
-                    .push((fault.cycle, format!("{:?}", fault.code)));
+                let code = format!("{:?}", fault.code);
+                if self.stats.first_fault.is_none() {
+                    self.stats.first_fault = Some(FaultContext {
+                        code: code.clone(),
+                        cycle: fault.cycle,
+                        t_s: sim_t_s,
+                        misses_before: self.stats.deadline_misses,
+                        late_cycles_before: self
+                            .pacer
+                            .as_ref()
+                            .map_or(0, |p| p.stats().late_over_half_cycle()),
+                        stall_before: self.stats.longest_stall,
+                    });
+                }
+                self.stats.faults.push((fault.cycle, code));
             }
             _ => {}
         }
@@ -675,7 +946,13 @@ impl CanLink {
         };
         self.command(comp, o.t_s)?;
         self.command(CommandKind::Start, o.t_s)?;
-        self.t0 = Instant::now();
+        if self.timing == Timing::Realtime {
+            let p = crate::rt::Pacer::start(crate::rt::CYCLE, self.spin);
+            self.t0 = p.t0();
+            self.pacer = Some(p);
+        } else {
+            self.t0 = Instant::now();
+        }
         self.started = true;
         Ok(())
     }
@@ -805,17 +1082,25 @@ impl CanLink {
         let t = o.t_s;
         let cycle_start = match self.timing {
             Timing::Realtime => {
-                let due = self.t0 + Duration::from_micros(k * u64::from(can_protocol::CYCLE_US));
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
-                Some(due)
+                // An absolute deadline: a late cycle does not push the later ones back.
+                let p = self
+                    .pacer
+                    .get_or_insert_with(|| crate::rt::Pacer::start(crate::rt::CYCLE, self.spin));
+                p.wait(k);
+                Some(p.due(k))
             }
             Timing::Lockstep { .. } => None,
         };
         self.send_sensors(cycle, o)?;
         let sent = (!self.clock_free()).then(Instant::now);
+        if let (Timing::Realtime, Some(now)) = (self.timing, sent) {
+            if let Some(prev) = self.last_set_sent.replace(now) {
+                let stall_us = ((now - prev).as_secs_f64() - crate::rt::CYCLE.as_secs_f64()) * 1e6;
+                if self.stats.longest_stall.is_none_or(|(us, _)| stall_us > us) {
+                    self.stats.longest_stall = Some((stall_us, t));
+                }
+            }
+        }
         let deadline = match (self.timing, sent) {
             (_, None) => None,
             (Timing::Lockstep { timeout }, Some(sent)) => Some(sent + timeout),
@@ -845,6 +1130,7 @@ impl CanLink {
             }
         } else {
             self.stats.deadline_misses += 1;
+            self.stats.first_miss_s.get_or_insert(t);
             self.consecutive_misses += 1;
             if self.consecutive_misses > self.policy.hold_cycles {
                 self.last.u_nm = [0.0; 4];
@@ -887,7 +1173,8 @@ impl CanLink {
         );
         m.insert(
             "controller_rejected".into(),
-            json!({"total": s.controller_rejects.0, "lost": s.controller_rejects.1, "last_reason": s.controller_rejects.2}),
+            json!({"total": s.controller_rejects.0, "lost": s.controller_rejects.1,
+                "last_reason": s.controller_rejects.2.map(|r| format!("{r:?}"))}),
         );
         m.insert(
             "controller_supervisor_trips".into(),
@@ -916,6 +1203,13 @@ impl CanLink {
         );
         for (k, v) in self.bus.report() {
             m.insert(k, v);
+        }
+        if let Some(w) = self.wake_stats() {
+            m.insert("wake_lateness".into(), w.to_json());
+            m.insert(
+                "plant_longest_stall_us".into(),
+                json!(s.longest_stall.map(|(us, _)| us.max(0.0))),
+            );
         }
         m.insert(
             "timing".into(),

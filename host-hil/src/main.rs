@@ -63,6 +63,9 @@ enum Cmd {
     /// print it with --print; words after `--` are the firmware's command line (e.g. bench).
     #[command(name = "qemu-cmd")]
     Qemu(host_hil::qemu::QemuCmdArgs),
+    /// This host's own timer lateness under the real-time settings of `hil run --timing
+    /// realtime` (like cyclictest): a thread paced at 1 kHz; p50/p99/max and a histogram.
+    Latency(host_hil::rt::LatencyArgs),
 }
 
 #[derive(clap::Args)]
@@ -172,6 +175,8 @@ struct ControllerArgs {
     /// Watchdog: cycles without a valid sensor set before SensorTimeout.
     #[arg(long, default_value_t = ctrl_node::DEFAULT_WATCHDOG_CYCLES)]
     watchdog_cycles: u32,
+    #[command(flatten)]
+    rt: host_hil::rt::RtArgs,
 }
 
 #[derive(clap::Args)]
@@ -239,6 +244,8 @@ struct RunArgs {
     /// (the run goes on). Implies --quiet.
     #[arg(long)]
     monitor: bool,
+    #[command(flatten)]
+    rt: host_hil::rt::RtArgs,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -289,6 +296,13 @@ fn run_one_allow_stop(
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
     pb.finish();
+    if let Some(t) = res
+        .as_ref()
+        .ok()
+        .and_then(|r| host_hil::rt::summary(&r.extra))
+    {
+        println!("{label}: {}", t.replace('\n', &format!("\n{label}: ")));
+    }
     res
 }
 
@@ -378,6 +392,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         qemu_args: a.qemu_args.clone(),
         watchdog_cycles: a.watchdog_cycles,
         stop_on_fault: a.stop_on_fault,
+        rt: a.rt.settings()?,
         ..Transport::default()
     };
     let mut scn = match &a.config {
@@ -468,6 +483,10 @@ fn cmd_controller(a: ControllerArgs) -> Result<()> {
         ..Default::default()
     };
     eprintln!("hil controller: node on {} ({:?} clock)", a.iface, a.timing);
+    if a.timing == TimingKind::Realtime {
+        let s = host_hil::rt::setup_thread("node", &a.rt.settings()?);
+        eprintln!("hil controller: scheduling {}", s.describe());
+    }
     let rep = run_node(
         &mut bus,
         scn.controller,
@@ -839,6 +858,7 @@ fn main() {
         Cmd::Check(a) => cmd_check(a),
         Cmd::Frames(a) => cmd_frames(a),
         Cmd::Qemu(a) => host_hil::qemu::cmd(a),
+        Cmd::Latency(a) => host_hil::rt::cmd_latency(a),
     };
     if let Err(e) = r.context("hil failed") {
         eprintln!("error: {e:#}");

@@ -68,6 +68,15 @@ pub enum SessionError {
         /// The fault code's name as decoded from the frame.
         code: String,
     },
+    /// An error (`effect`) that followed from an earlier fault or miss the link saw
+    /// (`cause`: e.g. the controller's SensorTimeout after a stall of the plant, then the
+    /// object out of reach): the cause is named first.
+    Caused {
+        /// The first fault or miss of the chain.
+        cause: String,
+        /// What ended the run.
+        effect: Box<SessionError>,
+    },
 }
 
 impl std::fmt::Display for SessionError {
@@ -79,6 +88,7 @@ impl std::fmt::Display for SessionError {
             SessionError::ControllerFault { cycle, code } => {
                 write!(f, "controller fault {code} at cycle {cycle}")
             }
+            SessionError::Caused { cause, effect } => write!(f, "{cause}; then {effect}"),
         }
     }
 }

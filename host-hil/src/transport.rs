@@ -3,12 +3,14 @@
 use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
 use crate::link::{CanLink, FrameLog, LoggedBus, MissPolicy, Timing};
 use crate::qemu::{QemuBus, QemuOptions};
+use crate::rt::{RtSettings, ThreadSched};
 use crate::session::{self, RunResult, Scenario};
 use crate::sil::{run_node, StopWhen};
 use anyhow::{bail, Context, Result};
 use ctrl_node::ClockMode;
 use std::path::Path;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 #[derive(Clone, Copy, clap::ValueEnum, PartialEq, Eq, Debug)]
@@ -58,6 +60,8 @@ pub struct Transport {
     pub stop_on_fault: bool,
     /// A live view of the session (`hil run --monitor`); needs a run folder (frames.log).
     pub monitor: Option<MonitorTap>,
+    /// Real time: the set-up of the loop threads (plant, in-process node, `hil controller`).
+    pub rt: RtSettings,
 }
 
 /// A live view's ends of a session: the frames of frames.log go to `frames`, the commands
@@ -95,6 +99,7 @@ impl Default for Transport {
             watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
             stop_on_fault: false,
             monitor: None,
+            rt: RtSettings::default(),
         }
     }
 }
@@ -207,13 +212,29 @@ pub fn start_peer(
     scn: &Scenario,
     dir: Option<&Path>,
 ) -> Result<(Box<dyn Bus>, Peer)> {
+    start_peer_with(tr, scn, dir, &Arc::default())
+}
+
+/// [`start_peer`]; a node thread in real time is set up as a loop thread and puts the
+/// scheduling it got into `node_sched`.
+fn start_peer_with(
+    tr: &Transport,
+    scn: &Scenario,
+    dir: Option<&Path>,
+    node_sched: &Arc<OnceLock<ThreadSched>>,
+) -> Result<(Box<dyn Bus>, Peer)> {
     let spawn_thread = |mut bus: Box<dyn Bus>| {
         let stop = StopWhen::default();
         let s2 = stop.clone();
         let cfg = scn.controller;
         let clock = node_clock(tr.timing);
         let node_cfg = tr.node_config(scn);
+        let rt = (tr.timing == TimingKind::Realtime).then_some(tr.rt);
+        let sched = node_sched.clone();
         let h = std::thread::spawn(move || {
+            if let Some(rt) = rt {
+                let _ = sched.set(crate::rt::setup_thread("node", &rt));
+            }
             if let Err(e) = run_node(bus.as_mut(), cfg, node_cfg, clock, &s2) {
                 eprintln!("controller node stopped: {e}");
             }
@@ -252,20 +273,24 @@ pub fn start_peer(
                 TimingKind::Lockstep => "lockstep",
                 TimingKind::Realtime => "realtime",
             };
-            let child = std::process::Command::new(exe)
-                .args([
-                    "controller",
-                    "--iface",
-                    iface,
-                    "--timing",
-                    timing,
-                    "--idle-exit-s",
-                    "10",
-                    "--watchdog-cycles",
-                    &tr.watchdog_cycles.to_string(),
-                    "--config",
-                ])
-                .arg(&cfg_path)
+            let mut cmd = std::process::Command::new(exe);
+            cmd.args([
+                "controller",
+                "--iface",
+                iface,
+                "--timing",
+                timing,
+                "--idle-exit-s",
+                "10",
+                "--watchdog-cycles",
+                &tr.watchdog_cycles.to_string(),
+                "--config",
+            ])
+            .arg(&cfg_path);
+            if tr.timing == TimingKind::Realtime {
+                cmd.args(tr.rt.to_args());
+            }
+            let child = cmd
                 .stdin(std::process::Stdio::null())
                 .spawn()
                 .context("starting `hil controller`")?;
@@ -351,10 +376,18 @@ fn run_session_inner(
     progress: impl FnMut(u64, u64),
     latency: bool,
 ) -> Result<RunResult> {
+    let realtime = tr.timing == TimingKind::Realtime;
     let log_path = dir.map(|d| d.join("frames.log"));
-    let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
-        .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
-    let (bus, peer) = start_peer(tr, scn, dir)?;
+    let iface = tr.iface.as_deref().unwrap_or("inproc");
+    // Real time: frames.log is written by a thread of its own, the loop only queues frames.
+    let log = if realtime {
+        FrameLog::create_queued(log_path.as_deref(), iface)
+    } else {
+        FrameLog::create(log_path.as_deref(), iface)
+    }
+    .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
+    let node_sched = Arc::default();
+    let (bus, peer) = start_peer_with(tr, scn, dir, &node_sched)?;
     let bus: Box<dyn Bus> = if dir.is_some() {
         Box::new(LoggedBus::new(bus, log.clone()))
     } else {
@@ -379,11 +412,18 @@ fn run_session_inner(
     let mut link = CanLink::new(bus, timing, tr.miss_policy, scn.compensation, log);
     link.set_stop_on_fault(tr.stop_on_fault);
     link.set_measure_latency(latency);
+    link.set_spin(Duration::from_micros(u64::from(tr.rt.spin_us)));
     if let Some(m) = &tr.monitor {
         link.set_commands(m.commands.clone());
     }
-    let res = session::run_with(scn, &mut link, sink, progress);
+    let (res, plant_sched) = if realtime {
+        let (r, sched) = run_realtime(scn, &mut link, &tr.rt, sink, progress);
+        (r, Some(sched))
+    } else {
+        (session::run_with(scn, &mut link, sink, progress), None)
+    };
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
+    name_first_cause(&mut res, link.stats());
     // The run's own error (it stopped first) stays the one reported; a failure to send Stop
     // or to write frames.log at the end is this run's error when it had none.
     if let Err(e) = link.stop(res.metrics.sim_time_s) {
@@ -391,5 +431,127 @@ fn run_session_inner(
     }
     drop(peer);
     res.extra = session::Endpoint::extra_metrics(&link);
+    if let Some(plant) = plant_sched {
+        res.extra.insert(
+            "scheduling".into(),
+            serde_json::json!({
+                "plant": plant,
+                // A node in another process (`hil controller`, a board) reports its own.
+                "node": node_sched.get(),
+                "requested": tr.rt,
+            }),
+        );
+    }
     Ok(res)
+}
+
+/// An error that followed from a fault or a miss the link saw first (a SensorTimeout after a
+/// stall of the plant, then the object out of reach) names that first: the run's error
+/// becomes [`session::SessionError::Caused`], and so does `metrics.stop_cause`. A controller
+/// fault that itself ended the run (`--stop-on-fault`) or a file that could not be written is
+/// left as it is.
+fn name_first_cause(res: &mut RunResult, stats: &crate::link::LinkStats) {
+    use session::SessionError;
+    let Some(cause) = stats.first_cause() else {
+        return;
+    };
+    match res.error.take() {
+        Some(e @ (SessionError::Plant(_) | SessionError::Endpoint(_))) => {
+            let e = SessionError::Caused {
+                cause,
+                effect: Box::new(e),
+            };
+            res.metrics.stop_cause = Some(e.to_string());
+            res.error = Some(e);
+        }
+        other => res.error = other,
+    }
+}
+
+/// Trace rows (and progress reports) a real-time loop can hand to the thread that writes them
+/// before it has to drop one: 8 s of the loop's rows, allocated once at the start.
+pub const ROW_QUEUE: usize = 8192;
+
+/// What the real-time loop hands to the thread that writes the trace.
+// The row inline: boxing it would allocate in the loop, and the queue's slots are allocated
+// once anyway.
+#[allow(clippy::large_enum_variant)]
+enum Record {
+    Row(session::TraceRow),
+    Progress(u64, u64),
+}
+
+/// The session loop of a real-time run on a loop thread of its own ("hil-plant", set up by
+/// [`crate::rt::setup_thread`]); the trace rows and progress reports go through a bounded
+/// queue of [`ROW_QUEUE`] to this thread, which calls `sink` and `progress`: the loop never
+/// waits for a file or a terminal. A sink that fails ends the run with its error, a few cycles
+/// later; a row that finds the queue full is counted, and the run then fails naming how many.
+fn run_realtime(
+    scn: &Scenario,
+    link: &mut CanLink,
+    rt: &RtSettings,
+    sink: &mut dyn FnMut(&session::TraceRow) -> Result<(), session::SessionError>,
+    mut progress: impl FnMut(u64, u64),
+) -> (Result<RunResult, session::SessionError>, ThreadSched) {
+    use session::SessionError;
+    use std::sync::mpsc::{sync_channel, TrySendError};
+    let (tx, rx) = sync_channel::<Record>(ROW_QUEUE);
+    let sink_failed = AtomicBool::new(false);
+    let sink_error: Mutex<Option<SessionError>> = Mutex::new(None);
+    let dropped = AtomicU64::new(0);
+    let (r, sched) = std::thread::scope(|s| {
+        let (failed, error, dropped) = (&sink_failed, &sink_error, &dropped);
+        let rt = *rt;
+        let plant = std::thread::Builder::new()
+            .name("hil-plant".into())
+            .spawn_scoped(s, move || {
+                let sched = crate::rt::setup_thread("plant", &rt);
+                let mut to_writer = |row: &session::TraceRow| {
+                    if failed.load(Ordering::Acquire) {
+                        let e = error.lock().unwrap_or_else(|p| p.into_inner()).take();
+                        return Err(e.unwrap_or_else(|| SessionError::Output {
+                            path: "the trace".into(),
+                            error: "its writer failed".into(),
+                        }));
+                    }
+                    if let Err(TrySendError::Full(_)) = tx.try_send(Record::Row(*row)) {
+                        dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Ok(())
+                };
+                let r = session::run_with(scn, link, &mut to_writer, |k, n| {
+                    let _ = tx.try_send(Record::Progress(k, n));
+                });
+                (r, sched)
+            })
+            .expect("spawning the plant's loop thread");
+        for rec in rx {
+            match rec {
+                Record::Row(row) if !sink_failed.load(Ordering::Relaxed) => {
+                    if let Err(e) = sink(&row) {
+                        *sink_error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                        sink_failed.store(true, Ordering::Release);
+                    }
+                }
+                Record::Row(_) => {}
+                Record::Progress(k, n) => progress(k, n),
+            }
+        }
+        plant
+            .join()
+            .unwrap_or_else(|p| std::panic::resume_unwind(p))
+    });
+    let r = r.map(|mut res| {
+        let n = dropped.load(Ordering::Relaxed);
+        if n > 0 {
+            res.fail_late(SessionError::Output {
+                path: "the trace".into(),
+                error: format!(
+                    "{n} rows not written: its writer fell more than {ROW_QUEUE} rows behind the loop"
+                ),
+            });
+        }
+        res
+    });
+    (r, sched)
 }
