@@ -518,11 +518,13 @@ impl LinkStats {
     /// before it; without a fault, the deadline misses. `None` when the link saw neither.
     pub fn first_cause(&self) -> Option<String> {
         let stall = |st: Option<(f64, f64)>| {
-            st.filter(|(us, _)| *us > 0.0).map(|(us, at)| {
-                format!(
-                    "longest stall of the plant {:.1} ms (at t = {at:.3} s)",
-                    us * 1e-3
-                )
+            st.map(|(us, at)| {
+                let d = if us < 1000.0 {
+                    format!("{:.0} µs", us.max(0.0))
+                } else {
+                    format!("{:.1} ms", us * 1e-3)
+                };
+                format!("longest stall of the plant {d} (at t = {at:.3} s)")
             })
         };
         if let Some(f) = &self.first_fault {
