@@ -10,5 +10,11 @@ fn main() -> anyhow::Result<()> {
         std::fs::write(&path, fresh)?;
         eprintln!("README.md: generated table updated");
     }
+    let fresh = host_hil::readme::regenerate_vcan_doc(root)?;
+    let path = root.join(host_hil::readme::VCAN_DOC);
+    if std::fs::read_to_string(&path)? != fresh {
+        std::fs::write(&path, fresh)?;
+        eprintln!("{}: generated table updated", host_hil::readme::VCAN_DOC);
+    }
     Ok(())
 }

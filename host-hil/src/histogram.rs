@@ -58,6 +58,15 @@ impl LatencyHist {
         self.max_us
     }
 
+    /// The fraction of samples above `v_us` (to within a bin, ±1 %; NaN when empty).
+    pub fn fraction_above(&self, v_us: f64) -> f64 {
+        if self.n == 0 {
+            return f64::NAN;
+        }
+        let above: u64 = self.counts[Self::bin(v_us) + 1..].iter().sum();
+        above as f64 / self.n as f64
+    }
+
     /// Nearest-rank percentile `p` ∈ [0, 1], to within half a bin (±0.5 %) of the exact one;
     /// NaN when empty.
     pub fn percentile(&self, p: f64) -> f64 {
@@ -109,6 +118,9 @@ mod tests {
             );
         }
         assert_eq!(h.max_us(), v[v.len() - 1]);
+        let exact = v.iter().filter(|&&x| x > 300.0).count() as f64 / v.len() as f64;
+        assert!((h.fraction_above(300.0) - exact).abs() < 0.01, "{exact}");
+        assert_eq!(h.fraction_above(1e9), 0.0);
         assert!(LatencyHist::default().percentile(0.5).is_nan());
     }
 }

@@ -1194,6 +1194,12 @@ impl CanLink {
         m.insert("latency_p50_us".into(), json!(lat.percentile(0.5)));
         m.insert("latency_p99_us".into(), json!(lat.percentile(0.99)));
         m.insert("latency_max_us".into(), json!(lat.max_us()));
+        // The least time a real-time cycle gives the controller is 0.9 cycle after the set went
+        // out: the round trips longer than that are the misses real time would have.
+        m.insert(
+            "latency_over_deadline_frac".into(),
+            json!(lat.fraction_above(0.9 * f64::from(can_protocol::CYCLE_US))),
+        );
         m.insert(
             "controller_faults".into(),
             Value::Array(

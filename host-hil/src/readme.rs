@@ -24,6 +24,9 @@ pub const CAMPAIGN_SECTION: &str = "campaign";
 /// The marker name of the generated firmware-cost table in README.md.
 pub const FIRMWARE_SECTION: &str = "firmware-cost";
 
+/// The marker name of the generated real-time table in README.md and docs/vcan.md.
+pub const LATENCY_SECTION: &str = "latency";
+
 /// `x` with two significant digits (no exponent; 0 as "0").
 fn sig2(x: f64) -> String {
     if x == 0.0 || !x.is_finite() {
@@ -338,6 +341,158 @@ pub fn write_firmware_table(m: &serde_json::Value, w: &mut dyn Write) -> fmt::Re
     )
 }
 
+/// The real-time table (README "Real time", docs/vcan.md) from the figures recorded by
+/// `scripts/latency-figures` (`docs/figures/latency.json`): wake-up lateness with and without
+/// the real-time set-up next to cyclictest's, and the targets of the 60 s real-time run.
+pub fn write_latency_table(v: &serde_json::Value, w: &mut dyn Write) -> fmt::Result {
+    let f = |x: &serde_json::Value| match x.as_f64() {
+        Some(us) if us < 10.0 => format!("{us:.1}"),
+        Some(us) => format!("{us:.0}"),
+        None => "-".into(),
+    };
+    writeln!(
+        w,
+        "As of {}, this host ({}), {}; each line {} s of 1 ms cycles unless it says otherwise; \
+         wake-up lateness, µs:",
+        v["date"].as_str().unwrap_or("?"),
+        v["host"].as_str().unwrap_or("?"),
+        v["load"].as_str().unwrap_or("?"),
+        v["seconds_each"]
+    )?;
+    writeln!(w)?;
+    writeln!(
+        w,
+        "| measured | scheduling | p50 | p99 | max | cycles late by > 500 µs |"
+    )?;
+    writeln!(w, "|---|---|---|---|---|---|")?;
+    let rt = &v["realtime_60s"];
+    let other = &v["realtime_other_20s"];
+    let rows: [(&str, &str, &serde_json::Value); 7] = [
+        (
+            "`cyclictest -m -p 80`",
+            "SCHED_FIFO 80",
+            &v["cyclictest_fifo80"],
+        ),
+        (
+            "`hil latency`",
+            "SCHED_FIFO 80, memory locked",
+            &v["hil_latency_fifo80"],
+        ),
+        (
+            "`cyclictest` (no `-p`)",
+            "SCHED_OTHER",
+            &v["cyclictest_other"],
+        ),
+        (
+            "`hil latency --rt-priority 0`",
+            "SCHED_OTHER",
+            &v["hil_latency_other"],
+        ),
+        (
+            "`hil run --timing realtime`, 60 s: the plant's cycle",
+            "SCHED_FIFO 80, memory locked",
+            rt,
+        ),
+        (
+            "`cyclictest -m -p 80` beside that run, 60 s",
+            "SCHED_FIFO 80",
+            &v["cyclictest_fifo80_beside_realtime_60s"],
+        ),
+        (
+            "`hil run --timing realtime --rt-priority 0`, 20 s",
+            "SCHED_OTHER",
+            other,
+        ),
+    ];
+    for (what, sched, x) in rows {
+        writeln!(
+            w,
+            "| {what} | {sched} | {} | {} | {} | {} |",
+            f(&x["p50_us"]),
+            f(&x["p99_us"]),
+            f(&x["max_us"]),
+            x["late_over_half_cycle"]
+        )?;
+    }
+    writeln!(w)?;
+    let t = &v["targets"];
+    let dev = v["tracking_deviation_rt_vs_lockstep"].as_object();
+    let worst = dev.and_then(|d| {
+        d.iter()
+            .filter_map(|(k, x)| Some((k, x.as_f64()?)))
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+    });
+    let ct = &v["cyclictest_fifo80_beside_realtime_60s"];
+    let ratio =
+        rt["p99_us"].as_f64().unwrap_or(f64::NAN) / ct["p99_us"].as_f64().unwrap_or(f64::NAN);
+    let ok = |k: &str| mark(t[k].as_bool() == Some(true));
+    writeln!(
+        w,
+        "Targets of the 60 s real-time run (compensation on, the build beside): {} with {} \
+         deadline misses {}; tracking metrics within 1 % of the lockstep run's: {} {}; the \
+         plant's p99 {} µs = {ratio:.1}× cyclictest's {} µs beside it (at most 2×) {}.",
+        if rt["completed"] == true {
+            "completed".to_string()
+        } else {
+            format!(
+                "stopped at t = {:.3} s ({})",
+                rt["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+                rt["stop_cause"].as_str().unwrap_or("?")
+            )
+        },
+        rt["deadline_misses"],
+        ok("completed_without_deadline_miss"),
+        match worst {
+            Some((k, x)) => format!("worst `{k}` {:+.2} %", 100.0 * x),
+            None => "not measured".into(),
+        },
+        ok("tracking_within_1_percent"),
+        f(&rt["p99_us"]),
+        f(&ct["p99_us"]),
+        ok("plant_p99_within_2x_cyclictest"),
+    )?;
+    let outcome = |r: &serde_json::Value, dev: &serde_json::Value| {
+        if r["completed"] == true {
+            let worst = dev.as_object().and_then(|d| {
+                d.iter()
+                    .filter_map(|(k, x)| Some((k, x.as_f64()?)))
+                    .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+            });
+            format!(
+                "completed with {} deadline misses{}",
+                r["deadline_misses"],
+                worst.map_or(String::new(), |(k, x)| format!(
+                    ", tracking metrics within {:.2} % of the lockstep run's (worst `{k}`)",
+                    100.0 * x.abs()
+                ))
+            )
+        } else {
+            format!(
+                "stopped at t = {:.3} s: {}",
+                r["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+                r["stop_cause"].as_str().unwrap_or("?")
+            )
+        }
+    };
+    writeln!(
+        w,
+        "With the host node's watchdog at 50 cycles (`--watchdog-cycles 50`) the same 60 s run {}.",
+        outcome(
+            &v["realtime_60s_watchdog50"],
+            &v["tracking_deviation_watchdog50_vs_lockstep"]
+        )
+    )?;
+    writeln!(
+        w,
+        "Without the set-up (`--rt-priority 0`), the 20 s run {}.",
+        outcome(other, &serde_json::Value::Null)
+    )?;
+    writeln!(
+        w,
+        "\n(`docs/figures/latency.json`, measured by `scripts/latency-figures`.)"
+    )
+}
+
 fn read_json(path: &Path) -> Result<serde_json::Value> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -363,19 +518,40 @@ pub fn regenerate(root: &Path) -> Result<String> {
     let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
     let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
     let fw = read_json(&root.join("docs/figures/firmware_metrics.json"))?;
+    let lat = read_json(&root.join(LATENCY_FIGURES))?;
     let mut out = String::new();
     let run = |w: &mut dyn Write| write_table(&on, &off, w);
     let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
+    let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
     let firmware = |w: &mut dyn Write| write_firmware_table(&fw, w);
-    let sections: [(&'static str, &WriteSection); 3] = [
+    let sections: [(&'static str, &WriteSection); 4] = [
         (SECTION, &run),
         (CAMPAIGN_SECTION, &campaign),
+        (LATENCY_SECTION, &latency),
         (FIRMWARE_SECTION, &firmware),
     ];
     can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
     Ok(out)
 }
+
+/// The recorded real-time figures (`scripts/latency-figures`).
+pub const LATENCY_FIGURES: &str = "docs/figures/latency.json";
+
+/// docs/vcan.md (at `root`) as it should be: its real-time table from [`LATENCY_FIGURES`].
+pub fn regenerate_vcan_doc(root: &Path) -> Result<String> {
+    let doc = std::fs::read_to_string(root.join(VCAN_DOC)).context("cannot read docs/vcan.md")?;
+    let lat = read_json(&root.join(LATENCY_FIGURES))?;
+    let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
+    let sections: [(&'static str, &WriteSection); 1] = [(LATENCY_SECTION, &latency)];
+    let mut out = String::new();
+    can_protocol::doc_tables::splice_sections(&doc, &sections, &mut out)
+        .map_err(|e| anyhow!("{VCAN_DOC}: {e:?}"))?;
+    Ok(out)
+}
+
+/// The document on the SocketCAN and real-time sessions.
+pub const VCAN_DOC: &str = "docs/vcan.md";
 
 #[cfg(test)]
 mod tests {

@@ -40,6 +40,7 @@ pub fn run_node(
     mode: ClockMode,
     stop: &StopWhen,
 ) -> Result<NodeReport, BusError> {
+    let wall = mode == ClockMode::Wall;
     let mut node = Node::with_controller(cfg, controller);
     let mut clock = NodeClock::new(mode);
     let t0 = Instant::now();
@@ -62,8 +63,17 @@ pub fn run_node(
                 last_rx = Instant::now();
                 let now = local_us();
                 clock.on_frame(&f, now);
-                node.tick(clock.now_us(now), &mut |fr| out.push(fr));
-                node.on_frame(&f, &mut |fr| out.push(fr));
+                if wall {
+                    // On the wall clock a frame found here arrived at the latest now, maybe
+                    // long before: if this thread itself was held off the CPU, the sensor sets
+                    // queued meanwhile are taken before the watchdog looks at the time, so
+                    // that it times the plant's silence, not this thread's.
+                    node.on_frame(&f, &mut |fr| out.push(fr));
+                    node.tick(clock.now_us(now), &mut |fr| out.push(fr));
+                } else {
+                    node.tick(clock.now_us(now), &mut |fr| out.push(fr));
+                    node.on_frame(&f, &mut |fr| out.push(fr));
+                }
             }
             None => {
                 if stop.idle.is_some_and(|d| last_rx.elapsed() > d) {

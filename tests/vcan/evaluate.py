@@ -13,10 +13,18 @@
         - the lockstep trace.csv over vcan0 is byte-identical to the in-process one (--inproc, run on
           the same machine as the vcan0 runs: glibc's libm picks FMA or SSE2 code by CPU, and the last
           bits differ between the two).
-      The real-time run's deadline misses and latency p50/p99 are printed, not judged.
+        - the real-time run completed, its plant and its SIL node under SCHED_FIFO (set inside the
+          VM), with no more deadline misses than the budget measured there (realtime-budget.json).
+  evaluate.py rt-budget LATENCY.json LOCKSTEP_METRICS.json RT_SECONDS SLACK
+      The real-time run's budget from what this machine showed just before: prints the node's
+      watchdog in cycles (SLACK x the longest timer lateness `hil latency` measured, at least the
+      default 5), the deadline misses allowed (SLACK x the cycles the run would lose to late
+      wake-ups and to round trips longer than a real-time cycle allows in the lockstep run over
+      vcan0, plus SLACK) and why.
 """
 import argparse
 import json
+import math
 import re
 import subprocess
 import sys
@@ -212,14 +220,27 @@ def cmd_check(a):
     mon_detail += last_log_line(run, "monitor", session)
     crit("hil monitor --headless-s on vcan0 (real-time run)", session.get("monitor_rc") == 0, mon_detail)
 
-    # Real time: printed only.
-    mk, misses = find(rflat, MISS_KEYS)
-    pk50, p50 = find(rflat, P50_KEYS)
-    pk99, p99 = find(rflat, P99_KEYS)
-    rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; "
-               f"deadline misses {misses} ({mk}), latency p50 {p50} ({pk50}), p99 {p99} ({pk99})"
+    # Real time: completed, under SCHED_FIFO (plant in metrics.json; the SIL node says it on its
+    # stderr, which is the run's log), misses within the budget measured in the VM before it.
+    budget = load_json(run / "realtime-budget.json")
+    misses = rt.get("deadline_misses")
+    plant = ((rt.get("scheduling") or {}).get("plant") or {}).get("policy")
+    rt_log = (run / "realtime.log").read_text(errors="replace") if (run / "realtime.log").exists() else ""
+    node_fifo = "hil controller: scheduling SCHED_FIFO" in rt_log
+    wake = rt.get("wake_lateness") or {}
+    rt_ok = (session.get("realtime_rc") == 0 and rt.get("completed") is True and plant == "SCHED_FIFO"
+             and node_fifo and misses is not None and misses <= budget.get("deadline_misses_max", -1))
+    rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; plant {plant}, "
+               f"SIL node {'SCHED_FIFO' if node_fifo else 'not SCHED_FIFO'}; deadline misses {misses} "
+               f"(budget {budget.get('deadline_misses_max')}, watchdog {budget.get('watchdog_cycles')} cycles: "
+               f"{budget.get('why', budget.get('__error__'))}); wake-up lateness p50 {wake.get('p50_us')} "
+               f"p99 {wake.get('p99_us')} max {wake.get('max_us')} us; round trip p50 {rt.get('latency_p50_us')} "
+               f"p99 {rt.get('latency_p99_us')} us"
                if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
+    if rt.get("stop_cause"):
+        rt_line += f"; stopped: {rt['stop_cause']}"
     rt_line += last_log_line(run, "realtime", session)
+    crit(f"real-time run ({session.get('realtime_s', '?')} s, 1 kHz, SCHED_FIFO in the VM)", rt_ok, rt_line)
 
     width = max(len(r[0]) for r in results)
     print()
@@ -227,8 +248,6 @@ def cmd_check(a):
     print(f"vcan HIL session ({session.get('where', '?')}, {session.get('nproc', '?')} CPUs in it)")
     for name, good, detail in results:
         print(f"  {'PASS' if good else 'FAIL'}  {name:<{width}}  {detail}")
-    rt_name = f"real-time run ({session.get('realtime_s', '?')} s, 1 kHz)"
-    print(f"  info  {rt_name:<{width}}  {rt_line}")
     print(f"  info  {'alive counters in the capture':<{width}}  "
           + ("no gaps or repeats" if not cap_gaps else
              "gaps/repeats: " + ", ".join(f"0x{i:03X}: {n}" for i, n in sorted(cap_gaps.items()))))
@@ -240,6 +259,22 @@ def cmd_check(a):
     print("=" * 100)
     print(f"vcan: {len(results) - n_fail} passed, {n_fail} failed")
     return 0 if n_fail == 0 else 1
+
+
+def cmd_rt_budget(a):
+    lat = json.loads(Path(a.latency).read_text())["wake_lateness"]
+    lock = load_json(Path(a.lockstep))
+    slack, cycles = float(a.slack), round(float(a.rt_seconds) * 1000)
+    max_ms = (lat.get("max_us") or 0) / 1000
+    watchdog = max(5, math.ceil(slack * max_ms))
+    late = lat["late_over_half_cycle"] / max(1, lat["cycles"])
+    over = lock.get("latency_over_deadline_frac")
+    over = 0.0 if over is None else over
+    misses = math.ceil(slack * (late + over) * cycles + slack)
+    why = (f"timer lateness max {max_ms:.2f} ms, {100 * late:.2f} % of wake-ups late by > 0.5 ms; "
+           f"{100 * over:.2f} % of lockstep round trips over 0.9 ms; slack {slack:g}")
+    print(watchdog, misses, why)
+    return 0
 
 
 def main():
@@ -256,8 +291,13 @@ def main():
     c.add_argument("--host-inproc", default="")
     c.add_argument("--boot", default="")
     c.add_argument("--wall", default="")
+    b = sub.add_parser("rt-budget")
+    b.add_argument("latency")
+    b.add_argument("lockstep")
+    b.add_argument("rt_seconds")
+    b.add_argument("slack")
     a = ap.parse_args()
-    return cmd_spec(a) if a.cmd == "spec" else cmd_check(a)
+    return {"spec": cmd_spec, "check": cmd_check, "rt-budget": cmd_rt_budget}[a.cmd](a)
 
 
 if __name__ == "__main__":

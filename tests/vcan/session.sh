@@ -192,6 +192,20 @@ for a in "${hil_args[@]}"; do
     fi
     case "$a" in --duration) skip=1 ;; --duration=*) ;; *) rt_args+=("$a") ;; esac
 done
+# The real-time run's budget, measured here and now: this machine's own timer lateness under the
+# loop's real-time set-up (`hil latency`, SCHED_FIFO 80 as root in here) and the round trips of the
+# lockstep run over vcan0 that took longer than a real-time cycle allows (evaluate.py rt-budget).
+say "hil latency --duration 3 (this machine's timer lateness, SCHED_FIFO as the run will have it)"
+"$hil" latency --duration 3 --json "$out/latency.json" >"$out/latency.log" 2>&1 ||
+    die "hil latency failed: $(tail -n 3 "$out/latency.log")"
+read -r rt_watchdog rt_miss_budget rt_budget_why <<<"$("$py" "$here/evaluate.py" rt-budget \
+    "$out/latency.json" "$out/lockstep/metrics.json" "$rt_seconds" "$SLACK")" ||
+    die "evaluate.py rt-budget failed"
+[ -n "$rt_miss_budget" ] || die "evaluate.py rt-budget printed no budget (see above)"
+say "real-time budget: node watchdog $rt_watchdog cycles, at most $rt_miss_budget deadline misses ($rt_budget_why)"
+printf '{"watchdog_cycles": %d, "deadline_misses_max": %d, "why": "%s"}\n' "$rt_watchdog" "$rt_miss_budget" \
+    "$rt_budget_why" >"$out/realtime-budget.json"
+
 # The live view, headless (no terminal in the VM), watches the real-time run from before its
 # start: `hil monitor` itself judges (exit 0: frames seen, the controller heard, none rejected).
 mon_s=$((rt_seconds + 10))
@@ -206,7 +220,7 @@ t=$(now)
 set +e
 run_phase realtime "$b_rt" "$out/realtime" \
     "$hil" run --iface "$iface" --controller "$controller" --timing realtime "${rt_args[@]}" \
-    --duration "$rt_seconds" --out "$out/realtime" >"$out/realtime.log" 2>&1
+    --duration "$rt_seconds" --watchdog-cycles "$rt_watchdog" --out "$out/realtime" >"$out/realtime.log" 2>&1
 rt_rc=$?
 set -e
 rt_wall=$(since "$t")
