@@ -19,6 +19,7 @@ pub mod readme;
 pub mod replay;
 pub mod report;
 pub mod rng;
+pub mod rt;
 pub mod sensors;
 pub mod session;
 pub mod sil;
