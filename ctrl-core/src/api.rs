@@ -6,8 +6,9 @@
 /// One sample of everything the controller measures, in SI units.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Measurement {
-    /// Time of the sample since the start of the session.
-    pub t_s: f32,
+    /// Time of the sample since the session's start, µs (an integer, so that hours of running
+    /// cost no precision: an f32 of seconds resolves only 0.24 ms at one hour).
+    pub t_us: u64,
     /// Link-side joint angles q.
     pub q_rad: [f32; 4],
     /// Link-side joint velocities q̇.

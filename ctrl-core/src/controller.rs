@@ -18,12 +18,14 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::api::{ArmSample, ControlOutput, Measurement, ModelFault, Telemetry};
+use crate::estimator::{play, Eso, EsoGains};
 use crate::hysteresis::Backlash;
 use crate::model::{
-    chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint, ObjectParams,
+    chain_forward_with, chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint,
+    ObjectParams,
 };
 use crate::real::Real;
-use crate::trajectory::{blended, RefSample, Sinusoid};
+use crate::trajectory::{blended, PhaseClock, RefSample, Sinusoid};
 use nalgebra::Vector2;
 
 /// Gains of the three steps. Paper values where the paper gives them (K = 10, K_FI = 20,
@@ -68,6 +70,9 @@ pub struct Gains {
     /// configuration before this term existed).
     #[cfg_attr(feature = "serde", serde(default))]
     pub cmd_accel_max_nm_s2: f32,
+    /// Bound on the rate of change of the command filter's τ̈_c, N·m/s³ (0: none): u follows
+    /// τ̈_c through J̄_m, so this bounds its change per period by J̄_m·J·dt.
+    pub cmd_jerk_max_nm_s3: f32,
     /// Reversal rule of the inverse, N·m/s: τ_d reverses its direction only when the command's
     /// own rate ẇ_d (filtered over `wd_rate_tau_s`) points against it by more than this; while
     /// w_d lies behind ŵ without such a reversal, τ_d holds. 0: the direction follows the sign
@@ -94,6 +99,8 @@ pub struct Gains {
     /// scenario's) the memory has no effect: the smallest move is toward w_d anyway
     /// ([`Backlash::inverse`]).
     pub reversal_band_nm: f32,
+    /// Between reversals of the reversal rule τ_d moves in the rule's direction only.
+    pub inverse_ratchet: bool,
     /// Adaptation rate κ of law (42).
     pub kappa: f32,
     /// Boundary layer φ of ρ̂ and dead zone of the adaptation, m/s.
@@ -113,12 +120,18 @@ pub struct Gains {
     /// draws in 50; 20 ms: equal). Missing from a config file: 0.
     #[cfg_attr(feature = "serde", serde(default))]
     pub dob_tau_s: f32,
+    /// The disturbance observer's filter as two first-order stages of `dob_tau_s / 2` each
+    /// (`false`: one stage of `dob_tau_s`).
+    pub dob_second_order: bool,
     /// Dead zone of the adaptation (42), m/s (0: the boundary layer φ, as the paper). Apart
     /// from φ so that the adaptive term acts against a disturbance the boundary layer would
     /// hide: with both at 30 mm/s the gains never left 0 with an exact model. 5 mm/s from the
     /// scan in docs/results.md. Missing from a config file: 0.
     #[cfg_attr(feature = "serde", serde(default))]
     pub adapt_deadzone_m_s: f32,
+    /// Leakage σ of the adaptation, 1/s (0: none, law (42) as the paper): â decays toward 0
+    /// at this rate while |s| is inside the dead zone.
+    pub adapt_leak_per_s: f32,
     /// Projection bounds of â0 [m/s²], â1 [1/s²], â2 [1/m].
     pub a_max: [f32; 3],
     /// Bound on the position integral ∫e, m·s (anti-windup). Measured largest |∫e| over 20 s
@@ -145,6 +158,61 @@ pub struct Gains {
     /// largest |τ̇_c|: 78 N·m/s (default, both), 5 400 in a J_m ×2 blow-up. Missing: the default.
     #[cfg_attr(feature = "serde", serde(default = "default_tau_c_rate_max_nm_s"))]
     pub tau_c_rate_max_nm_s: f32,
+}
+
+/// How the controller estimates what the encoders do not measure directly
+/// ([`crate::estimator`], `docs/derivation.md` §4 "Estimation").
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct EstimatorConfig {
+    /// Velocities (and the angles the law uses) from the observers (`true`) or the measured
+    /// q̇, q̇_m as they arrive (`false`: exact only with ideal sensors).
+    pub observe: bool,
+    /// Bandwidth of the motor-side observers, rad/s (driven by (u − τ)/J̄_m).
+    pub motor_rad_s: f32,
+    /// Bandwidth of the object observer, rad/s: one observer of x1 (the chain's one degree
+    /// of freedom) on the mean of both wrists' measured positions, from which every link
+    /// velocity follows (q̇_i = J_i⁻¹ h ẋ1).
+    pub link_rad_s: f32,
+    /// What drives the object observer's prediction of ẍ1.
+    pub link_model: LinkModel,
+    /// Cut-off of a first-order low-pass on the wrist forces of `LinkModel::Forces`, Hz
+    /// (0: none).
+    pub force_filter_hz: f32,
+    /// Half width of the play between the estimated τ and the hysteresis observer, N·m
+    /// (0: none).
+    pub tau_play_nm: f32,
+}
+
+/// The model of ẍ1 the object observer predicts with ([`EstimatorConfig::link_model`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum LinkModel {
+    /// None: the observer's third state carries all of ẍ1 (an α-β-γ filter).
+    None,
+    /// The object equation on the measured wrist forces: m0 hᵀh ẍ1 = hᵀ(F_e1 + F_e2 − G_o).
+    Forces,
+    /// The closed chain's forward dynamics with the hysteresis observer's ŵ (nominal model).
+    Chain,
+    /// `Chain`, corrected by the difference of `Forces` and `Chain` low-passed at
+    /// `EstimatorConfig::force_filter_hz`: the chain's shape without its gain errors, the
+    /// forces' mean without their noise.
+    Blend,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            observe: true,
+            motor_rad_s: 200.0,
+            link_rad_s: 40.0,
+            link_model: LinkModel::Blend,
+            force_filter_hz: 20.0,
+            tau_play_nm: 0.005,
+        }
+    }
 }
 
 /// Everything the controller needs: nominal model, task, gains, limits.
@@ -178,13 +246,16 @@ pub struct ControllerConfig {
     pub dt_s: f32,
     /// Gains.
     pub gains: Gains,
+    /// State estimation. Missing in a file: the default (observers on).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub estimator: EstimatorConfig,
 }
 
 impl Default for Gains {
     fn default() -> Self {
         Self {
-            lambda1_per_s: 10.0,
-            k_per_s: 10.0,
+            lambda1_per_s: 7.0,
+            k_per_s: 7.0,
             ki_per_s2: 25.0,
             k_lambda_per_s: 20.0,
             k_fi_per_s: 20.0,
@@ -196,15 +267,19 @@ impl Default for Gains {
             p_tau_phi_nm_s: 20.0,
             cmd_filter_rad_s: 150.0,
             cmd_accel_max_nm_s2: 5000.0,
+            cmd_jerk_max_nm_s3: 1.0e6,
             reversal_rate_nm_s: 0.5,
             wd_rate_tau_s: 0.01,
-            u_headroom_frac: 0.9,
+            u_headroom_frac: 0.85,
             reversal_band_nm: 0.0,
+            inverse_ratchet: true,
             kappa: 100.0,
             phi_m_s: 0.1,
             a_max: [2.0, 2.0, 10.0],
+            adapt_leak_per_s: 1.0,
             adapt_deadzone_m_s: 0.005,
             dob_tau_s: 0.03,
+            dob_second_order: true,
             freeze_cross_nm: 0.2,
             e_int_max_m_s: default_e_int_max_m_s(),
             force_int_max_n_s: default_force_int_max_n_s(),
@@ -236,6 +311,15 @@ impl ControllerConfig {
             ),
             (pos(self.hysteresis.a), "hysteresis.a must be > 0"),
             (pos(self.hysteresis.c), "hysteresis.c must be > 0"),
+            (
+                !self.estimator.observe
+                    || (pos(self.estimator.motor_rad_s) && pos(self.estimator.link_rad_s)),
+                "estimator.motor_rad_s and link_rad_s must be > 0",
+            ),
+            (
+                self.estimator.tau_play_nm >= 0.0,
+                "estimator.tau_play_nm must be >= 0",
+            ),
         ];
         checks
             .iter()
@@ -289,6 +373,7 @@ impl Default for ControllerConfig {
             u_max_nm: 200.0,
             dt_s: 1e-3,
             gains: Gains::default(),
+            estimator: EstimatorConfig::default(),
         }
     }
 }
@@ -329,7 +414,18 @@ struct Derived {
     a_wd_rate: f32,
     a_dob: f32,
     inv_dob_tau: f32,
+    a_dob2: f32,
     brake_gap_nm: f32,
+    eso_motor: EsoGains,
+    eso_link: EsoGains,
+    inv_jm: f32,
+    /// 1/(m0 hᵀh): the object equation's ẍ1 per newton along h.
+    inv_m0_hh: f32,
+    /// The control period in µs, and the trajectory's phase clock.
+    dt_us: u64,
+    phase: PhaseClock,
+    /// Coefficient of the low-pass on the object equation's ẍ1.
+    a_force: f32,
 }
 
 impl Derived {
@@ -364,8 +460,28 @@ impl Derived {
             a_wd_rate: cfg.dt_s / (g.wd_rate_tau_s + cfg.dt_s),
             a_dob: cfg.dt_s / (g.dob_tau_s + cfg.dt_s),
             inv_dob_tau: 1.0 / (g.dob_tau_s + cfg.dt_s),
+            a_dob2: if g.dob_second_order {
+                cfg.dt_s / (0.5 * g.dob_tau_s + cfg.dt_s)
+            } else {
+                0.0
+            },
             // Where √(A·|d|) falls below the linear target ω/2·|d|.
             brake_gap_nm: 4.0 * g.cmd_accel_max_nm_s2 / (g.cmd_filter_rad_s * g.cmd_filter_rad_s),
+            eso_motor: EsoGains::new(cfg.estimator.motor_rad_s, cfg.dt_s),
+            eso_link: EsoGains::new(cfg.estimator.link_rad_s, cfg.dt_s),
+            inv_jm: 1.0 / cfg.jm_kg_m2,
+            a_force: if cfg.estimator.force_filter_hz > 0.0 {
+                1.0 - (-2.0 * core::f32::consts::PI * cfg.estimator.force_filter_hz * cfg.dt_s)
+                    .exp_l()
+            } else {
+                1.0
+            },
+            dt_us: (cfg.dt_s * 1e6 + 0.5) as u64,
+            phase: PhaseClock::new(cfg.trajectory.omega_rad_s),
+            inv_m0_hh: {
+                let h = cfg.object.constraint().h;
+                1.0 / (cfg.object.m0_kg * h.norm_squared())
+            },
         }
     }
 }
@@ -386,9 +502,14 @@ struct Prepared {
     sample: ArmSample,
     /// The arm's terms at (q, q̇); `None` where the Jacobian is singular.
     terms: Option<ArmTerms<f32>>,
-    /// The hysteresis observer of the arm's joints advanced to the sample's τ; `None` before
-    /// the first step (whose start sets ŵ from the static state instead).
-    w_hat_nm: Option<[f32; 2]>,
+    /// The hysteresis observer of the arm's joints advanced to the sample's τ (and the τ it
+    /// was advanced to); `None` before the first step (whose start sets ŵ from the static
+    /// state instead).
+    w_hat_nm: Option<([f32; 2], [f32; 2])>,
+    /// The arm's motor observers corrected by the sample.
+    motor: [Eso; 2],
+    /// The time (µs) the work was done for (the observers' prediction depends on it).
+    t_us: u64,
 }
 
 impl Prepared {
@@ -402,6 +523,8 @@ impl Prepared {
         },
         terms: None,
         w_hat_nm: None,
+        motor: [Eso::at_rest(0.0); 2],
+        t_us: 0,
     };
 }
 
@@ -492,7 +615,7 @@ pub struct Controller {
     /// Blend from compensated (1) to uncompensated (0) τ_d, ramped over `comp_ramp_s`.
     comp_level: f32,
     started: bool,
-    t0_s: f32,
+    t0_us: u64,
     x1_0_m: f32,
     e_int_m_s: f32,
     lambda_int_n_s: f32,
@@ -504,6 +627,8 @@ pub struct Controller {
     /// Command filter state (τ_c, τ̇_c) per joint.
     tau_c_nm: [f32; 4],
     tau_c_dot_nm_s: [f32; 4],
+    /// The command filter's last τ̈_c per joint (for its jerk bound).
+    tau_c_dd_nm_s2: [f32; 4],
     /// Direction (+1/−1) in which the inverse last moved τ_d, per joint.
     tau_dir: [f32; 4],
     /// Previous w_d and its filtered rate, per joint.
@@ -511,9 +636,13 @@ pub struct Controller {
     w_d_rate_nm_s: [f32; 4],
     /// Last inverse result per joint (held while w_d lies behind ŵ).
     tau_inv_nm: [f32; 4],
+    /// The direction of joint `j` reversed and its inverse has not moved since.
+    tau_dir_new: [bool; 4],
     /// Disturbance observer: filtered ẋ1 and the lumped link-torque estimate per joint.
     dob_v_m_s: f32,
     dob_f_nm: [f32; 4],
+    /// The first stage of the observer's second-order filter.
+    dob_stage_nm: [f32; 4],
     /// A crossing was in progress at the end of the last step.
     crossing: bool,
     /// Per arm, what [`Controller::prepare_arm`] did ahead of the coming step.
@@ -521,10 +650,26 @@ pub struct Controller {
     /// The step's force-free part: done ahead once both arms were prepared, or by the step
     /// itself; steps 1–3 read it here (no copy of its ~140 bytes per step).
     kin: Kinematic,
-    /// Bit pattern of the t_s `kin` was prepared for; `None`: not prepared (or used). Valid
+    /// The time (µs) `kin` was prepared for; `None`: not prepared (or used). Valid
     /// only with both arms' [`Prepared`] matching the step's measurement (it is built from
     /// them and dropped whenever one changes, and when the states are bounded).
-    kin_key: Option<u32>,
+    kin_key: Option<u64>,
+    /// The observers (motors, and the object's x1), predicted for the coming step at
+    /// `eso_t_us` (`None`: not started; the first step starts them at rest on its measurement).
+    eso_motor: [Eso; 4],
+    eso_x: Eso,
+    eso_t_us: Option<u64>,
+    /// The object observer corrected by both arms' prepared samples (with `kin_key`).
+    prep_x: Eso,
+    /// The model accelerations the last prediction held (motor: (u − τ)/J̄_m; object: the
+    /// object equation's ẍ1 or 0), held again over a period without a step.
+    eso_acc_motor: [f32; 4],
+    eso_acc_x: f32,
+    /// The motor torques of the last step, and the τ it estimated.
+    u_last_nm: [f32; 4],
+    tau_last_nm: [f32; 4],
+    /// The object equation's ẍ1, low-passed (NaN before the first step).
+    acc_x_filtered: f32,
 }
 
 impl Controller {
@@ -536,7 +681,7 @@ impl Controller {
             compensation: true,
             comp_level: 1.0,
             started: false,
-            t0_s: 0.0,
+            t0_us: 0,
             x1_0_m: 0.0,
             e_int_m_s: 0.0,
             lambda_int_n_s: 0.0,
@@ -546,16 +691,28 @@ impl Controller {
             tau_obs_nm: [0.0; 4],
             tau_c_nm: [0.0; 4],
             tau_c_dot_nm_s: [0.0; 4],
+            tau_c_dd_nm_s2: [0.0; 4],
             tau_dir: [1.0; 4],
             w_d_prev_nm: [f32::NAN; 4],
             w_d_rate_nm_s: [0.0; 4],
             tau_inv_nm: [0.0; 4],
+            tau_dir_new: [true; 4],
             dob_v_m_s: f32::NAN,
             dob_f_nm: [0.0; 4],
+            dob_stage_nm: [0.0; 4],
             crossing: false,
             prep: [Prepared::NONE; 2],
             kin: Kinematic::ZERO,
             kin_key: None,
+            eso_motor: [Eso::at_rest(0.0); 4],
+            eso_x: Eso::at_rest(0.0),
+            eso_t_us: None,
+            prep_x: Eso::at_rest(0.0),
+            eso_acc_motor: [0.0; 4],
+            eso_acc_x: 0.0,
+            u_last_nm: [0.0; 4],
+            tau_last_nm: [0.0; 4],
+            acc_x_filtered: f32::NAN,
         }
     }
 
@@ -596,7 +753,7 @@ impl Controller {
     /// completes the set: the work is done while the rest of the set is still on the bus.
     /// Once both arms are prepared (and the controller has started), everything else that
     /// needs no force measurement is done too ([`Controller::kinematic`], for the step at
-    /// `t_s`).
+    /// `t_us`).
     ///
     /// A hint, never a change of result: the step uses the prepared work only where its
     /// measurement holds bit for bit the same q, q̇ and q_m for that arm, computes it itself
@@ -605,40 +762,62 @@ impl Controller {
     ///
     /// # Panics
     /// If `k > 1`.
-    pub fn prepare_arm(&mut self, k: usize, s: &ArmSample, t_s: f32) {
+    pub fn prepare_arm(&mut self, k: usize, raw: &ArmSample, t_us: u64) {
         let km = self.cfg.km_nm_rad;
+        let observe = self.cfg.estimator.observe;
+        let (s, motor) = self.observe_motors(k, raw, t_us);
+        // With the observers the velocity terms wait for the object's velocity (below).
+        let qd = if observe {
+            Vector2::zeros()
+        } else {
+            Vector2::new(s.qd_rad_s[0], s.qd_rad_s[1])
+        };
         let terms = self.cfg.arms[k].terms(
             &Vector2::new(s.q_rad[0], s.q_rad[1]),
-            &Vector2::new(s.qd_rad_s[0], s.qd_rad_s[1]),
+            &qd,
             self.cfg.object.g_m_s2,
         );
         // The same expressions as in `step_into` and `observe`, so the same bits.
         let w_hat_nm = self.started.then(|| {
             let mut w = [0.0f32; 2];
-            for (i, w) in w.iter_mut().enumerate() {
+            let mut t = [0.0f32; 2];
+            for i in 0..2 {
                 let j = 2 * k + i;
-                let tau = km * (s.qm_rad[i] - s.q_rad[i]);
-                *w = self
-                    .cfg
-                    .hysteresis
-                    .advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau);
+                (w[i], t[i]) = self.observe_joint(j, km * (s.qm_rad[i] - s.q_rad[i]));
             }
-            w
+            (w, t)
         });
         // Field by field: a whole `Prepared` built and moved in is a `memcpy` call on the M4F.
         let p = &mut self.prep[k];
-        p.key = Some(sample_key(s.q_rad, s.qd_rad_s, s.qm_rad, s.qmd_rad_s));
-        p.sample = *s;
+        p.key = Some(sample_key(
+            raw.q_rad,
+            raw.qd_rad_s,
+            raw.qm_rad,
+            raw.qmd_rad_s,
+        ));
+        p.sample = s;
         p.terms = terms;
         p.w_hat_nm = w_hat_nm;
+        p.motor = motor;
+        p.t_us = t_us;
         self.kin_key = None;
-        if let (true, Some(_), Some(_), Some(a), Some(b)) = (
+        if let (true, Some(_), Some(_), Some(mut a), Some(mut b)) = (
             self.started,
             self.prep[0].key,
             self.prep[1].key,
-            &self.prep[0].terms,
-            &self.prep[1].terms,
+            self.prep[0].terms,
+            self.prep[1].terms,
         ) {
+            if observe {
+                let ex = self.observe_object(&a, &b, t_us);
+                let qd0 = self.complete_terms(0, &mut a, ex.v);
+                let qd1 = self.complete_terms(1, &mut b, ex.v);
+                self.prep[0].terms = Some(a);
+                self.prep[1].terms = Some(b);
+                self.prep[0].sample.qd_rad_s = qd0;
+                self.prep[1].sample.qd_rad_s = qd1;
+                self.prep_x = ex;
+            }
             let (s0, s1) = (&self.prep[0].sample, &self.prep[1].sample);
             let mut tau = [0.0f32; 4];
             let mut tau_dot = [0.0f32; 4];
@@ -649,9 +828,92 @@ impl Controller {
                 }
             }
             let qd0 = Vector2::new(s0.qd_rad_s[0], s0.qd_rad_s[1]);
-            self.kin = self.kinematic([a, b], qd0, t_s, &tau, &tau_dot);
-            self.kin_key = Some(t_s.to_bits());
+            let x = if observe {
+                self.cfg.object.position_with(&self.k.con, self.prep_x.x)
+            } else {
+                wrist(&self.cfg.arms[0], &a)
+            };
+            self.kin = self.kinematic([&a, &b], x, qd0, t_us, &tau, &tau_dot);
+            self.kin_key = Some(t_us);
         }
+    }
+
+    /// Periods the plant ran since the observers' prediction without a step (a sensor set
+    /// that did not arrive, the torque held), at most [`MAX_MISSED_PERIODS`].
+    #[inline(always)]
+    fn missed_periods(&self, t_us: u64) -> u32 {
+        let Some(t0) = self.eso_t_us else { return 0 };
+        let dt = self.k.dt_us;
+        let n = (t_us.saturating_sub(t0) + dt / 2) / dt;
+        n.min(u64::from(MAX_MISSED_PERIODS)) as u32
+    }
+
+    /// Arm `k`'s sample with its motor angles and velocities from the motor observers
+    /// (`EstimatorConfig::observe`; predicted for this step by [`Controller::after_step`],
+    /// and over any period without a step since, with their model accelerations held), and
+    /// those observers corrected by the raw sample. Without `observe` the raw sample. Before
+    /// the first step the observers start at rest on the sample.
+    #[inline(always)]
+    fn observe_motors(&self, k: usize, raw: &ArmSample, t_us: u64) -> (ArmSample, [Eso; 2]) {
+        let mut est = [Eso::at_rest(0.0); 2];
+        if !self.cfg.estimator.observe {
+            return (*raw, est);
+        }
+        let started = self.eso_t_us.is_some();
+        let missed = self.missed_periods(t_us);
+        let mut out = *raw;
+        for i in 0..2 {
+            let j = 2 * k + i;
+            let mut m = if started {
+                self.eso_motor[j]
+            } else {
+                Eso::at_rest(raw.qm_rad[i])
+            };
+            for _ in 0..missed {
+                m.predict(&self.k.eso_motor, self.eso_acc_motor[j]);
+            }
+            let m = m.corrected(&self.k.eso_motor, raw.qm_rad[i]);
+            out.qm_rad[i] = m.x;
+            out.qmd_rad_s[i] = m.v;
+            est[i] = m;
+        }
+        (out, est)
+    }
+
+    /// The object observer corrected by x1 as both wrists measure it (the mean of the two
+    /// forward kinematics, from the arms' pose terms `a`, `b`).
+    #[inline(always)]
+    fn observe_object(&self, a: &ArmTerms<f32>, b: &ArmTerms<f32>, t_us: u64) -> Eso {
+        let x1 = 0.5 * (wrist(&self.cfg.arms[0], a)[0] + wrist(&self.cfg.arms[1], b)[0]);
+        if self.eso_t_us.is_none() {
+            return Eso::at_rest(x1);
+        }
+        let mut e = self.eso_x;
+        for _ in 0..self.missed_periods(t_us) {
+            e.predict(&self.k.eso_link, self.eso_acc_x);
+        }
+        e.corrected(&self.k.eso_link, x1)
+    }
+
+    /// Arm `k`'s link velocities for an object velocity `xd1` (q̇ = J⁻¹ h ẋ1: both grasps
+    /// rigid, the object on the line), with the velocity terms of `t` set for them.
+    #[inline(always)]
+    fn complete_terms(&self, k: usize, t: &mut ArmTerms<f32>, xd1: f32) -> [f32; 2] {
+        let qd = t.j_inv * (self.k.con.h * xd1);
+        (t.c_qd, t.jd_qd) = t.velocity_terms(self.cfg.arms[k].m2_kg, &qd);
+        [qd[0], qd[1]]
+    }
+
+    /// The hysteresis observer of joint `j` advanced to the transmission torque `tau` through
+    /// the play of `EstimatorConfig::tau_play_nm` ([`play`]): (ŵ, the τ it was advanced to).
+    #[inline(always)]
+    fn observe_joint(&self, j: usize, tau: f32) -> (f32, f32) {
+        let t = play(self.tau_obs_nm[j], tau, self.cfg.estimator.tau_play_nm);
+        let w = self
+            .cfg
+            .hysteresis
+            .advance(self.w_hat_nm[j], self.tau_obs_nm[j], t);
+        (w, t)
     }
 
     /// Whether arm `k`'s prepared work was done for the measurement `m`.
@@ -661,6 +923,9 @@ impl Controller {
         let Some(key) = self.prep[k].key else {
             return false;
         };
+        if self.prep[k].t_us != m.t_us {
+            return false;
+        }
         let now = sample_key(
             [m.q_rad[a], m.q_rad[b]],
             [m.qd_rad_s[a], m.qd_rad_s[b]],
@@ -678,10 +943,10 @@ impl Controller {
 
     /// First step: latch the start of the smooth start and initialise the observers from the
     /// measured, static state.
-    fn start(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2], tau: &[f32; 4]) {
+    fn start(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2], tau: &[f32; 4], x1_m: f32) {
         self.started = true;
-        self.t0_s = m.t_s;
-        self.x1_0_m = wrist(&self.cfg.arms[0], &arms[0])[0];
+        self.t0_us = m.t_us;
+        self.x1_0_m = x1_m;
         // At rest, w = G(q) + Jᵀ F_e (eq. 1 with q̇ = q̈ = 0), from the nominal model.
         for k in 0..2 {
             let fe = Vector2::new(m.fe_n[2 * k], m.fe_n[2 * k + 1]);
@@ -699,6 +964,7 @@ impl Controller {
                     let delta = clamp(w_hat - h.c * tau[j], -bound, bound);
                     w_hat = h.c * tau[j] + delta;
                     self.dob_f_nm[j] = w_hat - w[i];
+                    self.dob_stage_nm[j] = self.dob_f_nm[j];
                 }
                 self.w_hat_nm[j] = w_hat;
             }
@@ -750,15 +1016,26 @@ impl Controller {
         }
         if self.w_d_rate_nm_s[j] * self.tau_dir[j] < -g.reversal_rate_nm_s {
             self.tau_dir[j] = -self.tau_dir[j];
+            self.tau_dir_new[j] = true;
         }
         let dir = self.tau_dir[j];
         let w_hat = self.w_hat_nm[j];
         if (w_d - w_hat) * dir >= 0.0 {
-            self.tau_inv_nm[j] = self
+            let next = self
                 .cfg
                 .hysteresis
                 .inverse_along(w_hat, tau, w_d, dir)
                 .unwrap_or(tau);
+            // Between reversals τ_d moves one way only: a step back would be a reversal of
+            // the transmission too small to move w the right way (the backlash map moves it
+            // the wrong way first), and measurement noise made such steps every cycle.
+            if !self.cfg.gains.inverse_ratchet
+                || (next - self.tau_inv_nm[j]) * dir > 0.0
+                || self.tau_dir_new[j]
+            {
+                self.tau_inv_nm[j] = next;
+                self.tau_dir_new[j] = false;
+            }
         }
         self.tau_inv_nm[j]
     }
@@ -777,13 +1054,21 @@ impl Controller {
         w_d: &mut [Vector2<f32>; 2],
     ) {
         let a = self.k.a_dob;
+        let a2 = self.k.a_dob2;
         for k in 0..2 {
             let model = self.kin.dob_model_nm[k] + arms[k].j.transpose() * fe[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 if update {
                     let r = self.w_hat_nm[j] - model[i];
-                    self.dob_f_nm[j] += a * (r - self.dob_f_nm[j]);
+                    if a2 > 0.0 {
+                        // Two first-order stages of half the time constant each: the same
+                        // bandwidth, a second-order roll-off of the measured forces' noise.
+                        self.dob_stage_nm[j] += a2 * (r - self.dob_stage_nm[j]);
+                        self.dob_f_nm[j] += a2 * (self.dob_stage_nm[j] - self.dob_f_nm[j]);
+                    } else {
+                        self.dob_f_nm[j] += a * (r - self.dob_f_nm[j]);
+                    }
                 }
                 w_d[k][i] += self.comp_level * self.dob_f_nm[j];
             }
@@ -832,8 +1117,16 @@ impl Controller {
         let v = self.tau_c_dot_nm_s[j];
         if g.cmd_accel_max_nm_s2 > 0.0 {
             let am = g.cmd_accel_max_nm_s2;
-            let v_star = if d.abs() > self.k.brake_gap_nm {
-                let b = (am * d.abs()).sqrt_l();
+            // With a jerk bound the braking starts earlier by the distance covered while the
+            // acceleration turns around (|v|·A/J).
+            let jerk_max = g.cmd_jerk_max_nm_s3;
+            let lead = if jerk_max > 0.0 {
+                v.abs() * am / jerk_max
+            } else {
+                0.0
+            };
+            let v_star = if d.abs() > self.k.brake_gap_nm + lead {
+                let b = (am * (d.abs() - lead)).sqrt_l();
                 if d < 0.0 {
                     -b
                 } else {
@@ -842,7 +1135,12 @@ impl Controller {
             } else {
                 0.5 * wf * d
             };
-            let a = clamp(2.0 * wf * (v_star - v), -am, am);
+            let mut a = clamp(2.0 * wf * (v_star - v), -am, am);
+            let prev = self.tau_c_dd_nm_s2[j];
+            let jerk = g.cmd_jerk_max_nm_s3 * self.cfg.dt_s;
+            if jerk > 0.0 {
+                a = clamp(a, prev - jerk, prev + jerk);
+            }
             if lo <= hi {
                 clamp(a, lo, hi)
             } else {
@@ -866,14 +1164,14 @@ impl Controller {
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
         let mut out = ControlOutput::default();
         self.step_into(m, &mut out);
-        self.bound_states();
+        self.after_step();
         out
     }
 
     /// [`Controller::step`] writing its output into `out` (the firmware node's kept slot):
     /// no 108-byte return value to copy on the M4F.
     ///
-    /// MUST be followed by [`Controller::bound_states`] before the next step (`step` does it;
+    /// MUST be followed by [`Controller::after_step`] before the next step (`step` does it;
     /// the node does it after the torque frame is out, so the clamps cost the timed step
     /// nothing).
     ///
@@ -882,44 +1180,54 @@ impl Controller {
     /// [`Controller::link_torque`] (step 1, w_d), [`Controller::transmission_torque`] (step 2,
     /// τ_d) and [`Controller::motor_torque`] (step 3, u).
     #[inline(always)]
-    pub fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
-        let mut tau = [0.0f32; 4];
-        let mut tau_dot = [0.0f32; 4];
-        let km = self.cfg.km_nm_rad;
-        for j in 0..4 {
-            tau[j] = km * (m.qm_rad[j] - m.q_rad[j]);
-            tau_dot[j] = km * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
-        }
-        let qd0 = Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]);
-        let gravity = self.cfg.object.g_m_s2;
+    pub fn step_into(&mut self, raw: &Measurement, out: &mut ControlOutput) {
         // What `prepare_arm` did ahead for exactly this measurement, used once.
-        let ready = [self.prepared_for(0, m), self.prepared_for(1, m)];
+        let ready = [self.prepared_for(0, raw), self.prepared_for(1, raw)];
+        let pre_kin = ready[0] && ready[1] && self.kin_key == Some(raw.t_us);
+        let observe = self.cfg.estimator.observe;
+        let gravity = self.cfg.object.g_m_s2;
+        // The measurement as the law uses it (the motors from their observers), and the
+        // arms' terms at its pose.
+        let mut m = *raw;
+        let mut motor = [[Eso::at_rest(0.0); 2]; 2];
+        let mut terms = [None, None];
+        for k in 0..2 {
+            let (a, b) = (2 * k, 2 * k + 1);
+            let s = if ready[k] {
+                let p = &self.prep[k];
+                motor[k] = p.motor;
+                terms[k] = p.terms;
+                p.sample
+            } else {
+                let raw_k = ArmSample {
+                    q_rad: [raw.q_rad[a], raw.q_rad[b]],
+                    qd_rad_s: [raw.qd_rad_s[a], raw.qd_rad_s[b]],
+                    qm_rad: [raw.qm_rad[a], raw.qm_rad[b]],
+                    qmd_rad_s: [raw.qmd_rad_s[a], raw.qmd_rad_s[b]],
+                };
+                let (s, mo) = self.observe_motors(k, &raw_k, raw.t_us);
+                motor[k] = mo;
+                let qd = if observe {
+                    Vector2::zeros()
+                } else {
+                    Vector2::new(s.qd_rad_s[0], s.qd_rad_s[1])
+                };
+                terms[k] =
+                    self.cfg.arms[k].terms(&Vector2::new(s.q_rad[0], s.q_rad[1]), &qd, gravity);
+                s
+            };
+            for i in 0..2 {
+                m.qd_rad_s[a + i] = s.qd_rad_s[i];
+                m.qm_rad[a + i] = s.qm_rad[i];
+                m.qmd_rad_s[a + i] = s.qmd_rad_s[i];
+            }
+        }
         let pre_w_hat = [
             self.prep[0].w_hat_nm.filter(|_| ready[0]),
             self.prep[1].w_hat_nm.filter(|_| ready[1]),
         ];
-        let t_bits = m.t_s.to_bits();
-        let pre_kin = ready[0] && ready[1] && self.kin_key == Some(t_bits);
-        // Built in place here, not in a helper returning them: on the M4F an `Option` of the
-        // two arms' terms returned from a function cost ~200 instructions of copies per step
-        // (measured under QEMU on 2026-12-16).
-        let arms = match (
-            if ready[0] {
-                self.prep[0].terms
-            } else {
-                self.cfg.arms[0].terms(&Vector2::new(m.q_rad[0], m.q_rad[1]), &qd0, gravity)
-            },
-            if ready[1] {
-                self.prep[1].terms
-            } else {
-                self.cfg.arms[1].terms(
-                    &Vector2::new(m.q_rad[2], m.q_rad[3]),
-                    &Vector2::new(m.qd_rad_s[2], m.qd_rad_s[3]),
-                    gravity,
-                )
-            },
-        ) {
-            (Some(a), Some(b)) => [a, b],
+        let mut arms = match terms {
+            [Some(a), Some(b)] => [a, b],
             // A singular Jacobian cannot be controlled through the task space: zero torque,
             // reported as a model fault (the node latches ModelSingular instead of sending
             // the zeros as a valid command).
@@ -934,19 +1242,99 @@ impl Controller {
                 return;
             }
         };
+        // The object observer and every link velocity from it (prepared: already in the
+        // terms and samples).
+        let mut ex = self.eso_x;
+        if observe {
+            if pre_kin {
+                ex = self.prep_x;
+            } else {
+                ex = self.observe_object(&arms[0], &arms[1], raw.t_us);
+                for k in 0..2 {
+                    let [qa, qb] = self.complete_terms(k, &mut arms[k], ex.v);
+                    m.qd_rad_s[2 * k] = qa;
+                    m.qd_rad_s[2 * k + 1] = qb;
+                }
+            }
+        }
+        let m = &m;
+        let mut tau = [0.0f32; 4];
+        let mut tau_dot = [0.0f32; 4];
+        let km = self.cfg.km_nm_rad;
+        for j in 0..4 {
+            tau[j] = km * (m.qm_rad[j] - m.q_rad[j]);
+            tau_dot[j] = km * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
+        }
+        let qd0 = Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]);
         self.prep[0].key = None;
         self.prep[1].key = None;
         if !self.started {
-            self.start(m, &arms, &tau);
+            // The smooth start begins where the law sees the object: the object observer's x1
+            // (both wrists), or arm 1's wrist.
+            let x1 = if observe {
+                ex.x
+            } else {
+                wrist(&self.cfg.arms[0], &arms[0])[0]
+            };
+            self.start(m, &arms, &tau, x1);
         }
+        if observe {
+            for k in 0..2 {
+                self.eso_motor[2 * k] = motor[k][0];
+                self.eso_motor[2 * k + 1] = motor[k][1];
+            }
+            self.eso_x = ex;
+            self.eso_t_us = Some(m.t_us);
+        }
+        self.tau_last_nm = tau;
         self.observe(&tau, pre_w_hat);
         self.kin_key = None;
         if !pre_kin {
-            self.kin = self.kinematic([&arms[0], &arms[1]], qd0, m.t_s, &tau, &tau_dot);
+            let x = if observe {
+                self.cfg.object.position_with(&self.k.con, ex.x)
+            } else {
+                wrist(&self.cfg.arms[0], &arms[0])
+            };
+            self.kin = self.kinematic([&arms[0], &arms[1]], x, qd0, m.t_us, &tau, &tau_dot);
         }
         let lt = self.link_torque(m, &arms);
-        let tau_d = self.transmission_torque(&tau, &lt);
+        let tau_d = self.transmission_torque(&lt);
         let (u, limited) = self.motor_torque(&tau, &tau_dot, &tau_d);
+        if observe {
+            let lm = self.cfg.estimator.link_model;
+            let forces = || {
+                // The object equation along h (hᵀn = 0).
+                let h = self.k.con.h;
+                let fx = m.fe_n[0] + m.fe_n[2];
+                let fy = m.fe_n[1] + m.fe_n[3] - self.cfg.object.m0_kg * gravity;
+                (h[0] * fx + h[1] * fy) * self.k.inv_m0_hh
+            };
+            let chain = || {
+                let w = [
+                    Vector2::new(self.w_hat_nm[0], self.w_hat_nm[1]),
+                    Vector2::new(self.w_hat_nm[2], self.w_hat_nm[3]),
+                ];
+                let zero = [Vector2::zeros(); 2];
+                chain_forward_with(&self.cfg.object, &self.k.con, &arms, &w, &zero).x1dd_m_s2
+            };
+            let (base, raw) = match lm {
+                LinkModel::None => (0.0, 0.0),
+                LinkModel::Forces => (0.0, forces()),
+                LinkModel::Chain => (chain(), 0.0),
+                LinkModel::Blend => {
+                    let c = chain();
+                    (c, forces() - c)
+                }
+            };
+            // The force part low-passed (`EstimatorConfig::force_filter_hz`).
+            let a = self.k.a_force;
+            if self.acc_x_filtered.is_finite() {
+                self.acc_x_filtered += a * (raw - self.acc_x_filtered);
+            } else {
+                self.acc_x_filtered = raw;
+            }
+            self.eso_acc_x = base + self.acc_x_filtered;
+        }
         // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
         // is built from (a saturated u can look finite when its input is not), and the measured
         // force errors, which the integrators ignore while a crossing holds them.
@@ -983,23 +1371,26 @@ impl Controller {
     /// The hysteresis observer: ŵ advanced along the measured τ (per arm, taken from `pre`
     /// where `prepare_arm` already advanced it for this τ).
     #[inline(always)]
-    fn observe(&mut self, tau: &[f32; 4], pre: [Option<[f32; 2]>; 2]) {
+    fn observe(&mut self, tau: &[f32; 4], pre: [Option<([f32; 2], [f32; 2])>; 2]) {
         for (k, pre) in pre.iter().enumerate() {
             let j = 2 * k;
-            if let Some(w) = pre {
-                self.w_hat_nm[j] = w[0];
-                self.w_hat_nm[j + 1] = w[1];
-            } else {
-                let h = &self.cfg.hysteresis;
-                self.w_hat_nm[j] = h.advance(self.w_hat_nm[j], self.tau_obs_nm[j], tau[j]);
-                self.w_hat_nm[j + 1] =
-                    h.advance(self.w_hat_nm[j + 1], self.tau_obs_nm[j + 1], tau[j + 1]);
-            }
+            let ((w0, w1), (t0, t1)) = match pre {
+                Some((w, t)) => ((w[0], w[1]), (t[0], t[1])),
+                None => {
+                    let (w0, t0) = self.observe_joint(j, tau[j]);
+                    let (w1, t1) = self.observe_joint(j + 1, tau[j + 1]);
+                    ((w0, w1), (t0, t1))
+                }
+            };
+            self.w_hat_nm[j] = w0;
+            self.w_hat_nm[j + 1] = w1;
+            self.tau_obs_nm[j] = t0;
+            self.tau_obs_nm[j + 1] = t1;
         }
-        self.tau_obs_nm = *tau;
     }
 
-    /// The part of a step that needs no force measurement, from the arms' terms, arm 1's q̇
+    /// The part of a step that needs no force measurement, from the arms' terms, the object's
+    /// position `x` (observed, or arm 1's wrist), arm 1's q̇
     /// and the time, without changing any state: step 1's position loop (reference, error,
     /// sliding variable, the adaptive robust term and its adaptation law, ẍ1_c), and per arm
     /// σ, q̈ and the disturbance observer's kinematic model. What it would change (∫e, â, the
@@ -1011,8 +1402,9 @@ impl Controller {
     fn kinematic(
         &self,
         arms: [&ArmTerms<f32>; 2],
+        x: Vector2<f32>,
         qd0: Vector2<f32>,
-        t_s: f32,
+        t_us: u64,
         tau: &[f32; 4],
         tau_dot: &[f32; 4],
     ) -> Kinematic {
@@ -1021,10 +1413,11 @@ impl Controller {
         let cfg = &self.cfg;
         let g = &cfg.gains;
         let dt = cfg.dt_s;
-        let t = t_s - self.t0_s;
-        let x = wrist(&cfg.arms[0], arms[0]);
+        // Time since the start (the blend and the adaptation's start) and the trajectory's
+        // phase, both from the integer time.
+        let t = t_us.saturating_sub(self.t0_us) as f32 * 1e-6;
         let xd = arms[0].j * qd0;
-        let target = cfg.trajectory.at(t_s);
+        let target = cfg.trajectory.at_angle(self.k.phase.angle_rad(t_us));
         let r: RefSample<f32> = blended(target, self.x1_0_m, t, cfg.t_blend_s);
         let e = x[0] - r.x_m;
         let e_dot = xd[0] - r.xd_m_s;
@@ -1042,14 +1435,17 @@ impl Controller {
             * sat(s * self.k.inv_phi);
         let dz = self.k.adapt_deadzone;
         let mut a_hat = self.a_hat;
-        if s.abs() > dz {
-            for k in 0..3 {
-                a_hat[k] = clamp(
-                    a_hat[k] + g.kappa * reg[k] * (s.abs() - dz) * dt,
-                    0.0,
-                    g.a_max[k],
-                );
-            }
+        // Law (42) outside the dead zone, with a leakage toward 0 (σ-modification), and
+        // not during the smooth start, whose transient is the reference's, not an
+        // uncertainty the robust term must cover.
+        let growth = if s.abs() > dz && t >= cfg.t_blend_s {
+            g.kappa * (s.abs() - dz) * dt
+        } else {
+            0.0
+        };
+        let keep = 1.0 - g.adapt_leak_per_s * dt;
+        for k in 0..3 {
+            a_hat[k] = clamp(keep * a_hat[k] + growth * reg[k], 0.0, g.a_max[k]);
         }
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
 
@@ -1151,7 +1547,7 @@ impl Controller {
     /// of `Gains::reversal_band_nm`), minus the robust term γ·sat(σ), blended with the
     /// uncompensated τ_d = w_d by the compensation level.
     #[inline(always)]
-    fn transmission_torque(&mut self, tau: &[f32; 4], lt: &LinkTorque) -> [f32; 4] {
+    fn transmission_torque(&mut self, lt: &LinkTorque) -> [f32; 4] {
         let g = &self.cfg.gains;
         let hyst = self.cfg.hysteresis;
         let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
@@ -1161,14 +1557,16 @@ impl Controller {
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = lt.w_d[k][i];
+                // From the (τ, ŵ) the hysteresis observer was advanced to.
+                let tau_obs = self.tau_obs_nm[j];
                 let inv = if rev_rate > 0.0 {
-                    self.invert_by_command_rate(j, tau[j], wd)
+                    self.invert_by_command_rate(j, tau_obs, wd)
                 } else {
                     Self::invert_hysteresis(
                         &hyst,
                         self.w_hat_nm[j],
                         &mut self.tau_dir[j],
-                        tau[j],
+                        tau_obs,
                         wd,
                         band,
                     )
@@ -1215,6 +1613,7 @@ impl Controller {
                 };
                 let (lo, hi) = self.kin.bounds[j];
                 let tau_c_dd = self.command_filter_accel(j, tau_d[j], lo, hi);
+                self.tau_c_dd_nm_s2[j] = tau_c_dd;
                 let next = self.command_filter_next(j, tau_c_dd);
                 let raw = u_for(tau_c_dd, next);
                 (self.tau_c_nm[j], self.tau_c_dot_nm_s[j]) = next;
@@ -1225,17 +1624,43 @@ impl Controller {
             }
         }
         self.crossing = crossing && freeze_cross > 0.0;
+        self.u_last_nm = u;
         (u, limited)
     }
 }
 
+/// Most periods without a step the observers are predicted over when the next sample comes
+/// (the node's watchdog latches a fault after a few; beyond this the held model is no guide).
+const MAX_MISSED_PERIODS: u32 = 16;
+
 impl Controller {
+    /// The work of a step its torque does not wait for, due before the next step (the node
+    /// calls it once the step's `TorqueCmd` is out; [`Controller::step`] calls it itself):
+    /// the state bounds ([`Controller::bound_states`]) and the observers' prediction over the
+    /// coming period with this step's torques (motors: (u − τ)/J̄_m; the object: its model).
+    pub fn after_step(&mut self) {
+        self.bound_states();
+        // What was prepared for the observers' state before this prediction is stale.
+        self.prep[0].key = None;
+        self.prep[1].key = None;
+        if let (true, Some(t)) = (self.cfg.estimator.observe, self.eso_t_us) {
+            let inv_jm = self.k.inv_jm;
+            for j in 0..4 {
+                let a_m = (self.u_last_nm[j] - self.tau_last_nm[j]) * inv_jm;
+                self.eso_acc_motor[j] = a_m;
+                self.eso_motor[j].predict(&self.k.eso_motor, a_m);
+            }
+            self.eso_x.predict(&self.k.eso_link, self.eso_acc_x);
+            self.eso_t_us = Some(t + self.k.dt_us);
+        }
+    }
+
     /// Bounds on the integrators and the command filter (anti-windup by clamping): under a
     /// measurement that stays wrong (a sensor stuck at +1000 N, a pose near a singularity)
     /// they reach their bounds and stop there, so the loop recovers when the data does,
     /// without a Stop/Start. NaN passes through (the model-fault probe has already seen it).
     /// The bounds never act in a good run (`Gains::e_int_max_m_s` and below say by how much).
-    pub fn bound_states(&mut self) {
+    fn bound_states(&mut self) {
         // What was prepared from the unbounded states is stale.
         self.kin_key = None;
         let g = &self.cfg.gains;
@@ -1250,6 +1675,7 @@ impl Controller {
             self.tau_c_nm[j] = clamp(self.tau_c_nm[j], -tc_max, tc_max);
             self.tau_c_dot_nm_s[j] = clamp(self.tau_c_dot_nm_s[j], -tcd_max, tcd_max);
             self.dob_f_nm[j] = clamp(self.dob_f_nm[j], -tc_max, tc_max);
+            self.dob_stage_nm[j] = clamp(self.dob_stage_nm[j], -tc_max, tc_max);
         }
     }
 }
@@ -1297,7 +1723,12 @@ mod tests {
     /// Default gains with ω_f = 150 rad/s, A = 5 000 N·m/s², dt = 1 ms: the numbers the
     /// hand computations below use.
     fn ctl() -> Controller {
-        let c = Controller::new(ControllerConfig::default());
+        // The blocks by themselves: measured velocities and no jerk bound (the observers and
+        // the jerk bound have tests of their own).
+        let mut cfg = ControllerConfig::default();
+        cfg.estimator.observe = false;
+        cfg.gains.cmd_jerk_max_nm_s3 = 0.0;
+        let c = Controller::new(cfg);
         let g = &c.cfg.gains;
         assert_eq!(
             (g.cmd_filter_rad_s, g.cmd_accel_max_nm_s2, c.cfg.dt_s),
@@ -1364,7 +1795,8 @@ mod tests {
         let tau = core::array::from_fn(|j| km * (m.qm_rad[j] - m.q_rad[j]));
         let tau_dot = core::array::from_fn(|j| km * (m.qmd_rad_s[j] - m.qd_rad_s[j]));
         if !c.started {
-            c.start(m, &arms, &tau);
+            let x1 = wrist(&c.cfg.arms[0], &arms[0])[0];
+            c.start(m, &arms, &tau, x1);
         }
         c.observe(&tau, [None, None]);
         Sensed { tau, tau_dot, arms }
@@ -1388,7 +1820,15 @@ mod tests {
 
     /// The state of a controller at rest at the default start pose, as the plant starts.
     fn at_rest() -> (Controller, Measurement) {
-        let c = ctl();
+        at_rest_with(ctl())
+    }
+
+    /// The default controller (observers, jerk bound) at rest.
+    fn at_rest_default() -> (Controller, Measurement) {
+        at_rest_with(Controller::new(ControllerConfig::default()))
+    }
+
+    fn at_rest_with(c: Controller) -> (Controller, Measurement) {
         let cfg = c.cfg;
         let x = cfg.object.position(0.1);
         let mut m = Measurement::default();
@@ -1427,7 +1867,7 @@ mod tests {
         // after the right one, or for the wrong arm, mostly for the step's time and sometimes
         // for the next; and now and then the states are bounded in between. Their outputs
         // must agree to the bit, and the right samples must actually be used.
-        let (mut plain, m0) = at_rest();
+        let (mut plain, m0) = at_rest_default();
         let mut hinted = plain.clone();
         let mut rng = 0x2545_f491_u32;
         let mut next = move || {
@@ -1440,7 +1880,7 @@ mod tests {
         let (mut used, mut used_kin) = (0, 0);
         let mut m = m0;
         for step in 0..600u32 {
-            m.t_s = step as f32 * 1e-3;
+            m.t_us = step as u64 * 1_000;
             for j in 0..4 {
                 m.q_rad[j] += 2e-4 * r(next());
                 m.qd_rad_s[j] = 0.2 * r(next());
@@ -1461,7 +1901,11 @@ mod tests {
                 } else {
                     off.qmd_rad_s[0] = f32::from_bits(off.qmd_rad_s[0].to_bits() ^ 1);
                 }
-                let t = if next() % 4 == 0 { m.t_s + 1e-3 } else { m.t_s };
+                let t = if next() % 4 == 0 {
+                    m.t_us + 1_000
+                } else {
+                    m.t_us
+                };
                 match next() % 6 {
                     0 => {}
                     1 => hinted.prepare_arm(k, &right, t),
@@ -1480,13 +1924,13 @@ mod tests {
             if next() % 10 == 0 {
                 // Bounding the states between preparing and stepping drops what was prepared
                 // from them (`step` bounds after each step, so both see the same states).
-                hinted.bound_states();
-                plain.bound_states();
+                hinted.after_step();
+                plain.after_step();
             }
             let both = hinted.prepared_for(0, &m) && hinted.prepared_for(1, &m);
             used +=
                 usize::from(hinted.prepared_for(0, &m)) + usize::from(hinted.prepared_for(1, &m));
-            let t_bits = m.t_s.to_bits();
+            let t_bits = m.t_us;
             used_kin += usize::from(both && hinted.kin_key == Some(t_bits));
             let (a, b) = (plain.step(&m), hinted.step(&m));
             assert_eq!(bits(&a), bits(&b), "step {step}");
@@ -1495,8 +1939,9 @@ mod tests {
                 "a step forgets what was prepared"
             );
         }
-        // Cases 1 and 3 of six per arm: about a third of 1 200.
-        assert!(used > 250, "prepared arm work used {used} times");
+        // Cases 1 and 3 of six per arm, done for the step's time in three of four, kept unless
+        // the states were bounded in between (nine of ten): about 270 of 1 200.
+        assert!(used > 200, "prepared arm work used {used} times");
         // Both arms right, at the step's time, not bounded since: ~1/9 · 3/4 · 9/10 of 600.
         assert!(
             used_kin > 20,
@@ -1542,7 +1987,7 @@ mod tests {
     fn headroom_bounds_the_filter_so_u_stays_within_its_fraction_of_the_limit() {
         // A 100 N·m step of τ_d from rest: the braking curve asks for A = 5 000 N·m/s², which
         // alone would give u ≈ J̄_m·A·(1 + Λ_τ·dt) + … ≈ 290 N·m; the headroom keeps u within
-        // 0.9·200 N·m plus the P_τ term's swing 2·P_τ, which the affine bound leaves out.
+        // 0.85·200 N·m plus the P_τ term's swing 2·P_τ, which the affine bound leaves out.
         let (mut c, m) = at_rest();
         let sn = sensed(&mut c, &m);
         c.tau_c_nm = sn.tau;
@@ -1551,7 +1996,8 @@ mod tests {
         tau_d[1] += 100.0;
         let (u, limited) = c.motor_torque(&sn.tau, &sn.tau_dot, &tau_d);
         assert!(!limited, "the clamp at u_max must not be needed");
-        assert!(u[1] <= 180.0 + 2.0 * 0.5 && u[1] > 170.0, "u = {}", u[1]);
+        assert_eq!(c.cfg.gains.u_headroom_frac, 0.85);
+        assert!(u[1] <= 170.0 + 2.0 * 0.5 && u[1] > 160.0, "u = {}", u[1]);
         assert!(c.tau_c_dot_nm_s[1] > 0.0 && c.tau_c_dot_nm_s[1] < 5.0);
         assert!(c.crossing, "a 100 N·m gap is a crossing in progress");
         // Without the headroom the same step saturates.
@@ -1578,7 +2024,16 @@ mod tests {
         let qd1 = sn.arms[1].j_inv * c.k.con.h * 0.1;
         m.qd_rad_s = [qd[0], qd[1], qd1[0], qd1[1]];
         m.qmd_rad_s = m.qd_rad_s;
-        let mut c = Controller::new(c.cfg);
+        // The adaptation waits for the end of the smooth start: none here, and a reference
+        // standing at the measured x1 = 0.1 m (so e = 0 as in the smooth start).
+        let mut cfg = c.cfg;
+        cfg.t_blend_s = 0.0;
+        cfg.trajectory = Sinusoid {
+            amp_m: 0.0,
+            omega_rad_s: 1.0,
+            offset_m: 0.1,
+        };
+        let mut c = Controller::new(cfg);
         let out = c.step(&m);
         assert!(near(out.gains[0], 9.5e-3, 1e-3), "{:?}", out.gains);
         // The regressor's second entry is ‖x‖ of the wrist, the third ‖ẋ‖² = 0.1²·(1 + tan²α).

@@ -28,7 +28,7 @@
 //! let (a1, a2) = (cfg.arms[0].ik(&p).unwrap(), cfg.arms[1].ik(&p).unwrap());
 //! let q_rad = [a1[0], a1[1], a2[0], a2[1]];
 //! let m = Measurement {
-//!     t_s: 0.0,
+//!     t_us: 0,
 //!     q_rad,
 //!     qd_rad_s: [0.0; 4],
 //!     qm_rad: q_rad,
@@ -45,6 +45,7 @@
 
 pub mod api;
 pub mod controller;
+pub mod estimator;
 pub mod fmath;
 pub mod hysteresis;
 pub mod model;

@@ -275,6 +275,27 @@ impl<T: Real> ArmParams<T> {
     }
 }
 
+impl<T: Real> ArmTerms<T> {
+    /// The velocity terms C(q, q̇)q̇ and J̇_e q̇ of the pose these terms are of, at another
+    /// q̇, for an arm whose wrist mass is `m2_kg` (the arm's): both from J_e alone, since
+    /// l₂ sin(q1+q2) = −J₀₁, l₂ cos(q1+q2) = J₁₁, l₁ cos q1 = J₁₀ − J₁₁, l₁ sin q1 = J₀₁ − J₀₀
+    /// and l₁ l₂ sin q2 = det J_e. What a law needs when q̇ comes from an estimate made after
+    /// the pose's terms: no trigonometry again. Equal to [`ArmParams::terms`]'s within rounding.
+    #[inline(always)]
+    pub fn velocity_terms(&self, m2_kg: T, qd: &Vector2<T>) -> (Vector2<T>, Vector2<T>) {
+        let j = &self.j;
+        let w12 = qd[0] + qd[1];
+        let (q0s, w2) = (qd[0] * qd[0], w12 * w12);
+        let jd_qd = Vector2::new(
+            -(j[(1, 0)] - j[(1, 1)]) * q0s - j[(1, 1)] * w2,
+            (j[(0, 0)] - j[(0, 1)]) * q0s + j[(0, 1)] * w2,
+        );
+        let h = -m2_kg * (j[(0, 0)] * j[(1, 1)] - j[(0, 1)] * j[(1, 0)]);
+        let c_qd = Vector2::new(h * qd[1] * qd[0] + h * w12 * qd[1], -h * q0s);
+        (c_qd, jd_qd)
+    }
+}
+
 impl<T: Real> ObjectParams<T> {
     /// Ω(x1) of eq. (59): the height of the constraint line at `x1`.
     pub fn omega(&self, x1_m: T) -> T {

@@ -41,6 +41,46 @@ impl<T: Real> Sinusoid<T> {
     }
 }
 
+/// The phase of a sinusoid at an integer time, kept exact over any run length: turns per µs
+/// as a 64-bit binary fraction, so that `t_us · inc` wraps exactly at whole turns (the only
+/// rounding is that of `inc`, 2⁻⁶⁴ turn per µs: under 10⁻⁹ rad after a year).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PhaseClock {
+    inc: u64,
+}
+
+impl PhaseClock {
+    /// The clock of a sinusoid of angular frequency `omega_rad_s` (either sign).
+    pub fn new(omega_rad_s: f32) -> Self {
+        // Computed once, in f64: turns per µs times 2⁶⁴.
+        let turns_per_us = f64::from(omega_rad_s) / core::f64::consts::TAU * 1e-6;
+        let scaled = turns_per_us * 18_446_744_073_709_551_616.0;
+        Self {
+            inc: (scaled as i64) as u64,
+        }
+    }
+
+    /// ω·t reduced to [0, 2π), rad (24 bits of the turn: 3.7e-7 rad).
+    #[inline(always)]
+    pub fn angle_rad(&self, t_us: u64) -> f32 {
+        let turn = t_us.wrapping_mul(self.inc) >> 40;
+        turn as f32 * (core::f32::consts::TAU / 16_777_216.0)
+    }
+}
+
+impl Sinusoid<f32> {
+    /// The reference at the phase ω·t = `angle_rad` ([`PhaseClock::angle_rad`]).
+    pub fn at_angle(&self, angle_rad: f32) -> RefSample<f32> {
+        let (s, c) = angle_rad.sincos();
+        let w = self.omega_rad_s;
+        RefSample {
+            x_m: self.offset_m + self.amp_m * s,
+            xd_m_s: self.amp_m * w * c,
+            xdd_m_s2: -self.amp_m * w * w * s,
+        }
+    }
+}
+
 /// Quintic blend σ(t) from 0 to 1 over `t_blend_s` with σ̇ = σ̈ = 0 at both ends;
 /// returns (σ, σ̇, σ̈).
 pub fn quintic_blend<T: Real>(t_s: T, t_blend_s: T) -> (T, T, T) {

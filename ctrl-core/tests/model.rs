@@ -172,6 +172,14 @@ fn fused_terms_equal_the_separate_functions() {
         assert!((t.j_inv - ARM.jacobian(&q).try_inverse().unwrap()).norm() < 1e-13);
         assert!((t.j_inv * t.j - Matrix2::identity()).norm() < 1e-14);
     }
+    // The velocity terms at another q̇, from J alone, equal those of the full terms.
+    for (q, qd) in samples() {
+        let t0 = ARM.terms(&q, &Vector2::zeros(), 9.8).unwrap();
+        let t = ARM.terms(&q, &qd, 9.8).unwrap();
+        let (c_qd, jd_qd) = t0.velocity_terms(ARM.m2_kg, &qd);
+        assert!((c_qd - t.c_qd).norm() < 1e-13, "{c_qd} vs {}", t.c_qd);
+        assert!((jd_qd - t.jd_qd).norm() < 1e-13, "{jd_qd} vs {}", t.jd_qd);
+    }
     // A singular Jacobian (stretched arm, q2 = 0) has no terms.
     assert!(ARM
         .terms(&Vector2::new(0.3, 0.0), &Vector2::zeros(), 9.8)

@@ -6,7 +6,7 @@ use ctrl_core::{Controller, ControllerConfig, Measurement, ModelFault};
 /// Elbows bent, at rest, some wrist force: a regular pose.
 fn regular() -> Measurement {
     Measurement {
-        t_s: 0.0,
+        t_us: 0,
         q_rad: [0.6, 1.2, 2.5, -1.2],
         qd_rad_s: [0.0; 4],
         qm_rad: [0.61, 1.21, 2.51, -1.19],
@@ -42,7 +42,7 @@ fn non_finite_intermediate_is_reported_even_when_u_saturates_finite() {
     let mut c = Controller::new(ControllerConfig::default());
     c.step(&regular());
     let mut m = regular();
-    m.t_s = 0.001;
+    m.t_us = 1_000;
     m.fe_n[0] = f32::INFINITY; // w_d = ±∞: the saturated u alone would not show it
     let o = c.step(&m);
     assert_eq!(o.model_fault, ModelFault::NonFinite);
@@ -58,11 +58,16 @@ fn tracked_error_starts_at_zero_and_equals_the_true_error_after_the_smooth_start
     let mut c = Controller::new(cfg);
     let o = c.step(&regular());
     // The smooth start begins at the measured position: nothing to track yet, while the error
-    // against x1d(0) is the whole start offset.
+    // against x1d(0) = 0 is the whole start offset (x1 as the law sees it: the mean of the two
+    // wrists' forward kinematics, 0.032 m in this pose, whose wrists are apart).
     assert!(o.e_track_m.abs() < 1e-6, "e_track {}", o.e_track_m);
-    assert!(o.telemetry.e_m.abs() > 0.05, "e_m {}", o.telemetry.e_m);
+    assert!(
+        (o.telemetry.e_m - 0.0322).abs() < 1e-3,
+        "e_m {}",
+        o.telemetry.e_m
+    );
     let mut m = regular();
-    m.t_s = cfg.t_blend_s + 0.5;
+    m.t_us = ((cfg.t_blend_s + 0.5) * 1e6) as u64;
     let o = c.step(&m);
     assert_eq!(o.e_track_m, o.telemetry.e_m);
 }

@@ -6,8 +6,9 @@ use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement, ModelF
 
 /// A regular pose at rest with every force at +1000 N.
 fn stuck(t_s: f32) -> Measurement {
+    let t_us = (f64::from(t_s) * 1e6).round() as u64;
     Measurement {
-        t_s,
+        t_us,
         q_rad: [0.6, 1.2, 2.5, -1.2],
         qd_rad_s: [0.0; 4],
         qm_rad: [0.61, 1.21, 2.51, -1.19],

@@ -28,7 +28,7 @@ impl SensorSet {
         let [a, b] = &self.joints;
         let cat = |x: [f32; 2], y: [f32; 2]| [x[0], x[1], y[0], y[1]];
         Measurement {
-            t_s: us_to_s(self.start.sim_time_us),
+            t_us: u64::from(self.start.sim_time_us),
             q_rad: cat(a.q_rad, b.q_rad),
             qd_rad_s: cat(a.qd_rad_s, b.qd_rad_s),
             qm_rad: cat(a.qm_rad, b.qm_rad),
@@ -37,17 +37,6 @@ impl SensorSet {
             lambda_n: self.forces.lambda_n,
         }
     }
-}
-
-/// Microseconds to seconds in f32 without f64 (soft-float on the M4F: the f64 conversion,
-/// multiply and rounding cost ~150 instructions per step): whole seconds and the remainder
-/// are exact in f32 (< 2^13 and < 2^20), the remainder times 1e-6 is within 0.53 ulp and the
-/// sum adds at most 0.5 ulp of the result, so `t_s` is within about 1 ulp of µs/10⁶ (the f64
-/// route was within 0.5 ulp; the trajectory does not notice either).
-fn us_to_s(us: u32) -> f32 {
-    let whole_s = us / 1_000_000;
-    let rem_us = us % 1_000_000;
-    whole_s as f32 + rem_us as f32 * 1e-6
 }
 
 /// One accepted sensor frame with its alive counter.
@@ -220,32 +209,6 @@ impl Assembler {
 mod tests {
     use super::*;
 
-    #[test]
-    fn time_conversion_is_within_an_ulp() {
-        let mut worst = 0.0f64;
-        let mut us = 0u32;
-        loop {
-            let exact = f64::from(us) * 1e-6;
-            let got = f64::from(us_to_s(us));
-            let ulp = f64::from(f32::EPSILON) * exact.max(f64::from(f32::MIN_POSITIVE));
-            worst = worst.max((got - exact).abs() / ulp);
-            match us.checked_add(999_983) {
-                Some(n) => us = n,
-                None => break,
-            }
-        }
-        for us in (0..3_000_000u32).step_by(7) {
-            let exact = f64::from(us) * 1e-6;
-            let got = f64::from(us_to_s(us));
-            let ulp = f64::from(f32::EPSILON) * exact.max(f64::from(f32::MIN_POSITIVE));
-            worst = worst.max((got - exact).abs() / ulp);
-        }
-        // In units of ε·t (one to two ulp of t).
-        assert!(worst <= 1.0, "{worst} ε·t");
-        assert_eq!(us_to_s(0), 0.0);
-        assert_eq!(us_to_s(5_000_000), 5.0);
-    }
-
     fn js(arm: Arm, q: f32) -> JointState {
         JointState {
             arm,
@@ -294,7 +257,7 @@ mod tests {
         assert_eq!(m.qmd_rad_s, [0.3, 0.4, 0.3, 0.4]);
         assert_eq!(m.fe_n, [1.0, 2.0, 3.0, 4.0]);
         assert_eq!(m.lambda_n, 10.0);
-        assert!((m.t_s - 0.3).abs() < 1e-6);
+        assert_eq!(m.t_us, 300_000);
         // Parts of the next cycle may come before its CycleStart.
         assert_eq!(
             a.offer(Part::Joint(0, js(Arm::Arm1, 0.0), 45)),

@@ -11,11 +11,11 @@ pub trait ControlLaw {
     fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
         *out = self.step(m);
     }
-    /// Arm `arm`'s joint sample of the coming step at `t_s` (the law's time of the cycle the
+    /// Arm `arm`'s joint sample of the coming step at `t_us` (the law's time of the cycle the
     /// node is in) has arrived (its `JointState`, before the frame that completes the set): a law MAY do the work that depends on it alone now, so
     /// that the step has less left. MUST NOT change any step's output (the step checks that
     /// its measurement is the sample the work was done for). Default: nothing.
-    fn prepare_arm(&mut self, _arm: usize, _sample: &ArmSample, _t_s: f32) {}
+    fn prepare_arm(&mut self, _arm: usize, _sample: &ArmSample, _t_us: u64) {}
     /// Work of a step that its torque does not wait for, called by the node after the step's
     /// `TorqueCmd` is out ([`crate::Node::send_deferred`]) and before the next step.
     fn after_step(&mut self) {}
@@ -36,11 +36,11 @@ impl ControlLaw for Controller {
     fn step_into(&mut self, m: &Measurement, out: &mut ControlOutput) {
         Controller::step_into(self, m, out)
     }
-    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample, t_s: f32) {
-        Controller::prepare_arm(self, arm, sample, t_s)
+    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample, t_us: u64) {
+        Controller::prepare_arm(self, arm, sample, t_us)
     }
     fn after_step(&mut self) {
-        Controller::bound_states(self)
+        Controller::after_step(self)
     }
     fn reset(&mut self) {
         Controller::reset(self)

@@ -469,7 +469,7 @@ impl<L: ControlLaw> Node<L> {
                         qm_rad: js.qm_rad,
                         qmd_rad_s: js.qmd_rad_s,
                     };
-                    self.law.prepare_arm(arm, &sample, self.law_time.s());
+                    self.law.prepare_arm(arm, &sample, self.law_time.us());
                 }
             }
             Part::Forces(..) => {}
@@ -709,7 +709,7 @@ impl<L: ControlLaw> Node<L> {
         if self.sm.torque_enabled() {
             // Built where it is kept, and the law reads it there.
             let m = self.last_measurement.insert(set.measurement());
-            m.t_s = self.law_time.s();
+            m.t_us = self.law_time.us();
             let next = 1 - self.out_slot;
             let o = &mut self.outputs[next];
             self.law.step_into(m, o);
@@ -860,8 +860,8 @@ impl LawTime {
         }
         self.rem_us = rem as u32;
     }
-    fn s(&self) -> f32 {
-        self.whole_s as f32 + self.rem_us as f32 * 1e-6
+    fn us(&self) -> u64 {
+        u64::from(self.whole_s) * 1_000_000 + u64::from(self.rem_us)
     }
 }
 

@@ -181,7 +181,12 @@ impl Rig {
         self.out.iter().filter(|m| m.kind() == kind).count()
     }
     fn law_times(&self) -> Vec<f32> {
-        self.node.law().steps.iter().map(|m| m.t_s).collect()
+        self.node
+            .law()
+            .steps
+            .iter()
+            .map(|m| m.t_us as f32 * 1e-6)
+            .collect()
     }
 }
 
@@ -602,7 +607,7 @@ fn replayed_parts_are_rejected_and_the_genuine_ones_used(r: &mut Rig, old: u32) 
     let q = 0.3 + (k % 4096) as f32 * 1e-6;
     assert!((r.last_q_rad() - q).abs() < 1.5e-6, "genuine joints of {k}");
     assert_eq!(
-        r.node.law().steps.last().unwrap().t_s,
+        r.node.law().steps.last().unwrap().t_us as f32 * 1e-6,
         r.t_us as f32 * 1e-6 - 1e-3
     );
 }

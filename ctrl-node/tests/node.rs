@@ -27,7 +27,7 @@ impl ControlLaw for Probe {
             .chain(&m.qmd_rad_s)
             .chain(&m.fe_n)
             .all(|x| x.is_finite()));
-        assert!(m.lambda_n.is_finite() && m.t_s.is_finite());
+        assert!(m.lambda_n.is_finite());
         if !self.e_track_pattern.is_empty() {
             let p = &self.e_track_pattern;
             self.output.e_track_m = p[self.steps.len() % p.len()];
@@ -35,7 +35,7 @@ impl ControlLaw for Probe {
         self.steps.push(*m);
         self.output
     }
-    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample, _t_s: f32) {
+    fn prepare_arm(&mut self, arm: usize, sample: &ArmSample, _t_us: u64) {
         self.prepared.push((self.steps.len(), arm, *sample));
     }
     fn reset(&mut self) {
@@ -267,7 +267,7 @@ fn normal_operation_and_schedule() {
         "{}",
         m.q_rad[0]
     );
-    assert!((m.t_s - 1.2).abs() < 1e-6);
+    assert_eq!(m.t_us, 1_200_000);
     // Stop: safe torque at once.
     h.command(CommandKind::Stop);
     assert_eq!(h.node.state(), NodeState::Ready);

@@ -23,7 +23,7 @@ impl ControlLaw for Probe {
             .chain(&m.qmd_rad_s)
             .chain(&m.fe_n);
         assert!(
-            all.chain([m.lambda_n, m.t_s].iter()).all(|x| x.is_finite()),
+            all.chain([m.lambda_n].iter()).all(|x| x.is_finite()),
             "non-finite input {m:?}"
         );
         self.steps += 1;

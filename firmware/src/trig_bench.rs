@@ -285,7 +285,7 @@ pub fn run<T: Timebase>(t: &mut T) {
     let mut sum = 0u64;
     let mut max = 0u32;
     for k in 0..STEPS {
-        m.t_s = k as f32 * 1e-3;
+        m.t_us = u64::from(k) * 1_000;
         m.q_rad = [0.3, 1.2, 2.8, -1.2];
         let t0 = t.ticks();
         let out = ctrl.step(black_box(&m));

@@ -65,11 +65,23 @@ pub const THRESHOLDS: [Threshold; 5] = [
 /// not one of [`THRESHOLDS`] (which the campaign reports per threshold).
 pub const CONSTRAINT_RESIDUAL_MAX_M: f64 = 1e-9;
 
-/// Largest ratio of the compensated run's torque total variation (`u_tv_nm_per_s`) to the
-/// uncompensated run's in the default scenario: compensation may work the motors harder, but not
-/// by more than this (chosen with the robustness work, whose ratio is about 1.8; not one of
-/// [`THRESHOLDS`] since it compares two runs).
-pub const U_TV_RATIO_ON_OFF_MAX: f64 = 3.0;
+/// Largest total variation of the compensated motor torque (`u_tv_nm_per_s`, worst joint) in
+/// the default scenario, with ideal and with `typical` sensors, N·m/s: three times the
+/// noise-free compensated run of the controller before the sensor model (1 987 N·m/s),
+/// rounded. (It replaces a bound relative to the uncompensated run, whose effort fell to a
+/// fifth once its command filter was bounded in jerk: docs/results.md, "Effort".)
+pub const U_TV_MAX_NM_PER_S: f64 = 6000.0;
+
+/// Largest one-cycle change of any motor torque (`du_max_nm`) in the same runs, as a share of
+/// the torque limit.
+pub const DU_MAX_FRAC: f64 = 0.5;
+
+/// No motor torque in the same runs reaches this share of the torque limit (`u_peak_nm`).
+pub const U_PEAK_FRAC: f64 = 0.9;
+
+/// Largest drift of a long run (`hil soak`): the last window's metrics, length-matched, within
+/// this fraction of the reference window's.
+pub const SOAK_DRIFT_MAX: f64 = 0.10;
 
 /// The contact force the lower bound on λ is measured against in [`Threshold::ratio`], N
 /// (the scenario's λ_d).

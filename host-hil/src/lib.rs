@@ -23,5 +23,6 @@ pub mod rt;
 pub mod sensors;
 pub mod session;
 pub mod sil;
+pub mod soak;
 pub mod transport;
 pub mod validate;

@@ -41,6 +41,10 @@ enum Cmd {
     /// on and off (metrics only), into OUT/campaign.csv, summary.json and figures
     /// (docs/campaign.md). `hil campaign merge SHARD_DIR... --out DIR` combines shards.
     Campaign(CampaignArgs),
+    /// One long run (default 1 h) through the frames, metrics only, measured in windows: does
+    /// the loop hold its performance, do the adaptive gains settle? Writes OUT/soak.json,
+    /// soak.csv and soak.svg.
+    Soak(SoakArgs),
     /// Throughput of the campaign's metrics-only path: N runs of the default scenario through
     /// the frames on one thread; prints the median real-time factor by wall and by on-CPU time.
     Bench(BenchArgs),
@@ -89,6 +93,31 @@ struct FramesArgs {
     /// Print only this frame's identifier (three hex digits), e.g. --id TorqueCmd.
     #[arg(long)]
     id: Option<String>,
+}
+
+#[derive(clap::Args)]
+struct SoakArgs {
+    /// Length of the run, s.
+    #[arg(long, default_value_t = 3600.0, allow_hyphen_values = true)]
+    duration: f64,
+    /// Length of each window, s.
+    #[arg(long, default_value_t = 600.0, allow_hyphen_values = true)]
+    window: f64,
+    /// Sensor model: a preset (ideal, typical, harsh) or a JSON file.
+    #[arg(long, value_parser = parse_sensors)]
+    sensors: Option<host_hil::sensors::SensorConfig>,
+    /// A scenario file (a config.json of an earlier run).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Hysteresis compensation.
+    #[arg(long, value_enum, default_value = "on")]
+    compensation: OnOff,
+    /// Output directory.
+    #[arg(long, default_value = "results/soak")]
+    out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -663,6 +692,147 @@ fn thread_cpu_s() -> Option<f64> {
     Some(ns * 1e-9)
 }
 
+fn cmd_soak(a: SoakArgs) -> Result<()> {
+    use host_hil::acceptance::SOAK_DRIFT_MAX;
+    use host_hil::soak;
+    if !(a.window.is_finite() && a.window >= soak::REFERENCE_S) {
+        bail!(
+            "--window must be at least {} s (the reference window), got {}",
+            soak::REFERENCE_S,
+            a.window
+        );
+    }
+    let mut scn = match &a.config {
+        Some(p) => output::read_scenario(p)?,
+        None => Scenario::default(),
+    };
+    scn.duration_s = a.duration;
+    scn.compensation = a.compensation == OnOff::On;
+    if let Some(s) = a.sensors {
+        scn.plant.sensors = s;
+    }
+    host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
+    if a.duration < scn.settle_s + soak::REFERENCE_S + a.window {
+        bail!(
+            "--duration {} s is shorter than the reference window (to {} s) and one window of {} s",
+            a.duration,
+            scn.settle_s + soak::REFERENCE_S,
+            a.window
+        );
+    }
+    output::prepare_dir(&a.out)?;
+    let pb = progress_bar(a.quiet, scn.steps(), "soak");
+    let dt = scn.plant.dt_s;
+    let s = soak::run_soak(
+        &scn,
+        &host_hil::campaign::campaign_transport(),
+        a.window,
+        |k, _| {
+            pb.set_position(k);
+            pb.set_message(format!("{:.0} s", k as f64 * dt));
+        },
+    )?;
+    pb.finish_and_clear();
+    std::fs::write(a.out.join("soak.csv"), soak::csv(&s))?;
+    let drift: serde_json::Map<String, serde_json::Value> = s
+        .drift()
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+        .collect();
+    let json = serde_json::json!({
+        "duration_s": a.duration,
+        "window_s": a.window,
+        "sensors": scn.plant.sensors.preset_name().unwrap_or("custom"),
+        "compensation": scn.compensation,
+        "completed": s.completed,
+        "stop_cause": s.stop_cause,
+        "reference": s.reference,
+        "windows": s.windows,
+        "drift_last_vs_reference": drift,
+        "drift_max": SOAK_DRIFT_MAX,
+    });
+    std::fs::write(
+        a.out.join("soak.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    soak::write_figure(&a.out.join("soak.svg"), &s)
+        .map_err(|e| anyhow::anyhow!("writing soak.svg: {e}"))?;
+    let Some(last) = s.windows.last() else {
+        bail!("the run measured no window");
+    };
+    println!(
+        "\n{:<34} {:>14} {:>14} {:>14} {:>8}",
+        "metric",
+        format!("t {:.0}–{:.0} s", s.reference.t0_s, s.reference.t1_s),
+        format!("t {:.0}–{:.0} s", last.t0_s, last.t1_s),
+        "(15 s pieces)",
+        "drift"
+    );
+    let units: [(&str, f64, &str); 7] = [
+        ("max position error", 1e3, "mm"),
+        ("RMS position error", 1e3, "mm"),
+        ("RMS contact-force error", 1.0, "N"),
+        ("max contact-force error", 1.0, "N"),
+        ("total variation of u", 1.0, "N·m/s"),
+        ("largest one-cycle change of u", 1.0, "N·m"),
+        ("RMS of u", 1.0, "N·m"),
+    ];
+    let rows = s
+        .reference
+        .whole
+        .named()
+        .into_iter()
+        .zip(last.whole.named())
+        .zip(last.matched.named())
+        .zip(units);
+    let mut all_ok = true;
+    for ((((_, r), (_, l)), (_, m)), (label, scale, unit)) in rows {
+        let d = m / r - 1.0;
+        let ok = d.abs() <= SOAK_DRIFT_MAX;
+        all_ok &= ok;
+        println!(
+            "{:<34} {:>14} {:>14} {:>14} {:>+7.1}% {}",
+            label,
+            format!("{:.4} {unit}", r * scale),
+            format!("{:.4} {unit}", l * scale),
+            format!("{:.4} {unit}", m * scale),
+            100.0 * d,
+            if ok { "✓" } else { "✗" }
+        );
+    }
+    let g = |w: &soak::Window| {
+        format!(
+            "{:.3} {:.3} {:.3}",
+            w.gains_end[0], w.gains_end[1], w.gains_end[2]
+        )
+    };
+    println!(
+        "adaptive gains â0 â1 â2 at {:.0} s: {}; at {:.0} s: {}; at the end: {}",
+        s.reference.t1_s,
+        g(&s.reference),
+        s.windows[s.windows.len() / 2].t1_s,
+        g(&s.windows[s.windows.len() / 2]),
+        g(last)
+    );
+    println!(
+        "{} within ±{:.0} % of the reference (length-matched); wrote {}",
+        if all_ok {
+            "every metric"
+        } else {
+            "NOT every metric"
+        },
+        100.0 * SOAK_DRIFT_MAX,
+        a.out.display()
+    );
+    if !s.completed {
+        bail!(
+            "the run stopped early: {}",
+            s.stop_cause.as_deref().unwrap_or("unknown cause")
+        );
+    }
+    Ok(())
+}
+
 fn cmd_bench(a: BenchArgs) -> Result<()> {
     if a.runs == 0 {
         bail!("--runs must be at least 1");
@@ -870,6 +1040,7 @@ fn main() {
         Cmd::BusLoad => cmd_bus_load(),
         Cmd::Campaign(a) => cmd_campaign(a),
         Cmd::Bench(a) => cmd_bench(a),
+        Cmd::Soak(a) => cmd_soak(a),
         Cmd::Decode(a) => host_hil::decode::cmd(a),
         Cmd::Replay(a) => host_hil::replay::cmd(a),
         Cmd::Monitor(a) => host_hil::monitor::cmd(a),

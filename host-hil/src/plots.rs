@@ -5,11 +5,29 @@ use plotters::prelude::*;
 use std::path::Path;
 
 /// One curve: label, colour, points.
-type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+pub(crate) type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
+/// Line colours shared by the figures.
+pub(crate) const BLUE_C: RGBColor = RGBColor(31, 119, 180);
+/// Second line colour.
+pub(crate) const RED_C: RGBColor = RGBColor(214, 39, 40);
+/// Third line colour.
+pub(crate) const GREEN_C: RGBColor = RGBColor(44, 160, 44);
 
 fn panel(
     area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
     title: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<(), Box<dyn std::error::Error>> {
+    panel_at(area, title, "t [s]", y_label, series)
+}
+
+/// A panel of line series against `x_label`.
+pub(crate) fn panel_at(
+    area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
     y_label: &str,
     series: &[Series],
 ) -> Result<(), Box<dyn std::error::Error>> {
@@ -34,7 +52,7 @@ fn panel(
         .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
     chart
         .configure_mesh()
-        .x_desc("t [s]")
+        .x_desc(x_label)
         .y_desc(y_label)
         .light_line_style(WHITE.mix(0.0))
         .draw()?;
@@ -64,8 +82,8 @@ fn pts(trace: &[TraceRow], f: impl Fn(&TraceRow) -> f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-const C1: RGBColor = RGBColor(31, 119, 180);
-const C2: RGBColor = RGBColor(214, 39, 40);
+const C1: RGBColor = BLUE_C;
+const C2: RGBColor = RED_C;
 
 /// Write the four figures of one run into `dir`.
 pub fn write_run_figures(

@@ -9,7 +9,9 @@
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
 //! `cargo run -p host-hil --example update_readme` rewrites it.
 
-use crate::acceptance::{Bound, CONSTRAINT_RESIDUAL_MAX_M, THRESHOLDS, U_TV_RATIO_ON_OFF_MAX};
+use crate::acceptance::{
+    Bound, CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
+};
 use crate::session::Metrics;
 use anyhow::{anyhow, Context, Result};
 use std::fmt::{self, Write};
@@ -78,57 +80,99 @@ fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
     }
 }
 
-/// Writes the table (header, rows, source line).
-pub fn write_table(on: &Metrics, off: &Metrics, w: &mut dyn Write) -> fmt::Result {
+/// A row of the run table: label, the metric, how it is shown, the acceptance cell.
+type Row<'a> = (
+    &'a str,
+    fn(&Metrics) -> f64,
+    &'a dyn Fn(f64) -> String,
+    String,
+);
+
+/// An effort row: a [`Row`] and its bound.
+type EffortRow<'a> = (
+    &'a str,
+    fn(&Metrics) -> f64,
+    &'a dyn Fn(f64) -> String,
+    String,
+    f64,
+);
+
+/// The torque limit of the default controller, N·m (the table is of the default scenario).
+fn u_max_nm() -> f64 {
+    f64::from(ctrl_core::ControllerConfig::default().u_max_nm)
+}
+
+/// Writes the table (header, rows, source line): compensation on with ideal sensors (`on`) and
+/// with `typical` sensors (`typ`), and off with ideal sensors (`off`); the acceptance column
+/// judges both compensated runs.
+pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write) -> fmt::Result {
     writeln!(
         w,
-        "| metric | compensation on | compensation off | acceptance (on) |"
+        "| metric | on, ideal sensors | on, `typical` sensors | off, ideal sensors | acceptance (both on) |"
     )?;
-    writeln!(w, "|---|---|---|---|")?;
+    writeln!(w, "|---|---|---|---|---|")?;
     let mm = |x: f64| format!("{} mm", sig2(x * 1e3));
     let n = |x: f64| format!("{} N", sig2(x));
-    let ratio = |a: f64, b: f64| format!(" ({:.1}×)", b / a);
-    let rows: [(&str, String, String, String); 6] = [
+    let nm = |x: f64| format!("{} N·m", sig2(x));
+    let both = |a: String, b: String| {
+        if a.ends_with('✓') && b.ends_with('✓') {
+            a
+        } else {
+            b
+        }
+    };
+    let acc = |metric: &str, scale: f64, unit: &str| {
+        both(
+            acceptance(metric, on, scale, unit),
+            acceptance(metric, typ, scale, unit),
+        )
+    };
+    let rows: [Row; 6] = [
         (
             "max position error",
-            mm(on.pos_err_max_m),
-            mm(off.pos_err_max_m),
-            acceptance("pos_err_max_m", on, 1e3, "mm"),
+            |m| m.pos_err_max_m,
+            &mm,
+            acc("pos_err_max_m", 1e3, "mm"),
         ),
         (
             "RMS position error",
-            mm(on.pos_err_rms_m),
-            mm(off.pos_err_rms_m) + &ratio(on.pos_err_rms_m, off.pos_err_rms_m),
+            |m| m.pos_err_rms_m,
+            &mm,
             String::new(),
         ),
         (
             "RMS contact-force error",
-            n(on.contact_force_err_rms_n),
-            n(off.contact_force_err_rms_n)
-                + &ratio(on.contact_force_err_rms_n, off.contact_force_err_rms_n),
-            acceptance("contact_force_err_rms_n", on, 1.0, "N"),
+            |m| m.contact_force_err_rms_n,
+            &n,
+            acc("contact_force_err_rms_n", 1.0, "N"),
         ),
         (
             "max contact-force error",
-            n(on.contact_force_err_max_n),
-            n(off.contact_force_err_max_n),
-            acceptance("contact_force_err_max_n", on, 1.0, "N"),
+            |m| m.contact_force_err_max_n,
+            &n,
+            acc("contact_force_err_max_n", 1.0, "N"),
         ),
         (
             "max internal-force error",
-            n(on.internal_force_err_max_n),
-            n(off.internal_force_err_max_n),
-            acceptance("internal_force_err_max_n", on, 1.0, "N"),
+            |m| m.internal_force_err_max_n,
+            &n,
+            acc("internal_force_err_max_n", 1.0, "N"),
         ),
         (
             "minimum contact force λ",
-            n(on.lambda_min_n),
-            n(off.lambda_min_n),
-            acceptance("lambda_min_n", on, 1.0, "N"),
+            |m| m.lambda_min_n,
+            &n,
+            acc("lambda_min_n", 1.0, "N"),
         ),
     ];
-    for (label, a, b, acc) in &rows {
-        writeln!(w, "| {label} | {a} | {b} | {acc} |")?;
+    for (label, get, fmt_v, acc) in &rows {
+        writeln!(
+            w,
+            "| {label} | {} | {} | {} | {acc} |",
+            fmt_v(get(on)),
+            fmt_v(get(typ)),
+            fmt_v(get(off))
+        )?;
     }
     let r = |m: &Metrics| {
         let x = m.constraint_residual_max_m;
@@ -138,31 +182,60 @@ pub fn write_table(on: &Metrics, off: &Metrics, w: &mut dyn Write) -> fmt::Resul
             format!("{x:.1e} m")
         }
     };
+    let res_ok = |m: &Metrics| m.constraint_residual_max_m <= CONSTRAINT_RESIDUAL_MAX_M;
     writeln!(
         w,
-        "| constraint residual | {} | {} | ≤ {CONSTRAINT_RESIDUAL_MAX_M:e} m {} |",
+        "| constraint residual | {} | {} | {} | ≤ {CONSTRAINT_RESIDUAL_MAX_M:e} m {} |",
         r(on),
+        r(typ),
         r(off),
-        mark(on.constraint_residual_max_m <= CONSTRAINT_RESIDUAL_MAX_M)
+        mark(res_ok(on) && res_ok(typ))
     )?;
-    let pct = |x: f64| format!("{} %", sig2(100.0 * x));
+    let u_max = u_max_nm();
+    let effort: [EffortRow; 3] = [
+        (
+            "total variation of u, worst joint",
+            |m| m.u_tv_nm_per_s,
+            &|x| format!("{} N·m/s", grouped(x)),
+            format!("≤ {} N·m/s", grouped(U_TV_MAX_NM_PER_S)),
+            U_TV_MAX_NM_PER_S,
+        ),
+        (
+            "largest one-cycle change of u",
+            |m| m.du_max_nm,
+            &nm,
+            format!("≤ {}", nm(DU_MAX_FRAC * u_max)),
+            DU_MAX_FRAC * u_max,
+        ),
+        (
+            "largest motor torque |u|",
+            |m| m.u_peak_nm,
+            &nm,
+            format!("< {}", nm(U_PEAK_FRAC * u_max)),
+            U_PEAK_FRAC * u_max,
+        ),
+    ];
+    for (i, (label, get, fmt_v, bound, limit)) in effort.iter().enumerate() {
+        // The peak must stay strictly below its bound, the others at most at theirs.
+        let ok = |m: &Metrics| {
+            if i == 2 {
+                get(m) < *limit
+            } else {
+                get(m) <= *limit
+            }
+        };
+        writeln!(
+            w,
+            "| {label} | {} | {} | {} | {bound} {} |",
+            fmt_v(get(on)),
+            fmt_v(get(typ)),
+            fmt_v(get(off)),
+            mark(ok(on) && ok(typ))
+        )?;
+    }
     writeln!(
         w,
-        "| motor torque at its limit (share of samples) | {} | {} | |",
-        pct(on.u_limited_frac),
-        pct(off.u_limited_frac)
-    )?;
-    let tv = on.u_tv_nm_per_s / off.u_tv_nm_per_s;
-    writeln!(
-        w,
-        "| total variation of u, worst joint | {} N·m/s | {} N·m/s | on ≤ {U_TV_RATIO_ON_OFF_MAX}× off {} ({tv:.1}×) |",
-        grouped(on.u_tv_nm_per_s),
-        grouped(off.u_tv_nm_per_s),
-        mark(tv <= U_TV_RATIO_ON_OFF_MAX)
-    )?;
-    writeln!(
-        w,
-        "\n(`docs/figures/metrics_{{on,off}}.json`, written by `scripts/update-figures`.)"
+        "\n(`docs/figures/metrics_{{on,on_typical,off}}.json`, written by `scripts/update-figures`.)"
     )
 }
 
@@ -515,12 +588,13 @@ pub fn regenerate(root: &Path) -> Result<String> {
         std::fs::read_to_string(root.join("README.md")).context("cannot read README.md")?;
     let on = read_metrics(&root.join("docs/figures/metrics_on.json"))?;
     let off = read_metrics(&root.join("docs/figures/metrics_off.json"))?;
+    let typ = read_metrics(&root.join("docs/figures/metrics_on_typical.json"))?;
     let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
     let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
     let fw = read_json(&root.join("docs/figures/firmware_metrics.json"))?;
     let lat = read_json(&root.join(LATENCY_FIGURES))?;
     let mut out = String::new();
-    let run = |w: &mut dyn Write| write_table(&on, &off, w);
+    let run = |w: &mut dyn Write| write_table(&on, &typ, &off, w);
     let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
     let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
     let firmware = |w: &mut dyn Write| write_firmware_table(&fw, w);

@@ -124,7 +124,7 @@ pub trait Endpoint {
 pub fn measurement(o: &PlantOutputs) -> Measurement {
     let f = |a: [f64; 4]| a.map(|v| v as f32);
     Measurement {
-        t_s: o.t_s as f32,
+        t_us: (o.t_s * 1e6).round() as u64,
         q_rad: f(o.q_rad),
         qd_rad_s: f(o.qd_rad_s),
         qm_rad: f(o.qm_rad),
@@ -269,6 +269,9 @@ pub struct Metrics {
     /// RMS of the motor torque over joints and t ≥ settle_s, N·m.
     #[serde(default, deserialize_with = "null_as_nan")]
     pub u_rms_nm: f64,
+    /// Largest |u| of any joint over t ≥ settle_s, N·m.
+    #[serde(default, deserialize_with = "null_as_nan")]
+    pub u_peak_nm: f64,
     /// The run ran its whole duration (false: it stopped early, see `stop_cause`).
     #[serde(default)]
     pub completed: bool,
@@ -300,6 +303,7 @@ impl Metrics {
             &mut self.u_tv_nm_per_s,
             &mut self.du_max_nm,
             &mut self.u_rms_nm,
+            &mut self.u_peak_nm,
         ] {
             *v = f64::NAN;
         }
@@ -321,6 +325,8 @@ pub struct Effort {
     pub du_max_nm: f64,
     /// RMS over joints and time, N·m.
     pub u_rms_nm: f64,
+    /// Largest |u| of any joint, N·m.
+    pub u_peak_nm: f64,
 }
 
 /// Running accumulation of [`Effort`]: feed the samples of the window in time order.
@@ -332,6 +338,7 @@ pub struct EffortAcc {
     sum_sq: f64,
     tv_nm: [f64; 4],
     du_max_nm: f64,
+    peak_nm: f64,
     prev: Option<[f64; 4]>,
     t_first_s: f64,
     t_last_s: f64,
@@ -347,6 +354,7 @@ impl EffortAcc {
             sum_sq: 0.0,
             tv_nm: [0.0; 4],
             du_max_nm: 0.0,
+            peak_nm: 0.0,
             prev: None,
             t_first_s: 0.0,
             t_last_s: 0.0,
@@ -362,6 +370,7 @@ impl EffortAcc {
         self.n += 1;
         for (j, &u) in u_nm.iter().enumerate() {
             self.sum_sq += u * u;
+            self.peak_nm = self.peak_nm.max(u.abs());
             if u.abs() >= self.u_max_nm - U_LIMIT_TOL_NM {
                 self.n_limited += 1;
             }
@@ -388,6 +397,7 @@ impl EffortAcc {
             u_tv_nm_per_s: if span_s > 0.0 { tv_max / span_s } else { 0.0 },
             du_max_nm: self.du_max_nm,
             u_rms_nm: (self.sum_sq / joint_samples).sqrt(),
+            u_peak_nm: self.peak_nm,
         }
     }
 }
@@ -458,6 +468,7 @@ impl Acc {
         self.m.u_tv_nm_per_s = e.u_tv_nm_per_s;
         self.m.du_max_nm = e.du_max_nm;
         self.m.u_rms_nm = e.u_rms_nm;
+        self.m.u_peak_nm = e.u_peak_nm;
         self.m
     }
 }

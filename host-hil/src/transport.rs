@@ -354,6 +354,17 @@ pub fn run_session_metrics(
     run_session_inner(scn, tr, None, &mut |_| Ok(()), progress, false)
 }
 
+/// [`run_session_metrics`] handing every row to `sink` (what `hil soak` measures its windows
+/// with).
+pub fn run_session_metrics_with(
+    scn: &Scenario,
+    tr: &Transport,
+    sink: &mut dyn FnMut(&session::TraceRow) -> Result<(), session::SessionError>,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunResult> {
+    run_session_inner(scn, tr, None, sink, progress, false)
+}
+
 /// Run a scenario through frames over the transport, handing every row to `sink`
 /// (see [`session::run_with`]); writes `frames.log` into `dir` when given: the frames the
 /// plant put on the bus (after fault injection) and those it received.

@@ -47,12 +47,12 @@ fn exact_nominal_model_with_the_disturbance_meets_the_thresholds() {
 }
 
 /// With an exact model nothing but the disturbance is left, and the robust/adaptive parts must
-/// act against it. With the disturbance observer that is the observer (â stays in its dead
-/// zone); without it, the adaptive term (42) must do it on its own: it passes with adaptation
-/// and fails without, which is what the dead zone apart from the boundary layer buys (with the
-/// dead zone at the 30 mm/s boundary layer, â never left 0 and the case failed at 1.23 mm).
+/// act against it. With the disturbance observer that is the observer; without it, the adaptive
+/// term (42) acts on its own: the gains leave 0 after the smooth start and the position error
+/// falls well below the one without adaptation. (With the leakage that keeps the gains from
+/// drifting, docs/derivation.md §4, it no longer holds the 1 mm bound alone: 1.45 mm.)
 #[test]
-fn adaptive_term_alone_holds_the_exact_model_case_when_the_observer_is_off() {
+fn adaptive_term_acts_against_the_disturbance_when_the_observer_is_off() {
     let mut scn = exact_model();
     scn.controller.gains.dob_tau_s = 0.0;
     // The controller called directly, so the gains are read unquantised.
@@ -66,35 +66,58 @@ fn adaptive_term_alone_holds_the_exact_model_case_when_the_observer_is_off() {
         .fold(0.0f32, f32::max);
     assert!(a0_max > 0.0, "â0 never left 0 after the smooth start");
     let (m, err) = run(&scn);
-    assert_passes(&m, &err, "exact model, observer off");
+    assert!(err.is_none(), "{err:?}");
     let mut no_adapt = scn;
     no_adapt.controller.gains.kappa = 0.0;
     let (m0, err0) = run(&no_adapt);
     assert!(err0.is_none());
     assert!(
-        m0.pos_err_max_m > 1e-3,
-        "without adaptation or observer the exact-model case should miss 1 mm: {}",
-        m0.pos_err_max_m
+        m.pos_err_max_m < 0.7 * m0.pos_err_max_m,
+        "adaptation: {:.3} mm, without: {:.3} mm",
+        m.pos_err_max_m * 1e3,
+        m0.pos_err_max_m * 1e3
+    );
+}
+
+/// The effort bounds of `host_hil::acceptance` on a compensated run: total variation, the
+/// largest one-cycle change and the peak of u.
+fn assert_effort(m: &Metrics, what: &str) {
+    use host_hil::acceptance::{DU_MAX_FRAC, U_PEAK_FRAC, U_TV_MAX_NM_PER_S};
+    let u_max = f64::from(Scenario::default().controller.u_max_nm);
+    assert_eq!(
+        m.u_limited_frac, 0.0,
+        "{what}: u at its limit in {}",
+        m.u_limited_frac
+    );
+    assert!(
+        m.u_tv_nm_per_s <= U_TV_MAX_NM_PER_S,
+        "{what}: u total variation {:.0} N·m/s",
+        m.u_tv_nm_per_s
+    );
+    assert!(
+        m.du_max_nm <= DU_MAX_FRAC * u_max,
+        "{what}: one-cycle jump of u {:.1} N·m",
+        m.du_max_nm
+    );
+    assert!(
+        m.u_peak_nm < U_PEAK_FRAC * u_max,
+        "{what}: |u| reached {:.1} N·m",
+        m.u_peak_nm
     );
 }
 
 #[test]
-fn compensated_torque_stays_off_its_limit_and_varies_at_most_three_times_the_uncompensated() {
-    let (on, e1) = run(&with_comp(Scenario::default(), true));
-    let (off, e2) = run(&with_comp(Scenario::default(), false));
-    assert!(e1.is_none() && e2.is_none());
-    assert_eq!(
-        on.u_limited_frac, 0.0,
-        "compensated u at its limit in {} of the samples",
-        on.u_limited_frac
-    );
-    let ratio = on.u_tv_nm_per_s / off.u_tv_nm_per_s;
-    assert!(
-        ratio <= host_hil::acceptance::U_TV_RATIO_ON_OFF_MAX,
-        "u total variation on/off = {:.0}/{:.0} = {ratio:.2}",
-        on.u_tv_nm_per_s,
-        off.u_tv_nm_per_s
-    );
+fn compensated_torque_is_smooth_and_off_its_limit_with_ideal_and_typical_sensors() {
+    for (name, sensors) in [
+        ("ideal", host_hil::sensors::SensorConfig::IDEAL),
+        ("typical", host_hil::sensors::SensorConfig::TYPICAL),
+    ] {
+        let mut scn = with_comp(Scenario::default(), true);
+        scn.plant.sensors = sensors;
+        let (m, err) = run(&scn);
+        assert_passes(&m, &err, name);
+        assert_effort(&m, name);
+    }
 }
 
 #[test]

@@ -425,7 +425,9 @@ mod tests {
         let (p, t) = s.draw(&typical, 1, 5);
         assert_eq!(bits(&t[..19]), bits(&a[..19]));
         let bias = p.sensors.force.unwrap().bias_n;
-        assert!(bias.iter().all(|b| b.abs() <= crate::sensors::PRESET_FORCE_BIAS_MAX_N));
+        assert!(bias
+            .iter()
+            .all(|b| b.abs() <= crate::sensors::PRESET_FORCE_BIAS_MAX_N));
         assert_ne!(bias, crate::sensors::PRESET_FORCE_BIAS_N);
         assert_ne!(a, c);
         assert_ne!(a, d);

@@ -1,0 +1,353 @@
+//! `hil soak`: one long run through the frames (metrics only, as a campaign runs), measured in
+//! windows, to show whether the loop holds its performance the longer it runs: the metrics of
+//! the reference window t = settle_s … settle_s + 15 s against those of every later window,
+//! and the adaptive gains at the end of each.
+//!
+//! Extremes grow with the length of the window they are taken over, so a 10-minute window is
+//! also cut into 15-second pieces, as long as the reference: [`Window::matched`] holds the
+//! median of each metric over those pieces, the length-matched comparison.
+
+use crate::session::{EffortAcc, Scenario, SessionError, TraceRow};
+use crate::transport::{run_session_metrics_with, Transport};
+use anyhow::Result;
+use serde::Serialize;
+
+/// Length of the reference window after `settle_s`, s (the default run's settled window).
+pub const REFERENCE_S: f64 = 15.0;
+
+/// The metrics of one stretch of time.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Stats {
+    /// max |x1 − x1d|, m.
+    pub pos_err_max_m: f64,
+    /// RMS of x1 − x1d, m.
+    pub pos_err_rms_m: f64,
+    /// RMS of λ − λ_d, N.
+    pub contact_force_err_rms_n: f64,
+    /// max |λ − λ_d|, N.
+    pub contact_force_err_max_n: f64,
+    /// Total variation of u per second, worst joint, N·m/s.
+    pub u_tv_nm_per_s: f64,
+    /// Largest one-cycle change of u, N·m.
+    pub du_max_nm: f64,
+    /// RMS of u, N·m.
+    pub u_rms_nm: f64,
+}
+
+impl Stats {
+    /// The metrics compared across windows, by name and value.
+    pub fn named(&self) -> [(&'static str, f64); 7] {
+        [
+            ("pos_err_max_m", self.pos_err_max_m),
+            ("pos_err_rms_m", self.pos_err_rms_m),
+            ("contact_force_err_rms_n", self.contact_force_err_rms_n),
+            ("contact_force_err_max_n", self.contact_force_err_max_n),
+            ("u_tv_nm_per_s", self.u_tv_nm_per_s),
+            ("du_max_nm", self.du_max_nm),
+            ("u_rms_nm", self.u_rms_nm),
+        ]
+    }
+
+    fn from_named(v: &[f64; 7]) -> Self {
+        Self {
+            pos_err_max_m: v[0],
+            pos_err_rms_m: v[1],
+            contact_force_err_rms_n: v[2],
+            contact_force_err_max_n: v[3],
+            u_tv_nm_per_s: v[4],
+            du_max_nm: v[5],
+            u_rms_nm: v[6],
+        }
+    }
+}
+
+/// Running accumulation of [`Stats`] over a stretch of rows.
+#[derive(Clone, Debug)]
+struct Acc {
+    n: u64,
+    pos_max: f64,
+    pos_sq: f64,
+    lam_sq: f64,
+    lam_max: f64,
+    effort: EffortAcc,
+}
+
+impl Acc {
+    fn new(u_max_nm: f64) -> Self {
+        Self {
+            n: 0,
+            pos_max: 0.0,
+            pos_sq: 0.0,
+            lam_sq: 0.0,
+            lam_max: 0.0,
+            effort: EffortAcc::new(u_max_nm),
+        }
+    }
+
+    fn add(&mut self, row: &TraceRow, lambda_d_n: f64) {
+        let e = row.o.x_m[0] - row.x1d_m;
+        let el = row.o.lambda_n - lambda_d_n;
+        self.n += 1;
+        self.pos_max = self.pos_max.max(e.abs());
+        self.pos_sq += e * e;
+        self.lam_sq += el * el;
+        self.lam_max = self.lam_max.max(el.abs());
+        self.effort.add(row.o.t_s, &row.reply.u_nm);
+    }
+
+    fn finish(&self) -> Stats {
+        let n = self.n.max(1) as f64;
+        let e = self.effort.finish();
+        Stats {
+            pos_err_max_m: self.pos_max,
+            pos_err_rms_m: (self.pos_sq / n).sqrt(),
+            contact_force_err_rms_n: (self.lam_sq / n).sqrt(),
+            contact_force_err_max_n: self.lam_max,
+            u_tv_nm_per_s: e.u_tv_nm_per_s,
+            du_max_nm: e.du_max_nm,
+            u_rms_nm: e.u_rms_nm,
+        }
+    }
+}
+
+/// One window of the run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Window {
+    /// Start and end, s.
+    pub t0_s: f64,
+    /// End, s.
+    pub t1_s: f64,
+    /// The metrics over the whole window.
+    pub whole: Stats,
+    /// Per metric, the median over the window's pieces of [`REFERENCE_S`].
+    pub matched: Stats,
+    /// The adaptive gains â0, â1, â2 at the window's end.
+    pub gains_end: [f64; 3],
+}
+
+/// A soak run's result.
+#[derive(Clone, Debug, Serialize)]
+pub struct Soak {
+    /// The reference window t = settle_s … settle_s + [`REFERENCE_S`].
+    pub reference: Window,
+    /// Consecutive windows of `window_s` from t = 0 (the last one may be shorter).
+    pub windows: Vec<Window>,
+    /// The run ran its whole duration.
+    pub completed: bool,
+    /// Why it stopped, if it did.
+    pub stop_cause: Option<String>,
+}
+
+impl Soak {
+    /// Per metric of [`Stats::named`]: the last window's length-matched value over the
+    /// reference's, minus one (0.05: 5 % higher).
+    pub fn drift(&self) -> Vec<(&'static str, f64)> {
+        let Some(last) = self.windows.last() else {
+            return Vec::new();
+        };
+        self.reference
+            .whole
+            .named()
+            .iter()
+            .zip(last.matched.named())
+            .map(|(&(name, r), (_, l))| (name, l / r - 1.0))
+            .collect()
+    }
+}
+
+/// Splits rows into windows and pieces as they come.
+struct Windows {
+    window_s: f64,
+    settle_s: f64,
+    lambda_d_n: f64,
+    u_max_nm: f64,
+    reference: Acc,
+    reference_gains: [f64; 3],
+    current: Acc,
+    piece: Acc,
+    pieces: Vec<Stats>,
+    index: u64,
+    gains: [f64; 3],
+    done: Vec<Window>,
+}
+
+impl Windows {
+    fn window_of(&self, t_s: f64) -> u64 {
+        (t_s / self.window_s + 1e-9).floor() as u64
+    }
+
+    fn add(&mut self, row: &TraceRow) {
+        let t = row.o.t_s;
+        if self.window_of(t) != self.index {
+            self.close();
+            self.index = self.window_of(t);
+        }
+        let piece = ((t - self.index as f64 * self.window_s) / REFERENCE_S + 1e-9).floor();
+        let piece_before = self.pieces.len() as f64;
+        if piece > piece_before && self.piece.n > 0 {
+            self.pieces.push(self.piece.finish());
+            self.piece = Acc::new(self.u_max_nm);
+        }
+        self.current.add(row, self.lambda_d_n);
+        self.piece.add(row, self.lambda_d_n);
+        self.gains = row.reply.output.gains.map(f64::from);
+        if t + 1e-9 >= self.settle_s && t < self.settle_s + REFERENCE_S - 1e-9 {
+            self.reference.add(row, self.lambda_d_n);
+            self.reference_gains = self.gains;
+        }
+    }
+
+    fn close(&mut self) {
+        if self.current.n == 0 {
+            return;
+        }
+        // A last piece shorter than half the others would be judged on fewer samples.
+        if self.piece.n as f64 * 2.0 >= REFERENCE_S / 1e-3 || self.pieces.is_empty() {
+            self.pieces.push(self.piece.finish());
+        }
+        let mut cols = [0.0f64; 7];
+        for (m, col) in cols.iter_mut().enumerate() {
+            let mut v: Vec<f64> = self.pieces.iter().map(|p| p.named()[m].1).collect();
+            v.sort_by(f64::total_cmp);
+            *col = v[v.len() / 2];
+        }
+        let t0 = self.index as f64 * self.window_s;
+        self.done.push(Window {
+            t0_s: t0,
+            t1_s: t0 + self.current.n as f64 * 1e-3,
+            whole: self.current.finish(),
+            matched: Stats::from_named(&cols),
+            gains_end: self.gains,
+        });
+        self.current = Acc::new(self.u_max_nm);
+        self.piece = Acc::new(self.u_max_nm);
+        self.pieces.clear();
+    }
+}
+
+/// Run `scn` through the frames over `tr` (metrics only) in windows of `window_s`;
+/// `progress(k, n)` as a session's.
+pub fn run_soak(
+    scn: &Scenario,
+    tr: &Transport,
+    window_s: f64,
+    progress: impl FnMut(u64, u64),
+) -> Result<Soak> {
+    let u_max_nm = f64::from(scn.controller.u_max_nm);
+    let mut w = Windows {
+        window_s,
+        settle_s: scn.settle_s,
+        lambda_d_n: f64::from(scn.controller.lambda_d_n),
+        u_max_nm,
+        reference: Acc::new(u_max_nm),
+        reference_gains: [0.0; 3],
+        current: Acc::new(u_max_nm),
+        piece: Acc::new(u_max_nm),
+        pieces: Vec::new(),
+        index: 0,
+        gains: [0.0; 3],
+        done: Vec::new(),
+    };
+    let res = run_session_metrics_with(
+        scn,
+        tr,
+        &mut |row: &TraceRow| -> Result<(), SessionError> {
+            w.add(row);
+            Ok(())
+        },
+        progress,
+    )?;
+    w.close();
+    let reference = Window {
+        t0_s: scn.settle_s,
+        t1_s: scn.settle_s + w.reference.n as f64 * 1e-3,
+        whole: w.reference.finish(),
+        matched: w.reference.finish(),
+        gains_end: w.reference_gains,
+    };
+    Ok(Soak {
+        reference,
+        windows: w.done,
+        completed: res.metrics.completed,
+        stop_cause: res.metrics.stop_cause.clone(),
+    })
+}
+
+/// `soak.csv`: one row per window (the reference first), whole-window and matched metrics,
+/// the gains at its end.
+pub fn csv(s: &Soak) -> String {
+    let mut out = String::from("t0_s,t1_s");
+    for (name, _) in Stats::default().named() {
+        out.push_str(&format!(",{name}"));
+    }
+    for (name, _) in Stats::default().named() {
+        out.push_str(&format!(",matched_{name}"));
+    }
+    out.push_str(",a0_hat,a1_hat,a2_hat\n");
+    for w in std::iter::once(&s.reference).chain(&s.windows) {
+        out.push_str(&format!("{:.3},{:.3}", w.t0_s, w.t1_s));
+        for (_, v) in w.whole.named().iter().chain(w.matched.named().iter()) {
+            out.push_str(&format!(",{v:.6e}"));
+        }
+        for g in w.gains_end {
+            out.push_str(&format!(",{g:.6}"));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// `soak.svg`: per window, the position error and contact-force error (matched), the torque's
+/// total variation, and the adaptive gains at the window's end, against the window's end time.
+pub fn write_figure(path: &std::path::Path, s: &Soak) -> Result<(), Box<dyn std::error::Error>> {
+    use crate::plots::{panel_at, BLUE_C, GREEN_C, RED_C};
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (900, 900)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((3, 1));
+    let at = |f: &dyn Fn(&Window) -> f64| -> Vec<(f64, f64)> {
+        s.windows.iter().map(|w| (w.t1_s / 60.0, f(w))).collect()
+    };
+    panel_at(
+        &areas[0],
+        "Tracking per window (medians of 15 s pieces)",
+        "t [min]",
+        "error",
+        &[
+            (
+                "max |e| [mm]",
+                BLUE_C,
+                at(&|w| w.matched.pos_err_max_m * 1e3),
+            ),
+            (
+                "RMS e_λ [0.1 N]",
+                RED_C,
+                at(&|w| w.matched.contact_force_err_rms_n * 10.0),
+            ),
+        ],
+    )?;
+    panel_at(
+        &areas[1],
+        "Motor torque per window (worst joint)",
+        "t [min]",
+        "TV of u [kN·m/s]",
+        &[(
+            "total variation",
+            BLUE_C,
+            at(&|w| w.matched.u_tv_nm_per_s / 1e3),
+        )],
+    )?;
+    panel_at(
+        &areas[2],
+        "Adaptive gains at each window's end",
+        "t [min]",
+        "â",
+        &[
+            ("â0 [m/s²]", BLUE_C, at(&|w| w.gains_end[0])),
+            ("â1 [1/s²]", RED_C, at(&|w| w.gains_end[1])),
+            ("â2 [1/m]", GREEN_C, at(&|w| w.gains_end[2])),
+        ],
+    )?;
+    root.present()?;
+    Ok(())
+}
