@@ -749,6 +749,11 @@ fn cmd_soak(a: SoakArgs) -> Result<()> {
         "reference": s.reference,
         "windows": s.windows,
         "drift_last_vs_reference": drift,
+        "drift_last_vs_first": s
+            .drift_from_first()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+            .collect::<serde_json::Map<String, serde_json::Value>>(),
         "drift_max": SOAK_DRIFT_MAX,
     });
     std::fs::write(
@@ -761,12 +766,13 @@ fn cmd_soak(a: SoakArgs) -> Result<()> {
         bail!("the run measured no window");
     };
     println!(
-        "\n{:<34} {:>14} {:>14} {:>14} {:>8}",
+        "\n{:<30} {:>13} {:>13} {:>21} {:>9} {:>9}",
         "metric",
-        format!("t {:.0}–{:.0} s", s.reference.t0_s, s.reference.t1_s),
-        format!("t {:.0}–{:.0} s", last.t0_s, last.t1_s),
-        "(15 s pieces)",
-        "drift"
+        format!("{:.0}–{:.0} s", s.reference.t0_s, s.reference.t1_s),
+        format!("{:.0}–{:.0} s", last.t0_s, last.t1_s),
+        "15 s pieces: median",
+        "vs 5–20 s",
+        "vs first"
     );
     let units: [(&str, f64, &str); 7] = [
         ("max position error", 1e3, "mm"),
@@ -777,27 +783,35 @@ fn cmd_soak(a: SoakArgs) -> Result<()> {
         ("largest one-cycle change of u", 1.0, "N·m"),
         ("RMS of u", 1.0, "N·m"),
     ];
-    let rows = s
-        .reference
-        .whole
-        .named()
-        .into_iter()
-        .zip(last.whole.named())
-        .zip(last.matched.named())
-        .zip(units);
-    let mut all_ok = true;
-    for ((((_, r), (_, l)), (_, m)), (label, scale, unit)) in rows {
-        let d = m / r - 1.0;
-        let ok = d.abs() <= SOAK_DRIFT_MAX;
-        all_ok &= ok;
+    let d_ref = s.drift();
+    let d_first = s.drift_from_first();
+    let (mut ok_ref, mut ok_first) = (true, true);
+    let mark = |d: f64| {
+        if d.abs() <= SOAK_DRIFT_MAX {
+            "✓"
+        } else {
+            "✗"
+        }
+    };
+    for (i, (label, scale, unit)) in units.iter().enumerate() {
+        let (r, l, m) = (
+            s.reference.whole.named()[i].1,
+            last.whole.named()[i].1,
+            last.matched.named()[i].1,
+        );
+        let (lo, hi) = last.spread[i];
+        let (dr, df) = (d_ref[i].1, d_first.get(i).map_or(f64::NAN, |d| d.1));
+        ok_ref &= dr.abs() <= SOAK_DRIFT_MAX;
+        ok_first &= df.abs() <= SOAK_DRIFT_MAX;
         println!(
-            "{:<34} {:>14} {:>14} {:>14} {:>+7.1}% {}",
-            label,
+            "{label:<30} {:>13} {:>13} {:>21} {:>+7.1}% {} {:>+6.1}% {}",
             format!("{:.4} {unit}", r * scale),
             format!("{:.4} {unit}", l * scale),
-            format!("{:.4} {unit}", m * scale),
-            100.0 * d,
-            if ok { "✓" } else { "✗" }
+            format!("{:.4} ({:.3}–{:.3})", m * scale, lo * scale, hi * scale),
+            100.0 * dr,
+            mark(dr),
+            100.0 * df,
+            mark(df)
         );
     }
     let g = |w: &soak::Window| {
@@ -814,13 +828,20 @@ fn cmd_soak(a: SoakArgs) -> Result<()> {
         g(&s.windows[s.windows.len() / 2]),
         g(last)
     );
-    println!(
-        "{} within ±{:.0} % of the reference (length-matched); wrote {}",
-        if all_ok {
+    let verdict = |ok: bool| {
+        if ok {
             "every metric"
         } else {
             "NOT every metric"
-        },
+        }
+    };
+    println!(
+        "last window, length-matched: {} within ±{:.0} % of t = {:.0}–{:.0} s, {} within ±{:.0} % of the first window; wrote {}",
+        verdict(ok_ref),
+        100.0 * SOAK_DRIFT_MAX,
+        s.reference.t0_s,
+        s.reference.t1_s,
+        verdict(ok_first),
         100.0 * SOAK_DRIFT_MAX,
         a.out.display()
     );

@@ -123,6 +123,8 @@ pub struct Window {
     pub matched: Stats,
     /// The adaptive gains â0, â1, â2 at the window's end.
     pub gains_end: [f64; 3],
+    /// Per metric, the smallest and largest value over the window's pieces.
+    pub spread: [(f64, f64); 7],
 }
 
 /// A soak run's result.
@@ -142,16 +144,43 @@ impl Soak {
     /// Per metric of [`Stats::named`]: the last window's length-matched value over the
     /// reference's, minus one (0.05: 5 % higher).
     pub fn drift(&self) -> Vec<(&'static str, f64)> {
+        self.drift_from(&self.reference)
+    }
+
+    /// The same against the first window's length-matched values: the first and the last
+    /// stretch of `window_s` compared alike, which a single 15 s reference (whose pieces
+    /// scatter by tens of percent as the incommensurate disturbances beat) cannot be.
+    pub fn drift_from_first(&self) -> Vec<(&'static str, f64)> {
+        match self.windows.first() {
+            Some(first) if self.windows.len() > 1 => {
+                let f = Window {
+                    whole: first.matched,
+                    ..first.clone()
+                };
+                self.drift_from(&f)
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    fn drift_from(&self, from: &Window) -> Vec<(&'static str, f64)> {
         let Some(last) = self.windows.last() else {
             return Vec::new();
         };
-        self.reference
-            .whole
+        from.whole
             .named()
             .iter()
             .zip(last.matched.named())
             .map(|(&(name, r), (_, l))| (name, l / r - 1.0))
             .collect()
+    }
+
+    /// Per metric, the smallest and largest value of the 15 s pieces of the last window (how
+    /// far one 15 s stretch scatters).
+    pub fn last_spread(&self) -> Vec<(f64, f64)> {
+        self.windows
+            .last()
+            .map_or_else(Vec::new, |w| w.spread.to_vec())
     }
 }
 
@@ -206,10 +235,12 @@ impl Windows {
             self.pieces.push(self.piece.finish());
         }
         let mut cols = [0.0f64; 7];
+        let mut spread = [(0.0, 0.0); 7];
         for (m, col) in cols.iter_mut().enumerate() {
             let mut v: Vec<f64> = self.pieces.iter().map(|p| p.named()[m].1).collect();
             v.sort_by(f64::total_cmp);
             *col = v[v.len() / 2];
+            spread[m] = (v[0], v[v.len() - 1]);
         }
         let t0 = self.index as f64 * self.window_s;
         self.done.push(Window {
@@ -218,6 +249,7 @@ impl Windows {
             whole: self.current.finish(),
             matched: Stats::from_named(&cols),
             gains_end: self.gains,
+            spread,
         });
         self.current = Acc::new(self.u_max_nm);
         self.piece = Acc::new(self.u_max_nm);
@@ -258,12 +290,14 @@ pub fn run_soak(
         progress,
     )?;
     w.close();
+    let r = w.reference.finish();
     let reference = Window {
         t0_s: scn.settle_s,
         t1_s: scn.settle_s + w.reference.n as f64 * 1e-3,
-        whole: w.reference.finish(),
-        matched: w.reference.finish(),
+        whole: r,
+        matched: r,
         gains_end: w.reference_gains,
+        spread: r.named().map(|(_, v)| (v, v)),
     };
     Ok(Soak {
         reference,
@@ -350,4 +384,99 @@ pub fn write_figure(path: &std::path::Path, s: &Soak) -> Result<(), Box<dyn std:
     )?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows at 1 kHz from 0 to `t_end_s` whose position error is `e(t)` and whose torque is
+    /// a constant except a step of `du` at each whole second.
+    fn feed(w: &mut Windows, t_end_s: f64, e: impl Fn(f64) -> f64, du: f64) {
+        let n = (t_end_s * 1e3).round() as u64;
+        for k in 0..n {
+            let t = k as f64 * 1e-3;
+            let mut row = TraceRow::default();
+            row.o.t_s = t;
+            row.o.x_m[0] = e(t);
+            row.o.lambda_n = 10.0;
+            let u = if (k / 1000) % 2 == 0 { 10.0 } else { 10.0 + du };
+            row.reply.u_nm = [u; 4];
+            row.reply.output.gains = [0.5, 0.25, t as f32];
+            w.add(&row);
+        }
+        w.close();
+    }
+
+    fn windows(window_s: f64) -> Windows {
+        Windows {
+            window_s,
+            settle_s: 5.0,
+            lambda_d_n: 10.0,
+            u_max_nm: 200.0,
+            reference: Acc::new(200.0),
+            reference_gains: [0.0; 3],
+            current: Acc::new(200.0),
+            piece: Acc::new(200.0),
+            pieces: Vec::new(),
+            index: 0,
+            gains: [0.0; 3],
+            done: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn windows_pieces_and_medians_match_hand_computed_values() {
+        // e = 1 mm before 60 s and 2 mm after; u steps by 3 N·m every second.
+        let mut w = windows(60.0);
+        feed(&mut w, 120.0, |t| if t < 60.0 { 1e-3 } else { 2e-3 }, 3.0);
+        assert_eq!(w.done.len(), 2);
+        let (a, b) = (&w.done[0], &w.done[1]);
+        assert_eq!((a.t0_s, b.t0_s), (0.0, 60.0));
+        assert!((a.whole.pos_err_max_m - 1e-3).abs() < 1e-15);
+        assert!((b.whole.pos_err_rms_m - 2e-3).abs() < 1e-15);
+        // 60 s of steps of 3 N·m at each second: 59 changes over 59.999 s (TV of one joint).
+        assert!((a.whole.u_tv_nm_per_s - 59.0 * 3.0 / 59.999).abs() < 1e-9);
+        assert_eq!(a.whole.du_max_nm, 3.0);
+        // Four pieces of 15 s each; their median of the RMS is the window's.
+        assert!((b.matched.pos_err_rms_m - 2e-3).abs() < 1e-15);
+        assert_eq!(
+            b.spread[1],
+            (b.matched.pos_err_rms_m, b.matched.pos_err_rms_m)
+        );
+        // The reference window is t = 5 … 20 s.
+        assert!((w.reference.finish().pos_err_max_m - 1e-3).abs() < 1e-15);
+        assert_eq!(w.reference.n, 15_000);
+        // Gains at the window's end: the last row's.
+        assert!((b.gains_end[2] - 119.999).abs() < 1e-3);
+    }
+
+    #[test]
+    fn drift_is_the_last_windows_change_against_the_reference_and_the_first() {
+        let mut w = windows(60.0);
+        feed(
+            &mut w,
+            180.0,
+            |t| if t < 120.0 { 1e-3 } else { 1.05e-3 },
+            0.0,
+        );
+        let r = w.reference.finish();
+        let s = Soak {
+            reference: Window {
+                t0_s: 5.0,
+                t1_s: 20.0,
+                whole: r,
+                matched: r,
+                gains_end: [0.0; 3],
+                spread: r.named().map(|(_, v)| (v, v)),
+            },
+            windows: w.done,
+            completed: true,
+            stop_cause: None,
+        };
+        let d = s.drift();
+        assert_eq!(d[0].0, "pos_err_max_m");
+        assert!((d[0].1 - 0.05).abs() < 1e-9, "{:?}", d[0]);
+        assert!((s.drift_from_first()[1].1 - 0.05).abs() < 1e-9);
+    }
 }

@@ -179,6 +179,83 @@ fn jobs_and_shards_do_not_change_a_byte_and_draw_reproduces_a_row() {
 }
 
 #[test]
+fn sensors_are_deterministic_per_seed_and_draw_and_the_same_with_jobs_and_shards() {
+    let root = tmp("sensors");
+    let base = base_config(&root);
+    let (j1, j2, s1, s2, merged, one) = (
+        root.join("j1"),
+        root.join("j2"),
+        root.join("s1"),
+        root.join("s2"),
+        root.join("merged"),
+        root.join("draw2"),
+    );
+    let typ = ["--sensors", "typical"];
+    campaign(&base, &j1, &[&typ[..], &["--jobs", "1"]].concat());
+    campaign(&base, &j2, &[&typ[..], &["--jobs", "2"]].concat());
+    campaign(&base, &s1, &[&typ[..], &["--shard", "1/2"]].concat());
+    campaign(&base, &s2, &[&typ[..], &["--shard", "2/2"]].concat());
+    ok(&[
+        "campaign",
+        "merge",
+        s1.to_str().unwrap(),
+        s2.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    let csv = read(&j1.join("campaign.csv"));
+    assert_eq!(read(&j2.join("campaign.csv")), csv);
+    assert_eq!(read(&merged.join("campaign.csv")), csv);
+    let lines: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+    let col = |name: &str| lines[0].iter().position(|h| *h == name).unwrap();
+    let bias = |draw: &str, comp: &str| -> f64 {
+        lines.iter().find(|c| c[0] == draw && c[1] == comp).unwrap()[col("force_bias5_n")]
+            .parse()
+            .unwrap()
+    };
+    // Each draw has its own biases within the tolerance, on and off the same.
+    let b: Vec<f64> = (0..6).map(|d| bias(&d.to_string(), "on")).collect();
+    assert!(b
+        .iter()
+        .all(|x| x.abs() <= host_hil::sensors::PRESET_FORCE_BIAS_MAX_N));
+    assert!(b.windows(2).any(|w| w[0] != w[1]));
+    assert_eq!(bias("2", "on"), bias("2", "off"));
+    // The sensors change the runs: ideal sensors give other metrics for the same plants.
+    let ideal = root.join("ideal");
+    campaign(&base, &ideal, &["--jobs", "2"]);
+    let ideal_csv = read(&ideal.join("campaign.csv"));
+    assert_ne!(ideal_csv, csv);
+    assert!(ideal_csv.lines().nth(1).unwrap().contains("NaN"));
+    // --draw writes the draw's sensor model, seed included, into config.json; `hil run`
+    // of it repeats the run byte for byte.
+    campaign(&base, &one, &[&typ[..], &["--draw", "2"]].concat());
+    let cfg: serde_json::Value =
+        serde_json::from_str(&read(&one.join("compensation_on/config.json"))).unwrap();
+    let sensors = &cfg["plant"]["sensors"];
+    assert_eq!(sensors["link_encoder"]["bits"], 19);
+    assert_eq!(
+        sensors["force"]["bias_n"][4].as_f64().unwrap(),
+        bias("2", "on")
+    );
+    let rerun = root.join("rerun");
+    ok(&[
+        "run",
+        "--compensation",
+        "on",
+        "--quiet",
+        "--config",
+        one.join("compensation_on/config.json").to_str().unwrap(),
+        "--out",
+        rerun.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        read(&rerun.join("trace.csv")),
+        read(&one.join("compensation_on/trace.csv"))
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
 fn spread_file_errors_name_the_key_and_exit_non_zero() {
     let root = tmp("spread");
     let cases: [(&str, &str, &str); 6] = [
