@@ -41,14 +41,16 @@ pub fn record(t_s: f64, iface: &str, frame: &RawFrame) -> CanDumpRecord {
     }
 }
 
-/// Write the log line of `frame` at `t_s` on `iface` (with its newline).
+/// Write the log line of `frame` at `t_s` on `iface` (with its newline), in one write: into a
+/// buffered file, a log then ends on a whole line wherever the process stops.
 pub fn write_line<W: std::io::Write>(
     w: &mut W,
     t_s: f64,
     iface: &str,
     frame: &RawFrame,
 ) -> std::io::Result<()> {
-    writeln!(w, "{}", record(t_s, iface, frame))
+    let line = format!("{}\n", record(t_s, iface, frame));
+    w.write_all(line.as_bytes())
 }
 
 /// Read a candump log. Lines that are not frames of this protocol's kind (remote and error

@@ -2,16 +2,18 @@
 //! frames with the trace streamed to disk, write the metrics and figures of what ran.
 
 use crate::output::{self, TraceFile};
-use crate::session::{RunResult, Scenario};
+use crate::session::{RunResult, Scenario, SessionError};
 use crate::transport::{run_session_with, Transport};
 use anyhow::Result;
 use std::path::Path;
 
 /// Run `scn` over `tr` into `dir`: `config.json` first, `trace.csv` and `frames.log` as the
-/// run goes, `metrics.json` and the figures at the end, also for a run that stopped early
-/// (`res.error`; its settled metrics are NaN). Only a run that could not start is an `Err`,
-/// and then `dir` holds no file of an earlier run either. `RunResult::trace` holds the rows
-/// the figures draw, not every row.
+/// run goes (unless `tr` turns them off), `metrics.json` and the figures at the end, also for
+/// a run that stopped early (`res.error`; its settled metrics are NaN) or was interrupted by a
+/// signal (`stop_cause: "interrupted"`, and `signal` names it). Only a run that could not
+/// start is an `Err`, and then `dir` holds no file of an earlier run either. `dir` is locked
+/// for the run ([`output::lock_dir`]). `RunResult::trace` holds the rows the figures draw, not
+/// every row.
 pub fn run_case(
     scn: &Scenario,
     dir: &Path,
@@ -19,13 +21,30 @@ pub fn run_case(
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
     output::prepare_dir(dir)?;
+    let _lock = output::lock_dir(dir)?;
     output::clear_run_dir(dir)?;
     output::write_config(dir, scn)?;
-    let mut trace = TraceFile::create(&dir.join("trace.csv"), scn.steps())?;
+    let trace_path = dir.join("trace.csv");
+    let mut trace = TraceFile::create(tr.trace.then_some(trace_path.as_path()), scn.steps())?;
     let mut res = run_session_with(scn, tr, Some(dir), &mut |r| trace.push(r), progress)?;
     match trace.finish() {
         Ok(kept) => res.trace = kept,
         Err(e) => res.fail_late(e),
+    }
+    if matches!(res.error, Some(SessionError::Interrupted)) {
+        if let Some(sig) = crate::interrupt::requested() {
+            res.extra
+                .insert("signal".into(), crate::interrupt::name(sig).into());
+        }
+    }
+    for (on, file, flag) in [
+        (tr.trace, "trace.csv", "--no-trace"),
+        (tr.frames_log, "frames.log", "--no-frames-log"),
+    ] {
+        if !on {
+            res.extra
+                .insert(file.into(), format!("not written ({flag})").into());
+        }
     }
     output::write_results(dir, scn, &res)?;
     Ok(res)

@@ -590,30 +590,70 @@ impl CanLink {
     }
 }
 
+/// The four sensor frames of wire cycle `cycle` carrying the plant outputs `o`.
+fn sensor_set(cycle: u32, o: &PlantOutputs) -> [Encoded; 4] {
+    let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
+    let joint = |i: usize, arm| JointState {
+        arm,
+        q_rad: f(o.q_rad, i),
+        qd_rad_s: f(o.qd_rad_s, i),
+        qm_rad: f(o.qm_rad, i),
+        qmd_rad_s: f(o.qmd_rad_s, i),
+    };
+    let forces = Forces {
+        fe_n: o.fe_n.map(|v| v as f32),
+        lambda_n: o.lambda_n as f32,
+    };
+    // The four sensor frames of the cycle, tagged with the cycle counter mod 256 as their
+    // alive counter (docs/protocol.md).
+    encode_sensor_set(
+        cycle,
+        (o.t_s * 1e6).round() as u32,
+        &[joint(0, Arm::Arm1), joint(1, Arm::Arm2)],
+        &forces,
+    )
+}
+
+/// Why the plant outputs `o` cannot be sent: the first sensor signal outside its frame's
+/// range (sent saturated, which the controller rejects as implausible) or NaN, named
+/// `Frame.signal` with the range it carries. `None` when every value fits. At the start of a
+/// run this is a fault of the plant's configuration, not of the controller.
+pub fn unsendable(o: &PlantOutputs) -> Option<String> {
+    for enc in sensor_set(0, o) {
+        let kind = FrameKind::from_id(enc.frame.id())?;
+        let bad = enc.report.saturated | enc.report.nan;
+        if bad == 0 {
+            continue;
+        }
+        let def = kind.def();
+        let i = bad.trailing_zeros() as usize;
+        let s = &def.signals[i];
+        let (lo, hi) = (s.to_phys(s.raw_min()), s.to_phys(s.raw_max()));
+        let how = if enc.report.nan >> i & 1 == 1 {
+            "is not a number".to_string()
+        } else {
+            format!("is beyond [{lo}, {hi}], the range its frame carries")
+        };
+        let cause = if kind == FrameKind::Forces {
+            "the static forces at the start (masses, plant.lambda_0_n, plant.f_internal_0_n) \
+             are beyond what the force sensors report"
+        } else {
+            "the arms' geometry (plant.arms, plant.object, plant.x1_0_m) puts this joint where \
+             its sensors cannot report it"
+        };
+        return Some(format!(
+            "at x1 = {:.4} m (t = {} s) {}.{} {how}: {cause}",
+            o.x_m[0], o.t_s, def.name, s.name
+        ));
+    }
+    None
+}
+
 impl CanLink {
     /// Send the four sensor frames (and the HIL heartbeat when due) of wire cycle `cycle`.
     fn send_sensors(&mut self, cycle: u32, o: &PlantOutputs) -> Result<(), SessionError> {
         let t = o.t_s;
-        let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
-        let joint = |i: usize, arm| JointState {
-            arm,
-            q_rad: f(o.q_rad, i),
-            qd_rad_s: f(o.qd_rad_s, i),
-            qm_rad: f(o.qm_rad, i),
-            qmd_rad_s: f(o.qmd_rad_s, i),
-        };
-        let forces = Forces {
-            fe_n: o.fe_n.map(|v| v as f32),
-            lambda_n: o.lambda_n as f32,
-        };
-        // The four sensor frames of the cycle, tagged with the cycle counter mod 256 as their
-        // alive counter (docs/protocol.md).
-        let set = encode_sensor_set(
-            cycle,
-            (t * 1e6).round() as u32,
-            &[joint(0, Arm::Arm1), joint(1, Arm::Arm2)],
-            &forces,
-        );
+        let set = sensor_set(cycle, o);
         self.sent_cycle = Some(cycle);
         for enc in set {
             self.send_encoded(enc, t)?;
@@ -635,6 +675,13 @@ impl CanLink {
     /// Init to Ready, then the compensation command and Start take it to Running. The plant is
     /// held (not stepped) meanwhile, as a brake would hold a real arm.
     fn preamble(&mut self, o: &PlantOutputs) -> Result<(), SessionError> {
+        // A start the sensors cannot report is the plant's configuration's fault: the
+        // controller would only ever see rejected frames and never answer.
+        if let Some(why) = unsendable(o) {
+            return Err(SessionError::Plant(crate::plant::PlantError::Unmeasurable(
+                why,
+            )));
+        }
         // First wait until the controller is on the bus: a node without sensor data sends its
         // heartbeat and status every 100 ms. A controller process or QEMU may take seconds to
         // open its socket, and a sensor set sent before that would be lost (resending it would

@@ -140,6 +140,11 @@ struct CampaignArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Finish the campaign in DIR that a signal (or a kill) stopped: run only its missing runs,
+    /// with the settings of DIR/campaign.json; the result is byte-identical to an
+    /// uninterrupted campaign. Takes --jobs and --quiet only.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["spread", "draws", "seed", "config", "duration", "shard", "draw", "out"])]
+    resume: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -239,6 +244,13 @@ struct RunArgs {
     /// (the run goes on). Implies --quiet.
     #[arg(long)]
     monitor: bool,
+    /// Do not write trace.csv (metrics.json and the figures are still written): a long run
+    /// that keeps only its metrics.
+    #[arg(long)]
+    no_trace: bool,
+    /// Do not write frames.log (`hil decode`, `hil replay` and `hil check --same-as` need it).
+    #[arg(long, conflicts_with = "monitor")]
+    no_frames_log: bool,
 }
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
@@ -255,8 +267,30 @@ fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
     pb
 }
 
+/// The error of a run that a signal stopped (`main` exits with 128 + the signal), or `None`.
+fn interrupted(res: &RunResult, dir: &Path) -> Option<anyhow::Error> {
+    let signal = host_hil::interrupt::requested()?;
+    res.error.as_ref()?;
+    Some(
+        host_hil::interrupt::Interrupted {
+            signal,
+            what: format!(
+                "the run stopped at t = {:.3} s; what ran is in {} (metrics.json: completed \
+                 false, stop_cause {:?})",
+                res.metrics.sim_time_s,
+                dir.display(),
+                res.metrics.stop_cause.as_deref().unwrap_or("-")
+            ),
+        }
+        .into(),
+    )
+}
+
 fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
     let res = run_one_allow_stop(scn, dir, quiet, tr)?;
+    if let Some(e) = interrupted(&res, dir) {
+        return Err(e);
+    }
     if let Some(e) = &res.error {
         bail!(
             "run stopped at t = {:.3} s: {e} (partial results in {})",
@@ -316,9 +350,18 @@ fn run_pair(
     };
     // Neither case nor the comparison of an earlier run may outlive a failure of this one.
     output::prepare_dir(out)?;
+    let _lock = output::lock_dir(out)?;
     output::clear_run_dir(out)?;
-    let r_on = one(&on, &out.join("compensation_on"), quiet, tr)?;
+    let dir_on = out.join("compensation_on");
+    let r_on = one(&on, &dir_on, quiet, tr)?;
+    // A signal during the first case: the second does not start.
+    if let Some(e) = interrupted(&r_on, &dir_on) {
+        return Err(e);
+    }
     let r_off = one(&off, &out.join("compensation_off"), quiet, tr)?;
+    if let Some(e) = interrupted(&r_off, &out.join("compensation_off")) {
+        return Err(e);
+    }
     host_hil::plots::write_comparison(
         &out.join("comparison.svg"),
         &r_on.trace,
@@ -378,6 +421,8 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         qemu_args: a.qemu_args.clone(),
         watchdog_cycles: a.watchdog_cycles,
         stop_on_fault: a.stop_on_fault,
+        trace: !a.no_trace,
+        frames_log: !a.no_frames_log,
         ..Transport::default()
     };
     let mut scn = match &a.config {
@@ -407,6 +452,16 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         scn.settle_s = s;
     }
     host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
+    let est = host_hil::diskspace::estimate_case(
+        &scn,
+        a.iface.as_deref().unwrap_or("inproc"),
+        tr.trace,
+        tr.frames_log,
+    );
+    let cases = if a.compensation.is_some() { 1 } else { 2 };
+    host_hil::diskspace::check(&a.out, &scn, &est, cases, output::earlier_run_bytes(&a.out))?;
+    // From here a signal stops the run at the end of a cycle instead of killing it.
+    host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     let view = if a.monitor {
         let (tap, h) = host_hil::monitor::start(
             ratatui::init(),
@@ -516,6 +571,30 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
+    if let Some(dir) = &a.resume {
+        if !dir.join("campaign.json").is_file() {
+            bail!(
+                "--resume {}: no campaign.json there, so no campaign to resume",
+                dir.display()
+            );
+        }
+        host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+        let _lock = output::lock_dir(dir)?;
+        let (c, shard) = campaign::resume::read_meta(dir)?;
+        let indices = match shard {
+            Some((k, n)) => campaign::shard_indices(c.draws, k, n),
+            None => (0..c.draws).collect(),
+        };
+        c.check(&indices)?;
+        let done = campaign::resume::read_finished(dir, &c, shard)?;
+        eprintln!(
+            "hil campaign: resuming {}: {} of {} runs finished before",
+            dir.display(),
+            done.len(),
+            2 * indices.len()
+        );
+        return run_campaign_into(dir, &c, shard, done, jobs, a.quiet);
+    }
     let mut base = match &a.config {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
@@ -545,6 +624,8 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         if a.shard.is_some() {
             bail!("--draw and --shard do not go together");
         }
+        c.check(&[i])?;
+        host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
         output::prepare_dir(&a.out)?;
         let (scn, factors) = c.scenario(i, true);
         let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &campaign::campaign_transport(), true)?;
@@ -554,11 +635,10 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
             .map(|(f, &x)| (f.name.to_string(), serde_json::json!(x)))
             .collect();
         let info = serde_json::json!({"draw": i, "seed": c.seed, "draws": c.draws, "factors": f});
-        std::fs::write(
-            a.out.join("draw.json"),
-            serde_json::to_string_pretty(&info)? + "\n",
-        )
-        .context("writing draw.json")?;
+        output::write_atomic(
+            &a.out.join("draw.json"),
+            (serde_json::to_string_pretty(&info)? + "\n").as_bytes(),
+        )?;
         print_table(&[("on", &r_on), ("off", &r_off)]);
         for (name, r) in [("on", &r_on), ("off", &r_off)] {
             let fails = host_hil::acceptance::failures(&r.metrics);
@@ -576,9 +656,31 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         Some((k, n)) => campaign::shard_indices(c.draws, k, n),
         None => (0..c.draws).collect(),
     };
+    c.check(&indices)?;
+    host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     output::prepare_dir(&a.out)?;
-    let runs = 2 * indices.len() as u64;
-    let pb = if a.quiet {
+    let _lock = output::lock_dir(&a.out)?;
+    campaign::resume::ensure_no_unfinished(&a.out)?;
+    run_campaign_into(&a.out, &c, shard, Vec::new(), jobs, a.quiet)
+}
+
+/// Run the runs of `c` (shard `shard`) missing from `done` into `dir` (whose lock the caller
+/// holds) with a progress bar, and print the result; stopped by a signal, the error says
+/// what was kept.
+fn run_campaign_into(
+    dir: &Path,
+    c: &host_hil::campaign::Campaign,
+    shard: Option<(u64, u64)>,
+    done: Vec<host_hil::campaign::Record>,
+    jobs: usize,
+    quiet: bool,
+) -> Result<()> {
+    use host_hil::campaign;
+    let runs = 2 * match shard {
+        Some((k, n)) => campaign::shard_indices(c.draws, k, n).len(),
+        None => c.draws as usize,
+    } as u64;
+    let pb = if quiet {
         ProgressBar::hidden()
     } else {
         let pb = ProgressBar::new(runs);
@@ -592,29 +694,39 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         pb.set_prefix("campaign");
         pb
     };
-    let start = std::time::Instant::now();
-    let recs = c.run(&indices, jobs, &|| pb.inc(1))?;
+    pb.set_position(done.len() as u64);
+    pb.reset_eta();
+    let out = campaign::resume::run_into(dir, c, shard, done, jobs, &|| pb.inc(1))?;
     pb.finish();
-    let wall_s = start.elapsed().as_secs_f64();
-    campaign::write_outputs(&a.out, &c, &recs, shard)?;
-    let sim_s: f64 = recs.iter().map(|r| r.metric("sim_time_s")).sum();
-    let run_info = serde_json::json!({"wall_time_s": wall_s, "jobs": jobs, "runs": recs.len(),
-        "sim_time_s": sim_s, "real_time_factor_per_job": sim_s / wall_s / jobs as f64});
-    std::fs::write(
-        a.out.join("run.json"),
-        serde_json::to_string_pretty(&run_info)? + "\n",
-    )
-    .context("writing run.json")?;
+    if let Some(signal) = out.interrupted {
+        return Err(host_hil::interrupt::Interrupted {
+            signal,
+            what: format!(
+                "{} of {} runs finished and are kept in {} (campaign.csv{}; run.json says \
+                 interrupted); `hil campaign --resume {}` runs the missing ones",
+                out.recs.len(),
+                out.runs_total,
+                dir.display(),
+                if shard.is_none() {
+                    ", summary.json marked partial"
+                } else {
+                    ""
+                },
+                dir.display()
+            ),
+        }
+        .into());
+    }
     if shard.is_none() {
-        print_campaign(&c, &recs);
+        print_campaign(c, &out.recs);
     }
     println!(
         "\n{} runs ({:.0} s simulated) in {:.1} s wall on {jobs} threads ({:.0}× real time per thread); wrote {}",
-        recs.len(),
-        sim_s,
-        wall_s,
-        sim_s / wall_s / jobs as f64,
-        a.out.display()
+        out.ran,
+        out.sim_time_s,
+        out.wall_time_s,
+        out.sim_time_s / out.wall_time_s / jobs as f64,
+        dir.display()
     );
     Ok(())
 }
@@ -840,8 +952,12 @@ fn main() {
         Cmd::Frames(a) => cmd_frames(a),
         Cmd::Qemu(a) => host_hil::qemu::cmd(a),
     };
-    if let Err(e) = r.context("hil failed") {
-        eprintln!("error: {e:#}");
+    if let Err(e) = r {
+        if let Some(i) = e.downcast_ref::<host_hil::interrupt::Interrupted>() {
+            eprintln!("hil: {e:#}");
+            std::process::exit(host_hil::interrupt::exit_code(i.signal));
+        }
+        eprintln!("error: {:#}", e.context("hil failed"));
         std::process::exit(1);
     }
 }

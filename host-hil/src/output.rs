@@ -3,6 +3,11 @@
 //! A run first clears every file an earlier run left in its folder ([`clear_run_dir`]), so a
 //! run that fails leaves only its own (partial) results, never an earlier run's. The trace is
 //! streamed to disk as it is made ([`TraceFile`]): memory stays flat in the run's length.
+//! Streamed files are written a whole line at a time, so they end on a whole line whenever
+//! the process stops. The result files are written atomically ([`write_atomic`]): after any
+//! failure a `metrics.json`, `config.json` or `summary.json` is whole or absent, never empty
+//! or cut. One run owns a folder at a time ([`lock_dir`]), and a run that would not fit on
+//! its disk does not start ([`check_space`]).
 
 use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
@@ -38,15 +43,30 @@ pub const PAIR_DIRS: [&str; 2] = ["compensation_on", "compensation_off"];
 /// The comparison figure of a both-cases run.
 pub const COMPARISON_FILE: &str = "comparison.svg";
 
-/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
-/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
-pub fn clear_run_dir(dir: &Path) -> Result<()> {
+/// The paths [`clear_run_dir`] removes (whether they exist or not).
+fn run_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = RUN_FILES.iter().map(|f| dir.join(f)).collect();
     files.push(dir.join(COMPARISON_FILE));
     for case in PAIR_DIRS {
         files.extend(RUN_FILES.iter().map(|f| dir.join(case).join(f)));
     }
-    for f in files {
+    files
+}
+
+/// Bytes of the files an earlier run left in `dir` that [`clear_run_dir`] would remove (the
+/// space a new run into `dir` gets back before it writes).
+pub fn earlier_run_bytes(dir: &Path) -> u64 {
+    run_files(dir)
+        .iter()
+        .filter_map(|f| std::fs::metadata(f).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
+/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
+pub fn clear_run_dir(dir: &Path) -> Result<()> {
+    for f in run_files(dir) {
         match std::fs::remove_file(&f) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -109,25 +129,34 @@ pub fn metrics_json(res: &RunResult) -> serde_json::Value {
 /// figures (20 000 rows → 2 000 points), the same rows `plots` picks from a whole trace.
 pub const FIG_POINTS: u64 = 2000;
 
-/// `trace.csv` written row by row as the run makes them; keeps only the rows the figures
-/// draw. A write error names the file.
+/// `trace.csv` written row by row as the run makes them (each row one whole-line write, so
+/// the file ends on a whole line wherever the process stops); keeps only the rows the figures
+/// draw. Without a file ([`TraceFile::create`] with `None`, `hil run --no-trace`) it only
+/// keeps those rows. A write error names the file.
 pub struct TraceFile {
     path: PathBuf,
-    out: std::io::BufWriter<std::fs::File>,
+    out: Option<std::io::BufWriter<std::fs::File>>,
     stride: u64,
     k: u64,
     kept: Vec<TraceRow>,
 }
 
 impl TraceFile {
-    /// Create `path` with the header, for a run of `steps` rows.
-    pub fn create(path: &Path, steps: u64) -> Result<Self> {
-        let f = std::fs::File::create(path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
-        let mut out = std::io::BufWriter::new(f);
-        writeln!(out, "{TRACE_HEADER}").with_context(|| format!("writing {}", path.display()))?;
+    /// Create `path` with the header (`None`: no file), for a run of `steps` rows.
+    pub fn create(path: Option<&Path>, steps: u64) -> Result<Self> {
+        let out = match path {
+            Some(p) => {
+                let f = std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?;
+                let mut out = std::io::BufWriter::new(f);
+                out.write_all(format!("{TRACE_HEADER}\n").as_bytes())
+                    .with_context(|| format!("writing {}", p.display()))?;
+                Some(out)
+            }
+            None => None,
+        };
         Ok(Self {
-            path: path.to_path_buf(),
+            path: path.map(Path::to_path_buf).unwrap_or_default(),
             out,
             stride: (steps / FIG_POINTS).max(1),
             k: 0,
@@ -144,8 +173,12 @@ impl TraceFile {
 
     /// Write one row.
     pub fn push(&mut self, row: &TraceRow) -> Result<(), SessionError> {
-        if let Err(e) = writeln!(self.out, "{}", row.csv()) {
-            return Err(self.io_error(e));
+        if let Some(out) = &mut self.out {
+            let mut line = row.csv();
+            line.push('\n');
+            if let Err(e) = out.write_all(line.as_bytes()) {
+                return Err(self.io_error(e));
+            }
         }
         if self.k.is_multiple_of(self.stride) {
             self.kept.push(*row);
@@ -156,8 +189,10 @@ impl TraceFile {
 
     /// Flush the file; the rows the figures draw.
     pub fn finish(mut self) -> Result<Vec<TraceRow>, SessionError> {
-        if let Err(e) = self.out.flush() {
-            return Err(self.io_error(e));
+        if let Some(out) = &mut self.out {
+            if let Err(e) = out.flush() {
+                return Err(self.io_error(e));
+            }
         }
         Ok(self.kept)
     }
@@ -165,17 +200,15 @@ impl TraceFile {
 
 /// Write `config.json` into `dir`.
 pub fn write_config(dir: &Path, scn: &Scenario) -> Result<()> {
-    let p = dir.join("config.json");
     let cfg = serde_json::to_string_pretty(scn)?;
-    std::fs::write(&p, cfg + "\n").with_context(|| format!("writing {}", p.display()))
+    write_atomic(&dir.join("config.json"), (cfg + "\n").as_bytes())
 }
 
 /// Write `metrics.json` and the figures of a run whose trace went to a [`TraceFile`]
 /// (`res.trace`: the rows it kept).
 pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
-    let p = dir.join("metrics.json");
     let m = serde_json::to_string_pretty(&metrics_json(res))?;
-    std::fs::write(&p, m + "\n").with_context(|| format!("writing {}", p.display()))?;
+    write_atomic(&dir.join("metrics.json"), (m + "\n").as_bytes())?;
     let fd = scn.controller.f_internal_d_n.map(f64::from);
     let tag = if scn.compensation {
         "with compensation"
@@ -191,4 +224,177 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
     )
     .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
+}
+
+/// Write `bytes` to `path` atomically (see [`write_atomic_with`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// Write `path` atomically: `fill` writes a temporary file in the same folder, which is
+/// synced to disk and then renamed over `path`. After any failure (a full disk, a file size
+/// limit, an error of `fill`) `path` is as it was before, absent or whole, and the temporary
+/// file is removed. The error names `path`.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<()> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SEQ: AtomicU64 = AtomicU64::new(0);
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .with_context(|| format!("writing {}: not a file name", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        SEQ.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        fill(&mut f)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("writing {}", path.display()));
+    }
+    Ok(())
+}
+
+/// The lock file of an output folder ([`lock_dir`]).
+pub const LOCK_FILE: &str = ".hil.lock";
+
+/// An output folder owned by this process: an exclusive `flock` on its [`LOCK_FILE`], which
+/// names the owner (pid, command line, start time). Released, and the file removed, when
+/// dropped; the kernel releases the lock of a process that dies (the stale file is then
+/// taken over by the next run).
+#[derive(Debug)]
+pub struct DirLock {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Removed while still locked: a run that opened the old file checks, once it holds
+        // the lock, that the path still names that file ([`lock_dir`]).
+        let _ = std::fs::remove_file(&self.path);
+        let _ = fs4::FileExt::unlock(&self.file);
+    }
+}
+
+/// How long [`lock_dir`] retries a held lock before refusing (covers a `hil check` looking
+/// at the owner, and a run that is just releasing it).
+const LOCK_RETRY: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// Who holds the lock file `path`, as its owner wrote it: "pid N (`command`), started S s
+/// ago".
+fn describe_owner(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let field = |key: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+    };
+    let pid = field("pid ").unwrap_or_else(|| "unknown (still starting)".into());
+    let mut s = format!("pid {pid}");
+    if let Some(c) = field("command ") {
+        s += &format!(" (`{c}`)");
+    }
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    if let Some(t) = field("started_unix_s ").and_then(|t| t.parse::<u64>().ok()) {
+        s += &format!(", started {} s ago", now.saturating_sub(t));
+    }
+    s
+}
+
+/// Take the output folder `dir` (which must exist) for this process. A folder another process
+/// holds is refused with an error naming that process: two runs into one folder would mix
+/// their files.
+pub fn lock_dir(dir: &Path) -> Result<DirLock> {
+    use std::os::unix::fs::MetadataExt;
+    let path = dir.join(LOCK_FILE);
+    let give_up = std::time::Instant::now() + LOCK_RETRY;
+    loop {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("cannot create the lock file {}", path.display()))?;
+        match fs4::FileExt::try_lock(&file) {
+            Ok(()) => {}
+            Err(fs4::TryLockError::WouldBlock) => {
+                if std::time::Instant::now() < give_up {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    continue;
+                }
+                anyhow::bail!(
+                    "output folder {} is in use by another hil process, {}: two runs into one \
+                     folder would mix their files; wait for it to end or choose another --out",
+                    dir.display(),
+                    describe_owner(&path)
+                );
+            }
+            Err(fs4::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", path.display()))
+            }
+        }
+        // The owner before us may have removed the file between our open and our lock: then
+        // we hold a lock on a file nobody else will open, and must start again.
+        let ours = file.metadata()?;
+        match std::fs::metadata(&path) {
+            Ok(m) if m.dev() == ours.dev() && m.ino() == ours.ino() => {}
+            _ => continue,
+        }
+        let started = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        let command: Vec<String> = std::env::args()
+            .enumerate()
+            .map(|(i, a)| {
+                if i == 0 {
+                    Path::new(&a)
+                        .file_name()
+                        .map_or(a.clone(), |n| n.to_string_lossy().into_owned())
+                } else {
+                    a
+                }
+            })
+            .collect();
+        let text = format!(
+            "pid {}\ncommand {}\nstarted_unix_s {started}\n",
+            std::process::id(),
+            command.join(" ")
+        );
+        let mut f = &file;
+        f.set_len(0)
+            .and_then(|()| f.write_all(text.as_bytes()))
+            .with_context(|| format!("writing the lock file {}", path.display()))?;
+        return Ok(DirLock { file, path });
+    }
+}
+
+/// The process that holds `dir`'s lock, described as in [`lock_dir`]'s refusal; `None` when
+/// no process does.
+pub fn lock_owner(dir: &Path) -> Option<String> {
+    let path = dir.join(LOCK_FILE);
+    let file = std::fs::File::open(&path).ok()?;
+    match fs4::FileExt::try_lock_shared(&file) {
+        Ok(()) => {
+            let _ = fs4::FileExt::unlock(&file);
+            None
+        }
+        Err(fs4::TryLockError::WouldBlock) => Some(describe_owner(&path)),
+        Err(fs4::TryLockError::Error(_)) => None,
+    }
 }

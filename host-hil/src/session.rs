@@ -68,6 +68,9 @@ pub enum SessionError {
         /// The fault code's name as decoded from the frame.
         code: String,
     },
+    /// SIGINT or SIGTERM asked the run to stop (`crate::interrupt`); it stopped at the end
+    /// of a cycle, with its files whole.
+    Interrupted,
 }
 
 impl std::fmt::Display for SessionError {
@@ -79,6 +82,7 @@ impl std::fmt::Display for SessionError {
             SessionError::ControllerFault { cycle, code } => {
                 write!(f, "controller fault {code} at cycle {cycle}")
             }
+            SessionError::Interrupted => write!(f, "interrupted"),
         }
     }
 }

@@ -58,6 +58,11 @@ pub struct Transport {
     pub stop_on_fault: bool,
     /// A live view of the session (`hil run --monitor`); needs a run folder (frames.log).
     pub monitor: Option<MonitorTap>,
+    /// Write frames.log into the run folder (`hil run --no-frames-log`: off).
+    pub frames_log: bool,
+    /// Write trace.csv into the run folder (`hil run --no-trace`: off; the figures are still
+    /// drawn from the rows kept for them).
+    pub trace: bool,
 }
 
 /// A live view's ends of a session: the frames of frames.log go to `frames`, the commands
@@ -95,6 +100,8 @@ impl Default for Transport {
             watchdog_cycles: ctrl_node::DEFAULT_WATCHDOG_CYCLES,
             stop_on_fault: false,
             monitor: None,
+            frames_log: true,
+            trace: true,
         }
     }
 }
@@ -351,11 +358,16 @@ fn run_session_inner(
     progress: impl FnMut(u64, u64),
     latency: bool,
 ) -> Result<RunResult> {
-    let log_path = dir.map(|d| d.join("frames.log"));
+    let log_path = dir.filter(|_| tr.frames_log).map(|d| d.join("frames.log"));
     let log = FrameLog::create(log_path.as_deref(), tr.iface.as_deref().unwrap_or("inproc"))
-        .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
+        .with_context(|| {
+            format!(
+                "creating {}",
+                log_path.clone().unwrap_or_default().display()
+            )
+        })?;
     let (bus, peer) = start_peer(tr, scn, dir)?;
-    let bus: Box<dyn Bus> = if dir.is_some() {
+    let bus: Box<dyn Bus> = if log_path.is_some() {
         Box::new(LoggedBus::new(bus, log.clone()))
     } else {
         bus
@@ -382,7 +394,16 @@ fn run_session_inner(
     if let Some(m) = &tr.monitor {
         link.set_commands(m.commands.clone());
     }
-    let res = session::run_with(scn, &mut link, sink, progress);
+    // A signal (`crate::interrupt`) ends the run once the cycle's row is handed on: the
+    // session loop asks this sink once per cycle.
+    let mut sink = |row: &session::TraceRow| {
+        sink(row)?;
+        match crate::interrupt::requested() {
+            None => Ok(()),
+            Some(_) => Err(session::SessionError::Interrupted),
+        }
+    };
+    let res = session::run_with(scn, &mut link, &mut sink, progress);
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
     // The run's own error (it stopped first) stays the one reported; a failure to send Stop
     // or to write frames.log at the end is this run's error when it had none.

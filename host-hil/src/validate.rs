@@ -73,6 +73,20 @@ pub fn check_plant(p: &PlantConfig) -> Result<(), String> {
     Ok(())
 }
 
+/// Check that the plant `p` can start: the object at x1(0) within both arms' reach, and a
+/// start state every sensor frame can carry (`crate::link::unsendable`). `hil run` finds the
+/// same when it starts (and stops at t = 0 with this cause); `hil campaign` asks it of every
+/// drawn plant before its first run. The message begins with `plant: `.
+pub fn check_plant_start(p: &PlantConfig) -> Result<(), String> {
+    let o = crate::plant::Plant::new(*p)
+        .and_then(|plant| plant.outputs())
+        .map_err(|e| format!("plant: {e}"))?;
+    match crate::link::unsendable(&o) {
+        Some(why) => Err(format!("plant: {why}")),
+        None => Ok(()),
+    }
+}
+
 /// Check a whole scenario: plant, controller and supervisor sections, the two periods and
 /// the run's length. The message names the key and what it allows. (A settled window the run
 /// does not reach is found by the run itself: `Metrics::settled_samples` is 0.)

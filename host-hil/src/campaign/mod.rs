@@ -5,10 +5,11 @@
 //! change a single byte of `campaign.csv` or `summary.json` (docs/campaign.md).
 
 pub mod figures;
+pub mod resume;
 pub mod spread;
 
 use crate::acceptance::{self, THRESHOLDS};
-use crate::session::{Metrics, Scenario};
+use crate::session::{Metrics, Scenario, SessionError};
 use crate::transport::{run_session_metrics, Transport};
 use anyhow::{bail, ensure, Context, Result};
 use rayon::prelude::*;
@@ -132,10 +133,17 @@ impl Campaign {
 
     /// Run one draw with compensation on or off, metrics only, stopping at a controller fault.
     pub fn run_one(&self, index: u64, compensation: bool) -> Record {
+        self.run_one_unless_interrupted(index, compensation).0
+    }
+
+    /// [`Campaign::run_one`], and whether a signal stopped the run (its record then holds
+    /// what ran, not the draw's result, and is not kept: `--resume` runs it again).
+    fn run_one_unless_interrupted(&self, index: u64, compensation: bool) -> (Record, bool) {
         let (scn, factors) = self.scenario(index, compensation);
         let tr = campaign_transport();
         match run_session_metrics(&scn, &tr, |_, _| {}) {
             Ok(res) => {
+                let interrupted = matches!(res.error, Some(SessionError::Interrupted));
                 let fault_code = res
                     .extra
                     .get("controller_faults")
@@ -144,29 +152,63 @@ impl Campaign {
                     .and_then(Value::as_str)
                     .map(str::to_string);
                 let m = &res.metrics;
-                Record {
+                let rec = Record {
                     draw: index,
                     compensation,
                     factors,
                     metrics: METRICS.iter().map(|(_, f)| f(m)).collect(),
                     completed: m.completed,
                     stop_time_s: m.stop_time_s,
-                    stop_cause: m.stop_cause.clone(),
-                    fault_code,
-                }
+                    // As campaign.csv holds them, so that a record read back from the file
+                    // (merge, --resume) is this one.
+                    stop_cause: m.stop_cause.as_deref().map(clean),
+                    fault_code: fault_code.as_deref().map(clean),
+                };
+                (rec, interrupted)
             }
             // The plant could not even start (e.g. x1(0) out of reach of the drawn arms).
-            Err(e) => Record {
-                draw: index,
-                compensation,
-                factors,
-                metrics: vec![f64::NAN; METRICS.len()],
-                completed: false,
-                stop_time_s: Some(0.0),
-                stop_cause: Some(format!("{e:#}")),
-                fault_code: None,
-            },
+            Err(e) => (
+                Record {
+                    draw: index,
+                    compensation,
+                    factors,
+                    metrics: vec![f64::NAN; METRICS.len()],
+                    completed: false,
+                    stop_time_s: Some(0.0),
+                    stop_cause: Some(clean(&format!("{e:#}"))),
+                    fault_code: None,
+                },
+                false,
+            ),
         }
+    }
+
+    /// Reject, before the first run, a campaign with a plant `hil run` would reject: the
+    /// spread ([`Spread::check`]: what it can draw) and every draw of `indices` as drawn
+    /// (checked as a config is, and able to start: `validate::check_plant_start`). The error
+    /// names the factor and the bound, or the draw and its values.
+    pub fn check(&self, indices: &[u64]) -> Result<()> {
+        self.spread.check(&self.base.plant)?;
+        for &i in indices {
+            let (scn, factors) = self.scenario(i, true);
+            let why = crate::validate::check_plant(&scn.plant)
+                .err()
+                .or_else(|| crate::validate::check_plant_start(&scn.plant).err());
+            if let Some(why) = why {
+                let drawn: Vec<String> = FACTORS
+                    .iter()
+                    .zip(&factors)
+                    .filter(|(f, _)| self.spread.factors.contains_key(f.name))
+                    .map(|(f, x)| format!("{} = {x}", f.name))
+                    .collect();
+                bail!(
+                    "draw {i} (seed {}) is a plant no run accepts: {why}; its drawn factors: {}",
+                    self.seed,
+                    drawn.join(", ")
+                );
+            }
+        }
+        Ok(())
     }
 
     /// Run the draws `indices` (both cases each) on `jobs` threads; `done()` is called after
@@ -177,21 +219,40 @@ impl Campaign {
         jobs: usize,
         done: &(dyn Fn() + Sync),
     ) -> Result<Vec<Record>> {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(jobs)
-            .build()
-            .context("starting the worker threads")?;
         let tasks: Vec<(u64, bool)> = indices
             .iter()
             .flat_map(|&i| [(i, true), (i, false)])
             .collect();
+        self.run_tasks(&tasks, jobs, &|_| done())
+    }
+
+    /// Run `tasks` (draw, compensation) on `jobs` threads; `done(record)` is called as each
+    /// run finishes, in the order they finish. After a signal (`crate::interrupt`) no run
+    /// starts, the runs in progress stop at the end of their cycle and are left out: the
+    /// records are those of the runs that finished, sorted by draw, compensation on first.
+    pub fn run_tasks(
+        &self,
+        tasks: &[(u64, bool)],
+        jobs: usize,
+        done: &(dyn Fn(&Record) + Sync),
+    ) -> Result<Vec<Record>> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build()
+            .context("starting the worker threads")?;
         let mut recs: Vec<Record> = pool.install(|| {
             tasks
                 .par_iter()
-                .map(|&(i, c)| {
-                    let r = self.run_one(i, c);
-                    done();
-                    r
+                .filter_map(|&(i, c)| {
+                    if crate::interrupt::requested().is_some() {
+                        return None;
+                    }
+                    let (r, interrupted) = self.run_one_unless_interrupted(i, c);
+                    if interrupted {
+                        return None;
+                    }
+                    done(&r);
+                    Some(r)
                 })
                 .collect()
         });
@@ -324,21 +385,31 @@ pub fn csv_row(r: &Record) -> String {
     c.join(",")
 }
 
-/// Write campaign.csv.
-pub fn write_csv(path: &Path, recs: &[Record]) -> Result<()> {
+/// campaign.csv's text: the header and one row per record.
+fn csv_text(recs: &[Record]) -> String {
     let mut s = csv_header();
     s.push('\n');
     for r in recs {
         s.push_str(&csv_row(r));
         s.push('\n');
     }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    s
+}
+
+/// Write campaign.csv (atomically: whole or as it was).
+pub fn write_csv(path: &Path, recs: &[Record]) -> Result<()> {
+    crate::output::write_atomic(path, csv_text(recs).as_bytes())
 }
 
 /// Read a campaign.csv back into records (the derived pass columns are recomputed).
 pub fn read_csv(path: &Path) -> Result<Vec<Record>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_csv(&text, path)
+}
+
+/// The records of campaign.csv's text `text` (read from `path`, which errors name).
+fn parse_csv(text: &str, path: &Path) -> Result<Vec<Record>> {
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     ensure!(
@@ -649,15 +720,7 @@ pub fn write_outputs(
     recs: &[Record],
     shard: Option<(u64, u64)>,
 ) -> Result<()> {
-    let mut meta = c.meta();
-    if let Some((k, n)) = shard {
-        meta["shard"] = json!({"k": k, "n": n});
-    }
-    let text = serde_json::to_string_pretty(&meta)? + "\n";
-    std::fs::write(dir.join("campaign.json"), text).context("writing campaign.json")?;
-    std::fs::write(dir.join("spread.toml"), c.spread.to_toml()).context("writing spread.toml")?;
-    let base = serde_json::to_string_pretty(&c.base)? + "\n";
-    std::fs::write(dir.join("base_config.json"), base).context("writing base_config.json")?;
+    write_meta(dir, c, shard)?;
     write_csv(&dir.join("campaign.csv"), recs)?;
     if shard.is_none() {
         write_summary(dir, c, recs)?;
@@ -665,10 +728,34 @@ pub fn write_outputs(
     Ok(())
 }
 
+/// Write what a campaign is into `dir`: campaign.json (with the shard), spread.toml and
+/// base_config.json, each atomically.
+pub fn write_meta(dir: &Path, c: &Campaign, shard: Option<(u64, u64)>) -> Result<()> {
+    use crate::output::write_atomic;
+    let mut meta = c.meta();
+    if let Some((k, n)) = shard {
+        meta["shard"] = json!({"k": k, "n": n});
+    }
+    let text = serde_json::to_string_pretty(&meta)? + "\n";
+    write_atomic(&dir.join("campaign.json"), text.as_bytes())?;
+    write_atomic(&dir.join("spread.toml"), c.spread.to_toml().as_bytes())?;
+    let base = serde_json::to_string_pretty(&c.base)? + "\n";
+    write_atomic(&dir.join("base_config.json"), base.as_bytes())
+}
+
 /// Write summary.json and the figures of a whole campaign.
 pub fn write_summary(dir: &Path, c: &Campaign, recs: &[Record]) -> Result<()> {
-    let s = serde_json::to_string_pretty(&summary(c, recs))? + "\n";
-    std::fs::write(dir.join("summary.json"), s).context("writing summary.json")?;
+    write_summary_value(dir, &summary(c, recs), recs)
+}
+
+/// Write `summary` as summary.json (atomically) and the figures of `recs` (none when there
+/// is no record).
+pub fn write_summary_value(dir: &Path, summary: &Value, recs: &[Record]) -> Result<()> {
+    let s = serde_json::to_string_pretty(summary)? + "\n";
+    crate::output::write_atomic(&dir.join("summary.json"), s.as_bytes())?;
+    if recs.is_empty() {
+        return Ok(());
+    }
     figures::write_all(dir, recs).map_err(|e| anyhow::anyhow!("writing campaign figures: {e}"))
 }
 
@@ -679,6 +766,7 @@ pub fn merge(dirs: &[&Path], out: &Path) -> Result<(Campaign, Vec<Record>)> {
     let mut campaign: Option<Campaign> = None;
     let mut recs = Vec::new();
     for d in dirs {
+        resume::ensure_complete(d)?;
         let p = d.join("campaign.json");
         let text =
             std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
@@ -725,6 +813,8 @@ pub fn merge(dirs: &[&Path], out: &Path) -> Result<(Campaign, Vec<Record>)> {
         missing.join(", ")
     );
     crate::output::prepare_dir(out)?;
+    let _lock = crate::output::lock_dir(out)?;
+    resume::clear_results(out)?;
     write_outputs(out, &c, &recs, None)?;
     Ok((c, recs))
 }

@@ -33,6 +33,36 @@ pub enum Dist {
     },
 }
 
+/// The largest |deviate| of a normal draw: the Box–Muller radius √(−2 ln(1 − u1)) with
+/// 1 − u1 ≥ 2⁻⁵³ (53 random bits), i.e. √(106 ln 2) ≈ 8.57.
+pub fn normal_reach() -> f64 {
+    (106.0 * std::f64::consts::LN_2).sqrt()
+}
+
+impl Dist {
+    /// The smallest and largest value a draw can take ([`Spread::draw`]'s generator): a
+    /// uniform's ends, a normal's mean ± [`normal_reach`] standard deviations.
+    pub fn range(&self) -> (f64, f64) {
+        match *self {
+            Dist::Uniform { lo, hi } => (lo, hi),
+            Dist::Normal { mean, sd } => (mean - normal_reach() * sd, mean + normal_reach() * sd),
+            Dist::Fixed { value } => (value, value),
+        }
+    }
+
+    /// The distribution as the spread file writes it.
+    fn describe(&self) -> String {
+        match *self {
+            Dist::Uniform { lo, hi } => format!("uniform lo = {lo}, hi = {hi}"),
+            Dist::Normal { mean, sd } => format!(
+                "normal mean = {mean}, sd = {sd}, which draws up to ±{:.2} sd",
+                normal_reach()
+            ),
+            Dist::Fixed { value } => format!("fixed value = {value}"),
+        }
+    }
+}
+
 /// How a drawn value acts on the base plant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
@@ -337,6 +367,74 @@ impl Spread {
         }
         (plant, values)
     }
+}
+
+impl Spread {
+    /// Reject a spread that can draw a plant `hil run` would reject, before anything runs: for
+    /// every factor, both ends of the values it can draw ([`Dist::range`], × the base value in
+    /// `scale` mode) are put into the base plant and checked as a config is
+    /// (`validate::check_plant`: a mass, stiffness or inertia ≤ 0, ...). For x1(0) also every
+    /// point where an arm's reach could end between the two (the ends, and each arm base's
+    /// closest approach to the constraint line) must start (`validate::check_plant_start`).
+    /// The error names the factor, its distribution, the value and the bound.
+    pub fn check(&self, base: &PlantConfig) -> Result<()> {
+        for f in &FACTORS {
+            let Some(spec) = self.factors.get(f.name) else {
+                continue;
+            };
+            let mut probe = *base;
+            let Some(&mut b) = (f.field)(&mut probe) else {
+                continue;
+            };
+            let (lo, hi) = spec.dist.range();
+            let (lo, hi) = match spec.mode {
+                Mode::Scale => (b * lo, b * hi),
+                Mode::Absolute => (lo, hi),
+            };
+            let mut points = vec![lo.min(hi), lo.max(hi)];
+            if f.name == "x1_0_m" {
+                points.extend(
+                    closest_approach(base)
+                        .into_iter()
+                        .filter(|x| (lo..=hi).contains(x)),
+                );
+            }
+            let how = match spec.mode {
+                Mode::Scale => format!("{}, × the base value {b}", spec.dist.describe()),
+                Mode::Absolute => spec.dist.describe(),
+            };
+            for x in points {
+                let mut p = *base;
+                if let Some(field) = (f.field)(&mut p) {
+                    *field = x;
+                }
+                let bad = crate::validate::check_plant(&p).err().or_else(|| {
+                    (f.name == "x1_0_m")
+                        .then(|| crate::validate::check_plant_start(&p).err())
+                        .flatten()
+                });
+                if let Some(why) = bad {
+                    bail!(
+                        "spread factor `{}` ({how}) can draw {x}, which no run accepts: {why}",
+                        f.name
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The x1 at which each arm's base is closest to the constraint line the object moves on
+/// (where the distance from an arm's base can pass its smallest reach between two points).
+fn closest_approach(p: &PlantConfig) -> Vec<f64> {
+    let o = &p.object;
+    // The object centre is (x1, ω(x1)), ω linear in x1: ω(x1) = ω(0) + x1 tan α.
+    let (c0, t) = (o.omega(0.0), o.alpha_rad.tan());
+    p.arms
+        .iter()
+        .map(|a| (a.base_m[0] - t * (c0 - a.base_m[1])) / (1.0 + t * t))
+        .collect()
 }
 
 /// SplitMix64 step.
