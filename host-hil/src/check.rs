@@ -128,6 +128,21 @@ pub fn torque_commands(frames_log: &str) -> Vec<&str> {
 
 /// Judge the run folder `dir`. Errors: a file the verdict needs is missing or unreadable.
 pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
+    // A folder a run is still writing holds another run's files or none yet (a run of both
+    // cases owns the folder above its case folders too).
+    let owner = crate::output::lock_owner(dir)
+        .or_else(|| {
+            dir.parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .and_then(crate::output::lock_owner)
+        });
+    if let Some(owner) = owner {
+        anyhow::bail!(
+            "{} is being written by a running hil process, {owner}: check it once that run \
+             has ended",
+            dir.display()
+        );
+    }
     let raw = read_json(&dir.join("metrics.json"))?;
     let m: Metrics = serde_json::from_value(raw.clone())
         .with_context(|| format!("{}: not a hil metrics.json", dir.display()))?;
@@ -204,7 +219,16 @@ pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
 
     if let Some(refdir) = &opt.same_as {
         let read = |d: &Path, f: &str| {
-            std::fs::read(d.join(f)).with_context(|| format!("cannot read {}", d.join(f).display()))
+            std::fs::read(d.join(f)).with_context(|| {
+                // A run made with --no-trace or --no-frames-log says so in its metrics.json.
+                let why = read_json(&d.join("metrics.json"))
+                    .ok()
+                    .and_then(|m| m.get(f).and_then(|v| v.as_str()).map(str::to_string));
+                match why {
+                    Some(w) => format!("cannot read {}: {w}", d.join(f).display()),
+                    None => format!("cannot read {}", d.join(f).display()),
+                }
+            })
         };
         let (a, b) = (read(dir, "trace.csv")?, read(refdir, "trace.csv")?);
         criteria.push(Criterion {

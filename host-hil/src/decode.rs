@@ -151,6 +151,18 @@ pub struct DecodeArgs {
 pub fn cmd(a: DecodeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
     let (frames, skipped) = crate::candump::read(&a.frames)?;
+    if frames.is_empty() {
+        anyhow::bail!(
+            "{} holds no frame of this bus{}: nothing to decode (a run that wrote it stopped \
+             before its first cycle, or it is not a frames.log)",
+            a.frames.display(),
+            if skipped > 0 {
+                format!(" (only {skipped} remote, error or 29-bit frames)")
+            } else {
+                " (it is empty)".to_string()
+            }
+        );
+    }
     let sum = match &a.out {
         Some(p) => {
             let f =
