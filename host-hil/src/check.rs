@@ -130,12 +130,11 @@ pub fn torque_commands(frames_log: &str) -> Vec<&str> {
 pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
     // A folder a run is still writing holds another run's files or none yet (a run of both
     // cases owns the folder above its case folders too).
-    let owner = crate::output::lock_owner(dir)
-        .or_else(|| {
-            dir.parent()
-                .filter(|p| !p.as_os_str().is_empty())
-                .and_then(crate::output::lock_owner)
-        });
+    let owner = crate::output::lock_owner(dir).or_else(|| {
+        dir.parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .and_then(crate::output::lock_owner)
+    });
     if let Some(owner) = owner {
         anyhow::bail!(
             "{} is being written by a running hil process, {owner}: check it once that run \
@@ -153,7 +152,14 @@ pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
         name: "run completed".into(),
         pass: Some(m.completed),
         detail: match (&m.stop_cause, raw.get("error").and_then(|e| e.as_str())) {
-            (_, Some(e)) => format!("error: {e}"),
+            (_, Some(e)) => {
+                let by = raw.get("signal").and_then(|s| s.as_str());
+                format!(
+                    "error: {e}{} at t = {} s",
+                    by.map_or(String::new(), |s| format!(" by {s}")),
+                    m.sim_time_s
+                )
+            }
             (Some(c), None) => format!("stopped at {:?} s: {c}", m.stop_time_s),
             (None, None) => format!("{} steps, {} s simulated", m.steps, m.sim_time_s),
         },
