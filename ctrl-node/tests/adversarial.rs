@@ -743,3 +743,41 @@ fn the_cycle_binding_resynchronises_after_stop_start_and_a_long_gap() {
     assert_eq!(c.rejected(RejectReason::BadCrc), 3 + 3 + 3, "{c:?}");
     assert!(r.node.synced());
 }
+
+/// In lockstep the watchdog counts the plant's cycles: a plant that goes on cycling but sends
+/// no valid sensor data (here only its CycleStart) trips it within the same five cycles as on
+/// the wall clock (plus the tick it is noticed in); the 500 ms grace counts only while the
+/// plant is silent altogether (docs/protocol.md, "Lockstep watchdog").
+#[test]
+fn lockstep_watchdog_trips_in_five_plant_cycles_when_only_cycle_starts_arrive() {
+    let mut r = Rig::lockstep();
+    r.start();
+    let mut cycles = 0;
+    while r.node.state() != NodeState::Fault && cycles < 1_000 {
+        let [cs, ..] = set(r.k, r.t_us);
+        r.deliver(&cs);
+        r.advance();
+        cycles += 1;
+    }
+    assert_eq!(r.node.fault(), FaultCode::SensorTimeout);
+    assert!(
+        cycles <= ctrl_node::DEFAULT_WATCHDOG_CYCLES as usize + 1,
+        "tripped after {cycles} plant cycles"
+    );
+}
+
+/// The grace is what lets a lockstep plant stall: 400 ms of wall time between two cycles (a
+/// loaded host, a slow emulator) and the session goes on without a fault.
+#[test]
+fn lockstep_watchdog_rides_out_a_plant_stall_shorter_than_its_grace() {
+    let mut r = Rig::lockstep();
+    r.start();
+    for _ in 0..10 {
+        r.cycle();
+    }
+    r.wait(400_000);
+    for _ in 0..10 {
+        r.cycle();
+    }
+    assert_eq!(r.node.state(), NodeState::Running, "{:?}", r.faults());
+}
