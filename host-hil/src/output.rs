@@ -398,3 +398,53 @@ pub fn lock_owner(dir: &Path) -> Option<String> {
         Err(fs4::TryLockError::Error(_)) => None,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_atomic_write_that_fails_leaves_the_file_as_it_was_and_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("hil-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("metrics.json");
+        write_atomic(&p, b"{\"a\": 1}\n").unwrap();
+        // Half the new content written, then the write fails (a full disk).
+        let e = write_atomic_with(&p, |f| {
+            f.write_all(b"{\"a\": ")?;
+            Err(std::io::Error::other("no space left on device"))
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains(&format!("writing {}", p.display())));
+        assert_eq!(std::fs::read(&p).unwrap(), b"{\"a\": 1}\n");
+        let names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["metrics.json"]);
+        // A file that did not exist stays absent.
+        let q = dir.join("summary.json");
+        assert!(write_atomic_with(&q, |_| Err(std::io::Error::other("boom"))).is_err());
+        assert!(!q.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_held_folder_is_refused_and_free_again_once_released() {
+        let dir = std::env::temp_dir().join(format!("hil-lock-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let held = lock_dir(&dir).unwrap();
+        assert!(lock_owner(&dir)
+            .unwrap()
+            .contains(&format!("pid {}", std::process::id())));
+        // A second open file description is refused like another process.
+        let e = lock_dir(&dir).unwrap_err().to_string();
+        assert!(e.contains("in use") && e.contains(&format!("pid {}", std::process::id())));
+        drop(held);
+        assert!(lock_owner(&dir).is_none());
+        assert!(!dir.join(LOCK_FILE).exists());
+        drop(lock_dir(&dir).unwrap());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
