@@ -593,7 +593,7 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
             done.len(),
             2 * indices.len()
         );
-        return run_campaign_into(dir, &c, shard, done, jobs, a.quiet);
+        return run_campaign_into(dir, &c, shard, done, true, jobs, a.quiet);
     }
     let mut base = match &a.config {
         Some(p) => output::read_scenario(p)?,
@@ -661,7 +661,7 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
     output::prepare_dir(&a.out)?;
     let _lock = output::lock_dir(&a.out)?;
     campaign::resume::ensure_no_unfinished(&a.out)?;
-    run_campaign_into(&a.out, &c, shard, Vec::new(), jobs, a.quiet)
+    run_campaign_into(&a.out, &c, shard, Vec::new(), false, jobs, a.quiet)
 }
 
 /// Run the runs of `c` (shard `shard`) missing from `done` into `dir` (whose lock the caller
@@ -672,6 +672,7 @@ fn run_campaign_into(
     c: &host_hil::campaign::Campaign,
     shard: Option<(u64, u64)>,
     done: Vec<host_hil::campaign::Record>,
+    resumed: bool,
     jobs: usize,
     quiet: bool,
 ) -> Result<()> {
@@ -696,7 +697,7 @@ fn run_campaign_into(
     };
     pb.set_position(done.len() as u64);
     pb.reset_eta();
-    let out = campaign::resume::run_into(dir, c, shard, done, jobs, &|| pb.inc(1))?;
+    let out = campaign::resume::run_into(dir, c, shard, done, resumed, jobs, &|| pb.inc(1))?;
     pb.finish();
     if let Some(signal) = out.interrupted {
         return Err(host_hil::interrupt::Interrupted {
@@ -719,6 +720,13 @@ fn run_campaign_into(
     }
     if shard.is_none() {
         print_campaign(c, &out.recs);
+    }
+    if out.ran == 0 {
+        println!(
+            "\nno run was missing: the campaign in {} was complete; its results are rewritten",
+            dir.display()
+        );
+        return Ok(());
     }
     println!(
         "\n{} runs ({:.0} s simulated) in {:.1} s wall on {jobs} threads ({:.0}× real time per thread); wrote {}",

@@ -282,12 +282,14 @@ pub struct Outcome {
 /// campaign.csv as runs finish, run.json saying `running`; at the end campaign.csv sorted and,
 /// for a whole campaign, summary.json and the figures, run.json `complete`. Stopped by a
 /// signal: campaign.csv holds the finished runs (sorted), summary.json of them is marked
-/// `partial`, run.json says `interrupted`. The caller holds `dir`'s lock.
+/// `partial`, run.json says `interrupted`. `resumed`: an earlier invocation started it (run.json
+/// says so). The caller holds `dir`'s lock.
 pub fn run_into(
     dir: &Path,
     c: &Campaign,
     shard: Option<(u64, u64)>,
     done: Vec<Record>,
+    resumed: bool,
     jobs: usize,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Outcome> {
@@ -302,7 +304,6 @@ pub fn run_into(
         .flat_map(|&i| [(i, true), (i, false)])
         .filter(|k| !have.contains(k))
         .collect();
-    let resumed = !done.is_empty();
     clear_results(dir)?;
     write_meta(dir, c, shard)?;
     let run_json = |state: State, runs_done: usize, extra: Value| -> Result<()> {
@@ -340,7 +341,7 @@ pub fn run_into(
         );
     }
     let ran = new.len();
-    let sim_time_s: f64 = new.iter().map(|r| r.metric("sim_time_s")).sum();
+    let sim_time_s = new.iter().fold(0.0, |a, r| a + r.metric("sim_time_s"));
     let mut recs = done;
     recs.extend(new);
     sort_records(&mut recs);
@@ -349,7 +350,7 @@ pub fn run_into(
         "wall_time_s": wall_time_s,
         "runs": ran,
         "sim_time_s": sim_time_s,
-        "real_time_factor_per_job": sim_time_s / wall_time_s / jobs as f64,
+        "real_time_factor_per_job": (ran > 0).then(|| sim_time_s / wall_time_s / jobs as f64),
     });
     if complete {
         write_outputs(dir, c, &recs, shard)?;
