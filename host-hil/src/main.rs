@@ -322,7 +322,15 @@ fn run_one_allow_stop(
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
-    pb.finish();
+    match &res {
+        // A run that stopped early leaves the bar where it stopped, not at 100 %.
+        Ok(r) if !r.metrics.completed => {
+            pb.set_position(r.metrics.steps);
+            pb.set_message(format!("{:.1} s, stopped", r.metrics.sim_time_s));
+            pb.abandon();
+        }
+        _ => pb.finish(),
+    }
     res
 }
 
@@ -698,8 +706,9 @@ fn run_campaign_into(
     pb.set_position(done.len() as u64);
     pb.reset_eta();
     let out = campaign::resume::run_into(dir, c, shard, done, resumed, jobs, &|| pb.inc(1))?;
-    pb.finish();
     if let Some(signal) = out.interrupted {
+        // The bar stays at the runs that finished.
+        pb.abandon();
         return Err(host_hil::interrupt::Interrupted {
             signal,
             what: format!(
@@ -718,6 +727,7 @@ fn run_campaign_into(
         }
         .into());
     }
+    pb.finish();
     if shard.is_none() {
         print_campaign(c, &out.recs);
     }
