@@ -23,6 +23,8 @@ struct Flags {
 }
 
 static FLAGS: OnceLock<Flags> = OnceLock::new();
+/// Set once the handlers are installed.
+static DONE: OnceLock<()> = OnceLock::new();
 
 fn flags() -> &'static Flags {
     FLAGS.get_or_init(|| Flags {
@@ -33,7 +35,6 @@ fn flags() -> &'static Flags {
 
 /// Install the handlers of [`SIGNALS`] (once per process; later calls do nothing).
 pub fn install() -> std::io::Result<()> {
-    static DONE: OnceLock<()> = OnceLock::new();
     if DONE.get().is_some() {
         return Ok(());
     }
@@ -47,6 +48,11 @@ pub fn install() -> std::io::Result<()> {
     }
     let _ = DONE.set(());
     Ok(())
+}
+
+/// Whether [`install`] ran (this process stops its runs on a signal).
+pub fn installed() -> bool {
+    DONE.get().is_some()
 }
 
 /// The signal that asked the run to stop, if one did.

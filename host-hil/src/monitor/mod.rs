@@ -447,10 +447,26 @@ pub fn live<B: ratatui::backend::Backend>(
 }
 
 /// The keys pressed on the terminal since the last call, one per call (`None`: no more).
+///
+/// The view's raw mode turns Ctrl-C into a key: under `hil run --monitor` (whose run stops on
+/// a signal, `crate::interrupt`) it stops the run as it would without the view, once (a second
+/// one would exit without restoring the terminal); in `hil monitor` it closes the view, as `q`.
 pub fn terminal_key() -> std::io::Result<Option<Key>> {
-    use ratatui::crossterm::event::{self, Event, KeyEventKind};
+    use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
     while event::poll(std::time::Duration::ZERO)? {
         if let Event::Key(k) = event::read()? {
+            if k.kind == KeyEventKind::Press
+                && k.code == KeyCode::Char('c')
+                && k.modifiers.contains(KeyModifiers::CONTROL)
+            {
+                if !crate::interrupt::installed() {
+                    return Ok(Some(Key::Quit));
+                }
+                if crate::interrupt::requested().is_none() {
+                    signal_hook::low_level::raise(crate::interrupt::SIGINT)?;
+                }
+                continue;
+            }
             if k.kind == KeyEventKind::Press {
                 if let Some(a) = key_action(k.code) {
                     return Ok(Some(a));
