@@ -2,7 +2,7 @@
 //! frames with the trace streamed to disk, write the metrics and figures of what ran.
 
 use crate::output::{self, TraceFile};
-use crate::session::{RunResult, Scenario, SessionError};
+use crate::session::{RunResult, Scenario};
 use crate::transport::{run_session_with, Transport};
 use anyhow::Result;
 use std::path::Path;
@@ -31,7 +31,9 @@ pub fn run_case(
         Ok(kept) => res.trace = kept,
         Err(e) => res.fail_late(e),
     }
-    if matches!(res.error, Some(SessionError::Interrupted)) {
+    // Also when a signal stopped a peer first (a `hil controller` or QEMU child gets the
+    // terminal's Ctrl-C too) and the run ended on that.
+    if res.error.is_some() {
         if let Some(sig) = crate::interrupt::requested() {
             res.extra
                 .insert("signal".into(), crate::interrupt::name(sig).into());

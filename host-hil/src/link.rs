@@ -700,6 +700,10 @@ impl CanLink {
                         STARTUP_WAIT.as_secs()
                     )))
                 }
+                // A signal while waiting for a controller ends the run now, not in 20 s.
+                Ok(None) if crate::interrupt::requested().is_some() => {
+                    return Err(SessionError::Interrupted)
+                }
                 Ok(None) => {}
                 Err(e) => return Err(SessionError::Endpoint(e.to_string())),
             }
