@@ -590,7 +590,9 @@ impl CanLink {
     }
 }
 
-/// The four sensor frames of wire cycle `cycle` carrying the plant outputs `o`.
+/// The four sensor frames of wire cycle `cycle` carrying the plant outputs `o` (inlined: on
+/// the per-cycle path, a call returned the four frames through memory).
+#[inline(always)]
 fn sensor_set(cycle: u32, o: &PlantOutputs) -> [Encoded; 4] {
     let f = |a: [f64; 4], i: usize| [a[2 * i] as f32, a[2 * i + 1] as f32];
     let joint = |i: usize, arm| JointState {
@@ -616,8 +618,9 @@ fn sensor_set(cycle: u32, o: &PlantOutputs) -> [Encoded; 4] {
 
 /// Why the plant outputs `o` cannot be sent: the first sensor signal outside its frame's
 /// range (sent saturated, which the controller rejects as implausible) or NaN, named
-/// `Frame.signal` with the range it carries. `None` when every value fits. At the start of a
-/// run this is a fault of the plant's configuration, not of the controller.
+/// `Frame.signal` with the range its frame carries and what in the plant's configuration puts
+/// the value there. `None` when every value fits. At the start of a run this is a fault of
+/// the plant's configuration, not of the controller.
 pub fn unsendable(o: &PlantOutputs) -> Option<String> {
     for enc in sensor_set(0, o) {
         let kind = FrameKind::from_id(enc.frame.id())?;
@@ -628,10 +631,10 @@ pub fn unsendable(o: &PlantOutputs) -> Option<String> {
         let def = kind.def();
         let i = bad.trailing_zeros() as usize;
         let s = &def.signals[i];
-        let (lo, hi) = (s.to_phys(s.raw_min()), s.to_phys(s.raw_max()));
         let how = if enc.report.nan >> i & 1 == 1 {
             "is not a number".to_string()
         } else {
+            let (lo, hi) = (s.to_phys(s.raw_min()), s.to_phys(s.raw_max()));
             format!("is beyond [{lo}, {hi}], the range its frame carries")
         };
         let cause = if kind == FrameKind::Forces {
@@ -642,8 +645,8 @@ pub fn unsendable(o: &PlantOutputs) -> Option<String> {
              its sensors cannot report it"
         };
         return Some(format!(
-            "at x1 = {:.4} m (t = {} s) {}.{} {how}: {cause}",
-            o.x_m[0], o.t_s, def.name, s.name
+            "at the start (x1 = {:.4} m) {}.{} {how}: {cause}",
+            o.x_m[0], def.name, s.name
         ));
     }
     None
@@ -678,9 +681,7 @@ impl CanLink {
         // A start the sensors cannot report is the plant's configuration's fault: the
         // controller would only ever see rejected frames and never answer.
         if let Some(why) = unsendable(o) {
-            return Err(SessionError::Plant(crate::plant::PlantError::Unmeasurable(
-                why,
-            )));
+            return Err(SessionError::PlantStart(why));
         }
         // First wait until the controller is on the bus: a node without sensor data sends its
         // heartbeat and status every 100 ms. A controller process or QEMU may take seconds to

@@ -165,9 +165,6 @@ pub enum PlantError {
     Singular(f64),
     /// The state is no longer finite.
     NotFinite,
-    /// The start state has a value its sensor frame cannot carry (the receiver would reject
-    /// the frame): what and why, in words (`crate::link::unsendable`).
-    Unmeasurable(String),
 }
 
 /// A position for a message: fixed-point while it is readable, else scientific (a blown-up
@@ -192,7 +189,6 @@ impl std::fmt::Display for PlantError {
             }
             PlantError::Singular(x) => write!(f, "arm Jacobian singular at x1 = {} m", Pos(*x)),
             PlantError::NotFinite => write!(f, "plant state is not finite"),
-            PlantError::Unmeasurable(why) => write!(f, "{why}"),
         }
     }
 }

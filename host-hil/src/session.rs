@@ -68,6 +68,10 @@ pub enum SessionError {
         /// The fault code's name as decoded from the frame.
         code: String,
     },
+    /// The plant's start state has a value its sensor frame cannot carry (the controller
+    /// would reject every set): what, and what in the plant's configuration causes it
+    /// (`crate::link::unsendable`).
+    PlantStart(String),
     /// SIGINT or SIGTERM asked the run to stop (`crate::interrupt`); it stopped at the end
     /// of a cycle, with its files whole.
     Interrupted,
@@ -82,6 +86,7 @@ impl std::fmt::Display for SessionError {
             SessionError::ControllerFault { cycle, code } => {
                 write!(f, "controller fault {code} at cycle {cycle}")
             }
+            SessionError::PlantStart(why) => write!(f, "plant: {why}"),
             SessionError::Interrupted => write!(f, "interrupted"),
         }
     }
