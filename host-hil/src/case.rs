@@ -24,12 +24,22 @@ pub fn run_case(
     let _lock = output::lock_dir(dir)?;
     output::clear_run_dir(dir)?;
     output::write_config(dir, scn)?;
+    // Room for metrics.json should the run fill the disk (none if even that does not fit).
+    let reserve = output::Reserve::create(dir).ok();
     let trace_path = dir.join("trace.csv");
     let mut trace = TraceFile::create(tr.trace.then_some(trace_path.as_path()), scn.steps())?;
     let mut res = run_session_with(scn, tr, Some(dir), &mut |r| trace.push(r), progress)?;
-    match trace.finish() {
-        Ok(kept) => res.trace = kept,
-        Err(e) => res.fail_late(e),
+    let (kept, flushed) = trace.finish();
+    res.trace = kept;
+    if let Err(e) = flushed {
+        res.fail_late(e);
+    }
+    // A write that failed half-way (a full disk) leaves part of a line; the writers are closed
+    // by now, so nothing comes after the cut.
+    if res.error.is_some() {
+        for f in ["trace.csv", "frames.log"] {
+            let _ = output::cut_to_whole_lines(&dir.join(f));
+        }
     }
     // Also when a signal stopped a peer first (a `hil controller` or QEMU child gets the
     // terminal's Ctrl-C too) and the run ended on that.
@@ -48,6 +58,7 @@ pub fn run_case(
                 .insert(file.into(), format!("not written ({flag})").into());
         }
     }
+    drop(reserve);
     output::write_results(dir, scn, &res)?;
     Ok(res)
 }

@@ -187,14 +187,15 @@ impl TraceFile {
         Ok(())
     }
 
-    /// Flush the file; the rows the figures draw.
-    pub fn finish(mut self) -> Result<Vec<TraceRow>, SessionError> {
-        if let Some(out) = &mut self.out {
-            if let Err(e) = out.flush() {
-                return Err(self.io_error(e));
-            }
-        }
-        Ok(self.kept)
+    /// Flush the file: the rows the figures draw (also when the file failed: the figures
+    /// then still show what ran) and the first write error.
+    pub fn finish(mut self) -> (Vec<TraceRow>, Result<(), SessionError>) {
+        let flushed = match &mut self.out {
+            Some(out) => out.flush(),
+            None => Ok(()),
+        };
+        let r = flushed.map_err(|e| self.io_error(e));
+        (std::mem::take(&mut self.kept), r)
     }
 }
 
@@ -226,6 +227,96 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
     Ok(())
 }
 
+/// Write `dest` through a temporary name in its folder: `write` makes the file at the path it
+/// is given, which is renamed over `dest` once written; when `write` fails, the temporary is
+/// removed and `dest` is as it was (for writers that take a path, such as the figures').
+pub fn write_staged<E: From<std::io::Error>>(
+    dest: &Path,
+    write: impl FnOnce(&Path) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    let tmp = temp_name(dest);
+    let r = write(&tmp).and_then(|()| std::fs::rename(&tmp, dest).map_err(E::from));
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// A temporary name for `dest` in its folder: `.NAME.tmp-PID-N`.
+fn temp_name(dest: &Path) -> PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SEQ: AtomicU64 = AtomicU64::new(0);
+    let name = dest.file_name().map_or_else(
+        || std::borrow::Cow::Borrowed("file"),
+        |n| n.to_string_lossy(),
+    );
+    dest.with_file_name(format!(
+        ".{name}.tmp-{}-{}",
+        std::process::id(),
+        SEQ.fetch_add(1, Ordering::Relaxed)
+    ))
+}
+
+/// Disk space held back for a run's `metrics.json`: a file of [`RESERVE_BYTES`] allocated in
+/// the run folder before the run and removed just before the results are written, so that a
+/// run that filled the disk still writes the metrics.json that says so.
+#[derive(Debug)]
+pub struct Reserve(PathBuf);
+
+/// What [`Reserve`] holds back: a metrics.json is about 2 kB; 64 KiB is room for it (and its
+/// temporary copy) on any block size.
+pub const RESERVE_BYTES: u64 = 64 * 1024;
+
+impl Reserve {
+    /// Allocate the reserve in `dir`.
+    pub fn create(dir: &Path) -> std::io::Result<Self> {
+        let path = dir.join(".hil.reserve");
+        let f = std::fs::File::create(&path)?;
+        if let Err(e) = fs4::FileExt::allocate(&f, RESERVE_BYTES) {
+            let _ = std::fs::remove_file(&path);
+            return Err(e);
+        }
+        Ok(Self(path))
+    }
+}
+
+impl Drop for Reserve {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Cut `path` back to its last whole line (a write that failed half-way, on a full disk,
+/// leaves part of a line): the recording stays readable by `hil decode` and `hil replay`. A
+/// file that already ends on a whole line, or does not exist, is left as it is.
+pub fn cut_to_whole_lines(path: &Path) -> std::io::Result<()> {
+    use std::io::{Seek, SeekFrom};
+    let mut f = match std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)
+    {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e),
+    };
+    let len = f.metadata()?.len();
+    // Lines are a few hundred bytes: the last newline is within the last 64 KiB.
+    let window = len.min(1 << 16);
+    f.seek(SeekFrom::Start(len - window))?;
+    let mut tail = Vec::with_capacity(window as usize);
+    f.read_to_end(&mut tail)?;
+    if tail.last() == Some(&b'\n') || tail.is_empty() {
+        return Ok(());
+    }
+    let keep = match tail.iter().rposition(|&b| b == b'\n') {
+        Some(i) => len - window + i as u64 + 1,
+        None if window == len => 0,
+        None => return Ok(()),
+    };
+    f.set_len(keep)
+}
+
 /// Write `bytes` to `path` atomically (see [`write_atomic_with`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |f| f.write_all(bytes))
@@ -239,21 +330,10 @@ pub fn write_atomic_with(
     path: &Path,
     fill: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
 ) -> Result<()> {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static SEQ: AtomicU64 = AtomicU64::new(0);
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path
-        .file_name()
-        .with_context(|| format!("writing {}: not a file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}-{}",
-        name.to_string_lossy(),
-        std::process::id(),
-        SEQ.fetch_add(1, Ordering::Relaxed)
-    ));
+    if path.file_name().is_none() {
+        anyhow::bail!("writing {}: not a file name", path.display());
+    }
+    let tmp = temp_name(path);
     let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         fill(&mut f)?;
@@ -427,6 +507,25 @@ mod tests {
         let q = dir.join("summary.json");
         assert!(write_atomic_with(&q, |_| Err(std::io::Error::other("boom"))).is_err());
         assert!(!q.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_cut_line_is_removed_and_whole_files_are_left_alone() {
+        let dir = std::env::temp_dir().join(format!("hil-cut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("frames.log");
+        for (text, want) in [
+            ("a\nbb\ncc", "a\nbb\n"),
+            ("a\nbb\n", "a\nbb\n"),
+            ("partial", ""),
+            ("", ""),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            cut_to_whole_lines(&p).unwrap();
+            assert_eq!(std::fs::read_to_string(&p).unwrap(), want, "{text:?}");
+        }
+        cut_to_whole_lines(&dir.join("absent.log")).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

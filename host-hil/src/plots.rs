@@ -94,70 +94,73 @@ pub fn write_run_figures(
         ("fig_internal_force_error.svg", "Internal force errors", 2),
     ];
     for (i, (file, title, rows)) in figs.iter().enumerate() {
-        let path = dir.join(file);
-        let root = SVGBackend::new(&path, (900, 300 * *rows as u32)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let areas = root.split_evenly((*rows, 1));
-        let t = |s: &str| format!("{title} ({tag}): {s}");
-        match i {
-            0 => {
-                panel(
-                    &areas[0],
-                    &t("x1"),
-                    "x1 [m]",
-                    &[
-                        ("x1", C1, pts(trace, |r| r.o.x_m[0])),
-                        ("x1d", C2, pts(trace, |r| r.x1d_m)),
-                    ],
-                )?;
-                panel(
-                    &areas[1],
-                    &t("ẋ1"),
-                    "ẋ1 [m/s]",
-                    &[
-                        ("ẋ1", C1, pts(trace, |r| r.o.x1d_m_s)),
-                        ("ẋ1d", C2, pts(trace, |r| r.x1d_dot_m_s)),
-                    ],
-                )?;
-            }
-            1 => {
-                panel(
-                    &areas[0],
-                    &t("e = x1 − x1d"),
-                    "e [m]",
-                    &[("e", C1, pts(trace, |r| r.o.x_m[0] - r.x1d_m))],
-                )?;
-                panel(
-                    &areas[1],
-                    &t("ė"),
-                    "ė [m/s]",
-                    &[("ė", C1, pts(trace, |r| r.o.x1d_m_s - r.x1d_dot_m_s))],
-                )?;
-            }
-            2 => {
-                panel(
-                    &areas[0],
-                    &t("λ − λd"),
-                    "e_λ [N]",
-                    &[("e_λ", C1, pts(trace, |r| r.o.lambda_n - lambda_d_n))],
-                )?;
-            }
-            _ => {
-                for (arm, area) in areas.iter().enumerate().take(2) {
-                    let (jx, jy) = (2 * arm, 2 * arm + 1);
+        // Through a temporary name: each figure is whole or as it was.
+        crate::output::write_staged(&dir.join(file), |path| {
+            let root = SVGBackend::new(path, (900, 300 * *rows as u32)).into_drawing_area();
+            root.fill(&WHITE)?;
+            let areas = root.split_evenly((*rows, 1));
+            let t = |s: &str| format!("{title} ({tag}): {s}");
+            match i {
+                0 => {
                     panel(
-                        area,
-                        &t(&format!("arm {}", arm + 1)),
-                        "e_FI [N]",
+                        &areas[0],
+                        &t("x1"),
+                        "x1 [m]",
                         &[
-                            ("x", C1, pts(trace, move |r| r.fi_n[jx] - fid_n[jx])),
-                            ("y", C2, pts(trace, move |r| r.fi_n[jy] - fid_n[jy])),
+                            ("x1", C1, pts(trace, |r| r.o.x_m[0])),
+                            ("x1d", C2, pts(trace, |r| r.x1d_m)),
+                        ],
+                    )?;
+                    panel(
+                        &areas[1],
+                        &t("ẋ1"),
+                        "ẋ1 [m/s]",
+                        &[
+                            ("ẋ1", C1, pts(trace, |r| r.o.x1d_m_s)),
+                            ("ẋ1d", C2, pts(trace, |r| r.x1d_dot_m_s)),
                         ],
                     )?;
                 }
+                1 => {
+                    panel(
+                        &areas[0],
+                        &t("e = x1 − x1d"),
+                        "e [m]",
+                        &[("e", C1, pts(trace, |r| r.o.x_m[0] - r.x1d_m))],
+                    )?;
+                    panel(
+                        &areas[1],
+                        &t("ė"),
+                        "ė [m/s]",
+                        &[("ė", C1, pts(trace, |r| r.o.x1d_m_s - r.x1d_dot_m_s))],
+                    )?;
+                }
+                2 => {
+                    panel(
+                        &areas[0],
+                        &t("λ − λd"),
+                        "e_λ [N]",
+                        &[("e_λ", C1, pts(trace, |r| r.o.lambda_n - lambda_d_n))],
+                    )?;
+                }
+                _ => {
+                    for (arm, area) in areas.iter().enumerate().take(2) {
+                        let (jx, jy) = (2 * arm, 2 * arm + 1);
+                        panel(
+                            area,
+                            &t(&format!("arm {}", arm + 1)),
+                            "e_FI [N]",
+                            &[
+                                ("x", C1, pts(trace, move |r| r.fi_n[jx] - fid_n[jx])),
+                                ("y", C2, pts(trace, move |r| r.fi_n[jy] - fid_n[jy])),
+                            ],
+                        )?;
+                    }
+                }
             }
-        }
-        root.present()?;
+            root.present()?;
+            Ok::<(), Box<dyn std::error::Error>>(())
+        })?;
     }
     Ok(())
 }
@@ -165,6 +168,17 @@ pub fn write_run_figures(
 /// Overlay of the compensated and uncompensated runs' errors (`comparison.svg`).
 /// Only rows with t ≥ `from_s` are drawn (the settled window, where the difference shows).
 pub fn write_comparison(
+    path: &Path,
+    on: &[TraceRow],
+    off: &[TraceRow],
+    lambda_d_n: f64,
+    from_s: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    // Through a temporary name: the figure is whole or as it was.
+    crate::output::write_staged(path, |p| comparison(p, on, off, lambda_d_n, from_s))
+}
+
+fn comparison(
     path: &Path,
     on: &[TraceRow],
     off: &[TraceRow],

@@ -694,3 +694,60 @@ fn decoding_a_recording_without_frames_is_an_error() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_disk_that_fills_during_a_run_leaves_metrics_that_say_so_and_no_cut_file() {
+    // An 8 MB tmpfs in a mount namespace of its own (root, as on CI): the run starts (its
+    // 3.4 MB estimate fits), then the disk is filled behind its back. What the run left is
+    // copied out before the namespace goes.
+    let root = tmp("full-disk");
+    let (mnt, out) = (root.join("mnt"), root.join("out"));
+    std::fs::create_dir_all(&mnt).unwrap();
+    let script = format!(
+        "mount -t tmpfs -o size=8m tmpfs '{m}' || exit 77
+         : >'{r}/mounted'
+         '{HIL}' run --compensation on --timing realtime --duration 5 --settle 0 --quiet --out '{m}/r' 2>'{r}/err' &
+         p=$!
+         sleep 0.7
+         dd if=/dev/zero of='{m}/filler' bs=64k 2>/dev/null
+         wait $p
+         echo $? >'{r}/rc'
+         cp -a '{m}/r' '{o}'",
+        m = mnt.display(),
+        r = root.display(),
+        o = out.display()
+    );
+    let st = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .status();
+    if !root.join("mounted").exists() {
+        eprintln!("skipped: no private tmpfs here (unshare -m, mount: {st:?})");
+        let _ = std::fs::remove_dir_all(root);
+        return;
+    }
+    assert!(st.as_ref().is_ok_and(|s| s.success()), "the script failed: {st:?}");
+    let rc = std::fs::read_to_string(root.join("rc")).unwrap();
+    let err = std::fs::read_to_string(root.join("err")).unwrap();
+    assert_eq!(rc.trim(), "1", "{err}");
+    assert!(err.contains("No space left on device"), "{err}");
+    let m = json(&out.join("metrics.json"));
+    assert_eq!(m["completed"], false, "{m}");
+    let cause = m["stop_cause"].as_str().unwrap();
+    assert!(cause.contains("No space left on device"), "{cause}");
+    for f in ["trace.csv", "frames.log"] {
+        assert!(ends_whole(&out.join(f)), "{f} ends in mid-line");
+    }
+    for e in std::fs::read_dir(&out).unwrap().flatten() {
+        let len = e.metadata().unwrap().len();
+        assert!(len > 0, "{:?} is empty", e.file_name());
+    }
+    assert!(leftovers(&out).is_empty(), "{:?}", leftovers(&out));
+    let o = hil(&[
+        "decode",
+        s(&out.join("frames.log")),
+        "--out",
+        s(&root.join("d.csv")),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(root);
+}

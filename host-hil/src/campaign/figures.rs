@@ -16,8 +16,10 @@ pub const FACTOR_FIGURES: usize = 3;
 
 /// Write every campaign figure into `dir`.
 pub fn write_all(dir: &Path, recs: &[Record]) -> Res {
-    pass_rates(&dir.join("pass_rates.svg"), recs)?;
-    scatter(&dir.join("worst_ratio_on_vs_off.svg"), recs)?;
+    // Each through a temporary name: a figure is whole or as it was.
+    use crate::output::write_staged;
+    write_staged(&dir.join("pass_rates.svg"), |p| pass_rates(p, recs))?;
+    write_staged(&dir.join("worst_ratio_on_vs_off.svg"), |p| scatter(p, recs))?;
     for (rank, (name, rho)) in factor_ranking(recs)
         .into_iter()
         .filter(|(_, r)| !r.is_nan())
@@ -25,12 +27,9 @@ pub fn write_all(dir: &Path, recs: &[Record]) -> Res {
         .enumerate()
     {
         let fi = FACTORS.iter().position(|f| f.name == name).expect("factor");
-        factor_fig(
-            &dir.join(format!("factor_{}_{name}.svg", rank + 1)),
-            recs,
-            fi,
-            rho,
-        )?;
+        write_staged(&dir.join(format!("factor_{}_{name}.svg", rank + 1)), |p| {
+            factor_fig(p, recs, fi, rho)
+        })?;
     }
     Ok(())
 }
