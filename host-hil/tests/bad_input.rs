@@ -354,7 +354,8 @@ fn extreme_arguments_give_errors_not_panics_or_aborts() {
         stderr(&o)
     );
     // A 10⁵ s run is not held in memory: it starts at once (and here ends when the controller
-    // goes silent) instead of reserving a trace of 10⁸ rows.
+    // goes silent) instead of reserving a trace of 10⁸ rows. Its files would take ~65 GB, more
+    // than a test machine may have free (the free-space check would refuse it): metrics only.
     let o = hil_within(
         &[
             "run",
@@ -362,6 +363,8 @@ fn extreme_arguments_give_errors_not_panics_or_aborts() {
             "on",
             "--duration",
             "1e5",
+            "--no-trace",
+            "--no-frames-log",
             "--inject",
             "controller_silent_s=0.05",
             "--lockstep-timeout-s",
