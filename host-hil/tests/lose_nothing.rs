@@ -725,7 +725,10 @@ fn a_disk_that_fills_during_a_run_leaves_metrics_that_say_so_and_no_cut_file() {
         let _ = std::fs::remove_dir_all(root);
         return;
     }
-    assert!(st.as_ref().is_ok_and(|s| s.success()), "the script failed: {st:?}");
+    assert!(
+        st.as_ref().is_ok_and(|s| s.success()),
+        "the script failed: {st:?}"
+    );
     let rc = std::fs::read_to_string(root.join("rc")).unwrap();
     let err = std::fs::read_to_string(root.join("err")).unwrap();
     assert_eq!(rc.trim(), "1", "{err}");
