@@ -8,10 +8,12 @@ use anyhow::Result;
 use std::path::Path;
 
 /// Run `scn` over `tr` into `dir`: `config.json` first, `trace.csv` and `frames.log` as the
-/// run goes, `metrics.json` and the figures at the end, also for a run that stopped early
-/// (`res.error`; its settled metrics are NaN). Only a run that could not start is an `Err`,
-/// and then `dir` holds no file of an earlier run either. `RunResult::trace` holds the rows
-/// the figures draw, not every row.
+/// run goes (unless `tr` turns them off), `metrics.json` and the figures at the end, also for
+/// a run that stopped early (`res.error`; its settled metrics are NaN) or was interrupted by a
+/// signal (`stop_cause: "interrupted"`, and `signal` names it). Only a run that could not
+/// start is an `Err`, and then `dir` holds no file of an earlier run either. `dir` is locked
+/// for the run ([`output::lock_dir`]). `RunResult::trace` holds the rows the figures draw, not
+/// every row.
 pub fn run_case(
     scn: &Scenario,
     dir: &Path,
@@ -19,14 +21,44 @@ pub fn run_case(
     progress: impl FnMut(u64, u64),
 ) -> Result<RunResult> {
     output::prepare_dir(dir)?;
+    let _lock = output::lock_dir(dir)?;
     output::clear_run_dir(dir)?;
     output::write_config(dir, scn)?;
-    let mut trace = TraceFile::create(&dir.join("trace.csv"), scn.steps())?;
+    // Room for metrics.json should the run fill the disk (none if even that does not fit).
+    let reserve = output::Reserve::create(dir).ok();
+    let trace_path = dir.join("trace.csv");
+    let mut trace = TraceFile::create(tr.trace.then_some(trace_path.as_path()), scn.steps())?;
     let mut res = run_session_with(scn, tr, Some(dir), &mut |r| trace.push(r), progress)?;
-    match trace.finish() {
-        Ok(kept) => res.trace = kept,
-        Err(e) => res.fail_late(e),
+    let (kept, flushed) = trace.finish();
+    res.trace = kept;
+    if let Err(e) = flushed {
+        res.fail_late(e);
     }
+    // A write that failed half-way (a full disk) leaves part of a line; the writers are closed
+    // by now, so nothing comes after the cut.
+    if res.error.is_some() {
+        for f in ["trace.csv", "frames.log"] {
+            let _ = output::cut_to_whole_lines(&dir.join(f));
+        }
+    }
+    // Also when a signal stopped a peer first (a `hil controller` or QEMU child gets the
+    // terminal's Ctrl-C too) and the run ended on that.
+    if res.error.is_some() {
+        if let Some(sig) = crate::interrupt::requested() {
+            res.extra
+                .insert("signal".into(), crate::interrupt::name(sig).into());
+        }
+    }
+    for (on, file, flag) in [
+        (tr.trace, "trace.csv", "--no-trace"),
+        (tr.frames_log, "frames.log", "--no-frames-log"),
+    ] {
+        if !on {
+            res.extra
+                .insert(file.into(), format!("not written ({flag})").into());
+        }
+    }
+    drop(reserve);
     output::write_results(dir, scn, &res)?;
     Ok(res)
 }

@@ -3,6 +3,11 @@
 //! A run first clears every file an earlier run left in its folder ([`clear_run_dir`]), so a
 //! run that fails leaves only its own (partial) results, never an earlier run's. The trace is
 //! streamed to disk as it is made ([`TraceFile`]): memory stays flat in the run's length.
+//! Streamed files are written a whole line at a time, so they end on a whole line whenever
+//! the process stops. The result files are written atomically ([`write_atomic`]): after any
+//! failure a `metrics.json`, `config.json` or `summary.json` is whole or absent, never empty
+//! or cut. One run owns a folder at a time ([`lock_dir`]), and a run that would not fit on
+//! its disk does not start ([`check_space`]).
 
 use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
@@ -38,15 +43,30 @@ pub const PAIR_DIRS: [&str; 2] = ["compensation_on", "compensation_off"];
 /// The comparison figure of a both-cases run.
 pub const COMPARISON_FILE: &str = "comparison.svg";
 
-/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
-/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
-pub fn clear_run_dir(dir: &Path) -> Result<()> {
+/// The paths [`clear_run_dir`] removes (whether they exist or not).
+fn run_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = RUN_FILES.iter().map(|f| dir.join(f)).collect();
     files.push(dir.join(COMPARISON_FILE));
     for case in PAIR_DIRS {
         files.extend(RUN_FILES.iter().map(|f| dir.join(case).join(f)));
     }
-    for f in files {
+    files
+}
+
+/// Bytes of the files an earlier run left in `dir` that [`clear_run_dir`] would remove (the
+/// space a new run into `dir` gets back before it writes).
+pub fn earlier_run_bytes(dir: &Path) -> u64 {
+    run_files(dir)
+        .iter()
+        .filter_map(|f| std::fs::metadata(f).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
+/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
+pub fn clear_run_dir(dir: &Path) -> Result<()> {
+    for f in run_files(dir) {
         match std::fs::remove_file(&f) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -109,25 +129,34 @@ pub fn metrics_json(res: &RunResult) -> serde_json::Value {
 /// figures (20 000 rows → 2 000 points), the same rows `plots` picks from a whole trace.
 pub const FIG_POINTS: u64 = 2000;
 
-/// `trace.csv` written row by row as the run makes them; keeps only the rows the figures
-/// draw. A write error names the file.
+/// `trace.csv` written row by row as the run makes them (each row one whole-line write, so
+/// the file ends on a whole line wherever the process stops); keeps only the rows the figures
+/// draw. Without a file ([`TraceFile::create`] with `None`, `hil run --no-trace`) it only
+/// keeps those rows. A write error names the file.
 pub struct TraceFile {
     path: PathBuf,
-    out: std::io::BufWriter<std::fs::File>,
+    out: Option<std::io::BufWriter<std::fs::File>>,
     stride: u64,
     k: u64,
     kept: Vec<TraceRow>,
 }
 
 impl TraceFile {
-    /// Create `path` with the header, for a run of `steps` rows.
-    pub fn create(path: &Path, steps: u64) -> Result<Self> {
-        let f = std::fs::File::create(path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
-        let mut out = std::io::BufWriter::new(f);
-        writeln!(out, "{TRACE_HEADER}").with_context(|| format!("writing {}", path.display()))?;
+    /// Create `path` with the header (`None`: no file), for a run of `steps` rows.
+    pub fn create(path: Option<&Path>, steps: u64) -> Result<Self> {
+        let out = match path {
+            Some(p) => {
+                let f = std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?;
+                let mut out = std::io::BufWriter::new(f);
+                out.write_all(format!("{TRACE_HEADER}\n").as_bytes())
+                    .with_context(|| format!("writing {}", p.display()))?;
+                Some(out)
+            }
+            None => None,
+        };
         Ok(Self {
-            path: path.to_path_buf(),
+            path: path.map(Path::to_path_buf).unwrap_or_default(),
             out,
             stride: (steps / FIG_POINTS).max(1),
             k: 0,
@@ -144,8 +173,12 @@ impl TraceFile {
 
     /// Write one row.
     pub fn push(&mut self, row: &TraceRow) -> Result<(), SessionError> {
-        if let Err(e) = writeln!(self.out, "{}", row.csv()) {
-            return Err(self.io_error(e));
+        if let Some(out) = &mut self.out {
+            let mut line = row.csv();
+            line.push('\n');
+            if let Err(e) = out.write_all(line.as_bytes()) {
+                return Err(self.io_error(e));
+            }
         }
         if self.k.is_multiple_of(self.stride) {
             self.kept.push(*row);
@@ -154,28 +187,29 @@ impl TraceFile {
         Ok(())
     }
 
-    /// Flush the file; the rows the figures draw.
-    pub fn finish(mut self) -> Result<Vec<TraceRow>, SessionError> {
-        if let Err(e) = self.out.flush() {
-            return Err(self.io_error(e));
-        }
-        Ok(self.kept)
+    /// Flush the file: the rows the figures draw (also when the file failed: the figures
+    /// then still show what ran) and the first write error.
+    pub fn finish(mut self) -> (Vec<TraceRow>, Result<(), SessionError>) {
+        let flushed = match &mut self.out {
+            Some(out) => out.flush(),
+            None => Ok(()),
+        };
+        let r = flushed.map_err(|e| self.io_error(e));
+        (std::mem::take(&mut self.kept), r)
     }
 }
 
 /// Write `config.json` into `dir`.
 pub fn write_config(dir: &Path, scn: &Scenario) -> Result<()> {
-    let p = dir.join("config.json");
     let cfg = serde_json::to_string_pretty(scn)?;
-    std::fs::write(&p, cfg + "\n").with_context(|| format!("writing {}", p.display()))
+    write_atomic(&dir.join("config.json"), (cfg + "\n").as_bytes())
 }
 
 /// Write `metrics.json` and the figures of a run whose trace went to a [`TraceFile`]
 /// (`res.trace`: the rows it kept).
 pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
-    let p = dir.join("metrics.json");
     let m = serde_json::to_string_pretty(&metrics_json(res))?;
-    std::fs::write(&p, m + "\n").with_context(|| format!("writing {}", p.display()))?;
+    write_atomic(&dir.join("metrics.json"), (m + "\n").as_bytes())?;
     let fd = scn.controller.f_internal_d_n.map(f64::from);
     let tag = if scn.compensation {
         "with compensation"
@@ -191,4 +225,325 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
     )
     .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
+}
+
+/// Write `dest` through a temporary name in its folder: `write` makes the file at the path it
+/// is given, which is renamed over `dest` once written; when `write` fails, the temporary is
+/// removed and `dest` is as it was (for writers that take a path, such as the figures').
+pub fn write_staged<E: From<std::io::Error>>(
+    dest: &Path,
+    write: impl FnOnce(&Path) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    let tmp = temp_name(dest);
+    let r = write(&tmp).and_then(|()| std::fs::rename(&tmp, dest).map_err(E::from));
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// A temporary name for `dest` in its folder: `.NAME.tmp-PID-N`.
+fn temp_name(dest: &Path) -> PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SEQ: AtomicU64 = AtomicU64::new(0);
+    let name = dest.file_name().map_or_else(
+        || std::borrow::Cow::Borrowed("file"),
+        |n| n.to_string_lossy(),
+    );
+    dest.with_file_name(format!(
+        ".{name}.tmp-{}-{}",
+        std::process::id(),
+        SEQ.fetch_add(1, Ordering::Relaxed)
+    ))
+}
+
+/// Disk space held back for a run's `metrics.json`: a file of [`RESERVE_BYTES`] allocated in
+/// the run folder before the run and removed just before the results are written, so that a
+/// run that filled the disk still writes the metrics.json that says so.
+#[derive(Debug)]
+pub struct Reserve(PathBuf);
+
+/// What [`Reserve`] holds back: a metrics.json is about 2 kB; 64 KiB is room for it (and its
+/// temporary copy) on any block size.
+pub const RESERVE_BYTES: u64 = 64 * 1024;
+
+impl Reserve {
+    /// Allocate the reserve in `dir`.
+    pub fn create(dir: &Path) -> std::io::Result<Self> {
+        let path = dir.join(".hil.reserve");
+        let f = std::fs::File::create(&path)?;
+        if let Err(e) = fs4::FileExt::allocate(&f, RESERVE_BYTES) {
+            let _ = std::fs::remove_file(&path);
+            return Err(e);
+        }
+        Ok(Self(path))
+    }
+}
+
+impl Drop for Reserve {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Cut `path` back to its last whole line (a write that failed half-way, on a full disk,
+/// leaves part of a line): the recording stays readable by `hil decode` and `hil replay`. A
+/// file that already ends on a whole line, or does not exist, is left as it is.
+pub fn cut_to_whole_lines(path: &Path) -> std::io::Result<()> {
+    use std::io::{Seek, SeekFrom};
+    let mut f = match std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)
+    {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e),
+    };
+    let len = f.metadata()?.len();
+    // Lines are a few hundred bytes: the last newline is within the last 64 KiB.
+    let window = len.min(1 << 16);
+    f.seek(SeekFrom::Start(len - window))?;
+    let mut tail = Vec::with_capacity(window as usize);
+    f.read_to_end(&mut tail)?;
+    if tail.last() == Some(&b'\n') || tail.is_empty() {
+        return Ok(());
+    }
+    let keep = match tail.iter().rposition(|&b| b == b'\n') {
+        Some(i) => len - window + i as u64 + 1,
+        None if window == len => 0,
+        None => return Ok(()),
+    };
+    f.set_len(keep)
+}
+
+/// Write `bytes` to `path` atomically (see [`write_atomic_with`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// Write `path` atomically: `fill` writes a temporary file in the same folder, which is
+/// synced to disk and then renamed over `path`. After any failure (a full disk, a file size
+/// limit, an error of `fill`) `path` is as it was before, absent or whole, and the temporary
+/// file is removed. The error names `path`.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<()> {
+    if path.file_name().is_none() {
+        anyhow::bail!("writing {}: not a file name", path.display());
+    }
+    let tmp = temp_name(path);
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        fill(&mut f)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("writing {}", path.display()));
+    }
+    Ok(())
+}
+
+/// The lock file of an output folder ([`lock_dir`]).
+pub const LOCK_FILE: &str = ".hil.lock";
+
+/// An output folder owned by this process: an exclusive `flock` on its [`LOCK_FILE`], which
+/// names the owner (pid, command line, start time). Released, and the file removed, when
+/// dropped; the kernel releases the lock of a process that dies (the stale file is then
+/// taken over by the next run).
+#[derive(Debug)]
+pub struct DirLock {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Removed while still locked: a run that opened the old file checks, once it holds
+        // the lock, that the path still names that file ([`lock_dir`]).
+        let _ = std::fs::remove_file(&self.path);
+        let _ = fs4::FileExt::unlock(&self.file);
+    }
+}
+
+/// How long [`lock_dir`] retries a held lock before refusing (covers a `hil check` looking
+/// at the owner, and a run that is just releasing it).
+const LOCK_RETRY: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// Who holds the lock file `path`, as its owner wrote it: "pid N (`command`), started S s
+/// ago".
+fn describe_owner(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let field = |key: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+    };
+    let pid = field("pid ").unwrap_or_else(|| "unknown (still starting)".into());
+    let mut s = format!("pid {pid}");
+    if let Some(c) = field("command ") {
+        s += &format!(" (`{c}`)");
+    }
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    if let Some(t) = field("started_unix_s ").and_then(|t| t.parse::<u64>().ok()) {
+        s += &format!(", started {} s ago", now.saturating_sub(t));
+    }
+    s
+}
+
+/// Take the output folder `dir` (which must exist) for this process. A folder another process
+/// holds is refused with an error naming that process: two runs into one folder would mix
+/// their files.
+pub fn lock_dir(dir: &Path) -> Result<DirLock> {
+    use std::os::unix::fs::MetadataExt;
+    let path = dir.join(LOCK_FILE);
+    let give_up = std::time::Instant::now() + LOCK_RETRY;
+    loop {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("cannot create the lock file {}", path.display()))?;
+        match fs4::FileExt::try_lock(&file) {
+            Ok(()) => {}
+            Err(fs4::TryLockError::WouldBlock) => {
+                if std::time::Instant::now() < give_up {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    continue;
+                }
+                anyhow::bail!(
+                    "output folder {} is in use by another hil process, {}: two runs into one \
+                     folder would mix their files; wait for it to end or choose another --out",
+                    dir.display(),
+                    describe_owner(&path)
+                );
+            }
+            Err(fs4::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", path.display()))
+            }
+        }
+        // The owner before us may have removed the file between our open and our lock: then
+        // we hold a lock on a file nobody else will open, and must start again.
+        let ours = file.metadata()?;
+        match std::fs::metadata(&path) {
+            Ok(m) if m.dev() == ours.dev() && m.ino() == ours.ino() => {}
+            _ => continue,
+        }
+        let started = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        let command: Vec<String> = std::env::args()
+            .enumerate()
+            .map(|(i, a)| {
+                if i == 0 {
+                    Path::new(&a)
+                        .file_name()
+                        .map_or(a.clone(), |n| n.to_string_lossy().into_owned())
+                } else {
+                    a
+                }
+            })
+            .collect();
+        let text = format!(
+            "pid {}\ncommand {}\nstarted_unix_s {started}\n",
+            std::process::id(),
+            command.join(" ")
+        );
+        let mut f = &file;
+        f.set_len(0)
+            .and_then(|()| f.write_all(text.as_bytes()))
+            .with_context(|| format!("writing the lock file {}", path.display()))?;
+        return Ok(DirLock { file, path });
+    }
+}
+
+/// The process that holds `dir`'s lock, described as in [`lock_dir`]'s refusal; `None` when
+/// no process does.
+pub fn lock_owner(dir: &Path) -> Option<String> {
+    let path = dir.join(LOCK_FILE);
+    let file = std::fs::File::open(&path).ok()?;
+    match fs4::FileExt::try_lock_shared(&file) {
+        Ok(()) => {
+            let _ = fs4::FileExt::unlock(&file);
+            None
+        }
+        Err(fs4::TryLockError::WouldBlock) => Some(describe_owner(&path)),
+        Err(fs4::TryLockError::Error(_)) => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_atomic_write_that_fails_leaves_the_file_as_it_was_and_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("hil-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("metrics.json");
+        write_atomic(&p, b"{\"a\": 1}\n").unwrap();
+        // Half the new content written, then the write fails (a full disk).
+        let e = write_atomic_with(&p, |f| {
+            f.write_all(b"{\"a\": ")?;
+            Err(std::io::Error::other("no space left on device"))
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains(&format!("writing {}", p.display())));
+        assert_eq!(std::fs::read(&p).unwrap(), b"{\"a\": 1}\n");
+        let names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["metrics.json"]);
+        // A file that did not exist stays absent.
+        let q = dir.join("summary.json");
+        assert!(write_atomic_with(&q, |_| Err(std::io::Error::other("boom"))).is_err());
+        assert!(!q.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_cut_line_is_removed_and_whole_files_are_left_alone() {
+        let dir = std::env::temp_dir().join(format!("hil-cut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("frames.log");
+        for (text, want) in [
+            ("a\nbb\ncc", "a\nbb\n"),
+            ("a\nbb\n", "a\nbb\n"),
+            ("partial", ""),
+            ("", ""),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            cut_to_whole_lines(&p).unwrap();
+            assert_eq!(std::fs::read_to_string(&p).unwrap(), want, "{text:?}");
+        }
+        cut_to_whole_lines(&dir.join("absent.log")).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_held_folder_is_refused_and_free_again_once_released() {
+        let dir = std::env::temp_dir().join(format!("hil-lock-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let held = lock_dir(&dir).unwrap();
+        assert!(lock_owner(&dir)
+            .unwrap()
+            .contains(&format!("pid {}", std::process::id())));
+        // A second open file description is refused like another process.
+        let e = lock_dir(&dir).unwrap_err().to_string();
+        assert!(e.contains("in use") && e.contains(&format!("pid {}", std::process::id())));
+        drop(held);
+        assert!(lock_owner(&dir).is_none());
+        assert!(!dir.join(LOCK_FILE).exists());
+        drop(lock_dir(&dir).unwrap());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -77,6 +77,13 @@ pub enum SessionError {
         /// What ended the run.
         effect: Box<SessionError>,
     },
+    /// The plant's start state has a value its sensor frame cannot carry (the controller
+    /// would reject every set): what, and what in the plant's configuration causes it
+    /// (`crate::link::unsendable`).
+    PlantStart(String),
+    /// SIGINT or SIGTERM asked the run to stop (`crate::interrupt`); it stopped at the end
+    /// of a cycle, with its files whole.
+    Interrupted,
 }
 
 impl std::fmt::Display for SessionError {
@@ -89,6 +96,8 @@ impl std::fmt::Display for SessionError {
                 write!(f, "controller fault {code} at cycle {cycle}")
             }
             SessionError::Caused { cause, effect } => write!(f, "{cause}; then {effect}"),
+            SessionError::PlantStart(why) => write!(f, "plant: {why}"),
+            SessionError::Interrupted => write!(f, "interrupted"),
         }
     }
 }

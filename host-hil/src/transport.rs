@@ -62,6 +62,11 @@ pub struct Transport {
     pub monitor: Option<MonitorTap>,
     /// Real time: the set-up of the loop threads (plant, in-process node, `hil controller`).
     pub rt: RtSettings,
+    /// Write frames.log into the run folder (`hil run --no-frames-log`: off).
+    pub frames_log: bool,
+    /// Write trace.csv into the run folder (`hil run --no-trace`: off; the figures are still
+    /// drawn from the rows kept for them).
+    pub trace: bool,
 }
 
 /// A live view's ends of a session: the frames of frames.log go to `frames`, the commands
@@ -100,6 +105,8 @@ impl Default for Transport {
             stop_on_fault: false,
             monitor: None,
             rt: RtSettings::default(),
+            frames_log: true,
+            trace: true,
         }
     }
 }
@@ -388,7 +395,7 @@ fn run_session_inner(
     latency: bool,
 ) -> Result<RunResult> {
     let realtime = tr.timing == TimingKind::Realtime;
-    let log_path = dir.map(|d| d.join("frames.log"));
+    let log_path = dir.filter(|_| tr.frames_log).map(|d| d.join("frames.log"));
     let iface = tr.iface.as_deref().unwrap_or("inproc");
     // Real time: frames.log is written by a thread of its own, the loop only queues frames.
     let log = if realtime {
@@ -396,10 +403,15 @@ fn run_session_inner(
     } else {
         FrameLog::create(log_path.as_deref(), iface)
     }
-    .with_context(|| format!("creating {}", log_path.unwrap_or_default().display()))?;
+    .with_context(|| {
+        format!(
+            "creating {}",
+            log_path.clone().unwrap_or_default().display()
+        )
+    })?;
     let node_sched = Arc::default();
     let (bus, peer) = start_peer_with(tr, scn, dir, &node_sched)?;
-    let bus: Box<dyn Bus> = if dir.is_some() {
+    let bus: Box<dyn Bus> = if log_path.is_some() {
         Box::new(LoggedBus::new(bus, log.clone()))
     } else {
         bus
@@ -427,11 +439,20 @@ fn run_session_inner(
     if let Some(m) = &tr.monitor {
         link.set_commands(m.commands.clone());
     }
+    // A signal (`crate::interrupt`) ends the run once the cycle's row is handed on: the
+    // session loop asks this sink once per cycle.
+    let mut sink = |row: &session::TraceRow| {
+        sink(row)?;
+        match crate::interrupt::requested() {
+            None => Ok(()),
+            Some(_) => Err(session::SessionError::Interrupted),
+        }
+    };
     let (res, plant_sched) = if realtime {
-        let (r, sched) = run_realtime(scn, &mut link, &tr.rt, sink, progress);
+        let (r, sched) = run_realtime(scn, &mut link, &tr.rt, &mut sink, progress);
         (r, Some(sched))
     } else {
-        (session::run_with(scn, &mut link, sink, progress), None)
+        (session::run_with(scn, &mut link, &mut sink, progress), None)
     };
     let mut res = res.map_err(|e| anyhow::anyhow!("{e}"))?;
     name_first_cause(&mut res, link.stats());
