@@ -199,7 +199,10 @@ fn main() -> Result<()> {
             .collect();
         let lam_fail = group
             .iter()
-            .filter(|r| !(r.metric("contact_force_err_rms_n") <= 0.1))
+            .filter(|r| {
+                let x = r.metric("contact_force_err_rms_n");
+                x.is_nan() || x > 0.1
+            })
             .count();
         println!(
             "| {lo:.2}–{hi:.2} N | {} | {:.1} % | {} |",
