@@ -87,7 +87,7 @@ fn main() -> Result<()> {
         ("typical encoders only", encoders_only),
         ("typical force sensors only", forces_only),
     ];
-    println!("| sensors | pos max | λ RMS | u total variation, worst joint | u RMS | largest one-cycle change of u | largest |u| |");
+    println!("| sensors | pos max | λ RMS | u total variation, worst joint | u RMS | largest one-cycle change of u | largest \\|u\\| |");
     println!("|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for (name, sensors) in models {
@@ -108,7 +108,7 @@ fn main() -> Result<()> {
     out.insert("sensor_models".into(), json!(rows));
 
     // 2. Headroom.
-    println!("\n| torque headroom | campaign pass, ideal | runs ended by a fault | default run: pos max | λ RMS | largest |u| | u TV | with `typical`: largest |u| | u TV |");
+    println!("\n| torque headroom | campaign pass, ideal | runs ended by a fault | default run: pos max | λ RMS | largest \\|u\\| | u TV | with `typical`: largest \\|u\\| | u TV |");
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     let mut fig = Vec::new();

@@ -208,7 +208,7 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
             DU_MAX_FRAC * u_max,
         ),
         (
-            "largest motor torque |u|",
+            "largest motor torque \\|u\\|",
             |m| m.u_peak_nm,
             &nm,
             format!("< {}", nm(U_PEAK_FRAC * u_max)),
@@ -239,11 +239,10 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     )
 }
 
-/// Writes the campaign table from the summaries of seed 1 (`s1`) and seed 2 (`s2`), as
-/// `hil campaign` writes them (summary.json).
+/// Writes the campaign table from the summaries of `hil campaign` (summary.json): columns
+/// (label, summary, case "on"/"off"), rows the pass rates, faults, effort and on-versus-off.
 pub fn write_campaign_table(
-    s1: &serde_json::Value,
-    s2: &serde_json::Value,
+    cols: &[(&str, &serde_json::Value, &str)],
     w: &mut dyn Write,
 ) -> fmt::Result {
     let get = |v: &serde_json::Value, path: &[&str]| {
@@ -253,31 +252,37 @@ pub fn write_campaign_table(
     };
     // Pass rates of 200 draws step by 0.5 %: one decimal.
     let pct = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{:.1} %", 100.0 * x));
-    let draws = get(s1, &["draws"]).unwrap_or(0.0);
-    writeln!(
-        w,
-        "| {draws} draws, thresholds of the table above | on, seed 1 | on, seed 2 | off, seed 1 |"
-    )?;
-    writeln!(w, "|---|---|---|---|")?;
-    let rate = |v: &serde_json::Value, case: &str, t: Option<&str>| match t {
-        None => get(v, &[case, "pass_rate"]),
-        Some(t) => get(v, &[case, "pass_rate_per_threshold", t]),
+    let draws = cols
+        .first()
+        .and_then(|c| get(c.1, &["draws"]))
+        .unwrap_or(0.0);
+    write!(w, "| {draws} draws, thresholds of the table above |")?;
+    for (label, _, _) in cols {
+        write!(w, " {label} |")?;
+    }
+    writeln!(w)?;
+    writeln!(w, "|---|{}", "---|".repeat(cols.len()))?;
+    let cells = |w: &mut dyn Write, label: &str, f: &dyn Fn(&serde_json::Value, &str) -> String| {
+        write!(w, "| {label} |")?;
+        for (_, v, case) in cols {
+            write!(w, " {} |", f(v, case))?;
+        }
+        writeln!(w)
     };
-    let row = |w: &mut dyn Write, label: &str, t: Option<&str>| {
-        writeln!(
-            w,
-            "| {label} | {} | {} | {} |",
-            pct(rate(s1, "on", t)),
-            pct(rate(s2, "on", t)),
-            pct(rate(s1, "off", t))
-        )
+    let rate = |t: Option<&'static str>| {
+        move |v: &serde_json::Value, case: &str| {
+            pct(match t {
+                None => get(v, &[case, "pass_rate"]),
+                Some(t) => get(v, &[case, "pass_rate_per_threshold", t]),
+            })
+        }
     };
-    row(w, "all five thresholds", None)?;
-    row(w, "max position error ≤ 1 mm", Some("pos_err_max_m"))?;
-    row(
+    cells(w, "all five thresholds", &rate(None))?;
+    cells(w, "max position error ≤ 1 mm", &rate(Some("pos_err_max_m")))?;
+    cells(
         w,
         "RMS contact-force error ≤ 0.1 N",
-        Some("contact_force_err_rms_n"),
+        &rate(Some("contact_force_err_rms_n")),
     )?;
     let faults = |v: &serde_json::Value, case: &str| {
         let counts = v.get(case).and_then(|c| c.get("fault_counts"));
@@ -295,38 +300,28 @@ pub fn write_campaign_table(
             list.join(", ")
         }
     };
-    writeln!(
-        w,
-        "| runs ended by a controller fault | {} | {} | {} |",
-        faults(s1, "on"),
-        faults(s2, "on"),
-        faults(s1, "off")
-    )?;
-    let lim = |v: &serde_json::Value, case: &str| {
-        let p = |q: &str| get(v, &[case, "metrics", "u_limited_frac", q]);
-        match (p("p50"), p("max")) {
-            (Some(a), Some(b)) => format!("{} (max {})", pct(Some(a)), pct(Some(b))),
-            _ => "–".into(),
+    cells(w, "runs ended by a controller fault", &faults)?;
+    let tv = |v: &serde_json::Value, case: &str| {
+        get(v, &[case, "metrics", "u_tv_nm_per_s", "p50"])
+            .map_or("–".into(), |x| format!("{} N·m/s", grouped(x)))
+    };
+    cells(w, "median total variation of u", &tv)?;
+    let peak = |v: &serde_json::Value, case: &str| {
+        get(v, &[case, "metrics", "u_peak_nm", "max"])
+            .map_or("–".into(), |x| format!("{} N·m", sig2(x)))
+    };
+    cells(w, "largest \\|u\\| of any draw", &peak)?;
+    let beats = |v: &serde_json::Value, case: &str| {
+        if case == "on" {
+            pct(get(v, &["on_beats_off_pos_err_rms_rate"]))
+        } else {
+            String::new()
         }
     };
+    cells(w, "on beats off in position RMS", &beats)?;
     writeln!(
         w,
-        "| median share of u at its limit | {} | {} | {} |",
-        lim(s1, "on"),
-        lim(s2, "on"),
-        lim(s1, "off")
-    )?;
-    let beats = |v: &serde_json::Value| pct(get(v, &["on_beats_off_pos_err_rms_rate"]));
-    writeln!(
-        w,
-        "| on beats off in position RMS | {} | {} | |",
-        beats(s1),
-        beats(s2)
-    )?;
-    writeln!(
-        w,
-        "\n(`docs/figures/campaign_summary.json` and `campaign_summary_seed2.json`, written by \
-         `scripts/update-figures`.)"
+        "\n(`docs/figures/campaign_summary*.json`, written by `scripts/update-figures`.)"
     )
 }
 
@@ -591,17 +586,29 @@ pub fn regenerate(root: &Path) -> Result<String> {
     let typ = read_metrics(&root.join("docs/figures/metrics_on_typical.json"))?;
     let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
     let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
+    let t1 = read_json(&root.join("docs/figures/campaign_summary_typical.json"))?;
+    let t2 = read_json(&root.join("docs/figures/campaign_summary_typical_seed2.json"))?;
+    let h1 = read_json(&root.join("docs/figures/campaign_summary_harsh.json"))?;
     let fw = read_json(&root.join("docs/figures/firmware_metrics.json"))?;
-    let lat = read_json(&root.join(LATENCY_FIGURES))?;
     let mut out = String::new();
     let run = |w: &mut dyn Write| write_table(&on, &typ, &off, w);
-    let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
-    let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
+    let campaign = |w: &mut dyn Write| {
+        write_campaign_table(
+            &[
+                ("on, ideal, seed 1", &s1, "on"),
+                ("on, ideal, seed 2", &s2, "on"),
+                ("on, `typical`, seed 1", &t1, "on"),
+                ("on, `typical`, seed 2", &t2, "on"),
+                ("on, `harsh`, seed 1", &h1, "on"),
+                ("off, ideal, seed 1", &s1, "off"),
+            ],
+            w,
+        )
+    };
     let firmware = |w: &mut dyn Write| write_firmware_table(&fw, w);
-    let sections: [(&'static str, &WriteSection); 4] = [
+    let sections: [(&'static str, &WriteSection); 3] = [
         (SECTION, &run),
         (CAMPAIGN_SECTION, &campaign),
-        (LATENCY_SECTION, &latency),
         (FIRMWARE_SECTION, &firmware),
     ];
     can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)

@@ -42,7 +42,7 @@ pub type MetricCol = (&'static str, fn(&Metrics) -> f64);
 
 /// The metrics written per run, in column order (wall time is left out: it would make equal
 /// campaigns differ).
-pub const METRICS: [MetricCol; 15] = [
+pub const METRICS: [MetricCol; 16] = [
     ("pos_err_max_m", |m| m.pos_err_max_m),
     ("pos_err_rms_m", |m| m.pos_err_rms_m),
     ("contact_force_err_max_n", |m| m.contact_force_err_max_n),
@@ -56,6 +56,7 @@ pub const METRICS: [MetricCol; 15] = [
     ("u_tv_nm_per_s", |m| m.u_tv_nm_per_s),
     ("du_max_nm", |m| m.du_max_nm),
     ("u_rms_nm", |m| m.u_rms_nm),
+    ("u_peak_nm", |m| m.u_peak_nm),
     ("steps", |m| m.steps as f64),
     ("sim_time_s", |m| m.sim_time_s),
 ];
