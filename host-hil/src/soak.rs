@@ -331,57 +331,132 @@ pub fn csv(s: &Soak) -> String {
     out
 }
 
-/// `soak.svg`: per window, the position error and contact-force error (matched), the torque's
-/// total variation, and the adaptive gains at the window's end, against the window's end time.
+/// `soak.svg`: per window (against its end time), the length-matched position and
+/// contact-force errors and the torque's total variation, each with the reference window's value
+/// (dashed) and the drift bound around it (dotted), and the adaptive gains at the window's end;
+/// every axis from 0, so a flat line is a flat metric.
 pub fn write_figure(path: &std::path::Path, s: &Soak) -> Result<(), Box<dyn std::error::Error>> {
-    use crate::plots::{panel_at, BLUE_C, GREEN_C, RED_C};
+    use crate::acceptance::SOAK_DRIFT_MAX;
+    use crate::plots::{BLUE_C, GREEN_C, RED_C};
     use plotters::prelude::*;
-    let root = SVGBackend::new(path, (900, 900)).into_drawing_area();
+    let root = SVGBackend::new(path, (900, 1000)).into_drawing_area();
     root.fill(&WHITE)?;
-    let areas = root.split_evenly((3, 1));
-    let at = |f: &dyn Fn(&Window) -> f64| -> Vec<(f64, f64)> {
-        s.windows.iter().map(|w| (w.t1_s / 60.0, f(w))).collect()
-    };
-    panel_at(
-        &areas[0],
-        "Tracking per window (medians of 15 s pieces)",
-        "t [min]",
-        "error",
-        &[
-            (
-                "max |e| [mm]",
-                BLUE_C,
-                at(&|w| w.matched.pos_err_max_m * 1e3),
-            ),
-            (
-                "RMS e_λ [0.1 N]",
-                RED_C,
-                at(&|w| w.matched.contact_force_err_rms_n * 10.0),
-            ),
-        ],
-    )?;
-    panel_at(
-        &areas[1],
-        "Motor torque per window (worst joint)",
-        "t [min]",
-        "TV of u [kN·m/s]",
-        &[(
-            "total variation",
-            BLUE_C,
-            at(&|w| w.matched.u_tv_nm_per_s / 1e3),
-        )],
-    )?;
-    panel_at(
-        &areas[2],
-        "Adaptive gains at each window's end",
-        "t [min]",
-        "â",
-        &[
-            ("â0 [m/s²]", BLUE_C, at(&|w| w.gains_end[0])),
-            ("â1 [1/s²]", RED_C, at(&|w| w.gains_end[1])),
-            ("â2 [1/m]", GREEN_C, at(&|w| w.gains_end[2])),
-        ],
-    )?;
+    let areas = root.split_evenly((4, 1));
+    let t_max = s.windows.last().map_or(1.0, |w| w.t1_s / 60.0);
+    type Get = fn(&Stats) -> f64;
+    let metric_panels: [(&str, &str, f64, Get); 3] = [
+        (
+            "Max position error per window (median of its 15 s pieces)",
+            "max |e| [mm]",
+            1e3,
+            |m| m.pos_err_max_m,
+        ),
+        (
+            "RMS contact-force error per window (median of its 15 s pieces)",
+            "RMS e_λ [N]",
+            1.0,
+            |m| m.contact_force_err_rms_n,
+        ),
+        (
+            "Total variation of u per window, worst joint",
+            "TV of u [N·m/s]",
+            1.0,
+            |m| m.u_tv_nm_per_s,
+        ),
+    ];
+    for (area, (title, y_desc, scale, get)) in areas.iter().zip(metric_panels) {
+        let r = get(&s.reference.whole) * scale;
+        let pts: Vec<(f64, f64)> = s
+            .windows
+            .iter()
+            .map(|w| (w.t1_s / 60.0, get(&w.matched) * scale))
+            .collect();
+        let y_max = pts
+            .iter()
+            .map(|p| p.1)
+            .fold(r * (1.0 + SOAK_DRIFT_MAX), f64::max)
+            * 1.25;
+        let mut c = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
+        c.configure_mesh()
+            .x_desc("end of window, t [min]")
+            .y_desc(y_desc)
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        c.draw_series(DashedLineSeries::new(
+            [(0.0, r), (t_max, r)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))?
+        .label(format!(
+            "t = {:.0}–{:.0} s (reference)",
+            s.reference.t0_s, s.reference.t1_s
+        ))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+        for k in [1.0 - SOAK_DRIFT_MAX, 1.0 + SOAK_DRIFT_MAX] {
+            c.draw_series(DashedLineSeries::new(
+                [(0.0, r * k), (t_max, r * k)],
+                2,
+                4,
+                BLACK.mix(0.5).stroke_width(1),
+            ))?;
+        }
+        c.draw_series(LineSeries::new(pts.iter().copied(), BLUE_C.stroke_width(2)))?
+            .label("each window")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE_C.stroke_width(2)));
+        c.draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE_C.filled())))?;
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()?;
+    }
+    let g_max = s
+        .windows
+        .iter()
+        .flat_map(|w| w.gains_end)
+        .fold(0.1, f64::max)
+        * 1.7;
+    let mut c = ChartBuilder::on(&areas[3])
+        .caption("Adaptive gains at each window's end", ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..t_max, 0.0..g_max)?;
+    c.configure_mesh()
+        .x_desc("end of window, t [min]")
+        .y_desc("â")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    for (i, (label, color)) in [
+        ("â0 [m/s²]", BLUE_C),
+        ("â1 [1/s²]", RED_C),
+        ("â2 [1/m]", GREEN_C),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let pts: Vec<(f64, f64)> =
+            std::iter::once((s.reference.t1_s / 60.0, s.reference.gains_end[i]))
+                .chain(s.windows.iter().map(|w| (w.t1_s / 60.0, w.gains_end[i])))
+                .collect();
+        c.draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+            });
+        c.draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+    }
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
     root.present()?;
     Ok(())
 }
