@@ -28,24 +28,23 @@ use crate::real::Real;
 use crate::trajectory::{blended, PhaseClock, RefSample, Sinusoid};
 use nalgebra::Vector2;
 
-/// Gains of the three steps. Paper values where the paper gives them (K = 10, K_FI = 20,
-/// Γ = 2, K_τ = 10); the others were chosen in the closed-loop runs reported in
-/// docs/results.md, each with its reason below.
+/// Gains of the three steps. Paper values where the paper gives them (K_FI = 20, Γ = 2,
+/// K_τ = 10); the others, and K, from the closed-loop runs of docs/results.md (the table of
+/// every default with its reason: docs/derivation.md §5). A key missing from a config file
+/// takes its default here, never a value that switches its term off.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct Gains {
-    /// Λ1 of the sliding surface, 1/s (`docs/derivation.md` §5: K = Λ1 = 10).
+    /// Λ1 of the sliding surface, 1/s (docs/derivation.md §5).
     pub lambda1_per_s: f32,
-    /// K, gain on s, 1/s (paper: 10).
+    /// K, gain on s, 1/s (paper: 10; docs/derivation.md §5).
     pub k_per_s: f32,
-    /// Integral term k_I of the position surface, 1/s² (`docs/derivation.md` §6: an integral term
-    /// brought the position error from about 0.65 mm to 0.2 mm).
+    /// Integral term k_I of the position surface, 1/s² (docs/derivation.md §6).
     pub ki_per_s2: f32,
-    /// Integral gain on the contact-force error, 1/s (λ responds algebraically to w, so a
-    /// proportional term closes an algebraic loop through the motor lag; integral only).
+    /// Integral gain on the contact-force error, 1/s (integral only: λ is algebraic in w).
     pub k_lambda_per_s: f32,
-    /// K_FI, integral gain on the internal-force error, 1/s (paper: 20; used in integral form).
+    /// K_FI, integral gain on the internal-force error, 1/s (paper: 20, in integral form).
     pub k_fi_per_s: f32,
     /// Γ of eq. (40), N·m (paper: 2).
     pub gamma_nm: f32,
@@ -61,14 +60,9 @@ pub struct Gains {
     pub p_tau_phi_nm_s: f32,
     /// Natural frequency of the τ_d command filter, rad/s.
     pub cmd_filter_rad_s: f32,
-    /// Bound A on the command filter's τ̈_c, N·m/s² (0: the linear filter alone). Small moves
-    /// see the linear filter; a backlash crossing (τ_d jumping ~1 N·m past a turning point)
-    /// accelerates at most A and brakes along √(A·|d|), so it never overshoots. 5 000 with the
-    /// torque headroom below, from the scan in docs/results.md ("Effort"): without a headroom
-    /// bound, 2 500 was the largest A that kept u off its limit (J̄_m·A ≈ 140 N·m) and 2 000
-    /// lost contact in draws with a stiff joint. Missing from a config file: 0 (the
-    /// configuration before this term existed).
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// Bound A on the command filter's τ̈_c, N·m/s² (0: the linear filter alone): small
+    /// moves see the linear filter, a backlash crossing accelerates at most A and brakes
+    /// along √(A·|d|) (docs/results.md, "Effort before the sensor work").
     pub cmd_accel_max_nm_s2: f32,
     /// Bound on the rate of change of the command filter's τ̈_c, N·m/s³ (0: none): u follows
     /// τ̈_c through J̄_m, so this bounds its change per period by J̄_m·J·dt.
@@ -76,87 +70,53 @@ pub struct Gains {
     /// Reversal rule of the inverse, N·m/s: τ_d reverses its direction only when the command's
     /// own rate ẇ_d (filtered over `wd_rate_tau_s`) points against it by more than this; while
     /// w_d lies behind ŵ without such a reversal, τ_d holds. 0: the direction follows the sign
-    /// of w_d − ŵ (with `reversal_band_nm`), which reverses on every wiggle of w_d and crossed
-    /// the backlash ~30 times a second per joint in the default run. 0.5 from the scan in
-    /// docs/results.md (0.5–2 equal within noise; above 5 the hold costs accuracy). Missing
-    /// from a config file: 0.
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// of w_d − ŵ (with `reversal_band_nm`), which reverses on every wiggle of w_d.
     pub reversal_rate_nm_s: f32,
     /// Torque headroom of the command filter: its acceleration is also bounded, per joint and
     /// step, so that the motor torque stays within this fraction of `u_max_nm` (u is affine in
-    /// τ̈_c, so the bound is exact up to the P_τ term's small slope). 0: no such bound. 0.9 from
-    /// the scan in docs/results.md (0.95 equal within a draw; it is what lets A be 5 000 with
-    /// u off its limit). Missing from a config file: 0.
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// τ̈_c, so the bound is exact up to the P_τ term's small slope). 0: no such bound. The
+    /// knee of the scan in docs/results.md ("Sensors and effort").
     pub u_headroom_frac: f32,
-    /// Time constant of the ẇ_d filter of the reversal rule, s (10 ms: 0.03 was no better).
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// Time constant of the ẇ_d filter of the reversal rule, s.
     pub wd_rate_tau_s: f32,
-    /// Reversal band of the hysteresis inverse, N·m: τ_d keeps its direction of motion and a
-    /// reversal is commanded only when w_d lies more than this beyond ŵ against it. Without it
-    /// the exact inverse flips between a small move and a jump past the turning point whenever
-    /// w_d wiggles around ŵ near a reversal, and u chatters into saturation. At 0 (the default
-    /// scenario's) the memory has no effect: the smallest move is toward w_d anyway
-    /// ([`Backlash::inverse`]).
+    /// Reversal band of the band rule (`reversal_rate_nm_s` = 0), N·m: a reversal is
+    /// commanded only when w_d lies more than this beyond ŵ against the direction of motion.
     pub reversal_band_nm: f32,
     /// Between reversals of the reversal rule τ_d moves in the rule's direction only.
     pub inverse_ratchet: bool,
     /// Adaptation rate κ of law (42).
     pub kappa: f32,
-    /// Boundary layer φ of ρ̂ and dead zone of the adaptation, m/s.
+    /// Boundary layer φ of ρ̂, m/s.
     pub phi_m_s: f32,
     /// Conditional integration, N·m: while any joint's command filter lags τ_d by more than
-    /// this (a backlash crossing in progress: its wrong-way dip of w is the model's, not an
-    /// error the loops can fix), the position, force and disturbance integrators hold. 0:
-    /// never. 0.2 from the scan in docs/results.md (0.1 holds too often, 0.3 is equal).
-    /// Missing from a config file: 0.
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// this (a backlash crossing in progress), the position, force and disturbance integrators
+    /// hold. 0: never.
     pub freeze_cross_nm: f32,
-    /// Time constant of the link-torque disturbance observer, s (0: off). The observer
-    /// estimates, per joint, f̂ = ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) from the measured wrist forces
-    /// (nominal D, C, G; q̈ from a filtered derivative of ẋ1) and adds it to w_d under
-    /// compensation: it lumps the joint disturbance, the mass error and the hysteresis
-    /// observer's own error. 30 ms from the scan in docs/results.md (50 ms: 2 more failing
-    /// draws in 50; 20 ms: equal). Missing from a config file: 0.
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// Time constant of the link-torque disturbance observer, s (0: off): per joint
+    /// f̂ = ŵ − (D q̈ + C q̇ + G + Jᵀ F_e) from the measured wrist forces, added to w_d under
+    /// compensation (docs/derivation.md §4).
     pub dob_tau_s: f32,
     /// The disturbance observer's filter as two first-order stages of `dob_tau_s / 2` each
     /// (`false`: one stage of `dob_tau_s`).
     pub dob_second_order: bool,
-    /// Dead zone of the adaptation (42), m/s (0: the boundary layer φ, as the paper). Apart
-    /// from φ so that the adaptive term acts against a disturbance the boundary layer would
-    /// hide: with both at 30 mm/s the gains never left 0 with an exact model. 5 mm/s from the
-    /// scan in docs/results.md. Missing from a config file: 0.
-    #[cfg_attr(feature = "serde", serde(default))]
+    /// Dead zone of the adaptation (42), m/s (0: the boundary layer φ, as the paper).
     pub adapt_deadzone_m_s: f32,
     /// Leakage σ of the adaptation, 1/s (0: none, law (42) as the paper): â decays toward 0
     /// at this rate while |s| is inside the dead zone.
     pub adapt_leak_per_s: f32,
     /// Projection bounds of â0 [m/s²], â1 [1/s²], â2 [1/m].
     pub a_max: [f32; 3],
-    /// Bound on the position integral ∫e, m·s (anti-windup). Measured largest |∫e| over 20 s
-    /// (the controller called directly, 2026-12-16): 0.0005 m·s compensated, 0.0041 m·s
-    /// uncompensated, the same with J_m ×0.7, K_m ×0.7 and ×1.4; 0.05 m·s is 12× that
-    /// (k_I·0.05 = 1.25 m/s² of command). Missing from a config file: the default.
-    #[cfg_attr(feature = "serde", serde(default = "default_e_int_max_m_s"))]
+    /// Bound on the position integral ∫e, m·s (anti-windup; 12× the largest |∫e| measured,
+    /// docs/results.md, "Faults").
     pub e_int_max_m_s: f32,
-    /// Bound on the force integrals ∫e_λ and ∫e_FI, N·s (anti-windup). Measured largest
-    /// |∫e_λ| in the same runs: 0.16 N·s compensated, 0.98 N·s uncompensated (|∫e_FI| ≤
-    /// 0.39 N·s); 10 N·s is 10× that, a correction of k·10 = 200 N (20 λ_d). Missing from a
-    /// config file: the default.
-    #[cfg_attr(feature = "serde", serde(default = "default_force_int_max_n_s"))]
+    /// Bound on the force integrals ∫e_λ and ∫e_FI, N·s (anti-windup; 10× the largest
+    /// measured).
     pub force_int_max_n_s: f32,
     /// Bound on the command filter's τ_c and on the disturbance observer's f̂, N·m: the
-    /// default motor limit `u_max_nm` (in steady state the transmission carries u, so a
-    /// larger τ_c cannot be held). Measured largest |τ_c|: 14.6 N·m compensated, 16.7
-    /// uncompensated, 20.8 with K_m ×0.7; |f̂| ≤ 22.9 N·m (K_m ×0.7). Missing: the default.
-    #[cfg_attr(feature = "serde", serde(default = "default_tau_c_max_nm"))]
+    /// default motor limit (in steady state the transmission carries u).
     pub tau_c_max_nm: f32,
-    /// Bound on the command filter's rate τ̇_c, N·m/s: above the peak rate of the linear
-    /// filter's answer to a full-range step 2·u_max (2·200·ω_f/e ≈ 22 000 at ω_f = 150 rad/s,
-    /// rounded down to 20 000), so it cuts no response to a command inside ±u_max. Measured
-    /// largest |τ̇_c|: 78 N·m/s (default, both), 5 400 in a J_m ×2 blow-up. Missing: the default.
-    #[cfg_attr(feature = "serde", serde(default = "default_tau_c_rate_max_nm_s"))]
+    /// Bound on the command filter's rate τ̇_c, N·m/s: above the linear filter's peak rate for
+    /// a full-range step (2·u_max·ω_f/e), so it cuts no response to a command inside ±u_max.
     pub tau_c_rate_max_nm_s: f32,
 }
 
@@ -164,7 +124,7 @@ pub struct Gains {
 /// ([`crate::estimator`], `docs/derivation.md` §4 "Estimation").
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct EstimatorConfig {
     /// Velocities (and the angles the law uses) from the observers (`true`) or the measured
     /// q̇, q̇_m as they arrive (`false`: exact only with ideal sensors).

@@ -556,6 +556,23 @@ impl LinkStats {
     }
 }
 
+/// The reject reasons [`CanLink`] counts by name (others are decode errors, by their `Debug`).
+const STATIC_REJECT_REASONS: [&str; 5] = [
+    "CycleMismatch",
+    "UnexpectedFrame",
+    "Repeated",
+    "WrongSequence",
+    "BadCrc",
+];
+
+/// The reject counts that are not zero.
+fn nonzero(m: &BTreeMap<String, u64>) -> BTreeMap<String, u64> {
+    m.iter()
+        .filter(|(_, &n)| n > 0)
+        .map(|(k, &n)| (k.clone(), n))
+        .collect()
+}
+
 fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
     // Look up before inserting: `entry` would allocate the key on every frame.
     match m.get_mut(k) {
@@ -636,7 +653,16 @@ impl CanLink {
                 .iter()
                 .map(|k| (k.id(), E2eChecker::new(*k)))
                 .collect(),
-            stats: LinkStats::default(),
+            stats: LinkStats {
+                // The reasons a frame can be rejected for without a decode error, counted from
+                // 0 so that the first of them allocates no key in the loop (a real-time cycle
+                // allocates nothing; the zeros are left out of metrics.json).
+                rejected: STATIC_REJECT_REASONS
+                    .iter()
+                    .map(|r| (r.to_string(), 0))
+                    .collect(),
+                ..LinkStats::default()
+            },
             last: Reply::default(),
             consecutive_misses: 0,
             t0: Instant::now(),
@@ -1216,7 +1242,7 @@ impl CanLink {
             "frames_total".into(),
             json!(total_tx + total_rx + total_rej),
         );
-        m.insert("frames_rejected".into(), json!(s.rejected));
+        m.insert("frames_rejected".into(), json!(nonzero(&s.rejected)));
         m.insert("frames_rejected_total".into(), json!(total_rej));
         m.insert("deadline_misses".into(), json!(s.deadline_misses));
         m.insert("plant_overruns".into(), json!(s.plant_overruns));
@@ -1372,7 +1398,7 @@ mod tests {
             "{:?}",
             s.rejected
         );
-        assert_eq!(s.rejected.len(), 1, "{:?}", s.rejected);
+        assert_eq!(nonzero(&s.rejected).len(), 1, "{:?}", s.rejected);
         assert_eq!(s.rx.get(FrameKind::TorqueCmd), 301);
         assert_eq!(s.deadline_misses, 0);
     }

@@ -141,10 +141,8 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
     assert!(stderr(&o).contains("durashun_s"), "{}", stderr(&o));
 
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    v["controller"]["gains"]
-        .as_object_mut()
-        .unwrap()
-        .remove("k_tau");
+    // A plant key has no default (a gains key takes its default: tests/config_defaults.rs).
+    v["plant"].as_object_mut().unwrap().remove("km_nm_rad");
     let missing = a.join("missing.json");
     std::fs::write(&missing, v.to_string()).unwrap();
     let o = hil(&[
@@ -156,7 +154,7 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
         tmp("cfg-d").to_str().unwrap(),
     ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("k_tau"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("km_nm_rad"), "{}", stderr(&o));
     for d in [a, b] {
         let _ = std::fs::remove_dir_all(d);
     }
