@@ -89,6 +89,13 @@ fn running_the_image_passes_on_the_firmwares_output_and_exit_code() {
     let image = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/firmware/qemu.elf");
     let qemu = Command::new("qemu-system-arm").arg("--version").output();
     if !image.is_file() || !qemu.is_ok_and(|o| o.status.success()) {
+        // scripts/test builds the image and installs QEMU before the workspace's tests: in CI
+        // a missing one is a failure, not a skip.
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI: needs {} and qemu-system-arm (scripts/test provides both)",
+            image.display()
+        );
         eprintln!("skipped: needs {} and qemu-system-arm", image.display());
         return;
     }

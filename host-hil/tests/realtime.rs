@@ -90,6 +90,10 @@ fn a_real_time_session_in_process_completes_under_sched_fifo() {
     );
     if !granted {
         assert!(err.contains("real-time set-up not fully granted"), "{err}");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI runs as root: SCHED_FIFO must be granted there"
+        );
         eprintln!(
             "skipped the deadline assertions: SCHED_FIFO is not granted here (not root, no \
              CAP_SYS_NICE, no RLIMIT_RTPRIO); CI runs as root"

@@ -56,6 +56,11 @@ fn first_five_seconds_match_the_recorded_trace() {
     assert!(res.error.is_none(), "{:?}", res.error);
     let got = rows(&res);
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
+        // In CI a regenerated trace would pass whatever the loop does.
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "UPDATE_GOLDEN is set in CI: the golden trace would not be checked"
+        );
         let mut s = String::from(HEADER);
         s.push('\n');
         for r in &got {
