@@ -26,3 +26,72 @@ fn vcan_doc_real_time_table_is_the_generated_one() {
          update_readme` (scripts/latency-figures does)"
     );
 }
+
+/// README.md holds no measured figure outside its generated tables: every number in its prose
+/// is a fact of the scenario or a name, each in this list with where it is defined. A
+/// measurement typed into README by hand goes stale; this test catches it.
+#[test]
+fn readme_prose_has_no_hand_written_figures() {
+    // (token, where the fact lives)
+    const ALLOWED: [(&str, &str); 19] = [
+        ("0.3–0.5", "plant.disturbance.amp_nm of the default scenario"),
+        ("1", "1 ms: the control period (plant.dt_s)"),
+        ("14", "the plant's 14 states (host-hil/src/plant.rs)"),
+        ("15", "15 %: the nominal model's mass error (ControllerConfig::default)"),
+        ("2-link", "the arms (docs/derivation.md §1)"),
+        ("20", "20 s: Scenario::default().duration_s"),
+        ("200", "200 draws: campaign::DEFAULT_DRAWS"),
+        ("5", "t ≥ 5 s: Scenario::default().settle_s"),
+        ("Cortex-M4F", "a name"),
+        ("E2E,", "a name"),
+        ("RK4,", "a name"),
+        ("STM32G474,", "a name"),
+        ("can0", "a name"),
+        ("can0,", "a name"),
+        ("f32", "a type"),
+        ("f32,", "a type"),
+        ("f32/f64", "types"),
+        ("vcan0", "a name"),
+        ("vcan0,", "a name"),
+    ];
+    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let text = std::fs::read_to_string(root.join("README.md")).unwrap();
+    // Outside the generated blocks, code blocks and code spans.
+    let mut prose = String::new();
+    let mut in_generated = false;
+    let mut in_code = false;
+    for line in text.lines() {
+        if line.starts_with("<!-- generated:") {
+            in_generated = true;
+        } else if line.starts_with("<!-- end generated:") {
+            in_generated = false;
+            continue;
+        }
+        if line.starts_with("```") {
+            in_code = !in_code;
+            continue;
+        }
+        if in_generated || in_code {
+            continue;
+        }
+        let mut span = false;
+        for c in line.chars() {
+            if c == '`' {
+                span = !span;
+            } else if !span {
+                prose.push(c);
+            }
+        }
+        prose.push('\n');
+    }
+    let bad: Vec<&str> = prose
+        .split(|c: char| c.is_whitespace() || c == '|' || c == '(' || c == ')')
+        .filter(|t| t.chars().any(|c| c.is_ascii_digit()))
+        .filter(|t| !ALLOWED.iter().any(|(a, _)| a == t))
+        .collect();
+    assert!(
+        bad.is_empty(),
+        "README.md has numbers outside its generated tables: {bad:?}; generate them \
+         (host-hil/src/readme.rs) or, for a fact of the scenario, allow it here with its source"
+    );
+}
