@@ -9,7 +9,6 @@
 //! - [`e2e`]: alive counters and the receiver-side [`E2eChecker`].
 //! - [`crc`]: CRC-8/SAE-J1850 over data ID and payload.
 //! - [`bus_load`]: worst-case bus load computed from the table.
-//! - [`doc_tables`]: the signal and bus-load tables of `docs/protocol.md`, from the table.
 //! - [`codes`]: wire enums and error codes.
 //! - [`uart`]: framing of CAN FD frames over a byte stream (the QEMU board's UART).
 //!
@@ -64,7 +63,6 @@ pub mod bus_load;
 pub mod codes;
 pub mod crc;
 pub mod dbc;
-pub mod doc_tables;
 pub mod e2e;
 pub mod field;
 pub mod frames;

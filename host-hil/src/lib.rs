@@ -17,7 +17,6 @@ pub mod output;
 pub mod plant;
 pub mod plots;
 pub mod qemu;
-pub mod readme;
 pub mod replay;
 pub mod report;
 pub mod rng;

@@ -1,6 +1,6 @@
 //! The generated tables of `docs/protocol.md` are what the frame table gives today.
 
-use can_protocol::doc_tables::{regenerate, RegenerateError};
+use xtask::protocol_tables::{regenerate, RegenerateError};
 
 const DOC: &str = include_str!("../../docs/protocol.md");
 
@@ -15,7 +15,7 @@ fn protocol_md_tables_are_the_generated_ones() {
     assert!(
         fresh == DOC,
         "docs/protocol.md's generated tables are stale: run \
-         `cargo run -p can-protocol --example doc_tables -- --write` (or scripts/update-figures)"
+         `cargo xtask docs` (or scripts/update-figures)"
     );
 }
 

@@ -1,19 +1,19 @@
 //! README.md's table of the default run ("What the run shows"), generated from the recorded
 //! metrics of that run (`docs/figures/metrics_{on,off}.json`, which `scripts/update-figures`
-//! writes) and the acceptance thresholds of [`crate::acceptance`], between the markers
+//! writes) and the acceptance thresholds of [`host_hil::acceptance`], between the markers
 //! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`; and its table of
 //! the default campaign ("Robustness", markers `campaign`) from the recorded summaries of seeds
 //! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`); and its
 //! table of the firmware's cost (markers `firmware-cost`) from a recorded QEMU run
 //! (`docs/figures/firmware_metrics.json`).
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
-//! `cargo run -p host-hil --example update_readme` rewrites it.
+//! `cargo xtask docs` rewrites it.
 
-use crate::acceptance::{
+use anyhow::{anyhow, Context, Result};
+use host_hil::acceptance::{
     Bound, CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
 };
-use crate::session::Metrics;
-use anyhow::{anyhow, Context, Result};
+use host_hil::session::Metrics;
 use std::fmt::{self, Write};
 use std::path::Path;
 
@@ -99,7 +99,7 @@ type EffortRow<'a> = (
 
 /// The torque limit of the default controller, N·m (the table is of the default scenario).
 fn u_max_nm() -> f64 {
-    f64::from(ctrl_core::ControllerConfig::default().u_max_nm)
+    f64::from(host_hil::session::Scenario::default().controller.u_max_nm)
 }
 
 /// Writes the table (header, rows, source line): compensation on with ideal sensors (`on`) and
@@ -611,7 +611,7 @@ pub fn regenerate(root: &Path) -> Result<String> {
         (CAMPAIGN_SECTION, &campaign),
         (FIRMWARE_SECTION, &firmware),
     ];
-    can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
+    crate::protocol_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
     Ok(out)
 }
@@ -626,7 +626,7 @@ pub fn regenerate_vcan_doc(root: &Path) -> Result<String> {
     let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
     let sections: [(&'static str, &WriteSection); 1] = [(LATENCY_SECTION, &latency)];
     let mut out = String::new();
-    can_protocol::doc_tables::splice_sections(&doc, &sections, &mut out)
+    crate::protocol_tables::splice_sections(&doc, &sections, &mut out)
         .map_err(|e| anyhow!("{VCAN_DOC}: {e:?}"))?;
     Ok(out)
 }

@@ -1,12 +1,14 @@
 //! The Markdown tables of `docs/protocol.md` ("Signal tables", "Bus load"), generated from the
 //! frame table so that the document cannot drift from the code. Each table sits between
 //! `<!-- generated: NAME -->` and `<!-- end generated: NAME -->` markers; the test
-//! `can-protocol/tests/doc_tables.rs` fails when the text between them is not what these
-//! functions write, and `cargo run -p can-protocol --example doc_tables -- --write` (called by
-//! `scripts/update-figures`) rewrites it.
+//! `xtask/tests/docs.rs` (and `cargo xtask check-docs`) fails when the text between them is not
+//! what these functions write, and `cargo xtask docs` (called by `scripts/update-figures`)
+//! rewrites it.
 
-use crate::bus_load::{budget, control_path_with_events, worst_cycle, worst_cycle_with_events};
-use crate::{Schedule, Sender, SignalKind, DEFS};
+use can_protocol::bus_load::{
+    budget, control_path_with_events, worst_cycle, worst_cycle_with_events,
+};
+use can_protocol::{Schedule, Sender, SignalKind, DEFS};
 use core::fmt::{self, Write};
 
 /// Writes one generated section.

@@ -6,24 +6,23 @@ use std::path::Path;
 #[test]
 fn readme_run_table_is_the_generated_one() {
     let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    let fresh = host_hil::readme::regenerate(root).expect("README.md has the markers");
+    let fresh = xtask::readme::regenerate(root).expect("README.md has the markers");
     let now = std::fs::read_to_string(root.join("README.md")).unwrap();
     assert!(
         fresh == now,
-        "README.md's run table is stale: run `cargo run -p host-hil --example update_readme` \
-         (scripts/update-figures does)"
+        "README.md's run table is stale: run `cargo xtask docs` (scripts/update-figures does)"
     );
 }
 
 #[test]
 fn vcan_doc_real_time_table_is_the_generated_one() {
     let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    let fresh = host_hil::readme::regenerate_vcan_doc(root).expect("docs/vcan.md has the markers");
-    let now = std::fs::read_to_string(root.join(host_hil::readme::VCAN_DOC)).unwrap();
+    let fresh = xtask::readme::regenerate_vcan_doc(root).expect("docs/vcan.md has the markers");
+    let now = std::fs::read_to_string(root.join(xtask::readme::VCAN_DOC)).unwrap();
     assert!(
         fresh == now,
-        "docs/vcan.md's real-time table is stale: run `cargo run -p host-hil --example \
-         update_readme` (scripts/latency-figures does)"
+        "docs/vcan.md's real-time table is stale: run `cargo xtask docs` \
+         (scripts/latency-figures does)"
     );
 }
 
@@ -34,10 +33,16 @@ fn vcan_doc_real_time_table_is_the_generated_one() {
 fn readme_prose_has_no_hand_written_figures() {
     // (token, where the fact lives)
     const ALLOWED: [(&str, &str); 19] = [
-        ("0.3–0.5", "plant.disturbance.amp_nm of the default scenario"),
+        (
+            "0.3–0.5",
+            "plant.disturbance.amp_nm of the default scenario",
+        ),
         ("1", "1 ms: the control period (plant.dt_s)"),
         ("14", "the plant's 14 states (host-hil/src/plant.rs)"),
-        ("15", "15 %: the nominal model's mass error (ControllerConfig::default)"),
+        (
+            "15",
+            "15 %: the nominal model's mass error (ControllerConfig::default)",
+        ),
         ("2-link", "the arms (docs/derivation.md §1)"),
         ("20", "20 s: Scenario::default().duration_s"),
         ("200", "200 draws: campaign::DEFAULT_DRAWS"),
