@@ -41,16 +41,10 @@ pub fn record(t_s: f64, iface: &str, frame: &RawFrame) -> CanDumpRecord {
     }
 }
 
-/// Write the log line of `frame` at `t_s` on `iface` (with its newline), in one write: into a
-/// buffered file, a log then ends on a whole line wherever the process stops.
-pub fn write_line<W: std::io::Write>(
-    w: &mut W,
-    t_s: f64,
-    iface: &str,
-    frame: &RawFrame,
-) -> std::io::Result<()> {
-    let line = format!("{}\n", record(t_s, iface, frame));
-    w.write_all(line.as_bytes())
+/// The log line of `frame` at `t_s` on `iface`, with its newline: written in one piece
+/// ([`crate::output::LineFile`]), a log ends on a whole line wherever the process stops.
+pub fn line(t_s: f64, iface: &str, frame: &RawFrame) -> String {
+    format!("{}\n", record(t_s, iface, frame))
 }
 
 /// Read a candump log. Lines that are not frames of this protocol's kind (remote and error
@@ -89,9 +83,7 @@ mod tests {
     #[test]
     fn a_line_is_candump_fd_format_and_reads_back() {
         let f = RawFrame::new(can_protocol::StandardId::new(0x101).unwrap(), &[0xAB; 24]).unwrap();
-        let mut buf = Vec::new();
-        write_line(&mut buf, 1.234567, "vcan0", &f).unwrap();
-        let s = String::from_utf8(buf).unwrap();
+        let s = line(1.234567, "vcan0", &f);
         // candump -l writes the FD flags nibble: BRS (1) | FDF (4).
         assert_eq!(s, format!("(1.234567) vcan0 101##5{}\n", "AB".repeat(24)));
         let dir = std::env::temp_dir().join(format!("candump-test-{}", std::process::id()));

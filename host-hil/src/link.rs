@@ -12,7 +12,6 @@ use can_protocol::{
     TxCounter,
 };
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::time::{Duration, Instant};
 
 /// How the plant and the controller keep time.
@@ -101,7 +100,7 @@ pub const FRAME_QUEUE: usize = 65_536;
 
 /// The file behind a [`FrameLog`].
 struct LogFile {
-    out: std::io::BufWriter<std::fs::File>,
+    out: crate::output::LineFile,
     path: std::path::PathBuf,
     iface: String,
     now_s: f64,
@@ -145,7 +144,7 @@ impl Tap {
 impl LogFile {
     fn open(p: &std::path::Path, iface: &str) -> std::io::Result<Self> {
         Ok(LogFile {
-            out: std::io::BufWriter::new(std::fs::File::create(p)?),
+            out: crate::output::LineFile::create(p)?,
             path: p.to_path_buf(),
             iface: iface.to_string(),
             now_s: 0.0,
@@ -158,7 +157,10 @@ impl LogFile {
         if self.error.is_some() {
             return;
         }
-        if let Err(e) = crate::candump::write_line(&mut self.out, t_s, &self.iface, f) {
+        if let Err(e) = self
+            .out
+            .write_line(crate::candump::line(t_s, &self.iface, f).as_bytes())
+        {
             self.error = Some(e.to_string());
         }
         if let Some(tap) = &mut self.tap {

@@ -125,6 +125,53 @@ pub fn metrics_json(res: &RunResult) -> serde_json::Value {
     v
 }
 
+/// A file written a whole line at a time through a buffer, which stops at its first error:
+/// the buffer is then dropped unwritten and the file closed, so nothing reaches the file
+/// after a write that failed half-way (a full disk) and [`cut_to_whole_lines`] afterwards is
+/// final. A plain `BufWriter` would write its rest when dropped, after the cut.
+pub struct LineFile {
+    out: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl LineFile {
+    /// Create (or truncate) `path`.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        Ok(Self {
+            out: Some(std::io::BufWriter::new(std::fs::File::create(path)?)),
+        })
+    }
+
+    /// Buffer or write `line` (with its newline) in one piece. After an error every call
+    /// fails.
+    pub fn write_line(&mut self, line: &[u8]) -> std::io::Result<()> {
+        let r = match &mut self.out {
+            Some(out) => out.write_all(line),
+            None => return Err(Self::closed()),
+        };
+        r.inspect_err(|_| self.abandon())
+    }
+
+    /// Write what the buffer holds. After an error every call fails.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        let r = match &mut self.out {
+            Some(out) => out.flush(),
+            None => return Err(Self::closed()),
+        };
+        r.inspect_err(|_| self.abandon())
+    }
+
+    fn abandon(&mut self) {
+        if let Some(out) = self.out.take() {
+            // Unwritten bytes are dropped with the buffer; the file is closed.
+            drop(out.into_parts());
+        }
+    }
+
+    fn closed() -> std::io::Error {
+        std::io::Error::other("an earlier write to this file failed")
+    }
+}
+
 /// Points per figure curve: a trace of N rows keeps every ⌊N / FIG_POINTS⌋-th row for the
 /// figures (20 000 rows → 2 000 points), the same rows `plots` picks from a whole trace.
 pub const FIG_POINTS: u64 = 2000;
@@ -135,7 +182,7 @@ pub const FIG_POINTS: u64 = 2000;
 /// keeps those rows. A write error names the file.
 pub struct TraceFile {
     path: PathBuf,
-    out: Option<std::io::BufWriter<std::fs::File>>,
+    out: Option<LineFile>,
     stride: u64,
     k: u64,
     kept: Vec<TraceRow>,
@@ -146,10 +193,9 @@ impl TraceFile {
     pub fn create(path: Option<&Path>, steps: u64) -> Result<Self> {
         let out = match path {
             Some(p) => {
-                let f = std::fs::File::create(p)
+                let mut out = LineFile::create(p)
                     .with_context(|| format!("cannot create {}", p.display()))?;
-                let mut out = std::io::BufWriter::new(f);
-                out.write_all(format!("{TRACE_HEADER}\n").as_bytes())
+                out.write_line(format!("{TRACE_HEADER}\n").as_bytes())
                     .with_context(|| format!("writing {}", p.display()))?;
                 Some(out)
             }
@@ -176,7 +222,7 @@ impl TraceFile {
         if let Some(out) = &mut self.out {
             let mut line = row.csv();
             line.push('\n');
-            if let Err(e) = out.write_all(line.as_bytes()) {
+            if let Err(e) = out.write_line(line.as_bytes()) {
                 return Err(self.io_error(e));
             }
         }
@@ -482,6 +528,22 @@ pub fn lock_owner(dir: &Path) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_line_file_stops_at_its_first_error_and_writes_nothing_after_it() {
+        // /dev/full fails every write with ENOSPC, as a full disk does.
+        let Ok(mut f) = LineFile::create(Path::new("/dev/full")) else {
+            return;
+        };
+        // Small lines are buffered; the first flush meets the full disk.
+        f.write_line(b"a,b\n").unwrap();
+        let e = f.flush().unwrap_err();
+        assert_eq!(e.raw_os_error(), Some(28), "{e}"); // ENOSPC
+                                                       // From then on the file is closed: its buffer was dropped, not written later.
+        let e = f.write_line(b"c,d\n").unwrap_err();
+        assert!(e.to_string().contains("earlier write"), "{e}");
+        assert!(f.flush().is_err());
+    }
 
     #[test]
     fn an_atomic_write_that_fails_leaves_the_file_as_it_was_and_no_temporary() {

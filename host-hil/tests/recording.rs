@@ -152,7 +152,7 @@ fn decode_flags_damaged_repeated_and_sna_frames() {
     let bad = RawFrame::new(tel.id(), &data).unwrap();
     let mut log = Vec::new();
     for (t, f) in [(0.0, tel), (0.001, tel), (0.002, bad)] {
-        candump::write_line(&mut log, t, "vcan0", &f).unwrap();
+        log.extend_from_slice(candump::line(t, "vcan0", &f).as_bytes());
     }
     std::fs::write(d.join("frames.log"), log).unwrap();
     let out = d.join("s.csv");
