@@ -103,7 +103,7 @@ impl EsoGains {
                 break;
             }
         }
-        [p[0][0], p[1][1], p[2][2]].map(|v| v.sqrt())
+        [p[0][0], p[1][1], p[2][2]].map(|v| v.sqrt_l())
     }
 
     /// [`EsoGains::noise_gains`]' velocity entry, 1/s: σ(ω̂) per unit σ of the angle.
