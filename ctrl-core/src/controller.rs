@@ -26,7 +26,7 @@ use crate::model::{
 };
 use crate::real::Real;
 use crate::trajectory::{blended, PhaseClock, RefSample, Sinusoid};
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 
 /// Gains of the three steps. Paper values where the paper gives them (K = 10, K_FI = 20,
 /// Γ = 2, K_τ = 10); the others were chosen in the closed-loop runs reported in
@@ -486,22 +486,36 @@ impl Derived {
     }
 }
 
+/// Terms of no arm (`Controller::arms` before the first sample).
+const ARM_TERMS_ZERO: ArmTerms<f32> = ArmTerms {
+    j: Matrix2::new(0.0, 0.0, 0.0, 0.0),
+    j_inv: Matrix2::new(0.0, 0.0, 0.0, 0.0),
+    d: Matrix2::new(0.0, 0.0, 0.0, 0.0),
+    c_qd: Vector2::new(0.0, 0.0),
+    g: Vector2::new(0.0, 0.0),
+    jd_qd: Vector2::new(0.0, 0.0),
+};
+
 /// Wrist position from the arm's terms: the first column of J_e is (−(y − y_b), x − x_b), so
 /// forward kinematics needs no trigonometry of its own.
 fn wrist(arm: &ArmParams<f32>, t: &ArmTerms<f32>) -> Vector2<f32> {
     Vector2::new(arm.base_m[0] + t.j[(1, 0)], arm.base_m[1] - t.j[(0, 0)])
 }
 
-/// Work of the coming step done ahead from one arm's joint sample ([`Controller::prepare_arm`]).
+/// One arm's share of the coming step ([`Controller::arm_work`]): done ahead from its joint
+/// sample ([`Controller::prepare_arm`]) or by the step itself. The arm's terms are in
+/// `Controller::arms`, where the step reads them.
 #[derive(Clone, Copy, Debug)]
 struct Prepared {
-    /// Bit patterns of the sample (q, q̇, q_m, q̇_m) the work below was done for; `None`:
+    /// Bit patterns of the sample (q, q̇, q_m, q̇_m) the work below was done for ahead; `None`:
     /// nothing prepared (or already used: every step clears it).
     key: Option<[u32; 8]>,
-    /// The sample itself.
+    /// The sample as the law uses it (motors from their observers, link velocities from the
+    /// object observer once both arms are in).
     sample: ArmSample,
-    /// The arm's terms at (q, q̇); `None` where the Jacobian is singular.
-    terms: Option<ArmTerms<f32>>,
+    /// Whether the arm's terms (`Controller::arms`) could be built: `false` where the Jacobian
+    /// is singular.
+    regular: bool,
     /// The hysteresis observer of the arm's joints advanced to the sample's τ (and the τ it
     /// was advanced to); `None` before the first step (whose start sets ŵ from the static
     /// state instead).
@@ -521,7 +535,7 @@ impl Prepared {
             qm_rad: [0.0; 2],
             qmd_rad_s: [0.0; 2],
         },
-        terms: None,
+        regular: false,
         w_hat_nm: None,
         motor: [Eso::at_rest(0.0); 2],
         t_us: 0,
@@ -549,6 +563,9 @@ fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2], qmd: [f32; 2]) -> [u32; 8
 /// arm. With both arms' samples and the time it can be done ahead of the `Forces` frame.
 #[derive(Clone, Copy, Debug)]
 struct Kinematic {
+    /// The transmission torques τ = K_m·(q_m − q) and their rates τ̇ of the step's sample.
+    tau_nm: [f32; 4],
+    tau_dot_nm_s: [f32; 4],
     /// Object position and velocity (arm 1's wrist).
     x: Vector2<f32>,
     xd: Vector2<f32>,
@@ -575,6 +592,8 @@ struct Kinematic {
 
 impl Kinematic {
     const ZERO: Self = Self {
+        tau_nm: [0.0; 4],
+        tau_dot_nm_s: [0.0; 4],
         x: Vector2::new(0.0, 0.0),
         xd: Vector2::new(0.0, 0.0),
         target: RefSample {
@@ -645,8 +664,13 @@ pub struct Controller {
     dob_stage_nm: [f32; 4],
     /// A crossing was in progress at the end of the last step.
     crossing: bool,
-    /// Per arm, what [`Controller::prepare_arm`] did ahead of the coming step.
+    /// Per arm, its share of the coming step ([`Controller::arm_work`]), done ahead by
+    /// [`Controller::prepare_arm`] or by the step.
     prep: [Prepared; 2],
+    /// The arms' terms of the coming step (valid where `prep[k].regular`), and after it, of
+    /// the last step (what [`Controller::after_step`]'s object model uses). Built in place and
+    /// read in place: a copy of the 144 bytes is a `memcpy` call on the M4F.
+    arms: [ArmTerms<f32>; 2],
     /// The step's force-free part: done ahead once both arms were prepared, or by the step
     /// itself; steps 1–3 read it here (no copy of its ~140 bytes per step).
     kin: Kinematic,
@@ -670,6 +694,10 @@ pub struct Controller {
     tau_last_nm: [f32; 4],
     /// The object equation's ẍ1, low-passed (NaN before the first step).
     acc_x_filtered: f32,
+    /// The last step's wrist forces, and whether its object model ([`Controller::after_step`])
+    /// is still to be evaluated.
+    fe_last_n: [f32; 4],
+    model_due: bool,
 }
 
 impl Controller {
@@ -702,6 +730,7 @@ impl Controller {
             dob_stage_nm: [0.0; 4],
             crossing: false,
             prep: [Prepared::NONE; 2],
+            arms: [ARM_TERMS_ZERO; 2],
             kin: Kinematic::ZERO,
             kin_key: None,
             eso_motor: [Eso::at_rest(0.0); 4],
@@ -713,6 +742,8 @@ impl Controller {
             u_last_nm: [0.0; 4],
             tau_last_nm: [0.0; 4],
             acc_x_filtered: f32::NAN,
+            fe_last_n: [0.0; 4],
+            model_due: false,
         }
     }
 
@@ -747,13 +778,14 @@ impl Controller {
     }
 
     /// Does the part of the coming step that depends on arm `k`'s joint sample alone (the
-    /// arm's kinematic and dynamic terms, and the hysteresis observer of its joints), so that
-    /// the step, run when the last frame of the sensor set arrives, has less left to do. The
-    /// node calls it when the arm's `JointState` arrives, before the `Forces` frame that
-    /// completes the set: the work is done while the rest of the set is still on the bus.
-    /// Once both arms are prepared (and the controller has started), everything else that
-    /// needs no force measurement is done too ([`Controller::kinematic`], for the step at
-    /// `t_us`).
+    /// arm's kinematic and dynamic terms, its motors' observers and the hysteresis observer
+    /// of its joints), so that the step, run when the last frame of the sensor set arrives,
+    /// has less left to do. The node calls it when the arm's `JointState` arrives, before the
+    /// `Forces` frame that completes the set: the work is done while the rest of the set is
+    /// still on the bus. Once both arms are prepared, everything else that needs no force
+    /// measurement is done too ([`Controller::prepare_step`]: the object observer, the link
+    /// velocities, [`Controller::kinematic`], and before the first step the start's
+    /// force-free part, for the step at `t_us`).
     ///
     /// A hint, never a change of result: the step uses the prepared work only where its
     /// measurement holds bit for bit the same q, q̇ and q_m for that arm, computes it itself
@@ -763,10 +795,34 @@ impl Controller {
     /// # Panics
     /// If `k > 1`.
     pub fn prepare_arm(&mut self, k: usize, raw: &ArmSample, t_us: u64) {
+        self.arm_work(k, raw, t_us);
+        self.prep[k].key = Some(sample_key(
+            raw.q_rad,
+            raw.qd_rad_s,
+            raw.qm_rad,
+            raw.qmd_rad_s,
+        ));
+        self.kin_key = None;
+        let (a, b) = (&self.prep[0], &self.prep[1]);
+        if a.key.is_some() && b.key.is_some() && a.regular && b.regular {
+            self.prepare_step(t_us);
+            self.kin_key = Some(t_us);
+        }
+    }
+
+    /// Arm `k`'s share of the step at `t_us` from its raw joint sample, written where the step
+    /// reads it: the sample as the law uses it (motor angles and velocities from their
+    /// observers, [`Controller::observe_motors`]), the observers corrected by it, the hysteresis
+    /// observer of its joints advanced to its τ (once started) in `prep[k]`, and the arm's
+    /// terms in `arms[k]` (with the observers, without the velocity terms: those wait for the
+    /// object's velocity, [`Controller::prepare_step`]). Leaves `prep[k].key` alone.
+    ///
+    /// Out of line: one copy serves `prepare_arm` and the step's own fallback.
+    #[inline(never)]
+    fn arm_work(&mut self, k: usize, raw: &ArmSample, t_us: u64) {
         let km = self.cfg.km_nm_rad;
         let observe = self.cfg.estimator.observe;
         let (s, motor) = self.observe_motors(k, raw, t_us);
-        // With the observers the velocity terms wait for the object's velocity (below).
         let qd = if observe {
             Vector2::zeros()
         } else {
@@ -777,7 +833,7 @@ impl Controller {
             &qd,
             self.cfg.object.g_m_s2,
         );
-        // The same expressions as in `step_into` and `observe`, so the same bits.
+        // The same expressions as in `observe`, so the same bits.
         let w_hat_nm = self.started.then(|| {
             let mut w = [0.0f32; 2];
             let mut t = [0.0f32; 2];
@@ -789,53 +845,54 @@ impl Controller {
         });
         // Field by field: a whole `Prepared` built and moved in is a `memcpy` call on the M4F.
         let p = &mut self.prep[k];
-        p.key = Some(sample_key(
-            raw.q_rad,
-            raw.qd_rad_s,
-            raw.qm_rad,
-            raw.qmd_rad_s,
-        ));
         p.sample = s;
-        p.terms = terms;
+        p.regular = terms.is_some();
         p.w_hat_nm = w_hat_nm;
         p.motor = motor;
         p.t_us = t_us;
-        self.kin_key = None;
-        if let (true, Some(_), Some(_), Some(mut a), Some(mut b)) = (
-            self.started,
-            self.prep[0].key,
-            self.prep[1].key,
-            self.prep[0].terms,
-            self.prep[1].terms,
-        ) {
-            if observe {
-                let ex = self.observe_object(&a, &b, t_us);
-                let qd0 = self.complete_terms(0, &mut a, ex.v);
-                let qd1 = self.complete_terms(1, &mut b, ex.v);
-                self.prep[0].terms = Some(a);
-                self.prep[1].terms = Some(b);
-                self.prep[0].sample.qd_rad_s = qd0;
-                self.prep[1].sample.qd_rad_s = qd1;
-                self.prep_x = ex;
-            }
-            let (s0, s1) = (&self.prep[0].sample, &self.prep[1].sample);
-            let mut tau = [0.0f32; 4];
-            let mut tau_dot = [0.0f32; 4];
-            for (k, s) in [s0, s1].into_iter().enumerate() {
-                for i in 0..2 {
-                    tau[2 * k + i] = km * (s.qm_rad[i] - s.q_rad[i]);
-                    tau_dot[2 * k + i] = km * (s.qmd_rad_s[i] - s.qd_rad_s[i]);
-                }
-            }
-            let qd0 = Vector2::new(s0.qd_rad_s[0], s0.qd_rad_s[1]);
-            let x = if observe {
-                self.cfg.object.position_with(&self.k.con, self.prep_x.x)
-            } else {
-                wrist(&self.cfg.arms[0], &a)
-            };
-            self.kin = self.kinematic([&a, &b], x, qd0, t_us, &tau, &tau_dot);
-            self.kin_key = Some(t_us);
+        if let Some(t) = terms {
+            self.arms[k] = t;
         }
+    }
+
+    /// The force-free rest of the step at `t_us`, once both arms' shares are in `prep` and
+    /// `arms` (both regular): the object observer corrected by both wrists and the link
+    /// velocities from it (with the observers), τ and τ̇, before the first step the start's
+    /// force-free part ([`Controller::start_motion`]), and [`Controller::kinematic`] into
+    /// `kin`. Done by [`Controller::prepare_arm`] once both arms are in, or by the step.
+    #[inline(never)]
+    fn prepare_step(&mut self, t_us: u64) {
+        let km = self.cfg.km_nm_rad;
+        let observe = self.cfg.estimator.observe;
+        if observe {
+            let ex = self.observe_object(t_us);
+            let qd0 = self.complete_terms(0, ex.v);
+            let qd1 = self.complete_terms(1, ex.v);
+            self.prep[0].sample.qd_rad_s = qd0;
+            self.prep[1].sample.qd_rad_s = qd1;
+            self.prep_x = ex;
+        }
+        let (s0, s1) = (&self.prep[0].sample, &self.prep[1].sample);
+        let mut tau = [0.0f32; 4];
+        let mut tau_dot = [0.0f32; 4];
+        for (k, s) in [s0, s1].into_iter().enumerate() {
+            for i in 0..2 {
+                tau[2 * k + i] = km * (s.qm_rad[i] - s.q_rad[i]);
+                tau_dot[2 * k + i] = km * (s.qmd_rad_s[i] - s.qd_rad_s[i]);
+            }
+        }
+        let qd0 = Vector2::new(s0.qd_rad_s[0], s0.qd_rad_s[1]);
+        // The object where the law sees it: the object observer's x1 (both wrists), or arm
+        // 1's wrist.
+        let x = if observe {
+            self.cfg.object.position_with(&self.k.con, self.prep_x.x)
+        } else {
+            wrist(&self.cfg.arms[0], &self.arms[0])
+        };
+        if !self.started {
+            self.start_motion(t_us, x[0], &tau);
+        }
+        self.kin = self.kinematic(x, qd0, t_us, &tau, &tau_dot);
     }
 
     /// Periods the plant ran since the observers' prediction without a step (a sensor set
@@ -881,9 +938,10 @@ impl Controller {
     }
 
     /// The object observer corrected by x1 as both wrists measure it (the mean of the two
-    /// forward kinematics, from the arms' pose terms `a`, `b`).
+    /// forward kinematics, from the arms' pose terms in `arms`).
     #[inline(always)]
-    fn observe_object(&self, a: &ArmTerms<f32>, b: &ArmTerms<f32>, t_us: u64) -> Eso {
+    fn observe_object(&self, t_us: u64) -> Eso {
+        let (a, b) = (&self.arms[0], &self.arms[1]);
         let x1 = 0.5 * (wrist(&self.cfg.arms[0], a)[0] + wrist(&self.cfg.arms[1], b)[0]);
         if self.eso_t_us.is_none() {
             return Eso::at_rest(x1);
@@ -896,11 +954,15 @@ impl Controller {
     }
 
     /// Arm `k`'s link velocities for an object velocity `xd1` (q̇ = J⁻¹ h ẋ1: both grasps
-    /// rigid, the object on the line), with the velocity terms of `t` set for them.
+    /// rigid, the object on the line), with the velocity terms of `arms[k]` set for them
+    /// (they depend on its pose terms only, so setting them again is harmless).
     #[inline(always)]
-    fn complete_terms(&self, k: usize, t: &mut ArmTerms<f32>, xd1: f32) -> [f32; 2] {
-        let qd = t.j_inv * (self.k.con.h * xd1);
-        (t.c_qd, t.jd_qd) = t.velocity_terms(self.cfg.arms[k].m2_kg, &qd);
+    fn complete_terms(&mut self, k: usize, xd1: f32) -> [f32; 2] {
+        let h = self.k.con.h;
+        let m2 = self.cfg.arms[k].m2_kg;
+        let t = &mut self.arms[k];
+        let qd = t.j_inv * (h * xd1);
+        (t.c_qd, t.jd_qd) = t.velocity_terms(m2, &qd);
         [qd[0], qd[1]]
     }
 
@@ -941,16 +1003,30 @@ impl Controller {
         diff == 0
     }
 
-    /// First step: latch the start of the smooth start and initialise the observers from the
-    /// measured, static state.
-    fn start(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2], tau: &[f32; 4], x1_m: f32) {
-        self.started = true;
-        self.t0_us = m.t_us;
+    /// The start's part that needs no force measurement (done ahead by
+    /// [`Controller::prepare_step`] for the first step, which then completes it with
+    /// [`Controller::start_forces`]): the smooth start from `x1_m` at `t_us`, the hysteresis
+    /// observer's τ and the command filter at the measured τ. Leaves `started` alone: until
+    /// the first step these fields are read by nothing but the first step's force-free part,
+    /// and a first step without this preparation sets them again.
+    fn start_motion(&mut self, t_us: u64, x1_m: f32, tau: &[f32; 4]) {
+        self.t0_us = t_us;
         self.x1_0_m = x1_m;
+        self.tau_obs_nm = *tau;
+        self.tau_c_nm = *tau;
+        self.tau_inv_nm = *tau;
+        self.tau_c_dot_nm_s = [0.0; 4];
+    }
+
+    /// First step, after [`Controller::start_motion`]: initialise the hysteresis and
+    /// disturbance observers from the measured, static state (the wrist forces `fe_n`, the
+    /// terms in `arms` and the measured τ).
+    fn start_forces(&mut self, fe_n: &[f32; 4], tau: &[f32; 4]) {
+        self.started = true;
         // At rest, w = G(q) + Jᵀ F_e (eq. 1 with q̇ = q̈ = 0), from the nominal model.
         for k in 0..2 {
-            let fe = Vector2::new(m.fe_n[2 * k], m.fe_n[2 * k + 1]);
-            let w = arms[k].g + arms[k].j.transpose() * fe;
+            let fe = Vector2::new(fe_n[2 * k], fe_n[2 * k + 1]);
+            let w = self.arms[k].g + self.arms[k].j.transpose() * fe;
             for i in 0..2 {
                 let j = 2 * k + i;
                 let h = &self.cfg.hysteresis;
@@ -969,10 +1045,6 @@ impl Controller {
                 self.w_hat_nm[j] = w_hat;
             }
         }
-        self.tau_obs_nm = *tau;
-        self.tau_c_nm = *tau;
-        self.tau_inv_nm = *tau;
-        self.tau_c_dot_nm_s = [0.0; 4];
     }
 
     /// τ_d for one joint from the exact backlash inverse, keeping the direction of motion
@@ -1048,7 +1120,6 @@ impl Controller {
     #[inline(always)]
     fn disturbance_observer(
         &mut self,
-        arms: &[ArmTerms<f32>; 2],
         fe: &[Vector2<f32>; 2],
         update: bool,
         w_d: &mut [Vector2<f32>; 2],
@@ -1056,7 +1127,7 @@ impl Controller {
         let a = self.k.a_dob;
         let a2 = self.k.a_dob2;
         for k in 0..2 {
-            let model = self.kin.dob_model_nm[k] + arms[k].j.transpose() * fe[k];
+            let model = self.kin.dob_model_nm[k] + self.arms[k].j.transpose() * fe[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 if update {
@@ -1172,168 +1243,59 @@ impl Controller {
     /// no 108-byte return value to copy on the M4F.
     ///
     /// MUST be followed by [`Controller::after_step`] before the next step (`step` does it;
-    /// the node does it after the torque frame is out, so the clamps cost the timed step
-    /// nothing).
+    /// the node does it after the torque frame is out, so the clamps, the observers' model and
+    /// their prediction cost the timed step nothing).
     ///
-    /// After τ, τ̇, the arms' terms and the hysteresis observer ([`Controller::observe`]), the
-    /// paper's three steps, each its own function (all inlined: one body on the M4F):
-    /// [`Controller::link_torque`] (step 1, w_d), [`Controller::transmission_torque`] (step 2,
-    /// τ_d) and [`Controller::motor_torque`] (step 3, u).
+    /// What needs no force measurement is done by [`Controller::arm_work`] and
+    /// [`Controller::prepare_step`], ahead ([`Controller::prepare_arm`]) or here; then the
+    /// hysteresis observer ([`Controller::observe`]) and the paper's three steps, each its own
+    /// function (all inlined: one body on the M4F): [`Controller::link_torque`] (step 1,
+    /// w_d), [`Controller::transmission_torque`] (step 2, τ_d) and
+    /// [`Controller::motor_torque`] (step 3, u).
     #[inline(always)]
     pub fn step_into(&mut self, raw: &Measurement, out: &mut ControlOutput) {
         // What `prepare_arm` did ahead for exactly this measurement, used once.
         let ready = [self.prepared_for(0, raw), self.prepared_for(1, raw)];
         let pre_kin = ready[0] && ready[1] && self.kin_key == Some(raw.t_us);
-        let observe = self.cfg.estimator.observe;
-        let gravity = self.cfg.object.g_m_s2;
-        // The measurement as the law uses it (the motors from their observers), and the
-        // arms' terms at its pose.
-        let mut m = *raw;
-        let mut motor = [[Eso::at_rest(0.0); 2]; 2];
-        let mut terms = [None, None];
-        for k in 0..2 {
-            let (a, b) = (2 * k, 2 * k + 1);
-            let s = if ready[k] {
-                let p = &self.prep[k];
-                motor[k] = p.motor;
-                terms[k] = p.terms;
-                p.sample
-            } else {
-                let raw_k = ArmSample {
-                    q_rad: [raw.q_rad[a], raw.q_rad[b]],
-                    qd_rad_s: [raw.qd_rad_s[a], raw.qd_rad_s[b]],
-                    qm_rad: [raw.qm_rad[a], raw.qm_rad[b]],
-                    qmd_rad_s: [raw.qmd_rad_s[a], raw.qmd_rad_s[b]],
-                };
-                let (s, mo) = self.observe_motors(k, &raw_k, raw.t_us);
-                motor[k] = mo;
-                let qd = if observe {
-                    Vector2::zeros()
-                } else {
-                    Vector2::new(s.qd_rad_s[0], s.qd_rad_s[1])
-                };
-                terms[k] =
-                    self.cfg.arms[k].terms(&Vector2::new(s.q_rad[0], s.q_rad[1]), &qd, gravity);
-                s
-            };
-            for i in 0..2 {
-                m.qd_rad_s[a + i] = s.qd_rad_s[i];
-                m.qm_rad[a + i] = s.qm_rad[i];
-                m.qmd_rad_s[a + i] = s.qmd_rad_s[i];
-            }
-        }
-        let pre_w_hat = [
-            self.prep[0].w_hat_nm.filter(|_| ready[0]),
-            self.prep[1].w_hat_nm.filter(|_| ready[1]),
-        ];
-        let mut arms = match terms {
-            [Some(a), Some(b)] => [a, b],
-            // A singular Jacobian cannot be controlled through the task space: zero torque,
-            // reported as a model fault (the node latches ModelSingular instead of sending
-            // the zeros as a valid command).
-            _ => {
-                self.prep[0].key = None;
-                self.prep[1].key = None;
-                self.kin_key = None;
+        self.prep[0].key = None;
+        self.prep[1].key = None;
+        self.kin_key = None;
+        if !pre_kin {
+            self.step_fallback(raw, ready);
+            if !(self.prep[0].regular && self.prep[1].regular) {
+                // A singular Jacobian cannot be controlled through the task space: zero
+                // torque, reported as a model fault (the node latches ModelSingular instead of
+                // sending the zeros as a valid command).
                 *out = ControlOutput {
                     model_fault: ModelFault::Singular,
                     ..ControlOutput::default()
                 };
                 return;
             }
-        };
-        // The object observer and every link velocity from it (prepared: already in the
-        // terms and samples).
-        let mut ex = self.eso_x;
-        if observe {
-            if pre_kin {
-                ex = self.prep_x;
-            } else {
-                ex = self.observe_object(&arms[0], &arms[1], raw.t_us);
-                for k in 0..2 {
-                    let [qa, qb] = self.complete_terms(k, &mut arms[k], ex.v);
-                    m.qd_rad_s[2 * k] = qa;
-                    m.qd_rad_s[2 * k + 1] = qb;
-                }
-            }
         }
-        let m = &m;
-        let mut tau = [0.0f32; 4];
-        let mut tau_dot = [0.0f32; 4];
-        let km = self.cfg.km_nm_rad;
-        for j in 0..4 {
-            tau[j] = km * (m.qm_rad[j] - m.q_rad[j]);
-            tau_dot[j] = km * (m.qmd_rad_s[j] - m.qd_rad_s[j]);
-        }
-        let qd0 = Vector2::new(m.qd_rad_s[0], m.qd_rad_s[1]);
-        self.prep[0].key = None;
-        self.prep[1].key = None;
+        let observe = self.cfg.estimator.observe;
+        let tau = self.kin.tau_nm;
+        let tau_dot = self.kin.tau_dot_nm_s;
         if !self.started {
-            // The smooth start begins where the law sees the object: the object observer's x1
-            // (both wrists), or arm 1's wrist.
-            let x1 = if observe {
-                ex.x
-            } else {
-                wrist(&self.cfg.arms[0], &arms[0])[0]
-            };
-            self.start(m, &arms, &tau, x1);
+            self.start_forces(&raw.fe_n, &tau);
         }
         if observe {
             for k in 0..2 {
-                self.eso_motor[2 * k] = motor[k][0];
-                self.eso_motor[2 * k + 1] = motor[k][1];
+                self.eso_motor[2 * k] = self.prep[k].motor[0];
+                self.eso_motor[2 * k + 1] = self.prep[k].motor[1];
             }
-            self.eso_x = ex;
-            self.eso_t_us = Some(m.t_us);
+            self.eso_x = self.prep_x;
+            self.eso_t_us = Some(raw.t_us);
         }
         self.tau_last_nm = tau;
-        self.observe(&tau, pre_w_hat);
-        self.kin_key = None;
-        if !pre_kin {
-            let x = if observe {
-                self.cfg.object.position_with(&self.k.con, ex.x)
-            } else {
-                wrist(&self.cfg.arms[0], &arms[0])
-            };
-            self.kin = self.kinematic([&arms[0], &arms[1]], x, qd0, m.t_us, &tau, &tau_dot);
-        }
-        let lt = self.link_torque(m, &arms);
+        self.observe(&tau, [self.prep[0].w_hat_nm, self.prep[1].w_hat_nm]);
+        let lt = self.link_torque(raw);
         let tau_d = self.transmission_torque(&lt);
         let (u, limited) = self.motor_torque(&tau, &tau_dot, &tau_d);
         if observe {
-            let lm = self.cfg.estimator.link_model;
-            let forces = || {
-                // The object equation along h (hᵀn = 0).
-                let h = self.k.con.h;
-                let fx = m.fe_n[0] + m.fe_n[2];
-                let fy = m.fe_n[1] + m.fe_n[3] - self.cfg.object.m0_kg * gravity;
-                (h[0] * fx + h[1] * fy) * self.k.inv_m0_hh
-            };
-            let chain = || {
-                let w = [
-                    Vector2::new(self.w_hat_nm[0], self.w_hat_nm[1]),
-                    Vector2::new(self.w_hat_nm[2], self.w_hat_nm[3]),
-                ];
-                let zero = [Vector2::zeros(); 2];
-                chain_forward_with(&self.cfg.object, &self.k.con, &arms, &w, &zero).x1dd_m_s2
-            };
-            let (base, raw) = match lm {
-                LinkModel::None => (0.0, 0.0),
-                LinkModel::Forces => (0.0, forces()),
-                LinkModel::Chain => (chain(), 0.0),
-                LinkModel::Blend => {
-                    let c = chain();
-                    (c, forces() - c)
-                }
-            };
-            // The force part low-passed (`EstimatorConfig::force_filter_hz`).
-            let a = self.k.a_force;
-            if self.acc_x_filtered.is_finite() {
-                self.acc_x_filtered += a * (raw - self.acc_x_filtered);
-            } else {
-                self.acc_x_filtered = raw;
-            }
-            self.eso_acc_x = base + self.acc_x_filtered;
+            // The object observer's model for the prediction, in `after_step`.
+            self.fe_last_n = raw.fe_n;
+            self.model_due = true;
         }
         // Non-finite intermediate results: NaN and ±∞ propagate through one sum of the terms u
         // is built from (a saturated u can look finite when its input is not), and the measured
@@ -1346,26 +1308,49 @@ impl Controller {
             probe += tau_d[j] + self.tau_c_nm[j] + self.tau_c_dot_nm_s[j];
         }
         let (e_f, target) = (lt.e_f, kin.target);
-        *out = ControlOutput {
-            u_nm: u,
-            telemetry: Telemetry {
-                e_m: kin.x[0] - target.x_m,
-                ed_m_s: kin.xd[0] - target.xd_m_s,
-                e_lambda_n: lt.e_lambda,
-                e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
-            },
-            w_d_nm: [w_d[0][0], w_d[0][1], w_d[1][0], w_d[1][1]],
-            tau_d_nm: tau_d,
-            w_hat_nm: self.w_hat_nm,
-            gains: self.a_hat,
-            torque_limited: limited,
-            e_track_m: kin.e,
-            model_fault: if probe.is_finite() {
-                ModelFault::None
-            } else {
-                ModelFault::NonFinite
-            },
+        // Field by field into the caller's slot (a whole `ControlOutput` built and moved in is
+        // a `memcpy` call on the M4F).
+        out.u_nm = u;
+        out.telemetry = Telemetry {
+            e_m: kin.x[0] - target.x_m,
+            ed_m_s: kin.xd[0] - target.xd_m_s,
+            e_lambda_n: lt.e_lambda,
+            e_fi_n: [e_f[0], e_f[1], -e_f[0], -e_f[1]],
         };
+        out.w_d_nm = [w_d[0][0], w_d[0][1], w_d[1][0], w_d[1][1]];
+        out.tau_d_nm = tau_d;
+        out.w_hat_nm = self.w_hat_nm;
+        out.gains = self.a_hat;
+        out.torque_limited = limited;
+        out.e_track_m = kin.e;
+        out.model_fault = if probe.is_finite() {
+            ModelFault::None
+        } else {
+            ModelFault::NonFinite
+        };
+    }
+
+    /// The step's force-free part where [`Controller::prepare_arm`] did not do it for this
+    /// measurement: the share of each arm not prepared for it ([`Controller::arm_work`]), then,
+    /// if both arms are regular, [`Controller::prepare_step`]. Out of line: the node's steps
+    /// come prepared.
+    #[inline(never)]
+    fn step_fallback(&mut self, raw: &Measurement, ready: [bool; 2]) {
+        for k in 0..2 {
+            if !ready[k] {
+                let (a, b) = (2 * k, 2 * k + 1);
+                let sample = ArmSample {
+                    q_rad: [raw.q_rad[a], raw.q_rad[b]],
+                    qd_rad_s: [raw.qd_rad_s[a], raw.qd_rad_s[b]],
+                    qm_rad: [raw.qm_rad[a], raw.qm_rad[b]],
+                    qmd_rad_s: [raw.qmd_rad_s[a], raw.qmd_rad_s[b]],
+                };
+                self.arm_work(k, &sample, raw.t_us);
+            }
+        }
+        if self.prep[0].regular && self.prep[1].regular {
+            self.prepare_step(raw.t_us);
+        }
     }
 
     /// The hysteresis observer: ŵ advanced along the measured τ (per arm, taken from `pre`
@@ -1401,7 +1386,6 @@ impl Controller {
     #[inline(never)]
     fn kinematic(
         &self,
-        arms: [&ArmTerms<f32>; 2],
         x: Vector2<f32>,
         qd0: Vector2<f32>,
         t_us: u64,
@@ -1413,6 +1397,7 @@ impl Controller {
         let cfg = &self.cfg;
         let g = &cfg.gains;
         let dt = cfg.dt_s;
+        let arms = &self.arms;
         // Time since the start (the blend and the adaptation's start) and the trajectory's
         // phase, both from the integer time.
         let t = t_us.saturating_sub(self.t0_us) as f32 * 1e-6;
@@ -1478,6 +1463,8 @@ impl Controller {
             }
         }
         Kinematic {
+            tau_nm: *tau,
+            tau_dot_nm_s: *tau_dot,
             x,
             xd,
             target,
@@ -1498,7 +1485,7 @@ impl Controller {
     /// changes are stored here), the integral force loops, the closed chain's inverse
     /// dynamics, and the disturbance observer's estimate on top.
     #[inline(always)]
-    fn link_torque(&mut self, m: &Measurement, arms: &[ArmTerms<f32>; 2]) -> LinkTorque {
+    fn link_torque(&mut self, m: &Measurement) -> LinkTorque {
         let integrate = !self.crossing;
         self.e_int_m_s = self.kin.e_int_m_s;
         self.a_hat = self.kin.a_hat;
@@ -1525,7 +1512,7 @@ impl Controller {
         let mut w_d = chain_inverse_with(
             &cfg.object,
             &self.k.con,
-            arms,
+            &self.arms,
             self.kin.x1dd_c,
             lambda_c,
             f_c,
@@ -1537,7 +1524,7 @@ impl Controller {
         self.comp_level += clamp(target_rate - self.comp_level, -ramp, ramp);
         if dob_on {
             self.dob_v_m_s = self.kin.dob_v_m_s;
-            self.disturbance_observer(arms, &fe, integrate, &mut w_d);
+            self.disturbance_observer(&fe, integrate, &mut w_d);
         }
         LinkTorque { e_lambda, e_f, w_d }
     }
@@ -1644,6 +1631,12 @@ impl Controller {
         self.prep[0].key = None;
         self.prep[1].key = None;
         if let (true, Some(t)) = (self.cfg.estimator.observe, self.eso_t_us) {
+            if self.model_due {
+                // Once per step: a second call (the states bounded again) holds the model's
+                // acceleration, as over a period without a step.
+                self.model_due = false;
+                self.eso_acc_x = self.object_model_accel();
+            }
             let inv_jm = self.k.inv_jm;
             for j in 0..4 {
                 let a_m = (self.u_last_nm[j] - self.tau_last_nm[j]) * inv_jm;
@@ -1653,6 +1646,46 @@ impl Controller {
             self.eso_x.predict(&self.k.eso_link, self.eso_acc_x);
             self.eso_t_us = Some(t + self.k.dt_us);
         }
+    }
+
+    /// The object observer's model of ẍ1 over the coming period (`EstimatorConfig::link_model`),
+    /// from the last step's arms' terms, its hysteresis observer's ŵ and its wrist forces;
+    /// advances the force part's low-pass (`EstimatorConfig::force_filter_hz`).
+    fn object_model_accel(&mut self) -> f32 {
+        let gravity = self.cfg.object.g_m_s2;
+        let fe = &self.fe_last_n;
+        let forces = || {
+            // The object equation along h (hᵀn = 0).
+            let h = self.k.con.h;
+            let fx = fe[0] + fe[2];
+            let fy = fe[1] + fe[3] - self.cfg.object.m0_kg * gravity;
+            (h[0] * fx + h[1] * fy) * self.k.inv_m0_hh
+        };
+        let chain = || {
+            let w = [
+                Vector2::new(self.w_hat_nm[0], self.w_hat_nm[1]),
+                Vector2::new(self.w_hat_nm[2], self.w_hat_nm[3]),
+            ];
+            let zero = [Vector2::zeros(); 2];
+            chain_forward_with(&self.cfg.object, &self.k.con, &self.arms, &w, &zero).x1dd_m_s2
+        };
+        let (base, raw) = match self.cfg.estimator.link_model {
+            LinkModel::None => (0.0, 0.0),
+            LinkModel::Forces => (0.0, forces()),
+            LinkModel::Chain => (chain(), 0.0),
+            LinkModel::Blend => {
+                let c = chain();
+                (c, forces() - c)
+            }
+        };
+        // The force part low-passed (`EstimatorConfig::force_filter_hz`).
+        let a = self.k.a_force;
+        if self.acc_x_filtered.is_finite() {
+            self.acc_x_filtered += a * (raw - self.acc_x_filtered);
+        } else {
+            self.acc_x_filtered = raw;
+        }
+        base + self.acc_x_filtered
     }
 
     /// Bounds on the integrators and the command filter (anti-windup by clamping): under a
@@ -1794,9 +1827,11 @@ mod tests {
         let km = c.cfg.km_nm_rad;
         let tau = core::array::from_fn(|j| km * (m.qm_rad[j] - m.q_rad[j]));
         let tau_dot = core::array::from_fn(|j| km * (m.qmd_rad_s[j] - m.qd_rad_s[j]));
+        c.arms = arms;
         if !c.started {
             let x1 = wrist(&c.cfg.arms[0], &arms[0])[0];
-            c.start(m, &arms, &tau, x1);
+            c.start_motion(m.t_us, x1, &tau);
+            c.start_forces(&m.fe_n, &tau);
         }
         c.observe(&tau, [None, None]);
         Sensed { tau, tau_dot, arms }
