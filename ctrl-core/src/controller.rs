@@ -543,16 +543,17 @@ impl Prepared {
 }
 
 /// An arm's sample as bit patterns (a bit-for-bit match,
-/// so that a step with prepared work gives the same output as one without).
+/// so that a step with prepared work gives the same output as one without): q and q_m first,
+/// the words the prepared work depends on with the observers ([`Controller::prepared_for`]).
 #[inline(always)]
 fn sample_key(q: [f32; 2], qd: [f32; 2], qm: [f32; 2], qmd: [f32; 2]) -> [u32; 8] {
     [
         q[0].to_bits(),
         q[1].to_bits(),
-        qd[0].to_bits(),
-        qd[1].to_bits(),
         qm[0].to_bits(),
         qm[1].to_bits(),
+        qd[0].to_bits(),
+        qd[1].to_bits(),
         qmd[0].to_bits(),
         qmd[1].to_bits(),
     ]
@@ -689,7 +690,7 @@ pub struct Controller {
     /// object equation's ẍ1 or 0), held again over a period without a step.
     eso_acc_motor: [f32; 4],
     eso_acc_x: f32,
-    /// The motor torques of the last step, and the τ it estimated.
+    /// The motor torques of the last step, and the τ it estimated (with the observers).
     u_last_nm: [f32; 4],
     tau_last_nm: [f32; 4],
     /// The object equation's ẍ1, low-passed (NaN before the first step).
@@ -988,17 +989,25 @@ impl Controller {
         if self.prep[k].t_us != m.t_us {
             return false;
         }
+        // Word by word, not `key == now`: the array comparison is a `memcmp` call on the M4F
+        // (~150 instructions per arm, measured under QEMU on 2026-12-17). With the observers
+        // the prepared work depends on q and q_m only (the motors' velocities come from their
+        // observers, the links' from the object observer), so the measured q̇ and q̇_m are not
+        // compared then.
         let now = sample_key(
             [m.q_rad[a], m.q_rad[b]],
             [m.qd_rad_s[a], m.qd_rad_s[b]],
             [m.qm_rad[a], m.qm_rad[b]],
             [m.qmd_rad_s[a], m.qmd_rad_s[b]],
         );
-        // Word by word, not `key == now`: the array comparison is a `memcmp` call on the M4F
-        // (~150 instructions per arm, measured under QEMU on 2026-12-17).
         let mut diff = 0u32;
-        for i in 0..8 {
+        for i in 0..4 {
             diff |= key[i] ^ now[i];
+        }
+        if !self.cfg.estimator.observe {
+            for i in 4..8 {
+                diff |= key[i] ^ now[i];
+            }
         }
         diff == 0
     }
@@ -1279,21 +1288,13 @@ impl Controller {
         if !self.started {
             self.start_forces(&raw.fe_n, &tau);
         }
-        if observe {
-            for k in 0..2 {
-                self.eso_motor[2 * k] = self.prep[k].motor[0];
-                self.eso_motor[2 * k + 1] = self.prep[k].motor[1];
-            }
-            self.eso_x = self.prep_x;
-            self.eso_t_us = Some(raw.t_us);
-        }
-        self.tau_last_nm = tau;
         self.observe(&tau, [self.prep[0].w_hat_nm, self.prep[1].w_hat_nm]);
         let lt = self.link_torque(raw);
         let tau_d = self.transmission_torque(&lt);
         let (u, limited) = self.motor_torque(&tau, &tau_dot, &tau_d);
         if observe {
-            // The object observer's model for the prediction, in `after_step`.
+            // The observers' states corrected by this step's sample (in `prep` and `prep_x`)
+            // become theirs, and their models are evaluated, in `after_step`.
             self.fe_last_n = raw.fe_n;
             self.model_due = true;
         }
@@ -1630,13 +1631,22 @@ impl Controller {
         // What was prepared for the observers' state before this prediction is stale.
         self.prep[0].key = None;
         self.prep[1].key = None;
-        if let (true, Some(t)) = (self.cfg.estimator.observe, self.eso_t_us) {
-            if self.model_due {
-                // Once per step: a second call (the states bounded again) holds the model's
-                // acceleration, as over a period without a step.
-                self.model_due = false;
-                self.eso_acc_x = self.object_model_accel();
+        if self.model_due {
+            // Once per step (a second call, the states bounded again, predicts over another
+            // period with the same model accelerations, as over a period without a step): the
+            // step's corrected observers and τ (in `prep`, `prep_x` and `kin` until the next
+            // sample is prepared), and the object's model.
+            self.model_due = false;
+            for k in 0..2 {
+                self.eso_motor[2 * k] = self.prep[k].motor[0];
+                self.eso_motor[2 * k + 1] = self.prep[k].motor[1];
             }
+            self.eso_x = self.prep_x;
+            self.eso_t_us = Some(self.prep[0].t_us);
+            self.tau_last_nm = self.kin.tau_nm;
+            self.eso_acc_x = self.object_model_accel();
+        }
+        if let (true, Some(t)) = (self.cfg.estimator.observe, self.eso_t_us) {
             let inv_jm = self.k.inv_jm;
             for j in 0..4 {
                 let a_m = (self.u_last_nm[j] - self.tau_last_nm[j]) * inv_jm;
@@ -1896,13 +1906,21 @@ mod tests {
 
     #[test]
     fn prepared_work_never_changes_a_step() {
+        // With the observers (the default: the prepared work depends on q and q_m only) and
+        // with the measured velocities (on every word of the sample).
+        prepared_work_matches_plain_steps(at_rest_default());
+        let mut cfg = ControllerConfig::default();
+        cfg.estimator.observe = false;
+        prepared_work_matches_plain_steps(at_rest_with(Controller::new(cfg)));
+    }
+
+    fn prepared_work_matches_plain_steps((mut plain, m0): (Controller, Measurement)) {
         // Two controllers see the same 600 measurements (a wandering pose, motor angles and
         // forces, with a reset in the middle); the second is also handed `prepare_arm` calls:
-        // none, the right sample, a sample one bit off (q_m or q̇_m), the right one twice, a wrong one
-        // after the right one, or for the wrong arm, mostly for the step's time and sometimes
-        // for the next; and now and then the states are bounded in between. Their outputs
-        // must agree to the bit, and the right samples must actually be used.
-        let (mut plain, m0) = at_rest_default();
+        // none, the right sample, a sample one bit off (q, q_m or q̇_m), the right one twice, a
+        // wrong one after the right one, or for the wrong arm, mostly for the step's time and
+        // sometimes for the next; and now and then the states are bounded in between. Their
+        // outputs must agree to the bit, and the right samples must actually be used.
         let mut hinted = plain.clone();
         let mut rng = 0x2545_f491_u32;
         let mut next = move || {
@@ -1931,10 +1949,11 @@ mod tests {
             for k in 0..2 {
                 let right = arm_sample(&m, k);
                 let mut off = right;
-                if next() % 2 == 0 {
-                    off.qm_rad[1] = f32::from_bits(off.qm_rad[1].to_bits() ^ 1);
-                } else {
-                    off.qmd_rad_s[0] = f32::from_bits(off.qmd_rad_s[0].to_bits() ^ 1);
+                let flip = |x: &mut f32| *x = f32::from_bits(x.to_bits() ^ 1);
+                match next() % 3 {
+                    0 => flip(&mut off.qm_rad[1]),
+                    1 => flip(&mut off.qmd_rad_s[0]),
+                    _ => flip(&mut off.q_rad[0]),
                 }
                 let t = if next() % 4 == 0 {
                     m.t_us + 1_000
