@@ -137,6 +137,13 @@ impl App {
                 }
                 self.cycle_ticks = 0;
             }
+            if stepped {
+                // Right after the window's last step, not after the loop: the loop can take
+                // the next cycle's frames too (under QEMU lockstep the HIL sends them as soon
+                // as TorqueCmd is out), which made windows of 1 001–1 003 steps, so that a
+                // 20 s run's last window never filled and its steps went unreported.
+                self.report::<T>();
+            }
         }
         let board_us = io.time.now_us();
         let now_us = self.clock.now_us(board_us);
@@ -154,7 +161,6 @@ impl App {
             self.ticked_at = Some(now_us);
             self.flush(io);
         }
-        self.report::<T>();
         any
     }
 
