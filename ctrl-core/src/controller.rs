@@ -21,8 +21,8 @@ use crate::api::{ArmSample, ControlOutput, Measurement, ModelFault, Telemetry};
 use crate::estimator::{play, Eso, EsoGains};
 use crate::hysteresis::Backlash;
 use crate::model::{
-    chain_forward_with, chain_inverse_with, internal_force, ArmParams, ArmTerms, Constraint,
-    ObjectParams,
+    chain_forward_with, chain_inverse_from, chain_inverse_motion, internal_force, ArmParams,
+    ArmTerms, Constraint, ObjectParams,
 };
 use crate::real::Real;
 use crate::trajectory::{blended, PhaseClock, RefSample, Sinusoid};
@@ -579,8 +579,11 @@ struct Kinematic {
     /// ∫e and â after this step (the step stores them).
     e_int_m_s: f32,
     a_hat: [f32; 3],
-    /// Per arm: step 2's σ = J⁻¹·h·s.
-    sigma: [Vector2<f32>; 2],
+    /// Per joint, step 2's robust term Γ·sat(σ/φ_Γ), σ = J⁻¹·h·s.
+    robust_nm: [f32; 4],
+    /// Per arm, the closed-chain inverse dynamics' part that needs no force (D q̈ + C q̇ + G at
+    /// ẍ1_c, [`chain_inverse_motion`]).
+    w_motion_nm: [Vector2<f32>; 2],
     /// Per joint, step 3's H_m = J_m·q̈ + τ (q̈ = J⁻¹·(h·ẍ1_c − J̇q̇)) and the bounds of the
     /// command filter's τ̈_c from the torque headroom ([`Controller::headroom`]).
     h_m_nm: [f32; 4],
@@ -606,7 +609,8 @@ impl Kinematic {
         x1dd_c: 0.0,
         e_int_m_s: 0.0,
         a_hat: [0.0; 3],
-        sigma: [Vector2::new(0.0, 0.0); 2],
+        robust_nm: [0.0; 4],
+        w_motion_nm: [Vector2::new(0.0, 0.0); 2],
         h_m_nm: [0.0; 4],
         bounds: [(0.0, 0.0); 4],
         dob_v_m_s: 0.0,
@@ -1436,14 +1440,17 @@ impl Controller {
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
 
         let h = self.k.con.h;
-        let mut sigma = [Vector2::zeros(); 2];
+        let mut robust_nm = [0.0f32; 4];
+        let mut w_motion_nm = [Vector2::zeros(); 2];
         let mut h_m_nm = [0.0f32; 4];
         let mut bounds = [(0.0f32, 0.0f32); 4];
         for k in 0..2 {
-            sigma[k] = arms[k].j_inv * h * s;
+            let sigma = arms[k].j_inv * h * s;
             let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
+            w_motion_nm[k] = chain_inverse_motion(&self.k.con, &arms[k], x1dd_c);
             for i in 0..2 {
                 let j = 2 * k + i;
+                robust_nm[j] = g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
                 h_m_nm[j] = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
                 bounds[j] = self.headroom(j, h_m_nm[j], tau[j], tau_dot[j]);
             }
@@ -1473,7 +1480,8 @@ impl Controller {
             x1dd_c,
             e_int_m_s,
             a_hat,
-            sigma,
+            robust_nm,
+            w_motion_nm,
             h_m_nm,
             bounds,
             dob_v_m_s,
@@ -1510,13 +1518,14 @@ impl Controller {
         }
         let lambda_c = cfg.lambda_d_n - g.k_lambda_per_s * self.lambda_int_n_s;
         let f_c = f_d - Vector2::new(self.fi_int_n_s[0], self.fi_int_n_s[1]) * g.k_fi_per_s;
-        let mut w_d = chain_inverse_with(
+        let mut w_d = chain_inverse_from(
             &cfg.object,
             &self.k.con,
             &self.arms,
             self.kin.x1dd_c,
             lambda_c,
             f_c,
+            &self.kin.w_motion_nm,
         );
         let dob_on = g.dob_tau_s > 0.0;
         // Compensation level, ramped over comp_ramp_s on every switch.
@@ -1538,10 +1547,9 @@ impl Controller {
     fn transmission_torque(&mut self, lt: &LinkTorque) -> [f32; 4] {
         let g = &self.cfg.gains;
         let hyst = self.cfg.hysteresis;
-        let (band, rev_rate, gamma) = (g.reversal_band_nm, g.reversal_rate_nm_s, g.gamma_nm);
+        let (band, rev_rate) = (g.reversal_band_nm, g.reversal_rate_nm_s);
         let mut tau_d = [0.0f32; 4];
         for k in 0..2 {
-            let sigma = self.kin.sigma[k];
             for i in 0..2 {
                 let j = 2 * k + i;
                 let wd = lt.w_d[k][i];
@@ -1559,7 +1567,7 @@ impl Controller {
                         band,
                     )
                 };
-                let comp = inv - gamma * sat(sigma[i] * self.k.inv_gamma_phi);
+                let comp = inv - self.kin.robust_nm[j];
                 tau_d[j] = self.comp_level * comp + (1.0 - self.comp_level) * wd;
             }
         }

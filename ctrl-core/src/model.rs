@@ -448,18 +448,47 @@ pub fn chain_inverse_with<T: Real>(
     lambda_n: T,
     f_internal_n: Vector2<T>,
 ) -> [Vector2<T>; 2] {
+    let motion = [
+        chain_inverse_motion(con, &arms[0], x1dd_m_s2),
+        chain_inverse_motion(con, &arms[1], x1dd_m_s2),
+    ];
+    chain_inverse_from(obj, con, arms, x1dd_m_s2, lambda_n, f_internal_n, &motion)
+}
+
+/// The part of [`chain_inverse_with`] that needs no force: one arm's D q̈ + C q̇ + G for the
+/// object acceleration `x1dd_m_s2` (q̈ = J⁻¹ (h ẍ1 − J̇ q̇)). A controller can have it ready
+/// before its force measurement arrives ([`chain_inverse_from`] adds the rest).
+#[inline]
+pub fn chain_inverse_motion<T: Real>(
+    con: &Constraint<T>,
+    arm: &ArmTerms<T>,
+    x1dd_m_s2: T,
+) -> Vector2<T> {
+    let qdd = arm.j_inv * (con.h * x1dd_m_s2 - arm.jd_qd);
+    arm.d * qdd + arm.c_qd + arm.g
+}
+
+/// [`chain_inverse_with`] from its force-free part `motion` ([`chain_inverse_motion`] of each
+/// arm at the same `x1dd_m_s2`): the same result, bit for bit.
+#[inline]
+pub fn chain_inverse_from<T: Real>(
+    obj: &ObjectParams<T>,
+    con: &Constraint<T>,
+    arms: &[ArmTerms<T>; 2],
+    x1dd_m_s2: T,
+    lambda_n: T,
+    f_internal_n: Vector2<T>,
+    motion: &[Vector2<T>; 2],
+) -> [Vector2<T>; 2] {
     let a_obj = con.h * x1dd_m_s2;
     let half = T::one() / (T::one() + T::one());
     // (J_oᵀ)⁺ (m0 ẍ + G_o − n λ): each arm carries half of the object's external wrench.
     let shared = (a_obj * obj.m0_kg + obj.g_o() - con.n * lambda_n) * half;
     let fe = [shared + f_internal_n, shared - f_internal_n];
-    let mut w = [Vector2::zeros(); 2];
-    for k in 0..2 {
-        let a = &arms[k];
-        let qdd = a.j_inv * (a_obj - a.jd_qd);
-        w[k] = a.d * qdd + a.c_qd + a.g + a.j.transpose() * fe[k];
-    }
-    w
+    [
+        motion[0] + arms[0].j.transpose() * fe[0],
+        motion[1] + arms[1].j.transpose() * fe[1],
+    ]
 }
 
 /// Internal-force component of arm 1, f = (F_e1 − F_e2)/2 (F_I = [f; −f], `docs/derivation.md` §1).
