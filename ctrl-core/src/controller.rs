@@ -416,6 +416,8 @@ struct Derived {
     inv_dob_tau: f32,
     a_dob2: f32,
     brake_gap_nm: f32,
+    /// The command filter's largest change of τ̈_c in one period (`cmd_jerk_max_nm_s3 · dt`).
+    jerk_step: f32,
     eso_motor: EsoGains,
     eso_link: EsoGains,
     inv_jm: f32,
@@ -467,6 +469,7 @@ impl Derived {
             },
             // Where √(A·|d|) falls below the linear target ω/2·|d|.
             brake_gap_nm: 4.0 * g.cmd_accel_max_nm_s2 / (g.cmd_filter_rad_s * g.cmd_filter_rad_s),
+            jerk_step: g.cmd_jerk_max_nm_s3 * cfg.dt_s,
             eso_motor: EsoGains::new(cfg.estimator.motor_rad_s, cfg.dt_s),
             eso_link: EsoGains::new(cfg.estimator.link_rad_s, cfg.dt_s),
             inv_jm: 1.0 / cfg.jm_kg_m2,
@@ -588,6 +591,8 @@ struct Kinematic {
     /// command filter's τ̈_c from the torque headroom ([`Controller::headroom`]).
     h_m_nm: [f32; 4],
     bounds: [(f32, f32); 4],
+    /// Per joint, what the command filter takes from its state ([`Controller::command_filter_ahead`]).
+    filter: [FilterAhead; 4],
     /// The disturbance observer's filtered ẋ1 after this step, and per arm its model
     /// D·q̈_est + C q̇ + G without the Jᵀ F_e term (zeros when the observer is off).
     dob_v_m_s: f32,
@@ -613,8 +618,30 @@ impl Kinematic {
         w_motion_nm: [Vector2::new(0.0, 0.0); 2],
         h_m_nm: [0.0; 4],
         bounds: [(0.0, 0.0); 4],
+        filter: [FilterAhead::ZERO; 4],
         dob_v_m_s: 0.0,
         dob_model_nm: [Vector2::new(0.0, 0.0); 2],
+    };
+}
+
+/// What a joint's command filter takes from its own state ([`Controller::command_filter_ahead`]).
+#[derive(Clone, Copy, Debug)]
+struct FilterAhead {
+    /// |τ̇_c|·A/J: how much earlier the braking starts (0 without a jerk bound).
+    lead_nm: f32,
+    /// The gap beyond which the braking curve takes over (4A/ω² + the lead).
+    brake_at_nm: f32,
+    /// τ̈_c within one period's jerk of its last value (with a jerk bound).
+    jerk_lo: f32,
+    jerk_hi: f32,
+}
+
+impl FilterAhead {
+    const ZERO: Self = Self {
+        lead_nm: 0.0,
+        brake_at_nm: 0.0,
+        jerk_lo: 0.0,
+        jerk_hi: 0.0,
     };
 }
 
@@ -1194,23 +1221,52 @@ impl Controller {
     /// curve √(A·|d|) (half of A kept for braking) with |τ̈_c| ≤ A, so it never overshoots;
     /// the curve takes over from |d| > 4A/ω², so the square root is only taken there. `lo` ≤
     /// `hi` bound τ̈_c further (the torque headroom); `lo` > `hi` means no such bound.
+    #[cfg(test)]
     fn command_filter_accel(&self, j: usize, tau_d: f32, lo: f32, hi: f32) -> f32 {
+        self.command_filter_accel_with(j, tau_d, &self.command_filter_ahead(j), lo, hi)
+    }
+
+    /// What joint `j`'s command filter takes from its own state alone (so it is ready before
+    /// the step, in [`Kinematic`]): with a jerk bound, the braking starts earlier by the
+    /// distance covered while the acceleration turns around (|τ̇_c|·A/J), and τ̈_c stays within
+    /// one period's jerk of its last value.
+    #[inline(always)]
+    fn command_filter_ahead(&self, j: usize) -> FilterAhead {
+        let g = &self.cfg.gains;
+        let jerk_max = g.cmd_jerk_max_nm_s3;
+        let lead = if jerk_max > 0.0 {
+            self.tau_c_dot_nm_s[j].abs() * g.cmd_accel_max_nm_s2 / jerk_max
+        } else {
+            0.0
+        };
+        let prev = self.tau_c_dd_nm_s2[j];
+        let jerk = self.k.jerk_step;
+        FilterAhead {
+            lead_nm: lead,
+            brake_at_nm: self.k.brake_gap_nm + lead,
+            jerk_lo: prev - jerk,
+            jerk_hi: prev + jerk,
+        }
+    }
+
+    /// [`Controller::command_filter_accel`] with the part `ahead` of
+    /// [`Controller::command_filter_ahead`].
+    fn command_filter_accel_with(
+        &self,
+        j: usize,
+        tau_d: f32,
+        ahead: &FilterAhead,
+        lo: f32,
+        hi: f32,
+    ) -> f32 {
         let g = &self.cfg.gains;
         let wf = g.cmd_filter_rad_s;
         let d = tau_d - self.tau_c_nm[j];
         let v = self.tau_c_dot_nm_s[j];
         if g.cmd_accel_max_nm_s2 > 0.0 {
             let am = g.cmd_accel_max_nm_s2;
-            // With a jerk bound the braking starts earlier by the distance covered while the
-            // acceleration turns around (|v|·A/J).
-            let jerk_max = g.cmd_jerk_max_nm_s3;
-            let lead = if jerk_max > 0.0 {
-                v.abs() * am / jerk_max
-            } else {
-                0.0
-            };
-            let v_star = if d.abs() > self.k.brake_gap_nm + lead {
-                let b = (am * (d.abs() - lead)).sqrt_l();
+            let v_star = if d.abs() > ahead.brake_at_nm {
+                let b = (am * (d.abs() - ahead.lead_nm)).sqrt_l();
                 if d < 0.0 {
                     -b
                 } else {
@@ -1220,10 +1276,8 @@ impl Controller {
                 0.5 * wf * d
             };
             let mut a = clamp(2.0 * wf * (v_star - v), -am, am);
-            let prev = self.tau_c_dd_nm_s2[j];
-            let jerk = g.cmd_jerk_max_nm_s3 * self.cfg.dt_s;
-            if jerk > 0.0 {
-                a = clamp(a, prev - jerk, prev + jerk);
+            if self.k.jerk_step > 0.0 {
+                a = clamp(a, ahead.jerk_lo, ahead.jerk_hi);
             }
             if lo <= hi {
                 clamp(a, lo, hi)
@@ -1444,6 +1498,7 @@ impl Controller {
         let mut w_motion_nm = [Vector2::zeros(); 2];
         let mut h_m_nm = [0.0f32; 4];
         let mut bounds = [(0.0f32, 0.0f32); 4];
+        let mut filter = [FilterAhead::ZERO; 4];
         for k in 0..2 {
             let sigma = arms[k].j_inv * h * s;
             let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
@@ -1453,6 +1508,7 @@ impl Controller {
                 robust_nm[j] = g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
                 h_m_nm[j] = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
                 bounds[j] = self.headroom(j, h_m_nm[j], tau[j], tau_dot[j]);
+                filter[j] = self.command_filter_ahead(j);
             }
         }
         // The disturbance observer's q̈ from a filtered derivative of ẋ1.
@@ -1484,6 +1540,7 @@ impl Controller {
             w_motion_nm,
             h_m_nm,
             bounds,
+            filter,
             dob_v_m_s,
             dob_model_nm,
         }
@@ -1608,7 +1665,8 @@ impl Controller {
                     jm_bar * v_tau_dot + h_m - k_tau * s_tau - p_tau * sat(s_tau * inv_p_tau_phi)
                 };
                 let (lo, hi) = self.kin.bounds[j];
-                let tau_c_dd = self.command_filter_accel(j, tau_d[j], lo, hi);
+                let tau_c_dd =
+                    self.command_filter_accel_with(j, tau_d[j], &self.kin.filter[j], lo, hi);
                 self.tau_c_dd_nm_s2[j] = tau_c_dd;
                 let next = self.command_filter_next(j, tau_c_dd);
                 let raw = u_for(tau_c_dd, next);
@@ -1859,9 +1917,11 @@ mod tests {
     /// H_m = τ), w_d = 0, and the headroom bounds of `c`'s state, set in `c`.
     fn still(c: &mut Controller, sn: &Sensed) -> LinkTorque {
         let bounds = core::array::from_fn(|j| c.headroom(j, sn.tau[j], sn.tau[j], sn.tau_dot[j]));
+        let filter = core::array::from_fn(|j| c.command_filter_ahead(j));
         c.kin = Kinematic {
             h_m_nm: sn.tau,
             bounds,
+            filter,
             ..Kinematic::ZERO
         };
         LinkTorque {
