@@ -8,7 +8,7 @@
 //! timed heartbeat/status. Two figures are logged every 1000 steps: `step` (the control step,
 //! sensor frame in → `TorqueCmd` queued) and `cycle` (all node calls of one cycle).
 
-use can_protocol::{FaultCode, FrameKind, NodeState, StandardId, StepCost};
+use can_protocol::{FaultCode, FrameKind, NodeState, RawFrame, StandardId, StepCost};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{ClockMode, FrameBuf, Node, NodeClock, NodeConfig};
 use embedded_hal::digital::OutputPin;
@@ -26,6 +26,18 @@ const OUT_FRAMES: usize = 8;
 /// The identifier of the cycle-start frame, from can-protocol's frame table.
 pub fn cycle_start_id() -> StandardId {
     FrameKind::CycleStart.id()
+}
+
+/// [`Node::receive`]: the node's handling of one received frame, and when the frame completes a
+/// sensor set the measured control step (decode, the control law, `TorqueCmd` encoded). Out of
+/// line, so that it and everything inlined into it is one function apart from the loop's
+/// start-up, logging and board code: on the STM32 image the linker script puts it, and the
+/// out-of-line functions it calls, into CCM SRAM by name (section `.ccmram`,
+/// memory/stm32g474.x; copied by `board::stm32g474::init_ccmram` before `main` uses it). The
+/// QEMU image runs it from its code memory.
+#[inline(never)]
+fn node_receive(node: &mut Node, frame: &RawFrame, out: &mut FrameBuf<OUT_FRAMES>) -> bool {
+    node.receive(frame, out)
 }
 
 /// The board's I/O as the loop sees it.
@@ -107,7 +119,7 @@ impl App {
             let c0 = io.time.ticks();
             self.node.tick(now_us, &mut self.out);
             let t0 = mark_step_begin(&mut io.time);
-            let set_done = self.node.receive(&frame, &mut self.out);
+            let set_done = node_receive(&mut self.node, &frame, &mut self.out);
             let dt = mark_step_end(&mut io.time, t0);
             let mut node_ticks = t0.wrapping_sub(c0).wrapping_add(dt);
             let steps = self.node.control_steps();

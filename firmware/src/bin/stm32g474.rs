@@ -15,6 +15,8 @@ use stm32g4::stm32g474 as pac;
 
 #[entry]
 fn main() -> ! {
+    // The control step's code runs from CCM SRAM: its copy from flash comes before anything else.
+    board::init_ccmram();
     // After any reset PB12 is a floating input (GPIOB unclocked) and the driver's pull-down holds
     // enable low; init_gpio makes it an output driven low before anything can enable it.
     let (Some(dp), Some(mut cp)) = (pac::Peripherals::take(), cortex_m::Peripherals::take()) else {

@@ -73,6 +73,39 @@ pub fn safe_state() {
     unsafe { core::ptr::write_volatile((GPIOB + GPIO_BSRR) as *mut u32, 1 << (16 + 12)) }
 }
 
+/// Copies the section `.ccmram` (the control step's code: memory/stm32g474.x, docs/firmware.md
+/// "Code in CCM SRAM") from its load image in flash to CCM SRAM, where it runs. `main` calls it
+/// first, before anything placed there can run. Word by word through volatile accesses, so that
+/// the copy cannot become a `memcpy` call; DSB then ISB, so that instructions are fetched from
+/// CCM SRAM only once the stores are complete. The one place the CCM code depends on (the
+/// linker places the code, this makes it valid); the CCM SRAM clock is on after reset, in Sleep
+/// too (RCC_AHB2SMENR.CCMSRAMSMEN = 1), and its write protection off (SYSCFG_SWPR = 0).
+pub fn init_ccmram() {
+    extern "C" {
+        static mut __sccmram: u32;
+        static mut __eccmram: u32;
+        static __siccmram: u32;
+    }
+    // SAFETY: the symbols are defined by memory/stm32g474.x: [__sccmram, __eccmram) is the run
+    // address range of .ccmram in CCM SRAM (8-aligned at both ends, so a whole number of
+    // words) and nothing else is placed there; __siccmram is its load image in flash, as long
+    // and in another region, so the ranges are disjoint. Nothing in the range has run or been
+    // read yet (main calls this first; no interrupt is enabled before it), so overwriting it
+    // races with nothing.
+    unsafe {
+        let mut dst = core::ptr::addr_of_mut!(__sccmram);
+        let end = core::ptr::addr_of_mut!(__eccmram);
+        let mut src = core::ptr::addr_of!(__siccmram);
+        while dst < end {
+            dst.write_volatile(src.read_volatile());
+            dst = dst.add(1);
+            src = src.add(1);
+        }
+    }
+    cortex_m::asm::dsb();
+    cortex_m::asm::isb();
+}
+
 /// A push-pull output pin on port `BASE`, pin `N`, implementing embedded-hal's `OutputPin`.
 pub struct Pin<const BASE: usize, const N: u8>;
 
