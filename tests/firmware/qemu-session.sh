@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# tests/firmware/qemu-session.sh [SECONDS]: the firmware in the loop.
+# tests/firmware/qemu-session.sh [SECONDS [SENSORS]]: the firmware in the loop.
 #
-# Runs the default scenario (compensation on, SECONDS long, default 5) with the QEMU image of the
+# Runs the default scenario (compensation on, SECONDS long, default 5; SENSORS a sensor model for
+# `hil run --sensors`, e.g. typical, default the scenario's: ideal) with the QEMU image of the
 # firmware as the controller (`hil run --controller qemu`, lockstep), and the same scenario with
 # the host SIL node on the in-process bus, then asks `hil check` (the verdict lives in
 # host-hil/src/check.rs, the thresholds in host-hil/src/acceptance.rs):
@@ -19,6 +20,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 secs=${1:-5}
+sensors=()
+if [ -n "${2:-}" ]; then sensors=(--sensors "$2"); fi
 out=target/qemu-session
 rm -rf "$out"
 mkdir -p "$out"
@@ -31,22 +34,23 @@ command -v qemu-system-arm >/dev/null || { echo "qemu-session: qemu-system-arm m
 settle=$(awk -v s="$secs" 'BEGIN{print (s >= 10) ? 5 : s / 2}')
 cargo build --release -q -p host-hil
 t0=$(date +%s)
-./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle "$settle" --out "$out/qemu" --quiet >/dev/null
+./target/release/hil run --controller qemu --compensation on --duration "$secs" --settle "$settle" "${sensors[@]}" --out "$out/qemu" --quiet >/dev/null
 t1=$(date +%s)
-./target/release/hil run --compensation on --duration "$secs" --settle "$settle" --out "$out/inproc" --quiet >/dev/null
+./target/release/hil run --compensation on --duration "$secs" --settle "$settle" "${sensors[@]}" --out "$out/inproc" --quiet >/dev/null
 rc=0
 # The firmware's Status frames carry its step cost once a 1000-step window is complete.
 step_cost=()
 if awk -v s="$secs" 'BEGIN{exit !(s >= 2)}'; then step_cost=(--step-cost); fi
 ./target/release/hil check "$out/qemu" --clean --same-as "$out/inproc" "${step_cost[@]}" || rc=$?
 # What follows is information, not verdict: the firmware's own instruction counts.
-python3 - "$out" "$secs" "$((t1 - t0))" <<'PY'
+python3 - "$out" "$secs" "$((t1 - t0))" "${2:-ideal}" <<'PY'
 import json, sys
-out, secs, wall = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+out, secs, wall, sensors = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4]
 q = json.load(open(f"{out}/qemu/metrics.json"))
 st = q.get("firmware_step", {})
 cy = q.get("firmware_cycle", {})
-print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, latency p50 {q['latency_p50_us']:.0f} us")
+print(f"QEMU firmware in the loop, {secs:.0f} s scenario, sensors {sensors}: {wall} s wall, "
+      f"latency p50 {q['latency_p50_us']:.0f} us")
 if st:
     last = st.get('last_step', 0)
     window = f"steps {last - st['steps'] + 1}-{last}" if last else f"{st['steps']} steps"

@@ -37,8 +37,20 @@ otherwise, 3 for LDRD/STRD, 1 + N for LDM/STM/PUSH/POP/VLDM/VSTM/VPUSH/VPOP (N r
 return or a load into PC (taken: the next PC of the trace is not the next instruction), with the
 pipeline refill P = 2 (the TRM's range is 1-3; the estimate is also given for P = 1 and P = 3).
 This is the core alone, as from zero-wait-state memory (the G474's CCM SRAM, or flash with every
-fetch hitting the ART cache): flash wait states on ART misses come on top; the distinct code
-bytes a step executes are printed so the reader can compare them with the 1 KiB ART cache.
+fetch hitting the ART cache); the distinct code bytes a step executes are printed so the reader
+can compare them with the 1 KiB ART cache.
+
+With --cycles the same steps are also costed with their code in flash, 4 wait states at 170 MHz
+behind the ART accelerator as RM0440 describes it ("Adaptive real-time memory accelerator"):
+instructions come from flash in 64-bit lines (1 + 4 cycles each); the instruction cache keeps
+1 KiB of them (modelled as 128 64-bit lines, least recently used out: the part's 32 lines of
+4 x 64 bits, without their associativity); the prefetcher reads the next sequential line while
+the current one executes. A fetch from a line neither cached nor prefetched stalls 4 cycles
+(a branch target) or, falling through from the previous line, what the prefetch has not hidden
+(5 minus the cycles the previous line took). The cache state runs through the whole trace, so
+the work between steps evicts as it would. Data accesses are not modelled (the ART's 256-byte
+data cache; with the code in CCM SRAM its literal-pool loads share the CCM with the
+instruction fetches: their count per step is printed, at most a cycle of contention each).
 """
 import collections
 import json
@@ -470,6 +482,64 @@ def cycle_report(seq, spans, insns):
           f"(the G474's ART instruction cache: 1 KiB)")
     if missing:
         print(f"  ({missing / n:.0f} instructions per step not found in the disassembly, 1 cycle each)")
+    stalls, literals = flash_stalls(seq, spans, insns)
+    print("  with the code in flash (4 wait states, ART cache and prefetch; module doc), per step:")
+    for label, f in (("mean", lambda v: sum(v) / len(v)), ("max", max)):
+        tot = [c + s for c, s in zip(per_p[2], stalls)]
+        print(f"    {label:6} {f(tot):7.0f} cycles ({f(tot) / 170:.1f} us at 170 MHz), of which "
+              f"flash stalls {f(stalls):.0f}")
+    print(f"  literal-pool loads (PC-relative) per step: {sum(literals) / n:.0f} mean, "
+          f"{max(literals)} max (with the code in CCM SRAM, the loads that share its bus)")
+
+
+def flash_stalls(seq, spans, insns, ws=4, lines=128):
+    """Flash wait-state stalls of each measured step with the code in flash behind the ART
+    (module doc), and its PC-relative loads."""
+    cache = collections.OrderedDict()
+    in_span = bytearray(len(seq))
+    for a, b in spans:
+        for i in range(a, b):
+            in_span[i] = 1
+    span_of = {}
+    for k, (a, b) in enumerate(spans):
+        for i in range(a, b):
+            span_of[i] = k
+    stalls = [0] * len(spans)
+    literals = [0] * len(spans)
+    cur = None          # the 64-bit line being executed
+    cur_cycles = 0      # cycles spent in it so far
+    prev_ls = False
+    for i, pc in enumerate(seq):
+        insn = insns.get(pc)
+        size = insn[0] if insn else 2
+        line = pc >> 3
+        last = (pc + size - 1) >> 3
+        k = span_of.get(i)
+        for ln in range(line, last + 1):
+            if ln == cur:
+                continue
+            if ln in cache:
+                cache.move_to_end(ln)
+                stall = 0
+            elif cur is not None and ln == cur + 1:
+                stall = max(0, 1 + ws - cur_cycles)
+            else:
+                stall = ws
+            cache[ln] = True
+            if len(cache) > lines:
+                cache.popitem(last=False)
+            if k is not None:
+                stalls[k] += stall
+            cur, cur_cycles = ln, 0
+        if insn is None:
+            cur_cycles += 1
+            continue
+        taken = i + 1 < len(seq) and seq[i + 1] != pc + insn[0]
+        c, prev_ls = cycles_of(insn, taken, prev_ls, 2)
+        cur_cycles += c
+        if k is not None and "[pc" in insn[2]:
+            literals[k] += 1
+    return stalls, literals
 
 
 if __name__ == "__main__":
