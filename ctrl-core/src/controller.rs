@@ -924,7 +924,7 @@ impl Controller {
         if !self.started {
             self.start_motion(t_us, x[0], &tau);
         }
-        self.kin = self.kinematic(x, qd0, t_us, &tau, &tau_dot);
+        self.kinematic(x, qd0, t_us, &tau, &tau_dot);
     }
 
     /// Periods the plant ran since the observers' prediction without a step (a sensor set
@@ -1435,22 +1435,24 @@ impl Controller {
 
     /// The part of a step that needs no force measurement, from the arms' terms, the object's
     /// position `x` (observed, or arm 1's wrist), arm 1's q̇
-    /// and the time, without changing any state: step 1's position loop (reference, error,
-    /// sliding variable, the adaptive robust term and its adaptation law, ẍ1_c), and per arm
-    /// σ, q̈ and the disturbance observer's kinematic model. What it would change (∫e, â, the
-    /// observer's filtered ẋ1) it returns; [`Controller::link_torque`] stores it.
+    /// and the time, into `kin`, changing no other state: step 1's position loop (reference,
+    /// error, sliding variable, the adaptive robust term and its adaptation law, ẍ1_c), and per
+    /// arm σ, q̈ and the disturbance observer's kinematic model. What it would change (∫e, â,
+    /// the observer's filtered ẋ1) goes into `kin` too; [`Controller::link_torque`] stores it.
+    /// Written into `kin` field by field: a `Kinematic` returned by value and assigned is a
+    /// `memcpy` call of its ~270 bytes on the M4F.
     ///
     /// Out of line: one copy serves `prepare_arm` and the step's own fallback (flash: the
     /// QEMU image was within 1 KiB of its 128 KiB with two inlined copies, 2026-12-17).
     #[inline(never)]
     fn kinematic(
-        &self,
+        &mut self,
         x: Vector2<f32>,
         qd0: Vector2<f32>,
         t_us: u64,
         tau: &[f32; 4],
         tau_dot: &[f32; 4],
-    ) -> Kinematic {
+    ) {
         // Borrowed, not copied: the configuration is ~360 bytes, a memcpy of ~280 instructions
         // per step on the M4F.
         let cfg = &self.cfg;
@@ -1494,26 +1496,21 @@ impl Controller {
         let x1dd_c = r.xdd_m_s2 - g.lambda1_per_s * e_dot - g.ki_per_s2 * e - g.k_per_s * s - rho;
 
         let h = self.k.con.h;
-        let mut robust_nm = [0.0f32; 4];
-        let mut w_motion_nm = [Vector2::zeros(); 2];
-        let mut h_m_nm = [0.0f32; 4];
-        let mut bounds = [(0.0f32, 0.0f32); 4];
-        let mut filter = [FilterAhead::ZERO; 4];
         for k in 0..2 {
             let sigma = arms[k].j_inv * h * s;
             let qdd_hat = arms[k].j_inv * (h * x1dd_c - arms[k].jd_qd);
-            w_motion_nm[k] = chain_inverse_motion(&self.k.con, &arms[k], x1dd_c);
+            self.kin.w_motion_nm[k] = chain_inverse_motion(&self.k.con, &arms[k], x1dd_c);
             for i in 0..2 {
                 let j = 2 * k + i;
-                robust_nm[j] = g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
-                h_m_nm[j] = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
-                bounds[j] = self.headroom(j, h_m_nm[j], tau[j], tau_dot[j]);
-                filter[j] = self.command_filter_ahead(j);
+                self.kin.robust_nm[j] = g.gamma_nm * sat(sigma[i] * self.k.inv_gamma_phi);
+                let h_m = cfg.jm_kg_m2 * qdd_hat[i] + tau[j];
+                self.kin.h_m_nm[j] = h_m;
+                self.kin.bounds[j] = self.headroom(j, h_m, tau[j], tau_dot[j]);
+                self.kin.filter[j] = self.command_filter_ahead(j);
             }
         }
         // The disturbance observer's q̈ from a filtered derivative of ẋ1.
         let mut dob_v_m_s = self.dob_v_m_s;
-        let mut dob_model_nm = [Vector2::zeros(); 2];
         if g.dob_tau_s > 0.0 {
             if !dob_v_m_s.is_finite() {
                 dob_v_m_s = xd[0];
@@ -1523,27 +1520,22 @@ impl Controller {
             for k in 0..2 {
                 let t = &arms[k];
                 let qdd = t.j_inv * (h * x1dd_est - t.jd_qd);
-                dob_model_nm[k] = t.d * qdd + t.c_qd + t.g;
+                self.kin.dob_model_nm[k] = t.d * qdd + t.c_qd + t.g;
             }
+        } else {
+            self.kin.dob_model_nm = [Vector2::zeros(); 2];
         }
-        Kinematic {
-            tau_nm: *tau,
-            tau_dot_nm_s: *tau_dot,
-            x,
-            xd,
-            target,
-            e,
-            x1dd_c,
-            e_int_m_s,
-            a_hat,
-            robust_nm,
-            w_motion_nm,
-            h_m_nm,
-            bounds,
-            filter,
-            dob_v_m_s,
-            dob_model_nm,
-        }
+        let k = &mut self.kin;
+        k.tau_nm = *tau;
+        k.tau_dot_nm_s = *tau_dot;
+        k.x = x;
+        k.xd = xd;
+        k.target = target;
+        k.e = e;
+        k.x1dd_c = x1dd_c;
+        k.e_int_m_s = e_int_m_s;
+        k.a_hat = a_hat;
+        k.dob_v_m_s = dob_v_m_s;
     }
 
     /// Step 1: the desired link torque w_d (paper eqs. 11, 41–42): the sliding variable s of
