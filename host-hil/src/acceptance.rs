@@ -10,13 +10,61 @@ pub enum Bound {
     AtMost,
     /// metric > limit passes (strictly).
     Above,
+    /// metric < limit passes (strictly).
+    Below,
 }
+
+impl Bound {
+    /// The comparison as printed: `≤`, `>` or `<`.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Bound::AtMost => "≤",
+            Bound::Above => ">",
+            Bound::Below => "<",
+        }
+    }
+}
+
+/// The unit a metric is shown in, and how many of it make one SI unit of the metric (a metric
+/// in m shown in mm: 1e3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Unit {
+    /// The unit's symbol.
+    pub symbol: &'static str,
+    /// Display units per SI unit.
+    pub per_si: f64,
+}
+
+/// Millimetres, for metrics in m.
+pub const MM: Unit = Unit {
+    symbol: "mm",
+    per_si: 1e3,
+};
+/// Newtons.
+pub const N: Unit = Unit {
+    symbol: "N",
+    per_si: 1.0,
+};
+/// Newton-metres.
+pub const NM: Unit = Unit {
+    symbol: "N·m",
+    per_si: 1.0,
+};
+/// Newton-metres per second.
+pub const NM_PER_S: Unit = Unit {
+    symbol: "N·m/s",
+    per_si: 1.0,
+};
 
 /// One acceptance threshold on one metric.
 #[derive(Clone, Copy, Debug)]
 pub struct Threshold {
     /// The metric's name, as in metrics.json.
     pub metric: &'static str,
+    /// What the metric is, for people: "max position error".
+    pub label: &'static str,
+    /// The unit the metric and its limit are shown in.
+    pub unit: Unit,
     /// Which side passes.
     pub bound: Bound,
     /// The limit, in the metric's unit.
@@ -29,30 +77,40 @@ pub struct Threshold {
 pub const THRESHOLDS: [Threshold; 5] = [
     Threshold {
         metric: "pos_err_max_m",
+        label: "max position error",
+        unit: MM,
         bound: Bound::AtMost,
         limit: 1e-3,
         get: |m| m.pos_err_max_m,
     },
     Threshold {
         metric: "contact_force_err_rms_n",
+        label: "RMS contact-force error",
+        unit: N,
         bound: Bound::AtMost,
         limit: 0.1,
         get: |m| m.contact_force_err_rms_n,
     },
     Threshold {
         metric: "contact_force_err_max_n",
+        label: "max contact-force error",
+        unit: N,
         bound: Bound::AtMost,
         limit: 1.0,
         get: |m| m.contact_force_err_max_n,
     },
     Threshold {
         metric: "internal_force_err_max_n",
+        label: "max internal-force error",
+        unit: N,
         bound: Bound::AtMost,
         limit: 1.0,
         get: |m| m.internal_force_err_max_n,
     },
     Threshold {
         metric: "lambda_min_n",
+        label: "minimum contact force λ",
+        unit: N,
         bound: Bound::Above,
         limit: 0.0,
         get: |m| m.lambda_min_n,
@@ -79,6 +137,39 @@ pub const DU_MAX_FRAC: f64 = 0.5;
 /// No motor torque in the same runs reaches this share of the torque limit (`u_peak_nm`).
 pub const U_PEAK_FRAC: f64 = 0.9;
 
+/// The effort bounds of a controller whose torque limit is `u_max_nm`, as thresholds (the
+/// limits [`U_TV_MAX_NM_PER_S`], [`DU_MAX_FRAC`] and [`U_PEAK_FRAC`] of that limit): what the
+/// compensated runs of the default scenario meet. Not part of [`judge`], which the campaign's
+/// pass rates count.
+pub fn effort_bounds(u_max_nm: f64) -> [Threshold; 3] {
+    [
+        Threshold {
+            metric: "u_tv_nm_per_s",
+            label: "total variation of u, worst joint",
+            unit: NM_PER_S,
+            bound: Bound::AtMost,
+            limit: U_TV_MAX_NM_PER_S,
+            get: |m| m.u_tv_nm_per_s,
+        },
+        Threshold {
+            metric: "du_max_nm",
+            label: "largest one-cycle change of u",
+            unit: NM,
+            bound: Bound::AtMost,
+            limit: DU_MAX_FRAC * u_max_nm,
+            get: |m| m.du_max_nm,
+        },
+        Threshold {
+            metric: "u_peak_nm",
+            label: "largest motor torque |u|",
+            unit: NM,
+            bound: Bound::Below,
+            limit: U_PEAK_FRAC * u_max_nm,
+            get: |m| m.u_peak_nm,
+        },
+    ]
+}
+
 /// Largest drift of a long run (`hil soak`): the last window's metrics, length-matched, within
 /// this fraction of the reference window's.
 pub const SOAK_DRIFT_MAX: f64 = 0.10;
@@ -93,6 +184,7 @@ impl Threshold {
         match self.bound {
             Bound::AtMost => v <= self.limit,
             Bound::Above => v > self.limit,
+            Bound::Below => v < self.limit,
         }
     }
 
@@ -101,12 +193,27 @@ impl Threshold {
         self.passes_value((self.get)(m))
     }
 
-    /// How much of the allowance the value uses: for `≤ limit`, value / limit; for `> limit`,
+    /// The threshold for people, in its display unit: "max position error ≤ 1 mm".
+    pub fn describe(&self) -> String {
+        format!("{} {}", self.label, self.describe_limit())
+    }
+
+    /// The bound alone, in the display unit: "≤ 1 mm", "> 0 N".
+    pub fn describe_limit(&self) -> String {
+        format!(
+            "{} {} {}",
+            self.bound.symbol(),
+            crate::display::number(self.limit * self.unit.per_si),
+            self.unit.symbol
+        )
+    }
+
+    /// How much of the allowance the value uses: for `≤ limit` (and `< limit`), value / limit; for `> limit`,
     /// (λ_ref − value) / (λ_ref − limit) with λ_ref = [`LAMBDA_REF_N`] (0 at λ_ref, 1 at the
     /// limit). Below 1 passes; exactly 1 passes a `≤` bound and fails the strict `>` bound.
     pub fn ratio_value(&self, v: f64) -> f64 {
         match self.bound {
-            Bound::AtMost => v / self.limit,
+            Bound::AtMost | Bound::Below => v / self.limit,
             Bound::Above => (LAMBDA_REF_N - v) / (LAMBDA_REF_N - self.limit),
         }
     }
@@ -155,11 +262,13 @@ pub fn failures(m: &Metrics) -> Vec<String> {
         .iter()
         .filter(|t| !t.passes(m))
         .map(|t| {
-            let op = match t.bound {
-                Bound::AtMost => "≤",
-                Bound::Above => ">",
-            };
-            format!("{} = {} (needs {op} {})", t.metric, (t.get)(m), t.limit)
+            format!(
+                "{} = {} (needs {} {})",
+                t.metric,
+                (t.get)(m),
+                t.bound.symbol(),
+                t.limit
+            )
         })
         .collect();
     if !m.completed {

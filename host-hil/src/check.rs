@@ -101,10 +101,7 @@ fn read_json(path: &Path) -> Result<serde_json::Value> {
 }
 
 fn op(bound: Bound) -> &'static str {
-    match bound {
-        Bound::AtMost => "≤",
-        Bound::Above => ">",
-    }
+    bound.symbol()
 }
 
 fn threshold_criterion(t: &Threshold, m: &Metrics) -> Criterion {

@@ -7,6 +7,7 @@ pub mod case;
 pub mod check;
 pub mod decode;
 pub mod diskspace;
+pub mod display;
 pub mod frame_table;
 pub mod histogram;
 pub mod inject;

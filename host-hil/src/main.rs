@@ -436,32 +436,13 @@ fn run_pair(
     Ok((r_on, r_off))
 }
 
-fn print_table(rows: &[(&str, &RunResult)]) {
-    println!();
-    let settle_s = rows.first().map_or(f64::NAN, |(_, r)| r.metrics.settle_s);
-    print!("{:<28}", format!("metric (t ≥ {settle_s} s)"));
-    for (name, _) in rows {
-        print!("{name:>16}");
-    }
-    println!();
-    type Getter = fn(&session::Metrics) -> f64;
-    let lines: [(&str, Getter); 8] = [
-        ("pos_err_max_m", |m| m.pos_err_max_m),
-        ("pos_err_rms_m", |m| m.pos_err_rms_m),
-        ("contact_force_err_max_n", |m| m.contact_force_err_max_n),
-        ("contact_force_err_rms_n", |m| m.contact_force_err_rms_n),
-        ("internal_force_err_max_n", |m| m.internal_force_err_max_n),
-        ("internal_force_err_rms_n", |m| m.internal_force_err_rms_n),
-        ("lambda_min_n", |m| m.lambda_min_n),
-        ("wall_time_s", |m| m.wall_time_s),
-    ];
-    for (name, f) in lines {
-        print!("{name:<28}");
-        for (_, r) in rows {
-            print!("{:>16.4e}", f(&r.metrics));
-        }
-        println!();
-    }
+fn print_table(rows: &[(&str, &RunResult)], u_max_nm: f32) {
+    let cases: Vec<(&str, &session::Metrics)> =
+        rows.iter().map(|(n, r)| (*n, &r.metrics)).collect();
+    print!(
+        "\n{}",
+        host_hil::report::run_table(&cases, f64::from(u_max_nm))
+    );
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
@@ -561,15 +542,18 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     }
     match runs? {
         (res, None) => {
-            print_table(&[(if scn.compensation { "on" } else { "off" }, &res)]);
+            print_table(
+                &[(if scn.compensation { "on" } else { "off" }, &res)],
+                scn.controller.u_max_nm,
+            );
             println!("\nwrote {}", a.out.display());
         }
         (r_on, Some(r_off)) => {
-            print_table(&[("on", &r_on), ("off", &r_off)]);
+            print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);
             let ratio =
                 |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
             println!(
-                "\noff/on ratio: pos_err_rms {:.1}×, contact_force_err_rms {:.1}×",
+                "\noff / on: RMS position error {:.1}×, RMS contact-force error {:.1}×",
                 ratio(|m| m.pos_err_rms_m),
                 ratio(|m| m.contact_force_err_rms_n)
             );
@@ -713,7 +697,7 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
             &a.out.join("draw.json"),
             (serde_json::to_string_pretty(&info)? + "\n").as_bytes(),
         )?;
-        print_table(&[("on", &r_on), ("off", &r_off)]);
+        print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);
         for (name, r) in [("on", &r_on), ("off", &r_off)] {
             let fails = host_hil::acceptance::failures(&r.metrics);
             if fails.is_empty() {
@@ -1121,40 +1105,7 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
 
 fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::Record]) {
     let s = host_hil::campaign::summary(c, recs);
-    let pct = |v: &serde_json::Value| {
-        v.as_f64()
-            .map_or("-".to_string(), |x| format!("{:.1} %", 100.0 * x))
-    };
-    println!("\n{} draws, seed {}", c.draws, c.seed);
-    println!("{:<28}{:>12}{:>12}", "pass rate", "on", "off");
-    println!(
-        "{:<28}{:>12}{:>12}",
-        "overall",
-        pct(&s["on"]["pass_rate"]),
-        pct(&s["off"]["pass_rate"])
-    );
-    for t in host_hil::acceptance::THRESHOLDS {
-        println!(
-            "{:<28}{:>12}{:>12}",
-            t.metric,
-            pct(&s["on"]["pass_rate_per_threshold"][t.metric]),
-            pct(&s["off"]["pass_rate_per_threshold"][t.metric])
-        );
-    }
-    println!(
-        "{:<28}{:>12}{:>12}",
-        "completed",
-        s["on"]["completed"].as_u64().unwrap_or(0),
-        s["off"]["completed"].as_u64().unwrap_or(0)
-    );
-    println!(
-        "on beats off in position RMS: {}",
-        pct(&s["on_beats_off_pos_err_rms_rate"])
-    );
-    println!(
-        "faults on: {}  off: {}",
-        s["on"]["fault_counts"], s["off"]["fault_counts"]
-    );
+    print!("\n{}", host_hil::report::campaign_table(&s));
 }
 
 fn cmd_check(a: CheckArgs) -> Result<()> {

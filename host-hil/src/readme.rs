@@ -9,9 +9,8 @@
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
 //! `cargo run -p host-hil --example update_readme` rewrites it.
 
-use crate::acceptance::{
-    Bound, CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
-};
+use crate::acceptance::{effort_bounds, CONSTRAINT_RESIDUAL_MAX_M, THRESHOLDS};
+use crate::display::{grouped, sig2};
 use crate::session::Metrics;
 use anyhow::{anyhow, Context, Result};
 use std::fmt::{self, Write};
@@ -29,31 +28,6 @@ pub const FIRMWARE_SECTION: &str = "firmware-cost";
 /// The marker name of the generated real-time table in README.md and docs/vcan.md.
 pub const LATENCY_SECTION: &str = "latency";
 
-/// `x` with two significant digits (no exponent; 0 as "0").
-fn sig2(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() {
-        return format!("{x}");
-    }
-    let decimals = (1 - x.abs().log10().floor() as i32).max(0) as usize;
-    format!("{x:.decimals$}")
-}
-
-/// An integer with a thin space every three digits, as the docs write large numbers.
-fn grouped(x: f64) -> String {
-    let s = format!("{:.0}", x.abs());
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i) % 3 == 0 {
-            out.push(' ');
-        }
-        out.push(c);
-    }
-    if x < 0.0 {
-        out.insert(0, '−');
-    }
-    out
-}
-
 fn mark(pass: bool) -> &'static str {
     if pass {
         "✓"
@@ -62,16 +36,18 @@ fn mark(pass: bool) -> &'static str {
     }
 }
 
-/// The acceptance cell of the threshold on `metric`, in display units (`scale` per SI unit).
-fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
-    let t = THRESHOLDS
+/// The threshold on `metric`.
+fn threshold(metric: &str) -> &'static crate::acceptance::Threshold {
+    THRESHOLDS
         .iter()
         .find(|t| t.metric == metric)
-        .unwrap_or_else(|| unreachable!("{metric} is a threshold"));
-    let op = match t.bound {
-        Bound::AtMost => "≤",
-        Bound::Above => ">",
-    };
+        .unwrap_or_else(|| unreachable!("{metric} is a threshold"))
+}
+
+/// The acceptance cell of the threshold on `metric`, in display units (`scale` per SI unit).
+fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
+    let t = threshold(metric);
+    let op = t.bound.symbol();
     let limit = t.limit * scale;
     if limit == 0.0 {
         format!("{op} 0 {}", mark(t.passes(on)))
@@ -86,15 +62,6 @@ type Row<'a> = (
     fn(&Metrics) -> f64,
     &'a dyn Fn(f64) -> String,
     String,
-);
-
-/// An effort row: a [`Row`] and its bound.
-type EffortRow<'a> = (
-    &'a str,
-    fn(&Metrics) -> f64,
-    &'a dyn Fn(f64) -> String,
-    String,
-    f64,
 );
 
 /// The torque limit of the default controller, N·m (the table is of the default scenario).
@@ -113,7 +80,6 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     writeln!(w, "|---|---|---|---|---|")?;
     let mm = |x: f64| format!("{} mm", sig2(x * 1e3));
     let n = |x: f64| format!("{} N", sig2(x));
-    let nm = |x: f64| format!("{} N·m", sig2(x));
     let both = |a: String, b: String| {
         if a.ends_with('✓') && b.ends_with('✓') {
             a
@@ -129,7 +95,7 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     };
     let rows: [Row; 6] = [
         (
-            "max position error",
+            threshold("pos_err_max_m").label,
             |m| m.pos_err_max_m,
             &mm,
             acc("pos_err_max_m", 1e3, "mm"),
@@ -141,25 +107,25 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
             String::new(),
         ),
         (
-            "RMS contact-force error",
+            threshold("contact_force_err_rms_n").label,
             |m| m.contact_force_err_rms_n,
             &n,
             acc("contact_force_err_rms_n", 1.0, "N"),
         ),
         (
-            "max contact-force error",
+            threshold("contact_force_err_max_n").label,
             |m| m.contact_force_err_max_n,
             &n,
             acc("contact_force_err_max_n", 1.0, "N"),
         ),
         (
-            "max internal-force error",
+            threshold("internal_force_err_max_n").label,
             |m| m.internal_force_err_max_n,
             &n,
             acc("internal_force_err_max_n", 1.0, "N"),
         ),
         (
-            "minimum contact force λ",
+            threshold("lambda_min_n").label,
             |m| m.lambda_min_n,
             &n,
             acc("lambda_min_n", 1.0, "N"),
@@ -191,45 +157,19 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
         r(off),
         mark(res_ok(on) && res_ok(typ))
     )?;
-    let u_max = u_max_nm();
-    let effort: [EffortRow; 3] = [
-        (
-            "total variation of u, worst joint",
-            |m| m.u_tv_nm_per_s,
-            &|x| format!("{} N·m/s", grouped(x)),
-            format!("≤ {} N·m/s", grouped(U_TV_MAX_NM_PER_S)),
-            U_TV_MAX_NM_PER_S,
-        ),
-        (
-            "largest one-cycle change of u",
-            |m| m.du_max_nm,
-            &nm,
-            format!("≤ {}", nm(DU_MAX_FRAC * u_max)),
-            DU_MAX_FRAC * u_max,
-        ),
-        (
-            "largest motor torque |u|",
-            |m| m.u_peak_nm,
-            &nm,
-            format!("< {}", nm(U_PEAK_FRAC * u_max)),
-            U_PEAK_FRAC * u_max,
-        ),
-    ];
-    for (i, (label, get, fmt_v, bound, limit)) in effort.iter().enumerate() {
-        // The peak must stay strictly below its bound, the others at most at theirs.
-        let ok = |m: &Metrics| {
-            if i == 2 {
-                get(m) < *limit
-            } else {
-                get(m) <= *limit
-            }
-        };
+    let effort_value = |t: &crate::acceptance::Threshold, x: f64| {
+        format!("{} {}", crate::display::value(x), t.unit.symbol)
+    };
+    for t in effort_bounds(u_max_nm()) {
+        let ok = |m: &Metrics| t.passes(m);
         writeln!(
             w,
-            "| {label} | {} | {} | {} | {bound} {} |",
-            fmt_v(get(on)),
-            fmt_v(get(typ)),
-            fmt_v(get(off)),
+            "| {} | {} | {} | {} | {} {} |",
+            t.label,
+            effort_value(&t, (t.get)(on)),
+            effort_value(&t, (t.get)(typ)),
+            effort_value(&t, (t.get)(off)),
+            t.describe_limit(),
             mark(ok(on) && ok(typ))
         )?;
     }
@@ -273,12 +213,9 @@ pub fn write_campaign_table(
         )
     };
     row(w, "all five thresholds", None)?;
-    row(w, "max position error ≤ 1 mm", Some("pos_err_max_m"))?;
-    row(
-        w,
-        "RMS contact-force error ≤ 0.1 N",
-        Some("contact_force_err_rms_n"),
-    )?;
+    for metric in ["pos_err_max_m", "contact_force_err_rms_n"] {
+        row(w, &threshold(metric).describe(), Some(metric))?;
+    }
     let faults = |v: &serde_json::Value, case: &str| {
         let counts = v.get(case).and_then(|c| c.get("fault_counts"));
         let list: Vec<String> = counts
@@ -626,19 +563,3 @@ pub fn regenerate_vcan_doc(root: &Path) -> Result<String> {
 
 /// The document on the SocketCAN and real-time sessions.
 pub const VCAN_DOC: &str = "docs/vcan.md";
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn numbers_are_written_as_the_docs_write_them() {
-        assert_eq!(sig2(0.07877), "0.079");
-        assert_eq!(sig2(0.8164), "0.82");
-        assert_eq!(sig2(9.177), "9.2");
-        assert_eq!(sig2(0.0), "0");
-        assert_eq!(grouped(2002.8), "2 003");
-        assert_eq!(grouped(110610.0), "110 610");
-        assert_eq!(grouped(999.0), "999");
-    }
-}

@@ -698,6 +698,7 @@ pub fn summary(c: &Campaign, recs: &[Record]) -> Value {
                 "bound": match t.bound {
                     acceptance::Bound::AtMost => "<=",
                     acceptance::Bound::Above => ">",
+                    acceptance::Bound::Below => "<",
                 },
                 "limit": t.limit,
             })
