@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use host_hil::bus::socketcan::SocketCanBus;
-use host_hil::output;
+use host_hil::output::{self, DirLock};
 use host_hil::session::{self, RunResult, Scenario};
 use host_hil::sil::{run_node, StopWhen};
 use host_hil::transport::{node_clock, ControllerKind, TimingKind, Transport};
@@ -334,8 +334,9 @@ fn interrupted(res: &RunResult, dir: &Path) -> Option<anyhow::Error> {
     )
 }
 
-fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
-    let res = run_one_allow_stop(scn, dir, quiet, tr)?;
+fn run_one(scn: &Scenario, lock: &DirLock, quiet: bool, tr: &Transport) -> Result<RunResult> {
+    let dir = lock.dir();
+    let res = run_one_allow_stop(scn, lock, quiet, tr)?;
     if let Some(e) = interrupted(&res, dir) {
         return Err(e);
     }
@@ -355,7 +356,7 @@ fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<Ru
 /// Run and write one case; a run that stops early is written and returned, not an error.
 fn run_one_allow_stop(
     scn: &Scenario,
-    dir: &Path,
+    lock: &DirLock,
     quiet: bool,
     tr: &Transport,
 ) -> Result<RunResult> {
@@ -366,7 +367,7 @@ fn run_one_allow_stop(
     };
     let pb = progress_bar(quiet, scn.steps(), label);
     let dt = scn.plant.dt_s;
-    let res = host_hil::case::run_case(scn, dir, tr, |k, _| {
+    let res = host_hil::case::run_case(scn, lock, tr, |k, _| {
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
@@ -389,6 +390,36 @@ fn run_one_allow_stop(
     res
 }
 
+/// What can be found wrong with a run before it starts (the settled window, the interface,
+/// the firmware image, the controller kind): checked before anything is cleared.
+fn preflight(scn: &Scenario, tr: &Transport) -> Result<()> {
+    host_hil::transport::preflight(tr)?;
+    if let Some(why) = host_hil::case::settled_window_empty(scn) {
+        bail!("{why}");
+    }
+    Ok(())
+}
+
+/// One case of a scenario into its folder OUT/compensation_on or OUT/compensation_off, as
+/// `hil run --compensation on|off` writes it: only that folder is touched (the other case and
+/// OUT/comparison.svg stay the last both-cases run's).
+fn run_single(scn: &Scenario, out: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
+    preflight(scn, tr)?;
+    let dir = output::case_dir(out, scn.compensation);
+    output::prepare_dir(&dir)?;
+    let lock = output::lock_dir(&dir)?;
+    // A run of both cases owns OUT and both case folders; it takes OUT first, so whichever
+    // of the two comes second is refused.
+    if let Some(owner) = output::lock_owner(out) {
+        bail!(
+            "output folder {} is in use by a run of both cases, {owner}: wait for it to end or \
+             choose another --out",
+            out.display()
+        );
+    }
+    run_one(scn, &lock, quiet, tr)
+}
+
 /// Both cases of a scenario into OUT/compensation_{on,off} and OUT/comparison.svg, as
 /// `hil run` without --compensation writes them.
 fn run_pair(
@@ -398,6 +429,7 @@ fn run_pair(
     tr: &Transport,
     allow_stop: bool,
 ) -> Result<(RunResult, RunResult)> {
+    preflight(scn, tr)?;
     let on = Scenario {
         compensation: true,
         ..*scn
@@ -411,22 +443,27 @@ fn run_pair(
     } else {
         run_one
     };
-    // Neither case nor the comparison of an earlier run may outlive a failure of this one.
     output::prepare_dir(out)?;
     let _lock = output::lock_dir(out)?;
-    output::clear_run_dir(out)?;
-    let dir_on = out.join("compensation_on");
-    let r_on = one(&on, &dir_on, quiet, tr)?;
+    let mut locks = Vec::new();
+    for s in [&on, &off] {
+        let dir = output::case_dir(out, s.compensation);
+        output::prepare_dir(&dir)?;
+        locks.push(output::lock_dir(&dir)?);
+    }
+    // Neither case nor the comparison of an earlier run may outlive a failure of this one.
+    output::clear_pair(out)?;
+    let r_on = one(&on, &locks[0], quiet, tr)?;
     // A signal during the first case: the second does not start.
-    if let Some(e) = interrupted(&r_on, &dir_on) {
+    if let Some(e) = interrupted(&r_on, locks[0].dir()) {
         return Err(e);
     }
-    let r_off = one(&off, &out.join("compensation_off"), quiet, tr)?;
-    if let Some(e) = interrupted(&r_off, &out.join("compensation_off")) {
+    let r_off = one(&off, &locks[1], quiet, tr)?;
+    if let Some(e) = interrupted(&r_off, locks[1].dir()) {
         return Err(e);
     }
     host_hil::plots::write_comparison(
-        &out.join("comparison.svg"),
+        &out.join(output::COMPARISON_FILE),
         &r_on.trace,
         &r_off.trace,
         f64::from(scn.controller.lambda_d_n),
@@ -506,8 +543,19 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         tr.trace,
         tr.frames_log,
     );
-    let cases = if a.compensation.is_some() { 1 } else { 2 };
-    host_hil::diskspace::check(&a.out, &scn, &est, cases, output::earlier_run_bytes(&a.out))?;
+    let (cases, earlier) = match a.compensation {
+        Some(c) => (
+            1,
+            output::earlier_case_bytes(&output::case_dir(&a.out, c == OnOff::On)),
+        ),
+        None => (2, output::earlier_pair_bytes(&a.out)),
+    };
+    // Known before anything is cleared: a run that cannot start leaves the earlier results.
+    if let Some(c) = a.compensation {
+        scn.compensation = c == OnOff::On;
+    }
+    preflight(&scn, &tr)?;
+    host_hil::diskspace::check(&a.out, &scn, &est, cases, earlier)?;
     // From here a signal stops the run at the end of a cycle instead of killing it.
     host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     let view = if a.monitor {
@@ -524,10 +572,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     };
     let quiet = a.quiet || a.monitor;
     let runs = match a.compensation {
-        Some(c) => {
-            scn.compensation = c == OnOff::On;
-            run_one(&scn, &a.out, quiet, &tr).map(|r| (r, None))
-        }
+        Some(_) => run_single(&scn, &a.out, quiet, &tr).map(|r| (r, None)),
         None => run_pair(&scn, &a.out, quiet, &tr, false).map(|(on, off)| (on, Some(off))),
     };
     // The view ends when the sessions' taps are gone: this one is the last.
@@ -546,7 +591,10 @@ fn cmd_run(a: RunArgs) -> Result<()> {
                 &[(if scn.compensation { "on" } else { "off" }, &res)],
                 scn.controller.u_max_nm,
             );
-            println!("\nwrote {}", a.out.display());
+            println!(
+                "\nwrote {}",
+                output::case_dir(&a.out, scn.compensation).display()
+            );
         }
         (r_on, Some(r_off)) => {
             print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);

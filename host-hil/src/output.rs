@@ -1,7 +1,8 @@
 //! Writing a run's files: `config.json`, `metrics.json`, `trace.csv` and the figures.
 //!
-//! A run first clears every file an earlier run left in its folder ([`clear_run_dir`]), so a
-//! run that fails leaves only its own (partial) results, never an earlier run's. The trace is
+//! A run first clears every file an earlier run left in its folder ([`clear_case_dir`],
+//! [`clear_pair`]), so a run that fails leaves only its own (partial) results, never an
+//! earlier run's. The trace is
 //! streamed to disk as it is made ([`TraceFile`]): memory stays flat in the run's length.
 //! Streamed files are written a whole line at a time, so they end on a whole line whenever
 //! the process stops. The result files are written atomically ([`write_atomic`]): after any
@@ -38,36 +39,55 @@ pub const RUN_FILES: [&str; 9] = [
     "fig_internal_force_error.svg",
 ];
 
-/// The case folders and the figure of a both-cases run inside its output folder.
+/// The case folders of a run's output folder, compensation on and off: every case of `hil
+/// run` writes into its own, whether one case runs or both.
 pub const PAIR_DIRS: [&str; 2] = ["compensation_on", "compensation_off"];
 /// The comparison figure of a both-cases run.
 pub const COMPARISON_FILE: &str = "comparison.svg";
 
-/// The paths [`clear_run_dir`] removes (whether they exist or not).
-fn run_files(dir: &Path) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = RUN_FILES.iter().map(|f| dir.join(f)).collect();
-    files.push(dir.join(COMPARISON_FILE));
-    for case in PAIR_DIRS {
-        files.extend(RUN_FILES.iter().map(|f| dir.join(case).join(f)));
+/// The folder of the case with compensation `on` in the output folder `out`.
+pub fn case_dir(out: &Path, on: bool) -> PathBuf {
+    out.join(PAIR_DIRS[usize::from(!on)])
+}
+
+/// The paths [`clear_case_dir`] removes (whether they exist or not).
+fn case_files(dir: &Path) -> Vec<PathBuf> {
+    RUN_FILES.iter().map(|f| dir.join(f)).collect()
+}
+
+/// The paths [`clear_pair`] removes: the comparison figure, the [`RUN_FILES`] of both case
+/// folders, and those an older build's single-case run wrote into `out` itself.
+fn pair_files(out: &Path) -> Vec<PathBuf> {
+    let mut files = case_files(out);
+    files.push(out.join(COMPARISON_FILE));
+    for on in [true, false] {
+        files.extend(case_files(&case_dir(out, on)));
     }
     files
 }
 
-/// Bytes of the files an earlier run left in `dir` that [`clear_run_dir`] would remove (the
-/// space a new run into `dir` gets back before it writes).
-pub fn earlier_run_bytes(dir: &Path) -> u64 {
-    run_files(dir)
+fn bytes_of(files: &[PathBuf]) -> u64 {
+    files
         .iter()
         .filter_map(|f| std::fs::metadata(f).ok())
         .map(|m| m.len())
         .sum()
 }
 
-/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
-/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
-pub fn clear_run_dir(dir: &Path) -> Result<()> {
-    for f in run_files(dir) {
-        match std::fs::remove_file(&f) {
+/// Bytes of the files an earlier run left in the case folder `dir` that [`clear_case_dir`]
+/// would remove (the space a new run of that case gets back before it writes).
+pub fn earlier_case_bytes(dir: &Path) -> u64 {
+    bytes_of(&case_files(dir))
+}
+
+/// Bytes of the files an earlier run left in `out` that [`clear_pair`] would remove.
+pub fn earlier_pair_bytes(out: &Path) -> u64 {
+    bytes_of(&pair_files(out))
+}
+
+fn remove_all(files: &[PathBuf]) -> Result<()> {
+    for f in files {
+        match std::fs::remove_file(f) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => {
@@ -78,6 +98,19 @@ pub fn clear_run_dir(dir: &Path) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Remove what an earlier run of one case wrote into its folder `dir` (its [`RUN_FILES`]).
+/// Other files, and every other folder, are left.
+pub fn clear_case_dir(dir: &Path) -> Result<()> {
+    remove_all(&case_files(dir))
+}
+
+/// Remove what an earlier run of both cases wrote into `out`: the comparison figure and the
+/// [`RUN_FILES`] of both case folders (and of `out` itself, where an older build wrote a
+/// single case). Other files are left.
+pub fn clear_pair(out: &Path) -> Result<()> {
+    remove_all(&pair_files(out))
 }
 
 /// The largest config file read, bytes (a config.json is about 5 kB; this bounds what
@@ -206,10 +239,14 @@ pub fn write_config(dir: &Path, scn: &Scenario) -> Result<()> {
 }
 
 /// Write `metrics.json` and the figures of a run whose trace went to a [`TraceFile`]
-/// (`res.trace`: the rows it kept).
+/// (`res.trace`: the rows it kept; no figures when it kept none).
 pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
     let m = serde_json::to_string_pretty(&metrics_json(res))?;
     write_atomic(&dir.join("metrics.json"), (m + "\n").as_bytes())?;
+    if res.trace.is_empty() {
+        // A run that never reached its first cycle: nothing to draw.
+        return Ok(());
+    }
     let fd = scn.controller.f_internal_d_n.map(f64::from);
     let tag = if scn.compensation {
         "with compensation"
@@ -359,6 +396,14 @@ pub const LOCK_FILE: &str = ".hil.lock";
 pub struct DirLock {
     file: std::fs::File,
     path: PathBuf,
+    dir: PathBuf,
+}
+
+impl DirLock {
+    /// The folder this lock owns.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
 }
 
 impl Drop for DirLock {
@@ -460,7 +505,11 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
         f.set_len(0)
             .and_then(|()| f.write_all(text.as_bytes()))
             .with_context(|| format!("writing the lock file {}", path.display()))?;
-        return Ok(DirLock { file, path });
+        return Ok(DirLock {
+            file,
+            path,
+            dir: dir.to_path_buf(),
+        });
     }
 }
 

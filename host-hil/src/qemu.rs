@@ -150,7 +150,7 @@ impl QemuOptions {
     }
 
     /// What to do when [`Self::image`] is not a file; `None` when it is.
-    fn missing_image(&self) -> Option<String> {
+    pub fn missing_image(&self) -> Option<String> {
         (!self.image.is_file()).then(|| {
             format!(
                 "QEMU firmware image {} not found: build it with scripts/firmware-build",
@@ -162,8 +162,10 @@ impl QemuOptions {
 
 /// `target/firmware/qemu.elf` under the workspace root (this crate's parent directory).
 pub fn default_image() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
+    let krate = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    krate
+        .parent()
+        .unwrap_or(krate)
         .join("target")
         .join("firmware")
         .join("qemu.elf")
@@ -255,7 +257,7 @@ impl QemuBus {
     /// Starts QEMU with `opts.image` and waits for the firmware's banner.
     pub fn spawn(opts: QemuOptions) -> Result<Self, BusError> {
         if let Some(m) = opts.missing_image() {
-            return Err(BusError::Open(m));
+            return Err(BusError::Start(m));
         }
         let (child, stdin, stdout, stderr) = start_qemu(&opts)?;
         let log = Arc::new(Mutex::new(LogState::default()));
@@ -298,13 +300,13 @@ impl QemuBus {
                 }
             }
             if let Ok(Some(st)) = self.child.try_wait() {
-                return Err(BusError::Open(format!(
+                return Err(BusError::Start(format!(
                     "QEMU exited ({st}) before the firmware came up{}",
                     self.log_tail()
                 )));
             }
             if Instant::now() > deadline {
-                return Err(BusError::Open(format!(
+                return Err(BusError::Start(format!(
                     "the firmware in QEMU did not come up within {:?}{}",
                     self.opts.startup_timeout,
                     self.log_tail()
@@ -487,13 +489,13 @@ fn start_qemu(
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|e| BusError::Open(cannot_start(opts, &e)))?;
+        .map_err(|e| BusError::Start(cannot_start(opts, &e)))?;
     let (Some(stdin), Some(stdout), Some(stderr)) =
         (child.stdin.take(), child.stdout.take(), child.stderr.take())
     else {
         let _ = child.kill();
         let _ = child.wait();
-        return Err(BusError::Open("QEMU started without stdio pipes".into()));
+        return Err(BusError::Start("QEMU started without stdio pipes".into()));
     };
     Ok((child, stdin, stdout, stderr))
 }
@@ -535,7 +537,7 @@ fn spawn_log_reader(
                 st.lines.push_back(line);
             }
         })
-        .map_err(|e| BusError::Open(format!("cannot start the QEMU log thread: {e}")))?;
+        .map_err(|e| BusError::Start(format!("cannot start the QEMU log thread: {e}")))?;
     Ok(up_rx)
 }
 
@@ -566,7 +568,7 @@ fn spawn_uart_reader(
                 *stats.lock().unwrap_or_else(|p| p.into_inner()) = dec.stats();
             }
         })
-        .map_err(|e| BusError::Open(format!("cannot start the QEMU UART thread: {e}")))?;
+        .map_err(|e| BusError::Start(format!("cannot start the QEMU UART thread: {e}")))?;
     Ok(rx)
 }
 
@@ -878,7 +880,7 @@ mod tests {
             ..QemuOptions::default()
         };
         match QemuBus::spawn(opts) {
-            Err(BusError::Open(m)) => assert!(m.contains("firmware-build"), "{m}"),
+            Err(BusError::Start(m)) => assert!(m.contains("firmware-build"), "{m}"),
             Err(e) => panic!("unexpected error {e}"),
             Ok(_) => panic!("spawned without an image"),
         }
@@ -903,7 +905,7 @@ mod tests {
             ..QemuOptions::default()
         };
         assert!(
-            matches!(QemuBus::spawn(bad), Err(BusError::Open(m)) if m.contains("cannot start"))
+            matches!(QemuBus::spawn(bad), Err(BusError::Start(m)) if m.contains("cannot start"))
         );
         // -S: QEMU starts with the CPU stopped, so the firmware never prints its banner.
         let frozen = QemuOptions {
@@ -913,7 +915,7 @@ mod tests {
         };
         let t0 = Instant::now();
         assert!(
-            matches!(QemuBus::spawn(frozen), Err(BusError::Open(m)) if m.contains("did not come up"))
+            matches!(QemuBus::spawn(frozen), Err(BusError::Start(m)) if m.contains("did not come up"))
         );
         assert!(t0.elapsed() < Duration::from_secs(5));
         // Bad QEMU arguments: QEMU exits at once.
@@ -921,7 +923,7 @@ mod tests {
             extra_args: vec!["-no-such-option".into()],
             ..QemuOptions::default()
         };
-        assert!(matches!(QemuBus::spawn(broken), Err(BusError::Open(m)) if m.contains("exited")));
+        assert!(matches!(QemuBus::spawn(broken), Err(BusError::Start(m)) if m.contains("exited")));
         // A shift the firmware cannot convert (40 ns ticks are not a whole number of 16 ns
         // instructions): the image says so and stops, instead of reporting wrong figures.
         let shift4 = QemuOptions {
@@ -929,7 +931,7 @@ mod tests {
             ..QemuOptions::default()
         };
         assert!(
-            matches!(QemuBus::spawn(shift4), Err(BusError::Open(m)) if m.contains("bad icount_shift"))
+            matches!(QemuBus::spawn(shift4), Err(BusError::Start(m)) if m.contains("bad icount_shift"))
         );
     }
 
@@ -947,7 +949,7 @@ mod tests {
         }
         let mut bus = match QemuBus::spawn(opts) {
             Ok(b) => b,
-            Err(BusError::Open(m)) if m.contains("cannot start") => {
+            Err(BusError::Start(m)) if m.contains("cannot start") => {
                 eprintln!("skipped: {m}");
                 return;
             }

@@ -213,6 +213,64 @@ pub fn node_clock(t: TimingKind) -> ClockMode {
     }
 }
 
+/// The name of a controller kind as the command line writes it (`sil`, not `Sil`).
+pub fn controller_name(k: ControllerKind) -> String {
+    clap::ValueEnum::to_possible_value(&k)
+        .map_or_else(|| format!("{k:?}"), |v| v.get_name().to_string())
+}
+
+/// A controller kind that does not go with the interface or timing asked for.
+fn check_combination(tr: &Transport) -> Result<()> {
+    match (tr.controller, &tr.iface) {
+        (ControllerKind::Sil | ControllerKind::External, None) => bail!(
+            "--controller {} needs a CAN interface: add --iface vcan0 (or can0)",
+            controller_name(tr.controller)
+        ),
+        (ControllerKind::Qemu, _) if tr.timing == TimingKind::Realtime => bail!(
+            "--controller qemu runs in lockstep only: QEMU emulates the M4F slower than real time"
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// Whether `program` names an executable file: a path, or a name found on `PATH`.
+fn program_exists(program: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    let executable = |p: &Path| {
+        std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+    };
+    if program.components().count() > 1 {
+        return executable(program);
+    }
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| executable(&d.join(program))))
+}
+
+/// Everything about `tr` that can be found wrong before a run starts, so that `hil run`
+/// refuses it before it clears an earlier run's results: a controller kind that does not go
+/// with the interface or timing, an interface that cannot be opened (opened and closed
+/// again), a firmware image that is not there, no `qemu-system-arm`.
+pub fn preflight(tr: &Transport) -> Result<()> {
+    check_combination(tr)?;
+    if let Some(i) = &tr.iface {
+        drop(SocketCanBus::open(i).map_err(|e| anyhow::anyhow!("{e}"))?);
+    }
+    if tr.controller == ControllerKind::Qemu {
+        let o = qemu_options(tr);
+        if let Some(m) = o.missing_image() {
+            bail!("cannot start the controller: {m}");
+        }
+        if !program_exists(&o.qemu) {
+            bail!(
+                "cannot start the controller: {} not found (Debian: apt-get install \
+                 qemu-system-arm; scripts/firmware-build installs it)",
+                o.qemu.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Open the plant's bus and start the controller peer the transport asks for.
 pub fn start_peer(
     tr: &Transport,
@@ -265,9 +323,9 @@ fn start_peer_with(
             Ok((plant, spawn_thread(node)))
         }
         (ControllerKind::Sil | ControllerKind::External, None) => {
-            bail!(
-                "--controller {:?} needs a CAN interface: add --iface vcan0 (or can0)",
-                tr.controller
+            check_combination(tr)?;
+            unreachable!(
+                "the combination check refuses a SIL or external controller without an interface"
             )
         }
         (ControllerKind::Sil, Some(iface)) => {
@@ -307,16 +365,12 @@ fn start_peer_with(
         }
         (ControllerKind::External, Some(_)) => Ok((open_bus(&tr.iface)?, Peer::None)),
         (ControllerKind::Qemu, None) => {
-            if tr.timing == TimingKind::Realtime {
-                bail!("--controller qemu runs in lockstep only: QEMU emulates the M4F slower than real time");
-            }
+            check_combination(tr)?;
             let q = QemuBus::spawn(qemu_options(tr)).map_err(|e| anyhow::anyhow!("{e}"))?;
             Ok((Box::new(q), Peer::None))
         }
         (ControllerKind::Qemu, Some(_)) => {
-            if tr.timing == TimingKind::Realtime {
-                bail!("--controller qemu runs in lockstep only: QEMU emulates the M4F slower than real time");
-            }
+            check_combination(tr)?;
             let q = QemuBus::spawn(qemu_options(tr)).map_err(|e| anyhow::anyhow!("{e}"))?;
             let can = open_bus(&tr.iface)?;
             let plant = open_bus(&tr.iface)?;

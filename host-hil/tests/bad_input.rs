@@ -154,31 +154,9 @@ fn a_failed_run_leaves_no_result_of_an_earlier_run() {
 }
 
 #[test]
-fn a_run_that_measures_nothing_fails_with_null_metrics() {
-    // Shorter than the 5 s settled window: it runs, but measures nothing.
+fn a_run_that_would_measure_nothing_is_refused_before_it_clears_anything() {
     let dir = tmp("empty-window");
-    let o = hil(&[
-        "run",
-        "--compensation",
-        "on",
-        "--duration",
-        "3",
-        "--quiet",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert_clean_failure(&o, "--duration 3");
-    assert!(stderr(&o).contains("settle_s = 5"), "{}", stderr(&o));
-    let m = metrics(&dir);
-    assert_eq!(m["settled_samples"], 0);
-    for k in [
-        "pos_err_max_m",
-        "pos_err_rms_m",
-        "contact_force_err_max_n",
-        "internal_force_err_max_n",
-    ] {
-        assert!(m[k].is_null(), "{k}: {}", m[k]);
-    }
+    let case = dir.join("compensation_on");
     // A window the run reaches, stated on the command line: measured, and it passes.
     let o = hil(&[
         "run",
@@ -193,9 +171,30 @@ fn a_run_that_measures_nothing_fails_with_null_metrics() {
         dir.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let m = metrics(&dir);
+    let m = metrics(&case);
     assert_eq!(m["settled_samples"], 1000);
     assert!(m["pos_err_max_m"].as_f64().unwrap() > 0.0, "{m}");
+    let before = std::fs::read(case.join("metrics.json")).unwrap();
+    // Shorter than the 5 s settled window: known before the run, refused before it clears
+    // the results above.
+    let o = hil(&[
+        "run",
+        "--compensation",
+        "on",
+        "--duration",
+        "3",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_clean_failure(&o, "--duration 3");
+    assert!(
+        stderr(&o).contains("settle_s = 5 s would be empty"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(case.join("metrics.json")).unwrap(), before);
+    assert!(case.join("trace.csv").is_file() && case.join("frames.log").is_file());
 
     // Runs that would compute nothing at all are refused before they start.
     let o = hil(&[
@@ -262,7 +261,8 @@ fn a_run_that_stops_early_reports_null_settled_errors_its_time_and_cause() {
         dir.to_str().unwrap(),
     ]);
     assert_clean_failure(&o, "silent controller");
-    let m = metrics(&dir);
+    let case = dir.join("compensation_on");
+    let m = metrics(&case);
     assert_eq!(m["completed"], false);
     let t = m["stop_time_s"].as_f64().unwrap();
     assert!(t > 0.2 && t < 1.0, "stopped at {t}");
@@ -276,7 +276,7 @@ fn a_run_that_stops_early_reports_null_settled_errors_its_time_and_cause() {
         assert!(m[k].is_null(), "{k}: {}", m[k]);
     }
     // The trace holds what ran.
-    let rows = std::fs::read_to_string(dir.join("trace.csv"))
+    let rows = std::fs::read_to_string(case.join("trace.csv"))
         .unwrap()
         .lines()
         .count()
@@ -306,7 +306,7 @@ fn a_run_that_stops_early_reports_null_settled_errors_its_time_and_cause() {
         dir.to_str().unwrap(),
     ]);
     assert_clean_failure(&o, "blow-up");
-    let m = metrics(&dir);
+    let m = metrics(&case);
     assert_eq!(m["completed"], false);
     assert!(m["stop_cause"].as_str().unwrap().contains("reach"), "{m}");
     assert!(m["settled_samples"].as_u64().unwrap() > 0, "{m}");
@@ -503,7 +503,7 @@ fn every_bad_config_value_is_named_with_its_allowed_range() {
             "{key} = {value}: no range in {e}"
         );
         assert!(
-            !out.join("metrics.json").exists(),
+            !out.join("compensation_on/metrics.json").exists(),
             "{key}: a run was written"
         );
     }
@@ -533,7 +533,7 @@ fn an_io_error_names_the_file_and_stops_the_run_at_once() {
         "{e}"
     );
     assert!(!e.contains("controller:"), "the controller is blamed: {e}");
-    let m = metrics(&dir);
+    let m = metrics(&dir.join("compensation_on"));
     assert_eq!(m["completed"], false);
     assert!(m["stop_time_s"].as_f64().unwrap() < 2.0, "ran on: {m}");
     let _ = std::fs::remove_dir_all(dir);
@@ -589,6 +589,7 @@ fn frames_log_records_the_frames_as_injected() {
         "--out",
         dir.to_str().unwrap(),
     ]);
+    let dir = dir.join("compensation_on");
     let m = metrics(&dir);
     assert!(m["completed"] == true, "{}\n{m}", stderr(&o));
     let inj = &m["injected"];
@@ -633,7 +634,7 @@ fn real_time_frames_log_has_one_monotonic_time_base() {
         dir.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let log = std::fs::read_to_string(dir.join("frames.log")).unwrap();
+    let log = std::fs::read_to_string(dir.join("compensation_on/frames.log")).unwrap();
     let t: Vec<f64> = log
         .lines()
         .map(|l| l[1..l.find(')').unwrap()].parse().unwrap())
@@ -730,7 +731,7 @@ fn replayed_sensor_parts_change_nothing() {
         }
         let o = hil(&args);
         assert!(o.status.success(), "{}", stderr(&o));
-        dir
+        dir.join("compensation_on")
     };
     let clean = run("replay-clean", None);
     let replayed = run("replay-on", Some("replay=0.2,seed=11"));
@@ -749,6 +750,188 @@ fn replayed_sensor_parts_change_nothing() {
         "the replays changed the trace"
     );
     for d in [clean, replayed] {
+        let _ = std::fs::remove_dir_all(d.parent().unwrap());
+    }
+}
+
+/// Every file under `dir` with its bytes, relative to `dir`.
+fn tree(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                todo.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn a_single_case_writes_its_own_folder_and_touches_nothing_else() {
+    let dir = tmp("single");
+    let cfg = settled_from(&tmp("single-cfg"), 0.1);
+    let out = dir.to_str().unwrap();
+    let both = hil(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "0.3",
+        "--quiet",
+        "--out",
+        out,
+    ]);
+    assert!(both.status.success(), "{}", stderr(&both));
+    let before = tree(&dir);
+    let o = hil(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--compensation",
+        "on",
+        "--duration",
+        "0.4",
+        "--quiet",
+        "--out",
+        out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains(&format!("wrote {out}/compensation_on")),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let after = tree(&dir);
+    // compensation_off and comparison.svg are the pair's, byte for byte; nothing in OUT itself.
+    for (f, bytes) in &before {
+        if !f.starts_with("compensation_on") {
+            assert!(after.get(f) == Some(bytes), "{} changed", f.display());
+        }
+    }
+    assert!(after
+        .keys()
+        .all(|f| f.starts_with("compensation_on") || before.contains_key(f)));
+    assert_eq!(metrics(&dir.join("compensation_on"))["steps"], 400);
+    // README's next commands find the recording.
+    let o = hil(&[
+        "decode",
+        &format!("{out}/compensation_on/frames.log"),
+        "--out",
+        &format!("{out}/signals.csv"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for d in [dir, tmp("single-cfg")] {
         let _ = std::fs::remove_dir_all(d);
     }
+}
+
+#[test]
+fn a_run_that_cannot_start_leaves_the_earlier_results_as_they_were() {
+    let dir = tmp("cannot-start");
+    let cfg = settled_from(&tmp("cannot-start-cfg"), 0.1);
+    let out = dir.to_str().unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "0.3",
+        "--quiet",
+        "--out",
+        out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = tree(&dir);
+    let no_image = dir.join("no-such.elf");
+    for (args, says) in [
+        // No such interface (on a kernel without CAN: no CAN at all).
+        (vec!["--iface", "hilnone0"], "cannot open CAN interface"),
+        (
+            vec![
+                "--controller",
+                "qemu",
+                "--firmware",
+                no_image.to_str().unwrap(),
+            ],
+            "cannot start the controller: QEMU firmware image",
+        ),
+        (
+            vec!["--controller", "sil"],
+            "--controller sil needs a CAN interface",
+        ),
+        (
+            vec!["--controller", "qemu", "--timing", "realtime"],
+            "lockstep only",
+        ),
+    ] {
+        for case in [&["--compensation", "on"][..], &[]] {
+            let mut a = vec!["run", "--duration", "6", "--quiet", "--out", out];
+            a.extend(&args);
+            a.extend(case);
+            let o = hil(&a);
+            assert_clean_failure(&o, &format!("{a:?}"));
+            assert!(stderr(&o).contains(says), "{a:?}: {}", stderr(&o));
+            assert!(tree(&dir) == before, "{a:?} changed {out}");
+        }
+    }
+    for d in [dir, tmp("cannot-start-cfg")] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_controller_that_dies_as_it_starts_leaves_metrics_saying_so() {
+    // A "qemu-system-arm" that exits at once: the image exists, QEMU is on PATH, so the run
+    // starts, clears the case folder and finds its controller gone.
+    let dir = tmp("dies");
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let fake = bin.join("qemu-system-arm");
+    std::fs::write(&fake, "#!/bin/sh\necho 'fake QEMU: no board' >&2\nexit 3\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let image = dir.join("fw.elf");
+    std::fs::write(&image, b"not an image").unwrap();
+    let out = dir.join("out");
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "run",
+            "--controller",
+            "qemu",
+            "--compensation",
+            "on",
+            "--duration",
+            "6",
+        ])
+        .args(["--quiet", "--firmware"])
+        .arg(&image)
+        .arg("--out")
+        .arg(&out)
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "a QEMU that exits");
+    assert!(stderr(&o).contains("did not start"), "{}", stderr(&o));
+    let m = metrics(&out.join("compensation_on"));
+    assert_eq!(m["completed"], false, "{m}");
+    assert_eq!(m["steps"], 0, "{m}");
+    assert!(m["pos_err_max_m"].is_null(), "{m}");
+    assert!(
+        m["stop_cause"].as_str().unwrap().contains("QEMU exited"),
+        "{m}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }

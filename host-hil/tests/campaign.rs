@@ -156,7 +156,7 @@ fn jobs_and_shards_do_not_change_a_byte_and_draw_reproduces_a_row() {
     ]);
     for f in ["trace.csv", "frames.log", "config.json"] {
         assert_eq!(
-            read(&rerun.join(f)),
+            read(&rerun.join("compensation_on").join(f)),
             read(&one.join("compensation_on").join(f)),
             "{f}"
         );
@@ -249,7 +249,7 @@ fn sensors_are_deterministic_per_seed_and_draw_and_the_same_with_jobs_and_shards
         rerun.to_str().unwrap(),
     ]);
     assert_eq!(
-        read(&rerun.join("trace.csv")),
+        read(&rerun.join("compensation_on/trace.csv")),
         read(&one.join("compensation_on/trace.csv"))
     );
     let _ = std::fs::remove_dir_all(&root);
@@ -375,8 +375,9 @@ fn effort_metrics_of_a_run_match_its_trace() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    let m: serde_json::Value = serde_json::from_str(&read(&dir.join("metrics.json"))).unwrap();
-    let trace = read(&dir.join("trace.csv"));
+    let m: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("compensation_on/metrics.json"))).unwrap();
+    let trace = read(&dir.join("compensation_on/trace.csv"));
     let mut lines = trace.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let u_cols: Vec<usize> = (1..=4)
@@ -485,6 +486,8 @@ fn hil_run_stop_on_fault_ends_where_the_campaign_would() {
         "on",
         "--duration",
         "1.5",
+        "--settle",
+        "0.5",
         "--inject",
         "sensors_stop_s=0.5,seed=2",
         "--lockstep-timeout-s",
@@ -497,7 +500,8 @@ fn hil_run_stop_on_fault_ends_where_the_campaign_would() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("controller fault SensorTimeout"), "{err}");
-    let m: serde_json::Value = serde_json::from_str(&read(&dir.join("metrics.json"))).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("compensation_on/metrics.json"))).unwrap();
     assert_eq!(m["completed"], false);
     assert!(m["stop_time_s"].as_f64().unwrap() < 0.6);
     let _ = std::fs::remove_dir_all(&dir);

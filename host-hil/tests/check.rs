@@ -16,7 +16,7 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-/// A short clean run (0.5 s, compensation on) into a fresh folder.
+/// A short clean run (0.5 s, compensation on) into a fresh folder; its case folder.
 fn short_run(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("hil-check-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -33,7 +33,7 @@ fn short_run(tag: &str) -> PathBuf {
         dir.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    dir
+    dir.join("compensation_on")
 }
 
 /// Rewrite metrics.json with `f` applied to its object.

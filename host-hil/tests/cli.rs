@@ -54,6 +54,8 @@ fn unwritable_output_directory_is_rejected() {
         "on",
         "--duration",
         "0.1",
+        "--settle",
+        "0",
         "--quiet",
         "--out",
         "/proc/hil-cannot-write-here",
@@ -105,9 +107,9 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
         "frames.log",
         "fig_tracking.svg",
     ] {
-        assert!(a.join(f).is_file(), "{f} missing");
+        assert!(a.join("compensation_on").join(f).is_file(), "{f} missing");
     }
-    let cfg = a.join("config.json");
+    let cfg = a.join("compensation_on/config.json");
     let b = tmp("cfg-b");
     let o = hil(&[
         "run",
@@ -120,8 +122,8 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
         b.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let ta = std::fs::read_to_string(a.join("trace.csv")).unwrap();
-    let tb = std::fs::read_to_string(b.join("trace.csv")).unwrap();
+    let ta = std::fs::read_to_string(a.join("compensation_on/trace.csv")).unwrap();
+    let tb = std::fs::read_to_string(b.join("compensation_on/trace.csv")).unwrap();
     assert_eq!(ta.lines().count(), 501);
     assert!(ta == tb, "the config file did not reproduce the run");
 
@@ -200,11 +202,11 @@ fn the_supervisor_section_configures_the_node() {
         a.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(a.join("config.json")).unwrap();
+    let text = std::fs::read_to_string(a.join("compensation_on/config.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["supervisor"]["enabled"], true);
     let faults = |dir: &PathBuf| -> serde_json::Value {
-        let m = std::fs::read_to_string(dir.join("metrics.json")).unwrap();
+        let m = std::fs::read_to_string(dir.join("compensation_on/metrics.json")).unwrap();
         serde_json::from_str::<serde_json::Value>(&m).unwrap()["controller_faults"].clone()
     };
     assert_eq!(faults(&a), serde_json::json!([]));
@@ -227,8 +229,8 @@ fn the_supervisor_section_configures_the_node() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(
-        std::fs::read_to_string(a.join("trace.csv")).unwrap(),
-        std::fs::read_to_string(b.join("trace.csv")).unwrap()
+        std::fs::read_to_string(a.join("compensation_on/trace.csv")).unwrap(),
+        std::fs::read_to_string(b.join("compensation_on/trace.csv")).unwrap()
     );
 
     // A 0.1 mm bound for 10 ms: the smooth start's few millimetres trip it.

@@ -125,8 +125,9 @@ fn long_run(out: &Path) -> Child {
 #[test]
 fn sigint_stops_a_run_at_the_end_of_a_cycle_with_whole_files_marked_interrupted() {
     let dir = tmp("sigint");
+    let case = dir.join("compensation_on");
     let mut child = long_run(&dir);
-    let trace = dir.join("trace.csv");
+    let trace = case.join("trace.csv");
     wait_for(
         &mut child,
         Duration::from_secs(60),
@@ -140,7 +141,7 @@ fn sigint_stops_a_run_at_the_end_of_a_cycle_with_whole_files_marked_interrupted(
         err.contains("interrupted by SIGINT") && err.contains(s(&dir)),
         "{err}"
     );
-    let m = json(&dir.join("metrics.json"));
+    let m = json(&case.join("metrics.json"));
     assert_eq!(m["completed"], false, "{m}");
     assert_eq!(m["stop_cause"], "interrupted", "{m}");
     assert_eq!(m["signal"], "SIGINT", "{m}");
@@ -148,16 +149,16 @@ fn sigint_stops_a_run_at_the_end_of_a_cycle_with_whole_files_marked_interrupted(
     assert!(steps > 0 && steps < 600_000, "{m}");
     // Every row of what ran, and nothing cut.
     for f in ["trace.csv", "frames.log"] {
-        assert!(ends_whole(&dir.join(f)), "{f} ends in mid-line");
+        assert!(ends_whole(&case.join(f)), "{f} ends in mid-line");
     }
     let rows = std::fs::read_to_string(&trace).unwrap().lines().count() as u64 - 1;
     assert_eq!(rows, steps, "trace.csv rows against metrics.json steps");
-    assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+    assert!(leftovers(&case).is_empty(), "{:?}", leftovers(&case));
     // The recording of the interrupted run is a whole recording.
-    let csv = dir.join("decoded.csv");
-    let o = hil(&["decode", s(&dir.join("frames.log")), "--out", s(&csv)]);
+    let csv = case.join("decoded.csv");
+    let o = hil(&["decode", s(&case.join("frames.log")), "--out", s(&csv)]);
     assert!(o.status.success(), "decode: {}", stderr(&o));
-    let o = hil(&["replay", s(&dir.join("frames.log"))]);
+    let o = hil(&["replay", s(&case.join("frames.log"))]);
     assert!(o.status.success(), "replay: {}", stderr(&o));
     let said = String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o);
     assert!(
@@ -165,7 +166,7 @@ fn sigint_stops_a_run_at_the_end_of_a_cycle_with_whole_files_marked_interrupted(
         "{said}"
     );
     // `hil check` says the run is not complete, and why.
-    let o = hil(&["check", s(&dir)]);
+    let o = hil(&["check", s(&case)]);
     assert_eq!(o.status.code(), Some(1));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -192,10 +193,13 @@ fn sigterm_during_the_first_case_of_a_pair_starts_no_second_case() {
     let m = json(&dir.join("compensation_on/metrics.json"));
     assert_eq!(m["stop_cause"], "interrupted");
     assert_eq!(m["signal"], "SIGTERM");
-    assert!(
-        !dir.join("compensation_off").exists(),
-        "the second case ran"
-    );
+    // Its folder was taken (locked) with the pair's, and is empty.
+    let off: Vec<_> = std::fs::read_dir(dir.join("compensation_off"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert!(off.is_empty(), "the second case ran: {off:?}");
     assert!(!dir.join("comparison.svg").exists());
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -205,8 +209,9 @@ fn a_second_signal_exits_at_once() {
     // Stopped, the process holds both signals pending; on SIGCONT the first sets the flag and
     // the second finds it set and exits before any more of the run happens.
     let dir = tmp("twice");
+    let case = dir.join("compensation_on");
     let mut child = long_run(&dir);
-    let trace = dir.join("trace.csv");
+    let trace = case.join("trace.csv");
     wait_for(
         &mut child,
         Duration::from_secs(60),
@@ -227,22 +232,23 @@ fn a_second_signal_exits_at_once() {
         "it stopped gracefully instead: {err}"
     );
     // No metrics.json (never an empty one), config.json whole, the streams on whole lines.
-    assert!(!dir.join("metrics.json").exists());
-    json(&dir.join("config.json"));
+    assert!(!case.join("metrics.json").exists());
+    json(&case.join("config.json"));
     assert!(ends_whole(&trace), "trace.csv cut in mid-line");
     assert!(
-        ends_whole(&dir.join("frames.log")),
+        ends_whole(&case.join("frames.log")),
         "frames.log cut in mid-line"
     );
-    assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+    assert!(leftovers(&case).is_empty(), "{:?}", leftovers(&case));
     let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn one_run_owns_a_folder_and_a_second_is_refused_naming_the_first() {
     let dir = tmp("owned");
+    let case = dir.join("compensation_on");
     let mut first = long_run(&dir);
-    let trace = dir.join("trace.csv");
+    let trace = case.join("trace.csv");
     wait_for(
         &mut first,
         Duration::from_secs(60),
@@ -250,13 +256,19 @@ fn one_run_owns_a_folder_and_a_second_is_refused_naming_the_first() {
         || size(&trace) > 100_000,
     );
     let pid = first.id().to_string();
-    for args in [
-        vec!["run", "--compensation", "on", "--duration", "1", "--quiet"],
-        vec!["run", "--duration", "1", "--quiet"],
-        vec!["campaign", "--draws", "1", "--duration", "1", "--quiet"],
+    for (args, out) in [
+        (
+            vec!["run", "--compensation", "on", "--duration", "6", "--quiet"],
+            &dir,
+        ),
+        (vec!["run", "--duration", "6", "--quiet"], &dir),
+        (
+            vec!["campaign", "--draws", "1", "--duration", "1", "--quiet"],
+            &case,
+        ),
     ] {
         let mut a = args.clone();
-        a.extend(["--out", s(&dir)]);
+        a.extend(["--out", s(out)]);
         let o = hil(&a);
         assert_eq!(o.status.code(), Some(1), "{a:?}: {}", stderr(&o));
         let e = stderr(&o);
@@ -266,7 +278,7 @@ fn one_run_owns_a_folder_and_a_second_is_refused_naming_the_first() {
         );
     }
     // `hil check` does not judge a folder that is being written.
-    let o = hil(&["check", s(&dir)]);
+    let o = hil(&["check", s(&case)]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains(&format!("pid {pid}")), "{}", stderr(&o));
     // The first run went on, untouched: its files are its own.
@@ -280,13 +292,13 @@ fn one_run_owns_a_folder_and_a_second_is_refused_naming_the_first() {
     signal(&first, "INT");
     let (st, err) = finish(first, Duration::from_secs(30));
     assert_eq!(st.code(), Some(130), "{err}");
-    let m = json(&dir.join("metrics.json"));
-    let cfg = json(&dir.join("config.json"));
+    let m = json(&case.join("metrics.json"));
+    let cfg = json(&case.join("config.json"));
     assert_eq!(cfg["duration_s"], 600.0);
     let rows = std::fs::read_to_string(&trace).unwrap().lines().count() as u64 - 1;
     assert_eq!(rows, m["steps"].as_u64().unwrap());
     // Released: the lock file is gone and the next run takes the folder.
-    assert!(!dir.join(".hil.lock").exists());
+    assert!(!case.join(".hil.lock").exists());
     let o = hil(&[
         "run",
         "--compensation",
@@ -308,6 +320,7 @@ fn a_result_file_that_cannot_be_written_is_absent_not_cut() {
     // A file size limit of 2 blocks (1 KiB as sh counts): config.json (~3 kB) cannot be
     // written. Written in place it would be left cut at the limit.
     let dir = tmp("efbig-config");
+    let case = dir.join("compensation_on");
     let script = format!(
         "trap '' XFSZ; ulimit -f 2; exec '{HIL}' run --compensation on --duration 1 --settle 0 --quiet --out '{}'",
         dir.display()
@@ -319,20 +332,21 @@ fn a_result_file_that_cannot_be_written_is_absent_not_cut() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(
-        e.contains(&format!("writing {}", s(&dir.join("config.json")))),
+        e.contains(&format!("writing {}", s(&case.join("config.json")))),
         "{e}"
     );
     assert!(
-        !dir.join("config.json").exists(),
+        !case.join("config.json").exists(),
         "a cut config.json was left"
     );
-    assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+    assert!(leftovers(&case).is_empty(), "{:?}", leftovers(&case));
     let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn a_run_that_would_not_fit_on_the_disk_does_not_start() {
     let dir = tmp("too-long");
+    let case = dir.join("compensation_on");
     // The longest run the wire's cycle counter allows: about 2.5 TB of trace.csv and
     // frames.log, more than a test machine has free.
     let longest_s = "4e6";
@@ -397,14 +411,14 @@ fn a_run_that_would_not_fit_on_the_disk_does_not_start() {
         s(&dir),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!dir.join("trace.csv").exists() && !dir.join("frames.log").exists());
-    assert!(dir.join("fig_tracking.svg").is_file());
-    let m = json(&dir.join("metrics.json"));
+    assert!(!case.join("trace.csv").exists() && !case.join("frames.log").exists());
+    assert!(case.join("fig_tracking.svg").is_file());
+    let m = json(&case.join("metrics.json"));
     assert_eq!(m["completed"], true);
     assert_eq!(m["steps"], 500);
     assert_eq!(m["trace.csv"], "not written (--no-trace)");
     assert_eq!(m["frames.log"], "not written (--no-frames-log)");
-    let o = hil(&["check", s(&dir), "--same-as", s(&dir)]);
+    let o = hil(&["check", s(&case), "--same-as", s(&case)]);
     assert!(
         stderr(&o).contains("not written (--no-trace)"),
         "{}",
@@ -417,6 +431,7 @@ fn a_run_that_would_not_fit_on_the_disk_does_not_start() {
 fn the_estimate_of_what_a_run_writes_holds_for_todays_build() {
     // The measured figures (`diskspace::MEASURED`) against a run of this build: within 2 %.
     let dir = tmp("estimate");
+    let case = dir.join("compensation_on");
     let o = hil(&[
         "run",
         "--compensation",
@@ -437,7 +452,7 @@ fn the_estimate_of_what_a_run_writes_holds_for_todays_build() {
     };
     let e = host_hil::diskspace::estimate_case(&scn, "inproc", true, true);
     for (file, est) in [("trace.csv", e.trace_bytes), ("frames.log", e.frames_bytes)] {
-        let got = size(&dir.join(file)) as f64;
+        let got = size(&case.join(file)) as f64;
         let rel = (est as f64 - got).abs() / got;
         assert!(
             rel < 0.02,
@@ -647,6 +662,7 @@ fn a_start_the_sensors_cannot_report_is_a_plant_error() {
     let cfg = dir.join("lm0.json");
     std::fs::write(&cfg, v.to_string()).unwrap();
     let out = dir.join("run");
+    let case = out.join("compensation_on");
     let o = hil(&[
         "run",
         "--config",
@@ -668,7 +684,7 @@ fn a_start_the_sensors_cannot_report_is_a_plant_error() {
         "{e}"
     );
     assert!(!e.contains("controller:"), "blamed on the controller: {e}");
-    let m = json(&out.join("metrics.json"));
+    let m = json(&case.join("metrics.json"));
     assert!(
         m["stop_cause"].as_str().unwrap().starts_with("plant: "),
         "{m}"
@@ -702,6 +718,7 @@ fn a_disk_that_fills_during_a_run_leaves_metrics_that_say_so_and_no_cut_file() {
     // copied out before the namespace goes.
     let root = tmp("full-disk");
     let (mnt, out) = (root.join("mnt"), root.join("out"));
+    let case = out.join("compensation_on");
     std::fs::create_dir_all(&mnt).unwrap();
     let script = format!(
         "mount -t tmpfs -o size=8m tmpfs '{m}' || exit 77
@@ -733,21 +750,21 @@ fn a_disk_that_fills_during_a_run_leaves_metrics_that_say_so_and_no_cut_file() {
     let err = std::fs::read_to_string(root.join("err")).unwrap();
     assert_eq!(rc.trim(), "1", "{err}");
     assert!(err.contains("No space left on device"), "{err}");
-    let m = json(&out.join("metrics.json"));
+    let m = json(&case.join("metrics.json"));
     assert_eq!(m["completed"], false, "{m}");
     let cause = m["stop_cause"].as_str().unwrap();
     assert!(cause.contains("No space left on device"), "{cause}");
     for f in ["trace.csv", "frames.log"] {
-        assert!(ends_whole(&out.join(f)), "{f} ends in mid-line");
+        assert!(ends_whole(&case.join(f)), "{f} ends in mid-line");
     }
-    for e in std::fs::read_dir(&out).unwrap().flatten() {
+    for e in std::fs::read_dir(&case).unwrap().flatten() {
         let len = e.metadata().unwrap().len();
         assert!(len > 0, "{:?} is empty", e.file_name());
     }
-    assert!(leftovers(&out).is_empty(), "{:?}", leftovers(&out));
+    assert!(leftovers(&case).is_empty(), "{:?}", leftovers(&case));
     let o = hil(&[
         "decode",
-        s(&out.join("frames.log")),
+        s(&case.join("frames.log")),
         "--out",
         s(&root.join("d.csv")),
     ]);

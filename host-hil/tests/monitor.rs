@@ -30,7 +30,7 @@ fn a_recorded_session_shows_state_counters_and_plots() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (rec, _) = candump::read(&d.join("frames.log")).unwrap();
+    let (rec, _) = candump::read(&d.join("compensation_on/frames.log")).unwrap();
     std::fs::remove_dir_all(&d).ok();
     let scn = host_hil::session::Scenario::default();
     let mut m = Model::new(scn.controller.trajectory);
@@ -109,11 +109,22 @@ fn session_with_view(
     };
     // Give the view its first key poll before the session's first cycle.
     std::thread::sleep(std::time::Duration::from_millis(50));
-    host_hil::case::run_case(&scn, dir, &tr, |_, _| {}).unwrap();
+    run_into(&scn, dir, &tr);
     drop(tr);
     let (term, model, end) = h.join().unwrap();
     let s = host_hil::monitor::buffer_text(term.backend().buffer());
     (s, model, end.unwrap())
+}
+
+/// One case of `scn` into the folder `dir`, as `hil run` writes it.
+fn run_into(
+    scn: &host_hil::session::Scenario,
+    dir: &std::path::Path,
+    tr: &host_hil::transport::Transport,
+) {
+    host_hil::output::prepare_dir(dir).unwrap();
+    let lock = host_hil::output::lock_dir(dir).unwrap();
+    host_hil::case::run_case(scn, &lock, tr, |_, _| {}).unwrap();
 }
 
 fn short_scenario() -> host_hil::session::Scenario {
@@ -152,7 +163,7 @@ fn a_live_view_sees_every_frame_and_changes_no_result() {
     let base = std::env::temp_dir().join(format!("hil-monitor-live-{}", std::process::id()));
     let (plain, viewed) = (base.join("plain"), base.join("viewed"));
     let tr = host_hil::transport::Transport::default();
-    host_hil::case::run_case(&short_scenario(), &plain, &tr, |_, _| {}).unwrap();
+    run_into(&short_scenario(), &plain, &tr);
     let (s, m, end) = session_with_view(&viewed, vec![Key::Pause]);
     assert_eq!(end, LiveEnd::SessionEnded);
     for f in ["trace.csv", "frames.log", "config.json"] {

@@ -22,8 +22,10 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// metrics.json of the compensated case run into `dir`.
 fn metrics(dir: &Path) -> serde_json::Value {
-    let s = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json");
+    let s =
+        std::fs::read_to_string(dir.join("compensation_on/metrics.json")).expect("metrics.json");
     serde_json::from_str(&s).unwrap()
 }
 
@@ -180,6 +182,8 @@ fn an_early_stop_names_the_fault_that_started_it_before_its_effect() {
         "on",
         "--duration",
         "4",
+        "--settle",
+        "1",
         "--inject",
         "sensors_stop_s=1",
         "--lockstep-timeout-s",

@@ -24,7 +24,7 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
-/// One short compensated run, shared by the tests: its folder.
+/// One short compensated run, shared by the tests: its case folder.
 fn run_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -43,7 +43,7 @@ fn run_dir() -> &'static Path {
             d.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", text(&o.stderr));
-        d
+        d.join("compensation_on")
     })
 }
 

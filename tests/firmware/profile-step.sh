@@ -54,7 +54,7 @@ else
 fi
 python3 tests/firmware/step_profile.py "$trace" target/firmware/qemu.elf "$@"
 # The firmware's own TIMER0 figure of the same run (whole 1000-step windows only), to compare.
-python3 - "$out/metrics.json" <<'PY'
+python3 - "$out/compensation_on/metrics.json" <<'PY'
 import json, sys
 try:
     m = json.load(open(sys.argv[1]))

@@ -38,12 +38,13 @@ rc=0
 # The firmware's Status frames carry its step cost once a 1000-step window is complete.
 step_cost=()
 if awk -v s="$secs" 'BEGIN{exit !(s >= 2)}'; then step_cost=(--step-cost); fi
-./target/release/hil check "$out/qemu" --clean --same-as "$out/inproc" "${step_cost[@]}" || rc=$?
+# A single case writes into OUT/compensation_on.
+./target/release/hil check "$out/qemu/compensation_on" --clean --same-as "$out/inproc/compensation_on" "${step_cost[@]}" || rc=$?
 # What follows is information, not verdict: the firmware's own instruction counts.
 python3 - "$out" "$secs" "$((t1 - t0))" <<'PY'
 import json, sys
 out, secs, wall = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-q = json.load(open(f"{out}/qemu/metrics.json"))
+q = json.load(open(f"{out}/qemu/compensation_on/metrics.json"))
 st = q.get("firmware_step", {})
 cy = q.get("firmware_cycle", {})
 print(f"QEMU firmware in the loop, {secs:.0f} s scenario: {wall} s wall, latency p50 {q['latency_p50_us']:.0f} us")

@@ -17,7 +17,7 @@
           deadline misses than the budget measured there (realtime-budget.json), and the run
           completed, unless that budget is half the run's cycles or more (the machine measured
           that it cannot keep a 1 kHz loop: TCG).
-  evaluate.py rt-budget LATENCY.json LOCKSTEP_METRICS.json RT_SECONDS SLACK
+  evaluate.py rt-budget LATENCY.json LOCKSTEP_DIR RT_SECONDS SLACK   (the --out of the lockstep run)
       The real-time run's budget from what this machine showed just before: prints the node's
       watchdog in cycles (SLACK x the longest timer lateness `hil latency` measured, at least the
       default 5), the deadline misses allowed (SLACK x the cycles the run would lose to late
@@ -119,6 +119,16 @@ def capture_counter_gaps(lines):
     return bad
 
 
+def case(d):
+    """The case folder of a `hil run --out D`: D/compensation_on, or D/compensation_off when only
+    that case ran (every case of `hil run` writes into its own folder)."""
+    d = Path(d)
+    for c in ("compensation_on", "compensation_off"):
+        if (d / c).is_dir():
+            return d / c
+    return d / "compensation_on"
+
+
 def last_log_line(run, phase, session):
     """"; LAST LINE" of run/PHASE.log when the phase's exit code (PHASE_rc) is set and not 0."""
     if session.get(f"{phase}_rc") in (0, None):
@@ -129,15 +139,15 @@ def last_log_line(run, phase, session):
 
 
 def cmd_check(a):
-    run, inproc = Path(a.run), Path(a.inproc)
+    run, inproc = Path(a.run), case(a.inproc)
     results = []  # (name, ok, detail)
 
     def crit(name, ok, detail):
         results.append((name, bool(ok), detail))
 
     session = load_json(run / "session.json")
-    lock = load_json(run / "lockstep" / "metrics.json")
-    rt = load_json(run / "realtime" / "metrics.json")
+    lock = load_json(case(run / "lockstep") / "metrics.json")
+    rt = load_json(case(run / "realtime") / "metrics.json")
     lflat, rflat = flatten(lock), flatten(rt)
 
     crit("lockstep run over vcan0", session.get("lockstep_rc") == 0 and "__error__" not in lock,
@@ -161,7 +171,7 @@ def cmd_check(a):
     else:
         detail = f"capture {len(frames)}, metrics.json {key} = {n_metrics}"
         if len(frames) != n_metrics:
-            logged = run / "lockstep" / "frames.log"
+            logged = case(run / "lockstep") / "frames.log"
             if logged.exists():
                 want = capture_ids(logged.read_text().splitlines())
                 got = capture_ids(frames)
@@ -185,14 +195,14 @@ def cmd_check(a):
     cap_gaps = capture_counter_gaps(frames)
 
     # Closed loop: the verdict is `hil check` (the thresholds are defined once, in host-hil).
-    p = subprocess.run([a.hil, "check", str(run / "lockstep")], capture_output=True, text=True)
+    p = subprocess.run([a.hil, "check", str(case(run / "lockstep"))], capture_output=True, text=True)
     lines = p.stdout.splitlines()
     failed = [ln.strip()[6:] for ln in lines if ln.strip().startswith("FAIL ")]
     detail = "; ".join(" ".join(f.split()) for f in failed) or (lines[-1] if lines else p.stderr.strip()[-300:])
     crit("closed-loop thresholds (hil check of the lockstep run over vcan0)", p.returncode == 0, detail)
 
     # Transport must not change the result.
-    t_can, t_mem = run / "lockstep" / "trace.csv", inproc / "trace.csv"
+    t_can, t_mem = case(run / "lockstep") / "trace.csv", inproc / "trace.csv"
     if t_can.exists() and t_mem.exists():
         same = t_can.read_bytes() == t_mem.read_bytes()
         detail = f"{t_can.stat().st_size} bytes, " + ("identical" if same else "DIFFERENT")
@@ -207,7 +217,7 @@ def cmd_check(a):
 
     host_line = None
     if a.host_inproc:
-        t_host = Path(a.host_inproc) / "trace.csv"
+        t_host = case(a.host_inproc) / "trace.csv"
         if t_host.exists() and t_mem.exists():
             host_line = ("identical" if t_host.read_bytes() == t_mem.read_bytes() else
                          "different (expected when the VM's CPU model differs: libm FMA vs SSE2 paths)")
@@ -274,7 +284,7 @@ def cmd_check(a):
 
 def cmd_rt_budget(a):
     lat = json.loads(Path(a.latency).read_text())["wake_lateness"]
-    lock = load_json(Path(a.lockstep))
+    lock = load_json(case(a.lockstep) / "metrics.json")
     slack, cycles = float(a.slack), round(float(a.rt_seconds) * 1000)
     max_ms = (lat.get("max_us") or 0) / 1000
     watchdog = max(5, math.ceil(slack * max_ms))

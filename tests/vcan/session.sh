@@ -86,7 +86,8 @@ run_phase() {
     timeout --kill-after=5 "$b" "$@"
     rc=$?
     if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
-        reached=$(tail -n 1 "$dir/trace.csv" 2>/dev/null | cut -d, -f1)
+        # Every case of `hil run` writes into DIR/compensation_on|off: the one written last.
+        reached=$(ls -t "$dir"/compensation_*/trace.csv 2>/dev/null | head -n 1 | xargs -r tail -n 1 | cut -d, -f1)
         case "$reached" in '' | t_s) reached=0 ;; esac
         timed_out=$name
         say "error: phase '$name' ran out of its ${b}s budget (${rate}s wall per simulated second measured at the start, slack $SLACK): it got to t = ${reached} s"
@@ -199,7 +200,7 @@ say "hil latency --duration 3 (this machine's timer lateness, SCHED_FIFO as the 
 "$hil" latency --duration 3 --json "$out/latency.json" >"$out/latency.log" 2>&1 ||
     die "hil latency failed: $(tail -n 3 "$out/latency.log")"
 read -r rt_watchdog rt_miss_budget rt_budget_why <<<"$("$py" "$here/evaluate.py" rt-budget \
-    "$out/latency.json" "$out/lockstep/metrics.json" "$rt_seconds" "$SLACK")" ||
+    "$out/latency.json" "$out/lockstep" "$rt_seconds" "$SLACK")" ||
     die "evaluate.py rt-budget failed"
 [ -n "$rt_miss_budget" ] || die "evaluate.py rt-budget printed no budget (see above)"
 say "real-time budget: node watchdog $rt_watchdog cycles, at most $rt_miss_budget deadline misses ($rt_budget_why)"

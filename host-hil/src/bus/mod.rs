@@ -11,6 +11,9 @@ use std::time::Duration;
 pub enum BusError {
     /// The interface could not be opened; the string says what to do about it.
     Open(String),
+    /// The controller behind the bus (the QEMU firmware) could not be started; the string
+    /// says why and what to do about it.
+    Start(String),
     /// A send or receive failed at the OS level.
     Io(std::io::Error),
     /// The other end of an in-process or pipe bus went away.
@@ -21,6 +24,7 @@ impl std::fmt::Display for BusError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             BusError::Open(s) => write!(f, "cannot open CAN interface: {s}"),
+            BusError::Start(s) => write!(f, "cannot start the controller: {s}"),
             BusError::Io(e) => write!(f, "CAN I/O error: {e}"),
             BusError::Disconnected => write!(f, "the other end of the bus went away"),
         }
