@@ -356,16 +356,9 @@ pub fn write_dbc<W: Write>(w: &mut W) -> fmt::Result {
                     RejectReason::ALL,
                     RejectReason::code,
                 )?,
-                "step_mean_cycles" | "step_max_cycles" | "steps_over_budget" => writeln!(
-                    w,
-                    "VAL_ {} {} {} \"SNA\" ;",
-                    d.id.as_raw(),
-                    s.name,
-                    crate::STEP_COST_NOT_AVAILABLE
-                )?,
                 _ => {}
             }
-            if let Some(raw) = s.invalid_marker() {
+            if let Some(raw) = crate::frames::sna_raw(d.kind, s) {
                 writeln!(w, "VAL_ {} {} {raw} \"SNA\" ;", d.id.as_raw(), s.name)?;
             }
         }

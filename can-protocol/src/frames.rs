@@ -266,6 +266,19 @@ const STATUS_SIGS: &[Signal] = &[
 /// node, or a firmware image before its first report window): "not available".
 pub const STEP_COST_NOT_AVAILABLE: u16 = u16::MAX;
 
+/// The raw value that means "no value" (the DBC's `SNA`) of signal `s` of frame `kind`: the
+/// invalid marker of a signed physical signal, [`STEP_COST_NOT_AVAILABLE`] for Status's step
+/// cost, `None` for signals where every raw value is a value. The DBC and a decoder of a
+/// recording take it from here.
+pub fn sna_raw(kind: FrameKind, s: &Signal) -> Option<i64> {
+    match (kind, s.name) {
+        (FrameKind::Status, "step_mean_cycles" | "step_max_cycles" | "steps_over_budget") => {
+            Some(i64::from(STEP_COST_NOT_AVAILABLE))
+        }
+        _ => s.invalid_marker(),
+    }
+}
+
 const COMMAND_SIGS: &[Signal] = &[
     crc_sig("crc"),
     counter_sig("alive_counter"),

@@ -91,11 +91,31 @@ fn decode_gives_every_signal_on_the_trace_time_base() {
         .count();
     assert_eq!(rows.len(), n_log, "one row per frame");
     assert!(rows.iter().all(|r| r.len() == head.len()));
+    let (cf, ce, cd) = (col(&head, "frame"), col(&head, "e2e"), col(&head, "decode"));
     assert!(
-        rows.iter().all(|r| r[3] == "ok" && r[4] == "ok"),
+        rows.iter().all(|r| r[ce] == "ok" && r[cd] == "ok"),
         "clean run"
     );
+    // One time per cycle: (cycle − 1) ms, the start-up set of wire cycle 0 at −1 ms.
+    let (ct, ccy) = (col(&head, "t_s"), col(&head, "cycle"));
+    let starts: Vec<(&str, &str)> = rows
+        .iter()
+        .filter(|r| r[cf] == "CycleStart")
+        .map(|r| (r[ccy].as_str(), r[ct].as_str()))
+        .collect();
+    assert_eq!(starts[0], ("0", "-0.001000"));
+    assert_eq!(starts[1], ("1", "0.000000"));
+    assert_eq!(starts[2], ("2", "0.001000"));
+    let mut ts: Vec<&str> = starts.iter().map(|s| s.1).collect();
+    ts.dedup();
+    assert_eq!(ts.len(), starts.len(), "two cycles share a t_s");
+    // The host node has no step cost: "no value" (SNA), not 65535.
+    let step = col(&head, "Status.step_mean_cycles");
+    let status: Vec<&Vec<String>> = rows.iter().filter(|r| r[cf] == "Status").collect();
+    assert!(!status.is_empty());
+    assert!(status.iter().all(|r| r[step] == "nan"), "{:?}", status[0]);
 
+    // Merged with trace.csv on t_s: the same cycle, no duplicate time.
     let (trace_head, trace) = read_csv(&d.join("trace.csv"));
     let (tt, tl, tu) = (
         col(&trace_head, "t_s"),
@@ -106,17 +126,19 @@ fn decode_gives_every_signal_on_the_trace_time_base() {
         .iter()
         .map(|r| (format!("{:.3}", r[tt].parse::<f64>().unwrap()), r))
         .collect();
-    let (ct, cl, cu, cc) = (
-        col(&head, "t_s"),
-        col(&head, "Forces.lambda_n"),
-        col(&head, "TorqueCmd.u1_nm"),
-        col(&head, "TorqueCmd.cycle"),
-    );
+    let (cl, cu) = (col(&head, "Forces.lambda_n"), col(&head, "TorqueCmd.u1_nm"));
     let (mut n_lambda, mut n_u) = (0, 0);
     for r in &rows {
         let t = format!("{:.3}", r[ct].parse::<f64>().unwrap());
-        let Some(tr) = by_t.get(&t) else { continue };
-        if r[2] == "Forces" {
+        let Some(tr) = by_t.get(&t) else {
+            assert_eq!(
+                r[ccy], "0",
+                "a row of cycle {} has no trace row at {t}",
+                r[ccy]
+            );
+            continue;
+        };
+        if r[cf] == "Forces" {
             let (a, b): (f64, f64) = (r[cl].parse().unwrap(), tr[tl].parse().unwrap());
             assert!(
                 (a - b).abs() <= 0.5e-3 + 1e-9,
@@ -124,15 +146,45 @@ fn decode_gives_every_signal_on_the_trace_time_base() {
             );
             n_lambda += 1;
         }
-        // Plant period k (t = k ms) is answered by TorqueCmd of wire cycle k + 1.
-        if r[2] == "TorqueCmd" && r[cc] != "0" {
+        if r[cf] == "TorqueCmd" {
             let (a, b): (f64, f64) = (r[cu].parse().unwrap(), tr[tu].parse().unwrap());
             // The same quantised value; trace.csv prints the f32 the plant applied.
             assert!((a - b).abs() <= 1e-5, "t {t}: u1 {a} vs trace {b}");
             n_u += 1;
         }
     }
-    assert!(n_lambda >= 300 && n_u >= 300, "{n_lambda} {n_u}");
+    assert_eq!((n_lambda, n_u), (300, 300));
+
+    // One row per cycle: every frame of the cycle side by side, on the same time base.
+    let per = d.join("cycles.csv");
+    let o = hil(&[
+        "decode",
+        d.join("frames.log").to_str().unwrap(),
+        "--per-cycle",
+        "--out",
+        per.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (ph, pr) = read_csv(&per);
+    assert_eq!(pr.len(), starts.len(), "one row per cycle");
+    let (pt, pu, pl, pe, prej) = (
+        col(&ph, "t_s"),
+        col(&ph, "TorqueCmd.u1_nm"),
+        col(&ph, "Forces.lambda_n"),
+        col(&ph, "Telemetry.e_m"),
+        col(&ph, "rejected"),
+    );
+    let pc = col(&ph, "cycle");
+    for r in &pr[1..] {
+        let tr = by_t[&format!("{:.3}", r[pt].parse::<f64>().unwrap())];
+        let (a, b): (f64, f64) = (r[pu].parse().unwrap(), tr[tu].parse().unwrap());
+        assert!((a - b).abs() <= 1e-5, "{r:?}");
+        assert!(!r[pl].is_empty(), "{r:?}");
+        // Telemetry is sent in even cycles (the frame table's schedule).
+        let even = r[pc].parse::<u32>().unwrap() % 2 == 0;
+        assert_eq!(!r[pe].is_empty(), even, "{r:?}");
+        assert_eq!(r[prej], "0");
+    }
 }
 
 #[test]
@@ -169,11 +221,25 @@ fn decode_flags_damaged_repeated_and_sna_frames() {
         col(&head, "Telemetry.e_m"),
         col(&head, "Telemetry.e_lambda_n"),
     );
-    assert_eq!(&rows[0][2..5], ["Telemetry", "ok", "InvalidSignal"]);
+    let (cf, ce, cd) = (col(&head, "frame"), col(&head, "e2e"), col(&head, "decode"));
+    assert_eq!(
+        [&rows[0][cf], &rows[0][ce], &rows[0][cd]],
+        ["Telemetry", "ok", "InvalidSignal"]
+    );
     assert_eq!(rows[0][e], "nan", "the invalid marker is no number");
     assert_eq!(rows[0][l], "-1.500");
-    assert_eq!(rows[1][3], "repeated");
-    assert_eq!(&rows[2][3..5], ["corrupted", "BadCrc"]);
+    assert_eq!(rows[1][ce], "repeated");
+    assert_eq!([&rows[2][ce], &rows[2][cd]], ["corrupted", "BadCrc"]);
+    // No CycleStart in this recording: its own time base, no cycle.
+    let (ct, ccy, clog) = (
+        col(&head, "t_s"),
+        col(&head, "cycle"),
+        col(&head, "log_t_s"),
+    );
+    assert_eq!(
+        [&rows[1][ct], &rows[1][ccy], &rows[1][clog]],
+        ["0.001000", "", "0.001000"]
+    );
     assert!(text(&o.stderr).contains("BadCrc"), "{}", text(&o.stderr));
 }
 
