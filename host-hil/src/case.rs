@@ -40,8 +40,9 @@ pub fn run_case(
             )));
         }
     };
-    let (kept, flushed) = trace.finish();
+    let (kept, tail, flushed) = trace.finish();
     res.trace = kept;
+    res.tail = tail;
     if let Err(e) = flushed {
         res.fail_late(e);
     }
@@ -87,6 +88,7 @@ fn not_started(scn: &Scenario, cause: &str) -> RunResult {
     metrics.clear_settled();
     RunResult {
         trace: Vec::new(),
+        tail: Vec::new(),
         metrics,
         extra: serde_json::Map::new(),
         error: None,

@@ -33,8 +33,10 @@ pub struct Measured {
     pub frames_time_digits: u64,
     /// Length of the interface name on every line ("inproc").
     pub frames_iface_len: u64,
-    /// Everything else in the folder: config.json, metrics.json and the four figures (which
-    /// draw at most `output::FIG_POINTS` points per curve, so they do not grow with the run).
+    /// Everything else in the folder: config.json, metrics.json and the six figures (which
+    /// draw at most `output::FIG_POINTS` points per curve and the last `output::TAIL_ROWS`
+    /// rows, so they do not grow with the run; re-measured on 2026-12-23 when the torque and
+    /// gain figures came).
     pub other_bytes: u64,
 }
 
@@ -48,7 +50,7 @@ pub const MEASURED: Measured = Measured {
     frames_lines: 110_613,
     frames_time_digits: 165_915,
     frames_iface_len: 6,
-    other_bytes: 232_901,
+    other_bytes: 560_159,
 };
 
 /// Σ over cycles k = 0..n of the digits of ⌊k·dt⌋ (the integer seconds of a time stamp):

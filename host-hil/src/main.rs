@@ -467,7 +467,7 @@ fn run_pair(
         &r_on.trace,
         &r_off.trace,
         f64::from(scn.controller.lambda_d_n),
-        scn.settle_s,
+        (scn.settle_s, scn.duration_s),
     )
     .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
     Ok((r_on, r_off))

@@ -27,16 +27,18 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
 }
 
 /// Every file `hil run` writes into a case folder.
-pub const RUN_FILES: [&str; 9] = [
+pub const RUN_FILES: [&str; 11] = [
     "config.json",
     "metrics.json",
     "trace.csv",
     "frames.log",
     "controller-config.json",
-    "fig_tracking.svg",
-    "fig_tracking_error.svg",
-    "fig_contact_force_error.svg",
-    "fig_internal_force_error.svg",
+    crate::plots::RUN_FIGURES[0],
+    crate::plots::RUN_FIGURES[1],
+    crate::plots::RUN_FIGURES[2],
+    crate::plots::RUN_FIGURES[3],
+    crate::plots::RUN_FIGURES[4],
+    crate::plots::RUN_FIGURES[5],
 ];
 
 /// The case folders of a run's output folder, compensation on and off: every case of `hil
@@ -172,7 +174,12 @@ pub struct TraceFile {
     stride: u64,
     k: u64,
     kept: Vec<TraceRow>,
+    tail: std::collections::VecDeque<TraceRow>,
 }
+
+/// Rows at the end of a run [`TraceFile`] keeps at every cycle (1 s at 1 kHz): the torque
+/// figure's zoom.
+pub const TAIL_ROWS: usize = 1000;
 
 impl TraceFile {
     /// Create `path` with the header (`None`: no file), for a run of `steps` rows.
@@ -194,6 +201,7 @@ impl TraceFile {
             stride: (steps / FIG_POINTS).max(1),
             k: 0,
             kept: Vec::new(),
+            tail: std::collections::VecDeque::with_capacity(TAIL_ROWS),
         })
     }
 
@@ -216,19 +224,24 @@ impl TraceFile {
         if self.k.is_multiple_of(self.stride) {
             self.kept.push(*row);
         }
+        if self.tail.len() == TAIL_ROWS {
+            self.tail.pop_front();
+        }
+        self.tail.push_back(*row);
         self.k += 1;
         Ok(())
     }
 
     /// Flush the file: the rows the figures draw (also when the file failed: the figures
-    /// then still show what ran) and the first write error.
-    pub fn finish(mut self) -> (Vec<TraceRow>, Result<(), SessionError>) {
+    /// then still show what ran), the last [`TAIL_ROWS`] rows and the first write error.
+    pub fn finish(mut self) -> (Vec<TraceRow>, Vec<TraceRow>, Result<(), SessionError>) {
         let flushed = match &mut self.out {
             Some(out) => out.flush(),
             None => Ok(()),
         };
         let r = flushed.map_err(|e| self.io_error(e));
-        (std::mem::take(&mut self.kept), r)
+        let tail = std::mem::take(&mut self.tail).into();
+        (std::mem::take(&mut self.kept), tail, r)
     }
 }
 
@@ -253,14 +266,17 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
     } else {
         "no compensation"
     };
-    crate::plots::write_run_figures(
-        dir,
-        &res.trace,
-        f64::from(scn.controller.lambda_d_n),
-        [fd[0], fd[1], -fd[0], -fd[1]],
+    let spec = crate::plots::RunFigures {
+        lambda_d_n: f64::from(scn.controller.lambda_d_n),
+        fid_n: [fd[0], fd[1], -fd[0], -fd[1]],
         tag,
-    )
-    .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
+        settle_s: scn.settle_s,
+        duration_s: scn.duration_s,
+        u_max_nm: f64::from(scn.controller.u_max_nm),
+        metrics: &res.metrics,
+    };
+    crate::plots::write_run_figures(dir, &res.trace, &res.tail, &spec)
+        .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
 }
 

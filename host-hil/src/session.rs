@@ -486,6 +486,9 @@ impl Acc {
 pub struct RunResult {
     /// One row per control period (empty from [`run_with`], whose sink saw the rows).
     pub trace: Vec<TraceRow>,
+    /// The last rows of the run at every cycle (`hil run`: the last second, for the figures'
+    /// zoom; empty where nobody kept them).
+    pub tail: Vec<TraceRow>,
     /// Metrics over the run.
     pub metrics: Metrics,
     /// Endpoint counters (frames, rejects, latency...).
@@ -553,6 +556,7 @@ pub fn run_with(
             metrics.stop_cause = Some(SessionError::from(e.clone()).to_string());
             return Ok(RunResult {
                 trace: Vec::new(),
+                tail: Vec::new(),
                 metrics,
                 extra: endpoint.extra_metrics(),
                 error: Some(e.into()),
@@ -624,6 +628,7 @@ pub fn run_with(
     }
     Ok(RunResult {
         trace: Vec::new(),
+        tail: Vec::new(),
         metrics,
         extra: endpoint.extra_metrics(),
         error,
