@@ -50,7 +50,7 @@ pub const MEASURED: Measured = Measured {
     frames_lines: 110_613,
     frames_time_digits: 165_915,
     frames_iface_len: 6,
-    other_bytes: 560_159,
+    other_bytes: 561_019,
 };
 
 /// Σ over cycles k = 0..n of the digits of ⌊k·dt⌋ (the integer seconds of a time stamp):

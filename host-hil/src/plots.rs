@@ -203,10 +203,8 @@ pub(crate) fn panel_lines(
     let pad = (y1 - y0) * 0.08;
     let (y0, y1) = (y0 - pad, y1 + pad);
     let (w, _) = area.dim_in_pixel();
-    // One line needs no legend: the axis names it.
-    let labelled = lines.iter().filter(|l| !l.label.is_empty()).count();
-    let strip = if labelled > 1 { LEGEND_W } else { 0 };
-    let (plot, legend) = area.split_horizontally(w.saturating_sub(strip));
+    // The strip is kept even for one line: stacked panels then share their x axis.
+    let (plot, legend) = area.split_horizontally(w.saturating_sub(LEGEND_W));
     let (xa, ya) = (NiceAxis::new(x0, x1, 10), NiceAxis::new(y0, y1, 6));
     let (x_step, y_step) = (xa.step, ya.step);
     let mut chart = ChartBuilder::on(&plot)
@@ -247,11 +245,7 @@ pub(crate) fn panel_lines(
         }
     }
     // The legend, beside the plotting area: a short line of each colour and its label.
-    for (i, l) in lines
-        .iter()
-        .filter(|l| strip > 0 && !l.label.is_empty())
-        .enumerate()
-    {
+    for (i, l) in lines.iter().filter(|l| !l.label.is_empty()).enumerate() {
         let y = 40 + 20 * i as i32;
         let style = l.color.stroke_width(2);
         if l.dashed {
