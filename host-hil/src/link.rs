@@ -124,6 +124,8 @@ pub struct TapBatch {
     pub frames: Vec<(f64, RawFrame)>,
     /// Frames of earlier batches skipped because the view was behind.
     pub skipped: u64,
+    /// What the run tells the view besides the frames (sent by the run, not the log).
+    pub event: Option<crate::monitor::Event>,
 }
 
 /// The tap of a [`FrameLog`]: the batch being filled and where it goes.

@@ -286,10 +286,17 @@ struct RunArgs {
     #[arg(long)]
     stop_on_fault: bool,
     /// Watch the session live in the terminal (as `hil monitor` shows a bus), fed from the
-    /// frames of frames.log; keys p pause, s Start, x Stop, r FaultReset, q close the view
-    /// (the run goes on). Implies --quiet.
+    /// frames of frames.log: position and contact-force errors, motor torques, adaptive gains.
+    /// A lockstep run then goes at the wall clock's pace (--pace 1) and the view stays open at
+    /// the end until q. Keys: p pause, s Start, x Stop (torque off: in a simulation the object
+    /// falls and the run stops), r FaultReset, q close the view (the run goes on, its progress
+    /// bar back), Ctrl-C stop the run (results marked incomplete).
     #[arg(long)]
     monitor: bool,
+    /// Lockstep: simulated seconds per wall second (1: as fast as real time, 0: as fast as it
+    /// goes; default 1 with --monitor, else 0). Results are the same at any pace.
+    #[arg(long, allow_hyphen_values = true)]
+    pace: Option<f64>,
     #[command(flatten)]
     rt: host_hil::rt::RtArgs,
     /// Do not write trace.csv (metrics.json and the figures are still written): a long run
@@ -303,16 +310,105 @@ struct RunArgs {
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
     if quiet {
-        return ProgressBar::hidden();
+        // With its length: a bar shown later (a live view closed) knows how far it is.
+        return ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::hidden());
     }
     let pb = ProgressBar::new(n);
+    style_bar(&pb, label);
+    pb
+}
+
+fn style_bar(pb: &ProgressBar, label: &str) {
     pb.set_style(
-        ProgressStyle::with_template("{prefix:>18} [{bar:40}] {percent:>3}% sim {msg} ({elapsed})")
+        ProgressStyle::with_template("{prefix:>18} [{bar:30}] {percent:>3}% sim {msg} ({elapsed})")
             .expect("template")
             .progress_chars("=> "),
     );
     pb.set_prefix(label.to_string());
-    pb
+}
+
+/// A live view of `hil run --monitor`, as the run sees it.
+struct View {
+    /// Where the run's events go (a clone of the sessions' tap).
+    events: std::sync::mpsc::SyncSender<host_hil::link::TapBatch>,
+    /// The view is on screen (false once it ended: `q`, Ctrl-C).
+    open: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+/// What a run shows besides its files: progress bars (unless quiet, or while a live view is
+/// on screen: the bar takes over when the view is closed), and its lines of text (held back
+/// while a view is on screen, printed once it is gone).
+struct Ui {
+    quiet: bool,
+    view: std::cell::RefCell<Option<View>>,
+    later: std::cell::RefCell<Vec<String>>,
+    /// The last case's outcome, as the view was told it, said that it stopped (its error
+    /// needs no second line there).
+    stopped_told: std::cell::Cell<bool>,
+}
+
+impl Ui {
+    /// No view.
+    fn plain(quiet: bool) -> Self {
+        Self {
+            quiet,
+            view: Default::default(),
+            later: Default::default(),
+            stopped_told: Default::default(),
+        }
+    }
+
+    fn view_open(&self) -> bool {
+        self.view
+            .borrow()
+            .as_ref()
+            .is_some_and(|v| v.open.load(std::sync::atomic::Ordering::Acquire))
+    }
+
+    /// A progress bar of `n` steps; hidden while a view is on screen (made hidden: a bar made
+    /// on the terminal draws as it is styled).
+    fn progress_bar(&self, n: u64, label: &str) -> ProgressBar {
+        progress_bar(self.quiet || self.view_open(), n, label)
+    }
+
+    /// A bar hidden for a view that has been closed since is drawn from now on.
+    fn resume(&self, pb: &ProgressBar, label: &str) {
+        if !self.quiet && pb.is_hidden() && !self.view_open() {
+            pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            style_bar(pb, label);
+        }
+    }
+
+    /// Tell the view (if any) what the run does.
+    fn event(&self, e: host_hil::monitor::Event) {
+        if let Some(v) = self.view.borrow().as_ref() {
+            // A view that was closed no longer listens.
+            let _ = v.events.send(host_hil::link::TapBatch {
+                event: Some(e),
+                ..Default::default()
+            });
+        }
+    }
+
+    /// A line for standard output: now, or once the view is gone.
+    fn say(&self, line: String) {
+        if self.view_open() {
+            self.later.borrow_mut().push(line);
+        } else {
+            println!("{line}");
+        }
+    }
+
+    /// The run is over: the view gets no more events; what was held back is printed.
+    fn close(&self) {
+        self.view.borrow_mut().take();
+    }
+
+    fn flush(&self) {
+        for l in self.later.borrow_mut().drain(..) {
+            println!("{l}");
+        }
+    }
 }
 
 /// The error of a run that a signal stopped (`main` exits with 128 + the signal), or `None`.
@@ -334,9 +430,9 @@ fn interrupted(res: &RunResult, dir: &Path) -> Option<anyhow::Error> {
     )
 }
 
-fn run_one(scn: &Scenario, lock: &DirLock, quiet: bool, tr: &Transport) -> Result<RunResult> {
+fn run_one(scn: &Scenario, lock: &DirLock, ui: &Ui, tr: &Transport) -> Result<RunResult> {
     let dir = lock.dir();
-    let res = run_one_allow_stop(scn, lock, quiet, tr)?;
+    let res = run_one_allow_stop(scn, lock, ui, tr)?;
     if let Some(e) = interrupted(&res, dir) {
         return Err(e);
     }
@@ -357,7 +453,7 @@ fn run_one(scn: &Scenario, lock: &DirLock, quiet: bool, tr: &Transport) -> Resul
 fn run_one_allow_stop(
     scn: &Scenario,
     lock: &DirLock,
-    quiet: bool,
+    ui: &Ui,
     tr: &Transport,
 ) -> Result<RunResult> {
     let label = if scn.compensation {
@@ -365,12 +461,28 @@ fn run_one_allow_stop(
     } else {
         "compensation off"
     };
-    let pb = progress_bar(quiet, scn.steps(), label);
+    let pace = tr.pace.get();
+    ui.event(host_hil::monitor::Event::Case {
+        name: label.into(),
+        duration_s: scn.duration_s,
+        pace: (pace > 0.0 && tr.timing == TimingKind::Lockstep).then_some(pace),
+        sim_clock: tr.timing == TimingKind::Lockstep,
+    });
+    let pb = ui.progress_bar(scn.steps(), label);
     let dt = scn.plant.dt_s;
     let res = host_hil::case::run_case(scn, lock, tr, |k, _| {
+        ui.resume(&pb, label);
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
+    ui.stopped_told.set(true);
+    ui.event(host_hil::monitor::Event::CaseEnd(match &res {
+        Ok(r) => {
+            ui.stopped_told.set(!r.metrics.completed);
+            outcome(label, scn, r, lock.dir())
+        }
+        Err(e) => format!("{label}: {e:#}"),
+    }));
     match &res {
         // A run that stopped early leaves the bar where it stopped, not at 100 %.
         Ok(r) if !r.metrics.completed => {
@@ -385,9 +497,51 @@ fn run_one_allow_stop(
         .ok()
         .and_then(|r| host_hil::rt::summary(&r.extra))
     {
-        println!("{label}: {}", t.replace('\n', &format!("\n{label}: ")));
+        ui.say(format!(
+            "{label}: {}",
+            t.replace('\n', &format!("\n{label}: "))
+        ));
     }
     res
+}
+
+/// What a case came to, in one line (the live view's last screen).
+fn outcome(label: &str, scn: &Scenario, r: &RunResult, dir: &Path) -> String {
+    let m = &r.metrics;
+    if !m.completed {
+        return format!(
+            "{label}: stopped at t = {:.3} s: {} (partial results in {})",
+            m.sim_time_s,
+            m.stop_cause.as_deref().unwrap_or("unknown cause"),
+            dir.display()
+        );
+    }
+    let fails = host_hil::acceptance::THRESHOLDS
+        .iter()
+        .chain(&host_hil::acceptance::effort_bounds(f64::from(
+            scn.controller.u_max_nm,
+        )))
+        .filter(|t| !t.passes(m))
+        .count();
+    let t = &host_hil::acceptance::THRESHOLDS[0];
+    format!(
+        "{label}: completed, {} {} {}, {}",
+        t.label,
+        host_hil::display::with_unit((t.get)(m), t.unit),
+        if t.passes(m) { "✓" } else { "✗" },
+        if fails == 0 {
+            "every threshold and effort bound met".to_string()
+        } else {
+            format!(
+                "{fails} {} missed (table below)",
+                if fails == 1 {
+                    "threshold or effort bound"
+                } else {
+                    "thresholds or effort bounds"
+                }
+            )
+        }
+    )
 }
 
 /// What can be found wrong with a run before it starts (the settled window, the interface,
@@ -403,7 +557,7 @@ fn preflight(scn: &Scenario, tr: &Transport) -> Result<()> {
 /// One case of a scenario into its folder OUT/compensation_on or OUT/compensation_off, as
 /// `hil run --compensation on|off` writes it: only that folder is touched (the other case and
 /// OUT/comparison.svg stay the last both-cases run's).
-fn run_single(scn: &Scenario, out: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
+fn run_single(scn: &Scenario, out: &Path, ui: &Ui, tr: &Transport) -> Result<RunResult> {
     preflight(scn, tr)?;
     let dir = output::case_dir(out, scn.compensation);
     output::prepare_dir(&dir)?;
@@ -417,7 +571,7 @@ fn run_single(scn: &Scenario, out: &Path, quiet: bool, tr: &Transport) -> Result
             out.display()
         );
     }
-    run_one(scn, &lock, quiet, tr)
+    run_one(scn, &lock, ui, tr)
 }
 
 /// Both cases of a scenario into OUT/compensation_{on,off} and OUT/comparison.svg, as
@@ -425,7 +579,7 @@ fn run_single(scn: &Scenario, out: &Path, quiet: bool, tr: &Transport) -> Result
 fn run_pair(
     scn: &Scenario,
     out: &Path,
-    quiet: bool,
+    ui: &Ui,
     tr: &Transport,
     allow_stop: bool,
 ) -> Result<(RunResult, RunResult)> {
@@ -453,12 +607,12 @@ fn run_pair(
     }
     // Neither case nor the comparison of an earlier run may outlive a failure of this one.
     output::clear_pair(out)?;
-    let r_on = one(&on, &locks[0], quiet, tr)?;
+    let r_on = one(&on, &locks[0], ui, tr)?;
     // A signal during the first case: the second does not start.
     if let Some(e) = interrupted(&r_on, locks[0].dir()) {
         return Err(e);
     }
-    let r_off = one(&off, &locks[1], quiet, tr)?;
+    let r_off = one(&off, &locks[1], ui, tr)?;
     if let Some(e) = interrupted(&r_off, locks[1].dir()) {
         return Err(e);
     }
@@ -480,6 +634,18 @@ fn print_table(rows: &[(&str, &RunResult)], u_max_nm: f32) {
         "\n{}",
         host_hil::report::run_table(&cases, f64::from(u_max_nm))
     );
+}
+
+/// Throw away what was typed on the terminal and not read (`tcflush`): keys meant for a live
+/// view that was closed must not land in the shell.
+fn discard_typeahead() {
+    use std::io::IsTerminal;
+    if std::io::stdin().is_terminal() {
+        // SAFETY: tcflush on fd 0 only discards queued input; no memory is passed.
+        unsafe {
+            libc::tcflush(libc::STDIN_FILENO, libc::TCIFLUSH);
+        }
+    }
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
@@ -507,6 +673,33 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         frames_log: !a.no_frames_log,
         ..Transport::default()
     };
+    if a.monitor {
+        use std::io::IsTerminal;
+        if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+            bail!(
+                "--monitor needs a terminal (standard input and output a TTY); without one, \
+                 watch a run on a CAN interface with `hil monitor --iface IFACE --headless-s S`"
+            );
+        }
+    }
+    match a.pace {
+        Some(p) if !(p.is_finite() && p >= 0.0) => {
+            bail!("--pace must be a number of simulated seconds per wall second ≥ 0, got {p}")
+        }
+        Some(p) if p > 0.0 && a.timing == TimingKind::Realtime => {
+            bail!("--pace is for lockstep runs: --timing realtime runs on the wall clock already")
+        }
+        _ => {}
+    }
+    // With a live view, lockstep goes at the wall clock's pace unless told otherwise.
+    let pace = a
+        .pace
+        .unwrap_or(if a.monitor && a.timing == TimingKind::Lockstep {
+            1.0
+        } else {
+            0.0
+        });
+    tr.pace = host_hil::transport::Pace::new(pace);
     let mut scn = match &a.config {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
@@ -558,33 +751,64 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     host_hil::diskspace::check(&a.out, &scn, &est, cases, earlier)?;
     // From here a signal stops the run at the end of a cycle instead of killing it.
     host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+    let ui = Ui::plain(a.quiet);
     let view = if a.monitor {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let open = std::sync::Arc::new(AtomicBool::new(true));
+        let closed = open.clone();
+        // A pace that only the view asked for ends with the view: closed, the run goes on
+        // at full speed.
+        let (pace, implicit) = (tr.pace.clone(), a.pace.is_none());
         let (tap, h) = host_hil::monitor::start(
             ratatui::init(),
             host_hil::monitor::terminal_key,
             host_hil::monitor::DEFAULT_REDRAW_HZ,
             scn.controller.trajectory,
+            true,
+            move || {
+                ratatui::restore();
+                closed.store(false, Ordering::Release);
+                if implicit {
+                    pace.set(0.0);
+                }
+            },
         );
+        *ui.view.borrow_mut() = Some(View {
+            events: tap.frames.clone(),
+            open,
+        });
         tr.monitor = Some(tap);
         Some(h)
     } else {
         None
     };
-    let quiet = a.quiet || a.monitor;
     let runs = match a.compensation {
-        Some(_) => run_single(&scn, &a.out, quiet, &tr).map(|r| (r, None)),
-        None => run_pair(&scn, &a.out, quiet, &tr, false).map(|(on, off)| (on, Some(off))),
+        Some(_) => run_single(&scn, &a.out, &ui, &tr).map(|r| (r, None)),
+        None => run_pair(&scn, &a.out, &ui, &tr, false).map(|(on, off)| (on, Some(off))),
     };
-    // The view ends when the sessions' taps are gone: this one is the last.
+    // A run that failed says so on the view's last screen too (a case that stopped has).
+    if let Err(e) = &runs {
+        if !ui.stopped_told.get() {
+            ui.event(host_hil::monitor::Event::CaseEnd(format!("error: {e:#}")));
+        }
+    }
+    // The view ends when the sessions' taps are gone (held open until `q`): these are the
+    // last.
     drop(tr);
+    ui.close();
     if let Some(h) = view {
         let r = h.join();
-        ratatui::restore();
         match r {
             Ok((_, _, r)) => r.context("monitor")?,
-            Err(_) => bail!("the monitor's thread panicked"),
+            Err(_) => {
+                ratatui::restore();
+                bail!("the monitor's thread panicked")
+            }
         };
+        // Keys typed after the view was closed (the run went on) are not the shell's.
+        discard_typeahead();
     }
+    ui.flush();
     match runs? {
         (res, None) => {
             print_table(
@@ -734,7 +958,13 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
         output::prepare_dir(&a.out)?;
         let (scn, factors) = c.scenario(i, true);
-        let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &campaign::campaign_transport(), true)?;
+        let (r_on, r_off) = run_pair(
+            &scn,
+            &a.out,
+            &Ui::plain(a.quiet),
+            &campaign::campaign_transport(),
+            true,
+        )?;
         let f: serde_json::Map<String, serde_json::Value> = campaign::spread::FACTORS
             .iter()
             .zip(&factors)
@@ -1093,6 +1323,8 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
                 || Ok(None),
                 host_hil::monitor::DEFAULT_REDRAW_HZ,
                 scn.controller.trajectory,
+                false,
+                || {},
             );
             tr.monitor = Some(tap);
             h

@@ -67,6 +67,28 @@ pub struct Transport {
     /// Write trace.csv into the run folder (`hil run --no-trace`: off; the figures are still
     /// drawn from the rows kept for them).
     pub trace: bool,
+    /// Lockstep: simulated seconds per wall second (`hil run --pace`; 0: as fast as it goes).
+    pub pace: Pace,
+}
+
+/// The pace of a lockstep run: simulated seconds per wall second, 0 for as fast as it goes.
+/// Shared, so that a live view that is closed can let its run go on at full speed.
+#[derive(Clone, Debug, Default)]
+pub struct Pace(Arc<AtomicU64>);
+
+impl Pace {
+    /// A pace of `x` simulated seconds per wall second.
+    pub fn new(x: f64) -> Self {
+        Self(Arc::new(AtomicU64::new(x.to_bits())))
+    }
+    /// The pace now.
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+    /// Change the pace (0: as fast as it goes).
+    pub fn set(&self, x: f64) {
+        self.0.store(x.to_bits(), Ordering::Relaxed);
+    }
 }
 
 /// A live view's ends of a session: the frames of frames.log go to `frames`, the commands
@@ -107,6 +129,7 @@ impl Default for Transport {
             rt: RtSettings::default(),
             frames_log: true,
             trace: true,
+            pace: Pace::default(),
         }
     }
 }
@@ -493,9 +516,26 @@ fn run_session_inner(
     if let Some(m) = &tr.monitor {
         link.set_commands(m.commands.clone());
     }
+    // A paced lockstep run waits until the wall clock has caught up with its row's time (the
+    // results do not change: lockstep is deterministic, only the wall-clock figures do).
+    let paced_from = std::time::Instant::now();
+    let pace = tr.pace.clone();
+    let wait_for_pace = move |t_s: f64| {
+        let p = pace.get();
+        if realtime || !(p > 0.0 && p.is_finite()) {
+            return;
+        }
+        let due = Duration::from_secs_f64(t_s / p);
+        let now = paced_from.elapsed();
+        // Sleeps of at least a millisecond: a sleep per cycle would cost more than it paces.
+        if due > now + Duration::from_millis(1) {
+            std::thread::sleep(due - now);
+        }
+    };
     // A signal (`crate::interrupt`) ends the run once the cycle's row is handed on: the
     // session loop asks this sink once per cycle.
     let mut sink = |row: &session::TraceRow| {
+        wait_for_pace(row.o.t_s);
         sink(row)?;
         match crate::interrupt::requested() {
             None => Ok(()),

@@ -48,9 +48,24 @@ fn a_recorded_session_shows_state_counters_and_plots() {
     assert!(s.contains("fault None"), "{s}");
     assert!(s.contains("deadline misses 0"), "{s}");
     assert!(s.contains("rejected here: none"), "{s}");
-    for t in ["x1 vs x1d [m]", "λ vs λ_d [N]", "u [N·m]", "adaptive gains"] {
+    for t in [
+        "position error e [mm]",
+        "contact-force error e_λ [N]",
+        "u [N·m] ━u1 ━u2 ━u3 ━u4",
+        "gains ━â0 ━â1 ━â2",
+    ] {
         assert!(s.contains(t), "{t} missing:\n{s}");
     }
+    // A time axis in seconds, the last 5 s up to the last cycle.
+    assert!(
+        s.contains(" s│") || s.contains(" s "),
+        "no time labels:\n{s}"
+    );
+    assert!(m.e_mm.0.len() > 100 && m.e_lambda_n.0.len() > 100);
+    // e = x1 − x1d in mm, as the Telemetry carries it.
+    let (x1, x1d) = (m.x1.0 .0.back().unwrap().1, m.x1.1 .0.back().unwrap().1);
+    let e = m.e_mm.0.back().unwrap().1;
+    assert!((e - 1e3 * (x1 - x1d)).abs() < 1e-6, "{e} vs {x1} − {x1d}");
     assert!(m.bus_load() > 0.1 && m.bus_load() < 0.5, "{}", m.bus_load());
     assert!(m.x1.0 .0.len() > 100 && m.u_nm[0].0.len() > 400);
     // λ_d = λ − e_λ is the set point, 10 N.
@@ -102,6 +117,8 @@ fn session_with_view(
         move || Ok(keys.next()),
         host_hil::monitor::DEFAULT_REDRAW_HZ,
         scn.controller.trajectory,
+        false,
+        || {},
     );
     let tr = host_hil::transport::Transport {
         monitor: Some(tap),
@@ -180,7 +197,7 @@ fn a_live_view_sees_every_frame_and_changes_no_result() {
     let lines = read(&viewed, "frames.log").lines().count() as u64;
     assert_eq!(m.frames, lines);
     assert!(m.rejects.is_empty(), "{:?}", m.rejects);
-    assert!(s.contains("hil monitor (paused)"), "{s}");
+    assert!(s.contains("hil monitor (run over)"), "{s}");
     assert!(s.contains(&format!("frames {lines}")), "{s}");
     assert!(s.contains("t = 0.499 s"), "{s}");
     std::fs::remove_dir_all(&base).ok();
@@ -256,4 +273,169 @@ fn a_headless_monitor_checks_its_arguments() {
     assert!(!ok && err.contains("--headless-s"), "{err}");
     let (ok, err) = run(&["monitor", "--iface", "vcan0", "--screen", "/tmp/x"]);
     assert!(!ok && err.contains("--headless-s"), "{err}");
+}
+
+/// The view of a recorded 0.5 s session, as `hil run --monitor` feeds it (a lockstep case).
+fn recorded_model() -> Model {
+    let d = std::env::temp_dir().join(format!("hil-monitor-rec-{}", std::process::id()));
+    let scn = short_scenario();
+    run_into(&scn, &d, &host_hil::transport::Transport::default());
+    let (rec, _) = candump::read(&d.join("frames.log")).unwrap();
+    std::fs::remove_dir_all(&d).ok();
+    let mut m = Model::new(scn.controller.trajectory);
+    m.case = Some("compensation on".into());
+    m.duration_s = Some(0.5);
+    m.sim_clock = true;
+    for l in &rec {
+        m.on_frame(l.t_us, &l.frame);
+    }
+    m
+}
+
+fn draw_at(m: &Model, st: &host_hil::monitor::ViewStatus, w: u16, h: u16) -> String {
+    let mut term = Terminal::new(TestBackend::new(w, h)).unwrap();
+    term.draw(|f| host_hil::monitor::draw_view(f, m, st))
+        .unwrap();
+    host_hil::monitor::buffer_text(term.backend().buffer())
+}
+
+#[test]
+fn at_80_by_24_every_panel_keeps_its_legend_time_axis_and_the_keys() {
+    let m = recorded_model();
+    let st = host_hil::monitor::ViewStatus {
+        pace: Some(1.0),
+        ..Default::default()
+    };
+    let s = draw_at(&m, &st, 80, 24);
+    for t in [
+        "compensation on  t = 0.50 / 0.5 s",
+        "pace 1×",
+        "latency n/a (lockstep)",
+        "position error e [mm]",
+        "e_λ [N]",
+        "━u1 ━u2 ━u3 ━u4",
+        "━â0 ━â1 ━â2",
+        // The time axis of the last 5 s, in seconds.
+        "5 s",
+        "q close view",
+        "^C stop run",
+    ] {
+        assert!(s.contains(t), "{t:?} missing at 80×24:\n{s}");
+    }
+    assert!(!s.contains("-0 ") && !s.contains("-0│"), "a -0 label:\n{s}");
+    // The header takes five rows (three lines, the keys and its border's two): the panels
+    // keep the rest.
+    assert!(s.lines().nth(5).unwrap().starts_with('└'), "{s}");
+    // The end: the outcome of each case and how to close the view, instead of the keys.
+    let st = host_hil::monitor::ViewStatus {
+        ended: Some(vec![
+            "compensation on: completed, max position error 0.17 mm ✓".into(),
+        ]),
+        ..Default::default()
+    };
+    let s = draw_at(&m, &st, 80, 24);
+    assert!(s.contains("hil monitor (run over)"), "{s}");
+    assert!(s.contains("compensation on: completed"), "{s}");
+    assert!(s.contains("q (or Esc) closes the view"), "{s}");
+    assert!(!s.contains("^C stop run"), "{s}");
+}
+
+/// A view with `hold` whose keys come from `keys`: started, fed by a session of
+/// `short_scenario` into `dir`, which then ends.
+fn held_view(
+    dir: &std::path::Path,
+    keys: std::sync::mpsc::Receiver<host_hil::monitor::Key>,
+) -> std::thread::JoinHandle<host_hil::monitor::LiveResult<TestBackend>> {
+    let scn = short_scenario();
+    let term = Terminal::new(TestBackend::new(100, 30)).unwrap();
+    let (tap, h) = host_hil::monitor::start(
+        term,
+        move || Ok(keys.try_recv().ok()),
+        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        scn.controller.trajectory,
+        true,
+        || {},
+    );
+    let events = tap.frames.clone();
+    let tr = host_hil::transport::Transport {
+        monitor: Some(tap),
+        ..Default::default()
+    };
+    events
+        .send(host_hil::link::TapBatch {
+            event: Some(host_hil::monitor::Event::Case {
+                name: "compensation on".into(),
+                duration_s: scn.duration_s,
+                pace: None,
+                sim_clock: true,
+            }),
+            ..Default::default()
+        })
+        .unwrap();
+    run_into(&scn, dir, &tr);
+    events
+        .send(host_hil::link::TapBatch {
+            event: Some(host_hil::monitor::Event::CaseEnd(
+                "compensation on: completed".into(),
+            )),
+            ..Default::default()
+        })
+        .unwrap();
+    drop((tr, events));
+    h
+}
+
+#[test]
+fn the_view_stays_open_at_the_end_until_q_and_ctrl_c_closes_it_at_once() {
+    use host_hil::monitor::{Key, LiveEnd};
+    let base = std::env::temp_dir().join(format!("hil-monitor-hold-{}", std::process::id()));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let h = held_view(&base.join("held"), rx);
+    // The session is over; the view waits (for as long as the user reads it).
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    assert!(!h.is_finished(), "the view closed itself at the end");
+    // Commands after the end go nowhere; q closes the view.
+    tx.send(Key::Command(can_protocol::CommandKind::Start))
+        .unwrap();
+    tx.send(Key::Quit).unwrap();
+    let (term, m, end) = h.join().unwrap();
+    assert_eq!(end.unwrap(), LiveEnd::SessionEnded);
+    let s = host_hil::monitor::buffer_text(term.backend().buffer());
+    assert!(s.contains("compensation on: completed"), "{s}");
+    assert!(s.contains("the run is over"), "{s}");
+    assert!(s.contains("latency n/a (lockstep)"), "{s}");
+    assert!(m.frames > 2000, "{}", m.frames);
+
+    // Ctrl-C while the view is held: closes it at once, as it does while a run goes on.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let h = held_view(&base.join("interrupted"), rx);
+    tx.send(Key::Interrupt).unwrap();
+    let (_, _, end) = h.join().unwrap();
+    assert_eq!(end.unwrap(), LiveEnd::Interrupted);
+    std::fs::remove_dir_all(&base).ok();
+}
+
+#[test]
+fn a_paced_run_takes_at_least_its_simulated_time_and_changes_no_result() {
+    let base = std::env::temp_dir().join(format!("hil-monitor-pace-{}", std::process::id()));
+    let (fast, paced) = (base.join("fast"), base.join("paced"));
+    let scn = short_scenario();
+    run_into(&scn, &fast, &host_hil::transport::Transport::default());
+    let tr = host_hil::transport::Transport {
+        pace: host_hil::transport::Pace::new(1.0),
+        ..Default::default()
+    };
+    let t0 = std::time::Instant::now();
+    run_into(&scn, &paced, &tr);
+    let wall = t0.elapsed().as_secs_f64();
+    // A lower bound only: a loaded machine takes longer, never shorter.
+    assert!(wall >= 0.49, "0.5 s at pace 1 took {wall} s");
+    for f in ["trace.csv", "frames.log"] {
+        assert!(read(&fast, f) == read(&paced, f), "{f} differs when paced");
+    }
+    assert_eq!(
+        metrics_without_wall_clock(&fast),
+        metrics_without_wall_clock(&paced)
+    );
+    std::fs::remove_dir_all(&base).ok();
 }

@@ -1,15 +1,17 @@
 //! `hil monitor`: a terminal view of a session, decoded from the frames on the bus. The model
 //! ([`Model`]) takes every frame with its receive time and keeps node state and fault, reject
 //! counters by reason, bus load, deadline misses, latency and the series to plot; [`draw`]
-//! renders it with ratatui (tested on ratatui's `TestBackend`).
+//! renders it with ratatui (tested on ratatui's `TestBackend`, and in a real terminal under
+//! tmux): the position and contact-force errors, the motor torques and the adaptive gains over
+//! a labelled time axis, legends in the panels' titles (they stay at 80×24).
 
 use can_protocol::bus_load::{frame_bits, DATA_BPS, NOMINAL_BPS};
 use can_protocol::{CycleFollower, E2eChecker, FaultCode, FrameKind, Message, NodeState, RawFrame};
 use ratatui::layout::{Constraint, Direction, Layout};
-use ratatui::style::{Color, Style};
+use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
-use ratatui::text::Line;
-use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph, Wrap};
 use std::collections::{BTreeMap, VecDeque};
 
 /// Screen updates per second of a monitor: the slowest rate a bench engineer still reads as
@@ -61,6 +63,17 @@ pub struct Model {
     pub x1: (Series, Series),
     /// λ and λ_d, N.
     pub lambda_n: (Series, Series),
+    /// The position error e = x1 − x1d (Telemetry), mm.
+    pub e_mm: Series,
+    /// The contact-force error e_λ = λ − λ_d (Telemetry), N.
+    pub e_lambda_n: Series,
+    /// What runs (`hil run --monitor`: "compensation on"), if known.
+    pub case: Option<String>,
+    /// The length of the run, s, if known.
+    pub duration_s: Option<f64>,
+    /// The frames are stamped with the simulated time (a lockstep `hil run`): a latency
+    /// measured on those stamps means nothing and is shown as n/a.
+    pub sim_clock: bool,
     /// The four motor torques, N·m.
     pub u_nm: [Series; 4],
     /// The adaptive gains â0..â2.
@@ -89,6 +102,11 @@ impl Model {
             lambda: f64::NAN,
             x1: Default::default(),
             lambda_n: Default::default(),
+            e_mm: Default::default(),
+            e_lambda_n: Default::default(),
+            case: None,
+            duration_s: None,
+            sim_clock: false,
             u_nm: Default::default(),
             gains: Default::default(),
             t_s: 0.0,
@@ -180,6 +198,8 @@ impl Model {
                 let x1d = f64::from(self.x1d_of_t.at(self.t_s as f32).x_m);
                 self.x1.1.push(self.t_s, x1d);
                 self.x1.0.push(self.t_s, x1d + f64::from(te.e_m));
+                self.e_mm.push(self.t_s, 1e3 * f64::from(te.e_m));
+                self.e_lambda_n.push(self.t_s, f64::from(te.e_lambda_n));
                 self.lambda_n
                     .1
                     .push(self.t_s, self.lambda - f64::from(te.e_lambda_n));
@@ -209,8 +229,35 @@ impl Model {
 /// One plotted line: name, points, colour.
 type Line2<'a> = (&'a str, &'a [(f64, f64)], Color);
 
-fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64) -> Chart<'a> {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+/// Three labels of an axis over `lo..hi` (its ends and middle) with two significant digits
+/// of their spacing; zero is "0", never "-0".
+fn axis_labels(lo: f64, hi: f64, unit: &str) -> Vec<String> {
+    let spacing = 0.5 * (hi - lo);
+    let d = if spacing > 0.0 && spacing.is_finite() {
+        (1 - spacing.log10().floor() as i32).max(0) as usize
+    } else {
+        0
+    };
+    let l = |v: f64| {
+        let s = format!("{v:.d$}");
+        if s.parse::<f64>() == Ok(0.0) {
+            "0".to_string()
+        } else {
+            s
+        }
+    };
+    vec![l(lo), l(0.5 * (lo + hi)), format!("{}{unit}", l(hi))]
+}
+
+/// A panel: `title` followed by each line's name in its colour (the legend, which ratatui
+/// would hide in a small panel), the last [`WINDOW_S`] s up to `t` on a labelled time axis;
+/// `with_zero` keeps 0 on the value axis (errors).
+fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64, with_zero: bool) -> Chart<'a> {
+    let (mut lo, mut hi) = if with_zero {
+        (0.0f64, 0.0f64)
+    } else {
+        (f64::INFINITY, f64::NEG_INFINITY)
+    };
     for (_, d, _) in &sets {
         for p in d.iter() {
             lo = lo.min(p.1);
@@ -220,38 +267,92 @@ fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64) -> Chart<'a> {
     if !(lo.is_finite() && hi.is_finite()) {
         (lo, hi) = (-1.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-6);
+    // A flat line (the gains before the adaptation starts) gets a range a tenth of its size
+    // (at least 0.1) around it.
+    let pad = if hi - lo > 1e-9 {
+        (hi - lo) * 0.05
+    } else {
+        (0.1 * hi.abs()).max(0.1)
+    };
+    let (lo, hi) = (lo - pad, hi + pad);
+    let mut head = vec![Span::styled(
+        title,
+        Style::default().add_modifier(Modifier::BOLD),
+    )];
+    if sets.len() > 1 {
+        for (n, _, c) in &sets {
+            head.push(Span::raw(" "));
+            head.push(Span::styled(format!("━{n}"), Style::default().fg(*c)));
+        }
+    }
     let ds = sets
         .into_iter()
-        .map(|(n, d, c)| {
+        .map(|(_, d, c)| {
             Dataset::default()
-                .name(n)
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
                 .style(Style::default().fg(c))
                 .data(d)
         })
         .collect();
+    let t0 = (t - WINDOW_S).max(0.0);
+    let t1 = t0 + WINDOW_S;
     Chart::new(ds)
-        .block(Block::bordered().title(title))
-        .x_axis(Axis::default().bounds([t - WINDOW_S, t]))
+        .block(Block::bordered().title(Line::from(head)))
+        .hidden_legend_constraints((Constraint::Length(0), Constraint::Length(0)))
+        .x_axis(
+            Axis::default()
+                .bounds([t0, t1])
+                .labels(axis_labels(t0, t1, " s")),
+        )
         .y_axis(
             Axis::default()
-                .bounds([lo - pad, hi + pad])
-                .labels([format!("{:.4}", lo), format!("{:.4}", hi)]),
+                .bounds([lo, hi])
+                .labels(axis_labels(lo, hi, "")),
         )
 }
 
+/// What the view shows besides the model: paused, a notice (a command sent), how the run
+/// ended, the pace of a lockstep run.
+#[derive(Clone, Debug, Default)]
+pub struct ViewStatus {
+    /// Redrawing is paused (`p`).
+    pub paused: bool,
+    /// A one-line notice (what the last key did).
+    pub notice: Option<String>,
+    /// The session has ended: what each case came to; the view waits for `q`.
+    pub ended: Option<Vec<String>>,
+    /// Simulated seconds per wall second of a paced lockstep run.
+    pub pace: Option<f64>,
+}
+
+/// The key help of a running view.
+pub const KEY_HELP: &str =
+    "p pause  s Start  x Stop (torque off)  r FaultReset  q close view  ^C stop run";
+
 /// Draw the model; `paused` shows in the title.
 pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
-    let rows = Layout::default()
-        .direction(Direction::Vertical)
-        .constraints([
-            Constraint::Length(6),
-            Constraint::Fill(1),
-            Constraint::Fill(1),
-        ])
-        .split(f.area());
+    draw_view(
+        f,
+        m,
+        &ViewStatus {
+            paused,
+            ..Default::default()
+        },
+    );
+}
+
+/// Rows `lines` take in a paragraph `width` characters wide, wrapped.
+fn wrapped_rows(lines: &[String], width: u16) -> u16 {
+    let w = usize::from(width.max(1));
+    lines
+        .iter()
+        .map(|l| l.chars().count().div_ceil(w).max(1) as u16)
+        .sum()
+}
+
+/// Draw the model with the view's status.
+pub fn draw_view(f: &mut ratatui::Frame, m: &Model, st: &ViewStatus) {
     let rejects = if m.rejects.is_empty() {
         "none".to_string()
     } else {
@@ -261,33 +362,67 @@ pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let text = vec![
-        Line::from(format!(
-            "state {}   fault {:?}   t = {:.3} s   frames {}",
+    let latency = if m.sim_clock {
+        "n/a (lockstep)".to_string()
+    } else {
+        m.latency_us.map_or("-".to_string(), |l| format!("{l} µs"))
+    };
+    let time = match m.duration_s {
+        Some(d) => format!("t = {:.2} / {d} s", m.t_s),
+        None => format!("t = {:.3} s", m.t_s),
+    };
+    let mut text = vec![
+        format!(
+            "{}{time}  state {}  fault {:?}{}",
+            m.case
+                .as_deref()
+                .map_or(String::new(), |c| format!("{c}  ")),
             m.state.map_or("?".to_string(), |s| format!("{s:?}")),
             m.fault,
-            m.t_s,
-            m.frames
-        )),
-        Line::from(format!(
-            "bus load {:.1} %   deadline misses {}   latency {}",
+            st.pace.map_or(String::new(), |p| format!("  pace {p}×"))
+        ),
+        format!(
+            "frames {}  bus load {:.1} %  deadline misses {}  latency {latency}",
+            m.frames,
             100.0 * m.bus_load(),
             m.deadline_misses,
-            m.latency_us.map_or("-".to_string(), |l| format!("{l} µs"))
-        )),
-        Line::from(format!(
-            "rejected here: {rejects}   controller: {} rejected, {} lost",
+        ),
+        format!(
+            "rejected here: {rejects}  controller: {} rejected, {} lost",
             m.ctrl_rejects.0, m.ctrl_rejects.1
-        )),
-        Line::from("keys: p pause  s Start  x Stop  r FaultReset  q quit"),
+        ),
     ];
-    let title = if paused {
-        "hil monitor (paused)"
-    } else {
-        "hil monitor"
+    match &st.ended {
+        Some(outcomes) => {
+            text.extend(outcomes.iter().cloned());
+            text.push("the run is over: q (or Esc) closes the view".into());
+        }
+        None => {
+            if let Some(n) = &st.notice {
+                text.push(n.clone());
+            }
+            text.push(KEY_HELP.into());
+        }
+    }
+    let area = f.area();
+    let head_rows = (wrapped_rows(&text, area.width.saturating_sub(2)) + 2).min(area.height / 2);
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([
+            Constraint::Length(head_rows),
+            Constraint::Fill(1),
+            Constraint::Fill(1),
+        ])
+        .split(area);
+    let title = match (&st.ended, st.paused) {
+        (Some(_), _) => "hil monitor (run over)",
+        (None, true) => "hil monitor (paused)",
+        (None, false) => "hil monitor",
     };
     f.render_widget(
-        Paragraph::new(text).block(Block::bordered().title(title)),
+        Paragraph::new(text.into_iter().map(Line::from).collect::<Vec<_>>())
+            .wrap(Wrap { trim: true })
+            .block(Block::bordered().title(title)),
         rows[0],
     );
     let top = Layout::default()
@@ -299,24 +434,25 @@ pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
         .constraints([Constraint::Fill(1), Constraint::Fill(1)])
         .split(rows[2]);
     let v = |s: &Series| s.0.iter().copied().collect::<Vec<_>>();
-    let (x1, x1d) = (v(&m.x1.0), v(&m.x1.1));
-    let (l, ld) = (v(&m.lambda_n.0), v(&m.lambda_n.1));
+    let (e, el) = (v(&m.e_mm), v(&m.e_lambda_n));
     let u: Vec<Vec<(f64, f64)>> = m.u_nm.iter().map(v).collect();
     let g: Vec<Vec<(f64, f64)>> = m.gains.iter().map(v).collect();
     let t = m.t_s;
     f.render_widget(
         chart(
-            "x1 vs x1d [m]",
-            vec![("x1", &x1, Color::Yellow), ("x1d", &x1d, Color::Cyan)],
+            "position error e [mm]",
+            vec![("e", &e, Color::Yellow)],
             t,
+            true,
         ),
         top[0],
     );
     f.render_widget(
         chart(
-            "λ vs λ_d [N]",
-            vec![("λ", &l, Color::Yellow), ("λ_d", &ld, Color::Cyan)],
+            "contact-force error e_λ [N]",
+            vec![("e_λ", &el, Color::Cyan)],
             t,
+            true,
         ),
         top[1],
     );
@@ -331,18 +467,20 @@ pub fn draw(f: &mut ratatui::Frame, m: &Model, paused: bool) {
                 ("u4", &u[3], cu[3]),
             ],
             t,
+            false,
         ),
         bottom[0],
     );
     f.render_widget(
         chart(
-            "adaptive gains",
+            "gains",
             vec![
                 ("â0", &g[0], cu[0]),
                 ("â1", &g[1], cu[1]),
                 ("â2", &g[2], cu[2]),
             ],
             t,
+            false,
         ),
         bottom[1],
     );
@@ -355,15 +493,17 @@ pub enum Key {
     Pause,
     /// `s` Start, `x` Stop, `r` FaultReset: send the command.
     Command(can_protocol::CommandKind),
-    /// `q`: close the view.
+    /// `q` or Esc: close the view.
     Quit,
+    /// Ctrl-C: stop the run (as SIGINT does) and close the view.
+    Interrupt,
 }
 
 /// The monitor's key bindings (the help line of [`draw`]).
 pub fn key_action(code: ratatui::crossterm::event::KeyCode) -> Option<Key> {
     use ratatui::crossterm::event::KeyCode;
     match code {
-        KeyCode::Char('q') => Some(Key::Quit),
+        KeyCode::Char('q') | KeyCode::Esc => Some(Key::Quit),
         KeyCode::Char('p') => Some(Key::Pause),
         KeyCode::Char('s') => Some(Key::Command(can_protocol::CommandKind::Start)),
         KeyCode::Char('x') => Some(Key::Command(can_protocol::CommandKind::Stop)),
@@ -372,22 +512,57 @@ pub fn key_action(code: ratatui::crossterm::event::KeyCode) -> Option<Key> {
     }
 }
 
+/// What a command key tells the user it did.
+fn notice(c: can_protocol::CommandKind) -> String {
+    use can_protocol::CommandKind::{FaultReset, Start, Stop};
+    match c {
+        Stop => "Stop sent: the torque is off, so in a simulation the object falls (the run \
+                 then stops, out of reach); s Start resumes from Ready"
+            .into(),
+        Start => "Start sent".into(),
+        FaultReset => "FaultReset sent: a latched fault goes back to Ready".into(),
+        other => format!("{other:?} sent"),
+    }
+}
+
+/// What a run tells its live view besides the frames (in a [`crate::link::TapBatch`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// A case starts: the view starts afresh with its name and length.
+    Case {
+        /// "compensation on".
+        name: String,
+        /// Its length, s.
+        duration_s: f64,
+        /// Simulated seconds per wall second (a paced lockstep run).
+        pace: Option<f64>,
+        /// The frames are stamped with the simulated time (lockstep).
+        sim_clock: bool,
+    },
+    /// A case ended: what it came to, in one line.
+    CaseEnd(String),
+}
+
 /// Why [`live`] returned.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum LiveEnd {
-    /// The session ended (every sender of frames is gone).
+    /// The session ended (every sender of frames is gone) and, held open, the user closed the
+    /// view.
     SessionEnded,
-    /// The user pressed `q`; the session runs on without a view.
+    /// The user pressed `q` while the session ran; it runs on without a view.
     Quit,
+    /// The user pressed Ctrl-C: the run is asked to stop.
+    Interrupted,
 }
 
 /// Reason under which [`live`] counts frames the session skipped because the view was behind.
 pub const SKIPPED: &str = "skipped (view behind)";
 
 /// The live view of an in-process session (`hil run --monitor`): takes the session's frames
-/// from `frames` into `model`, redraws `term` every `1 / redraw_hz` s (unless paused), polls
-/// `keys` first and then once per redraw and sends Start/Stop/FaultReset into `commands`. Returns when the
-/// session ends (after a last redraw) or on `q`.
+/// and events from `frames` into `model`, redraws `term` every `1 / redraw_hz` s (unless
+/// paused), polls `keys` first and then once per redraw and sends Start/Stop/FaultReset into
+/// `commands`. Returns on `q` or Ctrl-C at once; when the session ends, after a last redraw,
+/// or with `hold` only once the user closes the view (`q`), so the last screen can be read.
 ///
 /// # Panics
 /// `redraw_hz` MUST be positive and finite.
@@ -398,6 +573,7 @@ pub fn live<B: ratatui::backend::Backend>(
     mut keys: impl FnMut() -> std::io::Result<Option<Key>>,
     commands: &std::sync::mpsc::Sender<can_protocol::CommandKind>,
     redraw_hz: f64,
+    hold: bool,
 ) -> std::io::Result<LiveEnd> {
     use std::sync::mpsc::RecvTimeoutError;
     use std::time::{Duration, Instant};
@@ -406,25 +582,53 @@ pub fn live<B: ratatui::backend::Backend>(
         "redraw_hz {redraw_hz}"
     );
     let period = Duration::from_secs_f64(1.0 / redraw_hz);
-    let mut paused = false;
+    let mut st = ViewStatus::default();
+    let mut outcomes: Vec<String> = Vec::new();
     let mut next = Instant::now() + period;
     loop {
         while let Some(k) = keys()? {
             match k {
+                Key::Quit if st.ended.is_some() => return Ok(LiveEnd::SessionEnded),
                 Key::Quit => return Ok(LiveEnd::Quit),
+                Key::Interrupt => return Ok(LiveEnd::Interrupted),
                 Key::Pause => {
-                    paused = !paused;
-                    term.draw(|f| draw(f, model, paused))?;
+                    st.paused = !st.paused;
+                    term.draw(|f| draw_view(f, model, &st))?;
                 }
-                // A session that has ended no longer reads commands; nothing to do then.
+                // A session that has ended no longer reads commands.
+                Key::Command(_) if st.ended.is_some() => {}
                 Key::Command(c) => {
+                    st.notice = Some(notice(c));
                     let _ = commands.send(c);
                 }
             }
         }
-        let ended = loop {
+        if st.ended.is_some() {
+            // Held open: only the keys to wait for.
+            std::thread::sleep(period);
+            continue;
+        }
+        let gone = loop {
             match frames.recv_timeout(next.saturating_duration_since(Instant::now())) {
                 Ok(b) => {
+                    match b.event {
+                        Some(Event::Case {
+                            name,
+                            duration_s,
+                            pace,
+                            sim_clock,
+                        }) => {
+                            // A new case: the plots start afresh.
+                            *model = Model::new(model.x1d_of_t);
+                            model.case = Some(name);
+                            model.duration_s = Some(duration_s);
+                            model.sim_clock = sim_clock;
+                            st.pace = pace;
+                            st.notice = None;
+                        }
+                        Some(Event::CaseEnd(line)) => outcomes.push(line),
+                        None => {}
+                    }
                     if b.skipped > 0 {
                         *model.rejects.entry(SKIPPED.to_string()).or_default() += b.skipped;
                     }
@@ -437,11 +641,16 @@ pub fn live<B: ratatui::backend::Backend>(
             }
         };
         next = Instant::now() + period;
-        if !paused || ended {
-            term.draw(|f| draw(f, model, paused))?;
+        if gone {
+            st.ended = Some(std::mem::take(&mut outcomes));
+            term.draw(|f| draw_view(f, model, &st))?;
+            if !hold {
+                return Ok(LiveEnd::SessionEnded);
+            }
+            continue;
         }
-        if ended {
-            return Ok(LiveEnd::SessionEnded);
+        if !st.paused {
+            term.draw(|f| draw_view(f, model, &st))?;
         }
     }
 }
@@ -449,28 +658,27 @@ pub fn live<B: ratatui::backend::Backend>(
 /// The keys pressed on the terminal since the last call, one per call (`None`: no more).
 ///
 /// The view's raw mode turns Ctrl-C into a key: under `hil run --monitor` (whose run stops on
-/// a signal, `crate::interrupt`) it stops the run as it would without the view, once (a second
-/// one would exit without restoring the terminal); in `hil monitor` it closes the view, as `q`.
+/// a signal, `crate::interrupt`) it stops the run as it would without the view (once: a second
+/// one would exit without restoring the terminal) and closes the view; in `hil monitor` it
+/// closes the view, as `q`.
 pub fn terminal_key() -> std::io::Result<Option<Key>> {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
     while event::poll(std::time::Duration::ZERO)? {
         if let Event::Key(k) = event::read()? {
-            if k.kind == KeyEventKind::Press
-                && k.code == KeyCode::Char('c')
-                && k.modifiers.contains(KeyModifiers::CONTROL)
-            {
+            if k.kind != KeyEventKind::Press {
+                continue;
+            }
+            if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
                 if !crate::interrupt::installed() {
                     return Ok(Some(Key::Quit));
                 }
                 if crate::interrupt::requested().is_none() {
                     signal_hook::low_level::raise(crate::interrupt::SIGINT)?;
                 }
-                continue;
+                return Ok(Some(Key::Interrupt));
             }
-            if k.kind == KeyEventKind::Press {
-                if let Some(a) = key_action(k.code) {
-                    return Ok(Some(a));
-                }
+            if let Some(a) = key_action(k.code) {
+                return Ok(Some(a));
             }
         }
     }
@@ -621,7 +829,7 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
             }
             while let Some(k) = terminal_key()? {
                 let command = match k {
-                    Key::Quit => return Ok(()),
+                    Key::Quit | Key::Interrupt => return Ok(()),
                     Key::Pause => {
                         paused = !paused;
                         term.draw(|f| draw(f, &model, paused))?;
@@ -644,14 +852,18 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
 /// why the view ended.
 pub type LiveResult<B> = (ratatui::Terminal<B>, Model, std::io::Result<LiveEnd>);
 
-/// Start a live view on its own thread: [`live`] on `term` with `keys`, fed by the sessions
-/// run with the returned tap in their [`crate::transport::Transport`]. The view ends when
-/// every clone of the tap is dropped (or on `q`); join the handle for its result.
+/// Start a live view on its own thread: [`live`] on `term` with `keys` (held open at the
+/// session's end with `hold`), fed by the sessions run with the returned tap in their
+/// [`crate::transport::Transport`]. The view ends when every clone of the tap is dropped (or
+/// on `q`, Ctrl-C); `on_end` runs on the view's thread as soon as it ends (restore the
+/// terminal there, so that it is back at once); join the handle for its result.
 pub fn start<B>(
     mut term: ratatui::Terminal<B>,
     keys: impl FnMut() -> std::io::Result<Option<Key>> + Send + 'static,
     redraw_hz: f64,
     trajectory: ctrl_core::trajectory::Sinusoid<f32>,
+    hold: bool,
+    on_end: impl FnOnce() + Send + 'static,
 ) -> (
     crate::transport::MonitorTap,
     std::thread::JoinHandle<LiveResult<B>>,
@@ -667,7 +879,10 @@ where
     };
     let h = std::thread::spawn(move || {
         let mut model = Model::new(trajectory);
-        let r = live(&mut term, &mut model, &frames_rx, keys, &cmd_tx, redraw_hz);
+        let r = live(
+            &mut term, &mut model, &frames_rx, keys, &cmd_tx, redraw_hz, hold,
+        );
+        on_end();
         (term, model, r)
     });
     (tap, h)
