@@ -110,7 +110,7 @@ struct SoakArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Hysteresis compensation.
-    #[arg(long, value_enum, default_value = "on")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "on")]
     compensation: OnOff,
     /// Output directory.
     #[arg(long, default_value = "results/soak")]
@@ -126,7 +126,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 15)]
     runs: u32,
     /// Compensation of the runs.
-    #[arg(long, value_enum, default_value = "on")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "on")]
     compensation: OnOff,
     /// Measure what `hil run --monitor` costs instead: each run once with and once without a
     /// live view (headless, 120×40, 10 Hz), both writing frames.log; prints the median ratio.
@@ -206,7 +206,7 @@ struct ControllerArgs {
     #[arg(long)]
     iface: String,
     /// Clock of the node's watchdog: the plant's cycle time (lockstep) or the wall clock.
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "lockstep")]
     timing: TimingKind,
     /// Exit after this many seconds without a frame (0: run until killed).
     #[arg(long, default_value_t = 0.0)]
@@ -224,7 +224,7 @@ struct ControllerArgs {
 #[derive(clap::Args)]
 struct RunArgs {
     /// Hysteresis compensation; omit to run both cases and compare them.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, ignore_case = true)]
     compensation: Option<OnOff>,
     /// Length of the run in seconds (default: the scenario's, 20 s).
     #[arg(long, allow_hyphen_values = true)]
@@ -233,7 +233,10 @@ struct RunArgs {
     /// 5 s); a run that ends before it measures nothing and fails.
     #[arg(long, allow_hyphen_values = true)]
     settle: Option<f64>,
-    /// Output directory.
+    /// Output folder: each case writes OUT/compensation_on or OUT/compensation_off (one
+    /// case or both), replacing what an earlier run of that case left there (metrics.json,
+    /// trace.csv, frames.log, config.json, figures; other files stay); both cases also write
+    /// OUT/comparison.svg. Nothing is removed before the checks that can be made in advance.
     #[arg(long, default_value = "results")]
     out: PathBuf,
     /// A scenario file (a config.json written by an earlier run).
@@ -250,10 +253,10 @@ struct RunArgs {
     #[arg(long)]
     iface: Option<String>,
     /// Where the controller node runs.
-    #[arg(long, value_enum, default_value = "inproc")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "inproc")]
     controller: ControllerKind,
     /// Lockstep (deterministic) or real-time (1 kHz wall clock) timing.
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "lockstep")]
     timing: TimingKind,
     /// Lockstep: seconds to wait for a cycle's command before counting a deadline miss.
     #[arg(long, default_value_t = 2.0)]
@@ -270,7 +273,7 @@ struct RunArgs {
     watchdog_cycles: u32,
     /// The controller node's loop supervisor on or off (default: the scenario's, on; its
     /// bounds and times are the `supervisor` section of a --config file).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, ignore_case = true)]
     supervisor: Option<OnOff>,
     /// Firmware image for --controller qemu (default: target/firmware/qemu.elf, built by
     /// scripts/firmware-build).
@@ -438,15 +441,33 @@ fn run_one(scn: &Scenario, lock: &DirLock, ui: &Ui, tr: &Transport) -> Result<Ru
     }
     if let Some(e) = &res.error {
         bail!(
-            "run stopped at t = {:.3} s: {e} (partial results in {})",
+            "run stopped at t = {:.3} s: {e} (partial results in {}){}",
             res.metrics.sim_time_s,
-            dir.display()
+            dir.display(),
+            stop_hint(tr, &e.to_string())
         );
     }
     if let Some(why) = host_hil::case::empty_window(scn, &res) {
         bail!("{why} (results in {})", dir.display());
     }
     Ok(res)
+}
+
+/// What to try after a stop whose cause has a known remedy: a host node's watchdog tripped by
+/// a real-time host that fell behind.
+fn stop_hint(tr: &Transport, cause: &str) -> String {
+    if tr.timing == TimingKind::Realtime
+        && cause.starts_with("controller fault SensorTimeout")
+        && tr.watchdog_cycles < 50
+    {
+        format!(
+            ". A host that falls behind its 1 ms cycle trips the node's watchdog ({} cycles \
+             without a sensor set): --watchdog-cycles 50 gives it room (README, \"Real time\")",
+            tr.watchdog_cycles
+        )
+    } else {
+        String::new()
+    }
 }
 
 /// Run and write one case; a run that stops early is written and returned, not an error.

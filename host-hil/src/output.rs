@@ -12,6 +12,7 @@
 
 use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
+use serde::Deserialize;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -139,11 +140,53 @@ pub fn read_scenario(path: &Path) -> Result<Scenario> {
     // ±inf and is named by the range check, instead of a parse error naming only a column.
     let value: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("invalid config {}", path.display()))?;
-    let scn: Scenario = serde_json::from_value(value)
-        .with_context(|| format!("invalid config {}", path.display()))?;
+    let scn: Scenario = match Scenario::deserialize(&value) {
+        Ok(s) => s,
+        // serde names an unknown key but not where it is: the section is found in the file.
+        Err(e) => match unknown_key_path(&value, &e.to_string()) {
+            Some(at) => anyhow::bail!("invalid config {}: {at}: {e}", path.display()),
+            None => return Err(e).with_context(|| format!("invalid config {}", path.display())),
+        },
+    };
     crate::validate::check_scenario(&scn)
         .map_err(|why| anyhow::anyhow!("invalid config {}: {why}", path.display()))?;
     Ok(scn)
+}
+
+/// Where in `v` the key of serde's "unknown field `KEY`" message `msg` is, as a dotted path
+/// (`controller.u_max_nmm`); `None` for another message or a key found in no object.
+fn unknown_key_path(v: &serde_json::Value, msg: &str) -> Option<String> {
+    let key = msg.strip_prefix("unknown field `")?.split('`').next()?;
+    fn find(v: &serde_json::Value, key: &str, at: &str) -> Option<String> {
+        match v {
+            serde_json::Value::Object(m) => {
+                if m.contains_key(key) {
+                    return Some(if at.is_empty() {
+                        key.to_string()
+                    } else {
+                        format!("{at}.{key}")
+                    });
+                }
+                m.iter().find_map(|(k, x)| {
+                    find(
+                        x,
+                        key,
+                        &if at.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{at}.{k}")
+                        },
+                    )
+                })
+            }
+            serde_json::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| find(x, key, &format!("{at}[{i}]"))),
+            _ => None,
+        }
+    }
+    find(v, key, "")
 }
 
 /// The metrics object of a run, with the endpoint's counters merged in.

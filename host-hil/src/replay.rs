@@ -167,9 +167,17 @@ pub struct Mismatch {
 }
 
 fn torques(f: &RawFrame) -> Option<[f32; 4]> {
-    match FrameView::new(f).ok()?.decode().ok()?.message {
-        Message::TorqueCmd(t) => Some(t.u_nm),
-        _ => None,
+    decoded(f).ok()
+}
+
+/// The torques of a TorqueCmd frame, or why a receiver rejects it (`BadCrc`, ...).
+fn decoded(f: &RawFrame) -> Result<[f32; 4], String> {
+    let d = FrameView::new(f)
+        .and_then(|v| v.decode())
+        .map_err(|e| format!("{e:?}"))?;
+    match d.message {
+        Message::TorqueCmd(t) => Ok(t.u_nm),
+        other => Err(format!("not a TorqueCmd ({other:?})")),
     }
 }
 
@@ -177,9 +185,9 @@ impl std::fmt::Display for Mismatch {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let show = |fr: &Option<RawFrame>| match fr {
             None => "none".to_string(),
-            Some(fr) => match torques(fr) {
-                Some(u) => format!("u = {u:?} N·m"),
-                None => format!("undecodable {:02X?}", fr.data()),
+            Some(fr) => match decoded(fr) {
+                Ok(u) => format!("u = {u:?} N·m"),
+                Err(why) => format!("frame rejected: {why} (data {:02X?})", fr.data()),
             },
         };
         write!(
@@ -209,6 +217,9 @@ pub struct Comparison {
     pub extra: usize,
     /// Largest torque difference over the differing cycles that both decode, N·m.
     pub max_du_nm: f64,
+    /// Differing cycles where the recorded or the replayed frame does not decode (no torque
+    /// difference can be named for them).
+    pub undecodable: usize,
     /// The mismatch of the lowest cycle.
     pub first: Option<Mismatch>,
 }
@@ -239,10 +250,13 @@ pub fn compare(rec: &[Logged], replayed: &[RawFrame]) -> Comparison {
             }
             (Some(x), Some(y)) => {
                 c.differing += 1;
-                if let (Some(u), Some(v)) = (torques(&x), torques(&y)) {
-                    for (p, q) in u.iter().zip(&v) {
-                        c.max_du_nm = c.max_du_nm.max(f64::from((p - q).abs()));
+                match (torques(&x), torques(&y)) {
+                    (Some(u), Some(v)) => {
+                        for (p, q) in u.iter().zip(&v) {
+                            c.max_du_nm = c.max_du_nm.max(f64::from((p - q).abs()));
+                        }
                     }
+                    _ => c.undecodable += 1,
                 }
             }
             (Some(_), None) => c.missing += 1,
@@ -278,7 +292,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub iface: Option<String>,
     /// The controller to drive.
-    #[arg(long, value_enum, default_value = "node")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "node")]
     pub controller: ReplayController,
     /// Speed of playback onto a bus: 1.0 as recorded, 2.0 twice as fast; 0: lockstep (wait for
     /// each recorded TorqueCmd's answer, as fast as the node goes). The in-process node is
@@ -367,10 +381,19 @@ pub fn cmd(a: ReplayArgs) -> anyhow::Result<()> {
     );
     if let Some(m) = &c.first {
         println!("hil replay: first mismatch at {m}");
-        if c.differing > 0 {
+        let decodable = c.differing - c.undecodable;
+        if decodable > 0 {
             println!(
-                "hil replay: largest torque difference {:.3} N·m",
+                "hil replay: largest torque difference {:.3} N·m over the {decodable} differing \
+                 cycles whose frames both decode",
                 c.max_du_nm
+            );
+        }
+        if c.undecodable > 0 {
+            println!(
+                "hil replay: {} differing cycles have a frame a receiver rejects (no torque \
+                 difference for them)",
+                c.undecodable
             );
         }
     }

@@ -21,7 +21,26 @@ pub const CONTACT_FORCE_0_N: Allowed = Allowed::closed(0.0, 1e4);
 pub const RUN_S: Allowed = Allowed::positive(RUN_S_MAX);
 
 fn named(section: &str, e: OutOfRange) -> String {
-    format!("{section}.{e}")
+    out_of_range(&format!("{section}."), &e)
+}
+
+/// A value as a person writes it: -3, 0.001, 250 (scientific only far from 1: 1e39, 1e-9).
+pub fn human(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-4..1e7).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// The message of a key out of its range, the key after `prefix` (its section).
+fn out_of_range(prefix: &str, e: &OutOfRange) -> String {
+    format!(
+        "{prefix}{} = {} is outside its allowed range {} (finite)",
+        e.key,
+        human(e.value),
+        e.allowed
+    )
 }
 
 /// Check every key of the plant section; the error names the key (`plant.…`) and its range.
@@ -108,26 +127,29 @@ pub fn check_scenario(s: &Scenario) -> Result<(), String> {
     let dt_c = f64::from(s.controller.dt_s);
     if (s.plant.dt_s - dt_c).abs() > 1e-6 * s.plant.dt_s {
         return Err(format!(
-            "plant.dt_s = {:e} s and controller.dt_s = {dt_c:e} s must be equal \
+            "plant.dt_s = {} s and controller.dt_s = {} s must be equal \
              (the controller integrates with its own period)",
-            s.plant.dt_s
+            human(s.plant.dt_s),
+            human(dt_c)
         ));
     }
-    check("duration_s", s.duration_s, RUN_S).map_err(|e| e.to_string())?;
-    check("settle_s", s.settle_s, Allowed::closed(0.0, RUN_S_MAX)).map_err(|e| e.to_string())?;
+    check("duration_s", s.duration_s, RUN_S).map_err(|e| out_of_range("", &e))?;
+    check("settle_s", s.settle_s, Allowed::closed(0.0, RUN_S_MAX))
+        .map_err(|e| out_of_range("", &e))?;
     let steps = s.duration_s / s.plant.dt_s;
     if steps.round() < 1.0 {
         return Err(format!(
-            "duration_s = {:e} s is shorter than one control period (plant.dt_s = {:e} s): \
+            "duration_s = {} s is shorter than one control period (plant.dt_s = {} s): \
              the run would compute nothing",
-            s.duration_s, s.plant.dt_s
+            human(s.duration_s),
+            human(s.plant.dt_s)
         ));
     }
     if steps.round() >= f64::from(u32::MAX) {
         return Err(format!(
-            "duration_s = {:e} s is {steps:.3e} control periods: more than the wire's 32-bit \
+            "duration_s = {} s is {steps:.3e} control periods: more than the wire's 32-bit \
              cycle counter holds ({})",
-            s.duration_s,
+            human(s.duration_s),
             u32::MAX
         ));
     }

@@ -82,6 +82,22 @@ fn controller_kinds_that_need_an_interface_say_so() {
     ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--iface"), "{}", stderr(&o));
+    // Values in any case; the kind named as the command line writes it.
+    let o = hil(&[
+        "run",
+        "--controller",
+        "SIL",
+        "--compensation",
+        "ON",
+        "--quiet",
+        "--out",
+        tmp("sil").to_str().unwrap(),
+    ]);
+    assert!(
+        stderr(&o).contains("--controller sil needs a CAN interface"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -141,6 +157,47 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
     ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("durashun_s"), "{}", stderr(&o));
+    // A key of a section is named with its section; a value out of range as written.
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let u = v["controller"]
+        .as_object_mut()
+        .unwrap()
+        .remove("u_max_nm")
+        .unwrap();
+    v["controller"]["u_max_nmm"] = u;
+    let nested = a.join("nested.json");
+    std::fs::write(&nested, v.to_string()).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        nested.to_str().unwrap(),
+        "--quiet",
+        "--out",
+    ]
+    .into_iter()
+    .chain([tmp("cfg-e").to_str().unwrap()])
+    .collect::<Vec<_>>());
+    assert!(
+        stderr(&o).contains("controller.u_max_nmm: unknown field"),
+        "{}",
+        stderr(&o)
+    );
+    let neg = text.replacen("\"duration_s\": 0.5", "\"duration_s\": -3", 1);
+    let neg_path = a.join("neg.json");
+    std::fs::write(&neg_path, neg).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        neg_path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        tmp("cfg-f").to_str().unwrap(),
+    ]);
+    assert!(
+        stderr(&o).contains("duration_s = -3 is outside its allowed range"),
+        "{}",
+        stderr(&o)
+    );
 
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     v["controller"]["gains"]

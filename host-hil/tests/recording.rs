@@ -273,6 +273,30 @@ fn replay_reproduces_the_run_and_names_the_first_difference() {
     assert!(out.contains("first mismatch at cycle 1:"), "{out}");
     assert!(err.contains("first: cycle 1"), "{err}");
 
+    // A recorded TorqueCmd with a damaged byte: named as rejected, and left out of the
+    // torque difference (it has none).
+    let log_text = std::fs::read_to_string(&log).unwrap();
+    let at = log_text.find(" 110##").unwrap() + " 110##".len() + 4;
+    let mut bytes = log_text.into_bytes();
+    bytes[at] = if bytes[at] == b'0' { b'1' } else { b'0' };
+    let bad = d.join("bad-torque.log");
+    std::fs::write(&bad, bytes).unwrap();
+    let o = hil(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--config",
+        d.join("config.json").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let out = text(&o.stdout);
+    assert!(out.contains("1 differ"), "{out}");
+    assert!(out.contains("recorded frame rejected: BadCrc"), "{out}");
+    assert!(
+        out.contains("1 differing cycles have a frame a receiver rejects"),
+        "{out}"
+    );
+    assert!(!out.contains("largest torque difference"), "{out}");
+
     // A recording that lost a TorqueCmd line: the replay's answer is extra.
     let trimmed: String = std::fs::read_to_string(&log)
         .unwrap()
