@@ -2,8 +2,8 @@
 //! keys sent as a user types them, the screen read back. `q` closes the view at once and the
 //! progress bar takes over; keys typed after that never reach the shell; Ctrl-C stops the run
 //! (metrics marked interrupted, exit 130) and gives the terminal back; at the end the view
-//! waits for `q`. Without tmux the tests say they skipped (scripts/test installs tmux and sets
-//! HIL_REQUIRE_TMUX=1, which makes a missing tmux a failure).
+//! waits for `q`. Without tmux the tests say they skipped, except in CI (`CI` set), where
+//! scripts/test has installed it and a missing tmux fails.
 //!
 //! Every wait is for something on the screen, with a generous limit; a paced run cannot end
 //! early, which is what the "still running" checks rest on.
@@ -25,8 +25,8 @@ impl Tmux {
             .is_ok_and(|o| o.status.success());
         if !found {
             assert!(
-                std::env::var_os("HIL_REQUIRE_TMUX").is_none(),
-                "HIL_REQUIRE_TMUX is set but tmux is not on PATH"
+                std::env::var_os("CI").is_none(),
+                "CI is set but tmux is not on PATH (scripts/test installs it as root)"
             );
             eprintln!("skipped: no tmux on PATH (apt-get install tmux)");
             return None;

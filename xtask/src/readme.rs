@@ -1,18 +1,20 @@
 //! README.md's table of the default run ("What the run shows"), generated from the recorded
 //! metrics of that run (`docs/figures/metrics_{on,off}.json`, which `scripts/update-figures`
-//! writes) and the acceptance thresholds of [`crate::acceptance`], between the markers
+//! writes) and the acceptance thresholds of [`host_hil::acceptance`], between the markers
 //! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`; and its table of
 //! the default campaign ("Robustness", markers `campaign`) from the recorded summaries of seeds
 //! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`); and its
 //! table of the firmware's cost (markers `firmware-cost`) from a recorded QEMU run
 //! (`docs/figures/firmware_metrics.json`).
 //! `host-hil/tests/readme.rs` fails when README.md is stale;
-//! `cargo run -p host-hil --example update_readme` rewrites it.
+//! `cargo xtask docs` rewrites it.
 
-use crate::acceptance::{effort_bounds, CONSTRAINT_RESIDUAL_MAX_M, THRESHOLDS};
-use crate::display::{grouped, sig2};
-use crate::session::Metrics;
 use anyhow::{anyhow, Context, Result};
+use host_hil::acceptance::{
+    CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
+};
+use host_hil::display::{grouped, sig2};
+use host_hil::session::Metrics;
 use std::fmt::{self, Write};
 use std::path::Path;
 
@@ -36,17 +38,12 @@ fn mark(pass: bool) -> &'static str {
     }
 }
 
-/// The threshold on `metric`.
-fn threshold(metric: &str) -> &'static crate::acceptance::Threshold {
-    THRESHOLDS
-        .iter()
-        .find(|t| t.metric == metric)
-        .unwrap_or_else(|| unreachable!("{metric} is a threshold"))
-}
-
 /// The acceptance cell of the threshold on `metric`, in display units (`scale` per SI unit).
 fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
-    let t = threshold(metric);
+    let t = THRESHOLDS
+        .iter()
+        .find(|t| t.metric == metric)
+        .unwrap_or_else(|| unreachable!("{metric} is a threshold"));
     let op = t.bound.symbol();
     let limit = t.limit * scale;
     if limit == 0.0 {
@@ -64,9 +61,18 @@ type Row<'a> = (
     String,
 );
 
+/// An effort row: a [`Row`] and its bound.
+type EffortRow<'a> = (
+    &'a str,
+    fn(&Metrics) -> f64,
+    &'a dyn Fn(f64) -> String,
+    String,
+    f64,
+);
+
 /// The torque limit of the default controller, N·m (the table is of the default scenario).
 fn u_max_nm() -> f64 {
-    f64::from(ctrl_core::ControllerConfig::default().u_max_nm)
+    f64::from(host_hil::session::Scenario::default().controller.u_max_nm)
 }
 
 /// Writes the table (header, rows, source line): compensation on with ideal sensors (`on`) and
@@ -80,6 +86,7 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     writeln!(w, "|---|---|---|---|---|")?;
     let mm = |x: f64| format!("{} mm", sig2(x * 1e3));
     let n = |x: f64| format!("{} N", sig2(x));
+    let nm = |x: f64| format!("{} N·m", sig2(x));
     let both = |a: String, b: String| {
         if a.ends_with('✓') && b.ends_with('✓') {
             a
@@ -95,7 +102,7 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     };
     let rows: [Row; 6] = [
         (
-            threshold("pos_err_max_m").label,
+            "max position error",
             |m| m.pos_err_max_m,
             &mm,
             acc("pos_err_max_m", 1e3, "mm"),
@@ -107,25 +114,25 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
             String::new(),
         ),
         (
-            threshold("contact_force_err_rms_n").label,
+            "RMS contact-force error",
             |m| m.contact_force_err_rms_n,
             &n,
             acc("contact_force_err_rms_n", 1.0, "N"),
         ),
         (
-            threshold("contact_force_err_max_n").label,
+            "max contact-force error",
             |m| m.contact_force_err_max_n,
             &n,
             acc("contact_force_err_max_n", 1.0, "N"),
         ),
         (
-            threshold("internal_force_err_max_n").label,
+            "max internal-force error",
             |m| m.internal_force_err_max_n,
             &n,
             acc("internal_force_err_max_n", 1.0, "N"),
         ),
         (
-            threshold("lambda_min_n").label,
+            "minimum contact force λ",
             |m| m.lambda_min_n,
             &n,
             acc("lambda_min_n", 1.0, "N"),
@@ -157,19 +164,45 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
         r(off),
         mark(res_ok(on) && res_ok(typ))
     )?;
-    let effort_value = |t: &crate::acceptance::Threshold, x: f64| {
-        format!("{} {}", crate::display::value(x), t.unit.symbol)
-    };
-    for t in effort_bounds(u_max_nm()) {
-        let ok = |m: &Metrics| t.passes(m);
+    let u_max = u_max_nm();
+    let effort: [EffortRow; 3] = [
+        (
+            "total variation of u, worst joint",
+            |m| m.u_tv_nm_per_s,
+            &|x| format!("{} N·m/s", grouped(x)),
+            format!("≤ {} N·m/s", grouped(U_TV_MAX_NM_PER_S)),
+            U_TV_MAX_NM_PER_S,
+        ),
+        (
+            "largest one-cycle change of u",
+            |m| m.du_max_nm,
+            &nm,
+            format!("≤ {}", nm(DU_MAX_FRAC * u_max)),
+            DU_MAX_FRAC * u_max,
+        ),
+        (
+            "largest motor torque \\|u\\|",
+            |m| m.u_peak_nm,
+            &nm,
+            format!("< {}", nm(U_PEAK_FRAC * u_max)),
+            U_PEAK_FRAC * u_max,
+        ),
+    ];
+    for (i, (label, get, fmt_v, bound, limit)) in effort.iter().enumerate() {
+        // The peak must stay strictly below its bound, the others at most at theirs.
+        let ok = |m: &Metrics| {
+            if i == 2 {
+                get(m) < *limit
+            } else {
+                get(m) <= *limit
+            }
+        };
         writeln!(
             w,
-            "| {} | {} | {} | {} | {} {} |",
-            t.label,
-            effort_value(&t, (t.get)(on)),
-            effort_value(&t, (t.get)(typ)),
-            effort_value(&t, (t.get)(off)),
-            t.describe_limit(),
+            "| {label} | {} | {} | {} | {bound} {} |",
+            fmt_v(get(on)),
+            fmt_v(get(typ)),
+            fmt_v(get(off)),
             mark(ok(on) && ok(typ))
         )?;
     }
@@ -179,11 +212,10 @@ pub fn write_table(on: &Metrics, typ: &Metrics, off: &Metrics, w: &mut dyn Write
     )
 }
 
-/// Writes the campaign table from the summaries of seed 1 (`s1`) and seed 2 (`s2`), as
-/// `hil campaign` writes them (summary.json).
+/// Writes the campaign table from the summaries of `hil campaign` (summary.json): columns
+/// (label, summary, case "on"/"off"), rows the pass rates, faults, effort and on-versus-off.
 pub fn write_campaign_table(
-    s1: &serde_json::Value,
-    s2: &serde_json::Value,
+    cols: &[(&str, &serde_json::Value, &str)],
     w: &mut dyn Write,
 ) -> fmt::Result {
     let get = |v: &serde_json::Value, path: &[&str]| {
@@ -193,29 +225,38 @@ pub fn write_campaign_table(
     };
     // Pass rates of 200 draws step by 0.5 %: one decimal.
     let pct = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{:.1} %", 100.0 * x));
-    let draws = get(s1, &["draws"]).unwrap_or(0.0);
-    writeln!(
-        w,
-        "| {draws} draws, thresholds of the table above | on, seed 1 | on, seed 2 | off, seed 1 |"
-    )?;
-    writeln!(w, "|---|---|---|---|")?;
-    let rate = |v: &serde_json::Value, case: &str, t: Option<&str>| match t {
-        None => get(v, &[case, "pass_rate"]),
-        Some(t) => get(v, &[case, "pass_rate_per_threshold", t]),
-    };
-    let row = |w: &mut dyn Write, label: &str, t: Option<&str>| {
-        writeln!(
-            w,
-            "| {label} | {} | {} | {} |",
-            pct(rate(s1, "on", t)),
-            pct(rate(s2, "on", t)),
-            pct(rate(s1, "off", t))
-        )
-    };
-    row(w, "all five thresholds", None)?;
-    for metric in ["pos_err_max_m", "contact_force_err_rms_n"] {
-        row(w, &threshold(metric).describe(), Some(metric))?;
+    let draws = cols
+        .first()
+        .and_then(|c| get(c.1, &["draws"]))
+        .unwrap_or(0.0);
+    write!(w, "| {draws} draws, thresholds of the table above |")?;
+    for (label, _, _) in cols {
+        write!(w, " {label} |")?;
     }
+    writeln!(w)?;
+    writeln!(w, "|---|{}", "---|".repeat(cols.len()))?;
+    let cells = |w: &mut dyn Write, label: &str, f: &dyn Fn(&serde_json::Value, &str) -> String| {
+        write!(w, "| {label} |")?;
+        for (_, v, case) in cols {
+            write!(w, " {} |", f(v, case))?;
+        }
+        writeln!(w)
+    };
+    let rate = |t: Option<&'static str>| {
+        move |v: &serde_json::Value, case: &str| {
+            pct(match t {
+                None => get(v, &[case, "pass_rate"]),
+                Some(t) => get(v, &[case, "pass_rate_per_threshold", t]),
+            })
+        }
+    };
+    cells(w, "all five thresholds", &rate(None))?;
+    cells(w, "max position error ≤ 1 mm", &rate(Some("pos_err_max_m")))?;
+    cells(
+        w,
+        "RMS contact-force error ≤ 0.1 N",
+        &rate(Some("contact_force_err_rms_n")),
+    )?;
     let faults = |v: &serde_json::Value, case: &str| {
         let counts = v.get(case).and_then(|c| c.get("fault_counts"));
         let list: Vec<String> = counts
@@ -232,38 +273,28 @@ pub fn write_campaign_table(
             list.join(", ")
         }
     };
-    writeln!(
-        w,
-        "| runs ended by a controller fault | {} | {} | {} |",
-        faults(s1, "on"),
-        faults(s2, "on"),
-        faults(s1, "off")
-    )?;
-    let lim = |v: &serde_json::Value, case: &str| {
-        let p = |q: &str| get(v, &[case, "metrics", "u_limited_frac", q]);
-        match (p("p50"), p("max")) {
-            (Some(a), Some(b)) => format!("{} (max {})", pct(Some(a)), pct(Some(b))),
-            _ => "–".into(),
+    cells(w, "runs ended by a controller fault", &faults)?;
+    let tv = |v: &serde_json::Value, case: &str| {
+        get(v, &[case, "metrics", "u_tv_nm_per_s", "p50"])
+            .map_or("–".into(), |x| format!("{} N·m/s", grouped(x)))
+    };
+    cells(w, "median total variation of u", &tv)?;
+    let peak = |v: &serde_json::Value, case: &str| {
+        get(v, &[case, "metrics", "u_peak_nm", "max"])
+            .map_or("–".into(), |x| format!("{} N·m", sig2(x)))
+    };
+    cells(w, "largest \\|u\\| of any draw", &peak)?;
+    let beats = |v: &serde_json::Value, case: &str| {
+        if case == "on" {
+            pct(get(v, &["on_beats_off_pos_err_rms_rate"]))
+        } else {
+            String::new()
         }
     };
+    cells(w, "on beats off in position RMS", &beats)?;
     writeln!(
         w,
-        "| median share of u at its limit | {} | {} | {} |",
-        lim(s1, "on"),
-        lim(s2, "on"),
-        lim(s1, "off")
-    )?;
-    let beats = |v: &serde_json::Value| pct(get(v, &["on_beats_off_pos_err_rms_rate"]));
-    writeln!(
-        w,
-        "| on beats off in position RMS | {} | {} | |",
-        beats(s1),
-        beats(s2)
-    )?;
-    writeln!(
-        w,
-        "\n(`docs/figures/campaign_summary.json` and `campaign_summary_seed2.json`, written by \
-         `scripts/update-figures`.)"
+        "\n(`docs/figures/campaign_summary*.json`, written by `scripts/update-figures`.)"
     )
 }
 
@@ -528,20 +559,32 @@ pub fn regenerate(root: &Path) -> Result<String> {
     let typ = read_metrics(&root.join("docs/figures/metrics_on_typical.json"))?;
     let s1 = read_json(&root.join("docs/figures/campaign_summary.json"))?;
     let s2 = read_json(&root.join("docs/figures/campaign_summary_seed2.json"))?;
+    let t1 = read_json(&root.join("docs/figures/campaign_summary_typical.json"))?;
+    let t2 = read_json(&root.join("docs/figures/campaign_summary_typical_seed2.json"))?;
+    let h1 = read_json(&root.join("docs/figures/campaign_summary_harsh.json"))?;
     let fw = read_json(&root.join("docs/figures/firmware_metrics.json"))?;
-    let lat = read_json(&root.join(LATENCY_FIGURES))?;
     let mut out = String::new();
     let run = |w: &mut dyn Write| write_table(&on, &typ, &off, w);
-    let campaign = |w: &mut dyn Write| write_campaign_table(&s1, &s2, w);
-    let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
+    let campaign = |w: &mut dyn Write| {
+        write_campaign_table(
+            &[
+                ("on, ideal, seed 1", &s1, "on"),
+                ("on, ideal, seed 2", &s2, "on"),
+                ("on, `typical`, seed 1", &t1, "on"),
+                ("on, `typical`, seed 2", &t2, "on"),
+                ("on, `harsh`, seed 1", &h1, "on"),
+                ("off, ideal, seed 1", &s1, "off"),
+            ],
+            w,
+        )
+    };
     let firmware = |w: &mut dyn Write| write_firmware_table(&fw, w);
-    let sections: [(&'static str, &WriteSection); 4] = [
+    let sections: [(&'static str, &WriteSection); 3] = [
         (SECTION, &run),
         (CAMPAIGN_SECTION, &campaign),
-        (LATENCY_SECTION, &latency),
         (FIRMWARE_SECTION, &firmware),
     ];
-    can_protocol::doc_tables::splice_sections(&readme, &sections, &mut out)
+    crate::protocol_tables::splice_sections(&readme, &sections, &mut out)
         .map_err(|e| anyhow!("README.md: {e:?}"))?;
     Ok(out)
 }
@@ -556,7 +599,7 @@ pub fn regenerate_vcan_doc(root: &Path) -> Result<String> {
     let latency = |w: &mut dyn Write| write_latency_table(&lat, w);
     let sections: [(&'static str, &WriteSection); 1] = [(LATENCY_SECTION, &latency)];
     let mut out = String::new();
-    can_protocol::doc_tables::splice_sections(&doc, &sections, &mut out)
+    crate::protocol_tables::splice_sections(&doc, &sections, &mut out)
         .map_err(|e| anyhow!("{VCAN_DOC}: {e:?}"))?;
     Ok(out)
 }
