@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use host_hil::bus::socketcan::SocketCanBus;
-use host_hil::output;
+use host_hil::output::{self, DirLock};
 use host_hil::session::{self, RunResult, Scenario};
 use host_hil::sil::{run_node, StopWhen};
 use host_hil::transport::{node_clock, ControllerKind, TimingKind, Transport};
@@ -110,7 +110,7 @@ struct SoakArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Hysteresis compensation.
-    #[arg(long, value_enum, default_value = "on")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "on")]
     compensation: OnOff,
     /// Output directory.
     #[arg(long, default_value = "results/soak")]
@@ -126,7 +126,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 15)]
     runs: u32,
     /// Compensation of the runs.
-    #[arg(long, value_enum, default_value = "on")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "on")]
     compensation: OnOff,
     /// Measure what `hil run --monitor` costs instead: each run once with and once without a
     /// live view (headless, 120×40, 10 Hz), both writing frames.log; prints the median ratio.
@@ -206,7 +206,7 @@ struct ControllerArgs {
     #[arg(long)]
     iface: String,
     /// Clock of the node's watchdog: the plant's cycle time (lockstep) or the wall clock.
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "lockstep")]
     timing: TimingKind,
     /// Exit after this many seconds without a frame (0: run until killed).
     #[arg(long, default_value_t = 0.0)]
@@ -224,7 +224,7 @@ struct ControllerArgs {
 #[derive(clap::Args)]
 struct RunArgs {
     /// Hysteresis compensation; omit to run both cases and compare them.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, ignore_case = true)]
     compensation: Option<OnOff>,
     /// Length of the run in seconds (default: the scenario's, 20 s).
     #[arg(long, allow_hyphen_values = true)]
@@ -233,7 +233,10 @@ struct RunArgs {
     /// 5 s); a run that ends before it measures nothing and fails.
     #[arg(long, allow_hyphen_values = true)]
     settle: Option<f64>,
-    /// Output directory.
+    /// Output folder: each case writes OUT/compensation_on or OUT/compensation_off (one
+    /// case or both), replacing what an earlier run of that case left there (metrics.json,
+    /// trace.csv, frames.log, config.json, figures; other files stay); both cases also write
+    /// OUT/comparison.svg. Nothing is removed before the checks that can be made in advance.
     #[arg(long, default_value = "results")]
     out: PathBuf,
     /// A scenario file (a config.json written by an earlier run).
@@ -250,10 +253,10 @@ struct RunArgs {
     #[arg(long)]
     iface: Option<String>,
     /// Where the controller node runs.
-    #[arg(long, value_enum, default_value = "inproc")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "inproc")]
     controller: ControllerKind,
     /// Lockstep (deterministic) or real-time (1 kHz wall clock) timing.
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, ignore_case = true, default_value = "lockstep")]
     timing: TimingKind,
     /// Lockstep: seconds to wait for a cycle's command before counting a deadline miss.
     #[arg(long, default_value_t = 2.0)]
@@ -270,7 +273,7 @@ struct RunArgs {
     watchdog_cycles: u32,
     /// The controller node's loop supervisor on or off (default: the scenario's, on; its
     /// bounds and times are the `supervisor` section of a --config file).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, ignore_case = true)]
     supervisor: Option<OnOff>,
     /// Firmware image for --controller qemu (default: target/firmware/qemu.elf, built by
     /// scripts/firmware-build).
@@ -286,10 +289,17 @@ struct RunArgs {
     #[arg(long)]
     stop_on_fault: bool,
     /// Watch the session live in the terminal (as `hil monitor` shows a bus), fed from the
-    /// frames of frames.log; keys p pause, s Start, x Stop, r FaultReset, q close the view
-    /// (the run goes on). Implies --quiet.
+    /// frames of frames.log: position and contact-force errors, motor torques, adaptive gains.
+    /// A lockstep run then goes at the wall clock's pace (--pace 1) and the view stays open at
+    /// the end until q. Keys: p pause, s Start, x Stop (torque off: in a simulation the object
+    /// falls and the run stops), r FaultReset, q close the view (the run goes on, its progress
+    /// bar back), Ctrl-C stop the run (results marked incomplete).
     #[arg(long)]
     monitor: bool,
+    /// Lockstep: simulated seconds per wall second (1: as fast as real time, 0: as fast as it
+    /// goes; default 1 with --monitor, else 0). Results are the same at any pace.
+    #[arg(long, allow_hyphen_values = true)]
+    pace: Option<f64>,
     #[command(flatten)]
     rt: host_hil::rt::RtArgs,
     /// Do not write trace.csv (metrics.json and the figures are still written): a long run
@@ -303,16 +313,105 @@ struct RunArgs {
 
 fn progress_bar(quiet: bool, n: u64, label: &str) -> ProgressBar {
     if quiet {
-        return ProgressBar::hidden();
+        // With its length: a bar shown later (a live view closed) knows how far it is.
+        return ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::hidden());
     }
     let pb = ProgressBar::new(n);
+    style_bar(&pb, label);
+    pb
+}
+
+fn style_bar(pb: &ProgressBar, label: &str) {
     pb.set_style(
-        ProgressStyle::with_template("{prefix:>18} [{bar:40}] {percent:>3}% sim {msg} ({elapsed})")
+        ProgressStyle::with_template("{prefix:>18} [{bar:30}] {percent:>3}% sim {msg} ({elapsed})")
             .expect("template")
             .progress_chars("=> "),
     );
     pb.set_prefix(label.to_string());
-    pb
+}
+
+/// A live view of `hil run --monitor`, as the run sees it.
+struct View {
+    /// Where the run's events go (a clone of the sessions' tap).
+    events: std::sync::mpsc::SyncSender<host_hil::link::TapBatch>,
+    /// The view is on screen (false once it ended: `q`, Ctrl-C).
+    open: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+/// What a run shows besides its files: progress bars (unless quiet, or while a live view is
+/// on screen: the bar takes over when the view is closed), and its lines of text (held back
+/// while a view is on screen, printed once it is gone).
+struct Ui {
+    quiet: bool,
+    view: std::cell::RefCell<Option<View>>,
+    later: std::cell::RefCell<Vec<String>>,
+    /// The last case's outcome, as the view was told it, said that it stopped (its error
+    /// needs no second line there).
+    stopped_told: std::cell::Cell<bool>,
+}
+
+impl Ui {
+    /// No view.
+    fn plain(quiet: bool) -> Self {
+        Self {
+            quiet,
+            view: Default::default(),
+            later: Default::default(),
+            stopped_told: Default::default(),
+        }
+    }
+
+    fn view_open(&self) -> bool {
+        self.view
+            .borrow()
+            .as_ref()
+            .is_some_and(|v| v.open.load(std::sync::atomic::Ordering::Acquire))
+    }
+
+    /// A progress bar of `n` steps; hidden while a view is on screen (made hidden: a bar made
+    /// on the terminal draws as it is styled).
+    fn progress_bar(&self, n: u64, label: &str) -> ProgressBar {
+        progress_bar(self.quiet || self.view_open(), n, label)
+    }
+
+    /// A bar hidden for a view that has been closed since is drawn from now on.
+    fn resume(&self, pb: &ProgressBar, label: &str) {
+        if !self.quiet && pb.is_hidden() && !self.view_open() {
+            pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            style_bar(pb, label);
+        }
+    }
+
+    /// Tell the view (if any) what the run does.
+    fn event(&self, e: host_hil::monitor::Event) {
+        if let Some(v) = self.view.borrow().as_ref() {
+            // A view that was closed no longer listens.
+            let _ = v.events.send(host_hil::link::TapBatch {
+                event: Some(e),
+                ..Default::default()
+            });
+        }
+    }
+
+    /// A line for standard output: now, or once the view is gone.
+    fn say(&self, line: String) {
+        if self.view_open() {
+            self.later.borrow_mut().push(line);
+        } else {
+            println!("{line}");
+        }
+    }
+
+    /// The run is over: the view gets no more events; what was held back is printed.
+    fn close(&self) {
+        self.view.borrow_mut().take();
+    }
+
+    fn flush(&self) {
+        for l in self.later.borrow_mut().drain(..) {
+            println!("{l}");
+        }
+    }
 }
 
 /// The error of a run that a signal stopped (`main` exits with 128 + the signal), or `None`.
@@ -334,16 +433,18 @@ fn interrupted(res: &RunResult, dir: &Path) -> Option<anyhow::Error> {
     )
 }
 
-fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<RunResult> {
-    let res = run_one_allow_stop(scn, dir, quiet, tr)?;
+fn run_one(scn: &Scenario, lock: &DirLock, ui: &Ui, tr: &Transport) -> Result<RunResult> {
+    let dir = lock.dir();
+    let res = run_one_allow_stop(scn, lock, ui, tr)?;
     if let Some(e) = interrupted(&res, dir) {
         return Err(e);
     }
     if let Some(e) = &res.error {
         bail!(
-            "run stopped at t = {:.3} s: {e} (partial results in {})",
+            "run stopped at t = {:.3} s: {e} (partial results in {}){}",
             res.metrics.sim_time_s,
-            dir.display()
+            dir.display(),
+            stop_hint(tr, &e.to_string())
         );
     }
     if let Some(why) = host_hil::case::empty_window(scn, &res) {
@@ -352,11 +453,28 @@ fn run_one(scn: &Scenario, dir: &Path, quiet: bool, tr: &Transport) -> Result<Ru
     Ok(res)
 }
 
+/// What to try after a stop whose cause has a known remedy: a host node's watchdog tripped by
+/// a real-time host that fell behind.
+fn stop_hint(tr: &Transport, cause: &str) -> String {
+    if tr.timing == TimingKind::Realtime
+        && cause.starts_with("controller fault SensorTimeout")
+        && tr.watchdog_cycles < 50
+    {
+        format!(
+            ". A host that falls behind its 1 ms cycle trips the node's watchdog ({} cycles \
+             without a sensor set): --watchdog-cycles 50 gives it room (README, \"Real time\")",
+            tr.watchdog_cycles
+        )
+    } else {
+        String::new()
+    }
+}
+
 /// Run and write one case; a run that stops early is written and returned, not an error.
 fn run_one_allow_stop(
     scn: &Scenario,
-    dir: &Path,
-    quiet: bool,
+    lock: &DirLock,
+    ui: &Ui,
     tr: &Transport,
 ) -> Result<RunResult> {
     let label = if scn.compensation {
@@ -364,12 +482,28 @@ fn run_one_allow_stop(
     } else {
         "compensation off"
     };
-    let pb = progress_bar(quiet, scn.steps(), label);
+    let pace = tr.pace.get();
+    ui.event(host_hil::monitor::Event::Case {
+        name: label.into(),
+        duration_s: scn.duration_s,
+        pace: (pace > 0.0 && tr.timing == TimingKind::Lockstep).then_some(pace),
+        sim_clock: tr.timing == TimingKind::Lockstep,
+    });
+    let pb = ui.progress_bar(scn.steps(), label);
     let dt = scn.plant.dt_s;
-    let res = host_hil::case::run_case(scn, dir, tr, |k, _| {
+    let res = host_hil::case::run_case(scn, lock, tr, |k, _| {
+        ui.resume(&pb, label);
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
+    ui.stopped_told.set(true);
+    ui.event(host_hil::monitor::Event::CaseEnd(match &res {
+        Ok(r) => {
+            ui.stopped_told.set(!r.metrics.completed);
+            outcome(label, scn, r, lock.dir())
+        }
+        Err(e) => format!("{label}: {e:#}"),
+    }));
     match &res {
         // A run that stopped early leaves the bar where it stopped, not at 100 %.
         Ok(r) if !r.metrics.completed => {
@@ -384,9 +518,81 @@ fn run_one_allow_stop(
         .ok()
         .and_then(|r| host_hil::rt::summary(&r.extra))
     {
-        println!("{label}: {}", t.replace('\n', &format!("\n{label}: ")));
+        ui.say(format!(
+            "{label}: {}",
+            t.replace('\n', &format!("\n{label}: "))
+        ));
     }
     res
+}
+
+/// What a case came to, in one line (the live view's last screen).
+fn outcome(label: &str, scn: &Scenario, r: &RunResult, dir: &Path) -> String {
+    let m = &r.metrics;
+    if !m.completed {
+        return format!(
+            "{label}: stopped at t = {:.3} s: {} (partial results in {})",
+            m.sim_time_s,
+            m.stop_cause.as_deref().unwrap_or("unknown cause"),
+            dir.display()
+        );
+    }
+    let fails = host_hil::acceptance::THRESHOLDS
+        .iter()
+        .chain(&host_hil::acceptance::effort_bounds(f64::from(
+            scn.controller.u_max_nm,
+        )))
+        .filter(|t| !t.passes(m))
+        .count();
+    let t = &host_hil::acceptance::THRESHOLDS[0];
+    format!(
+        "{label}: completed, {} {} {}, {}",
+        t.label,
+        host_hil::display::with_unit((t.get)(m), t.unit),
+        if t.passes(m) { "✓" } else { "✗" },
+        if fails == 0 {
+            "every threshold and effort bound met".to_string()
+        } else {
+            format!(
+                "{fails} {} missed (table below)",
+                if fails == 1 {
+                    "threshold or effort bound"
+                } else {
+                    "thresholds or effort bounds"
+                }
+            )
+        }
+    )
+}
+
+/// What can be found wrong with a run before it starts (the settled window, the interface,
+/// the firmware image, the controller kind): checked before anything is cleared.
+fn preflight(scn: &Scenario, tr: &Transport) -> Result<()> {
+    host_hil::transport::preflight(tr)?;
+    if let Some(why) = host_hil::case::settled_window_empty(scn) {
+        bail!("{why}");
+    }
+    Ok(())
+}
+
+/// One case of a scenario into its folder OUT/compensation_on or OUT/compensation_off, as
+/// `hil run --compensation on|off` writes it: only that folder is touched (the other case and
+/// OUT/comparison.svg stay the last both-cases run's).
+fn run_single(scn: &Scenario, out: &Path, ui: &Ui, tr: &Transport) -> Result<RunResult> {
+    preflight(scn, tr)?;
+    let dir = output::case_dir(out, scn.compensation);
+    output::prepare_dir(&dir)?;
+    let lock = output::lock_dir(&dir)?;
+    // A run of both cases owns OUT and both case folders; it takes OUT first, so whichever
+    // of the two comes second is refused.
+    if let Some(owner) = output::lock_owner(out) {
+        bail!(
+            "output folder {} is in use by a run of both cases, {owner}: wait for it to end or \
+             choose another --out",
+            out.display()
+        );
+    }
+    run_one(scn, &lock, ui, tr)
 }
 
 /// Both cases of a scenario into OUT/compensation_{on,off} and OUT/comparison.svg, as
@@ -394,10 +600,11 @@ fn run_one_allow_stop(
 fn run_pair(
     scn: &Scenario,
     out: &Path,
-    quiet: bool,
+    ui: &Ui,
     tr: &Transport,
     allow_stop: bool,
 ) -> Result<(RunResult, RunResult)> {
+    preflight(scn, tr)?;
     let on = Scenario {
         compensation: true,
         ..*scn
@@ -411,56 +618,54 @@ fn run_pair(
     } else {
         run_one
     };
-    // Neither case nor the comparison of an earlier run may outlive a failure of this one.
     output::prepare_dir(out)?;
     let _lock = output::lock_dir(out)?;
-    output::clear_run_dir(out)?;
-    let dir_on = out.join("compensation_on");
-    let r_on = one(&on, &dir_on, quiet, tr)?;
+    let mut locks = Vec::new();
+    for s in [&on, &off] {
+        let dir = output::case_dir(out, s.compensation);
+        output::prepare_dir(&dir)?;
+        locks.push(output::lock_dir(&dir)?);
+    }
+    // Neither case nor the comparison of an earlier run may outlive a failure of this one.
+    output::clear_pair(out)?;
+    let r_on = one(&on, &locks[0], ui, tr)?;
     // A signal during the first case: the second does not start.
-    if let Some(e) = interrupted(&r_on, &dir_on) {
+    if let Some(e) = interrupted(&r_on, locks[0].dir()) {
         return Err(e);
     }
-    let r_off = one(&off, &out.join("compensation_off"), quiet, tr)?;
-    if let Some(e) = interrupted(&r_off, &out.join("compensation_off")) {
+    let r_off = one(&off, &locks[1], ui, tr)?;
+    if let Some(e) = interrupted(&r_off, locks[1].dir()) {
         return Err(e);
     }
     host_hil::plots::write_comparison(
-        &out.join("comparison.svg"),
+        &out.join(output::COMPARISON_FILE),
         &r_on.trace,
         &r_off.trace,
         f64::from(scn.controller.lambda_d_n),
-        scn.settle_s,
+        (scn.settle_s, scn.duration_s),
     )
     .map_err(|e| anyhow::anyhow!("writing comparison figure: {e}"))?;
     Ok((r_on, r_off))
 }
 
-fn print_table(rows: &[(&str, &RunResult)]) {
-    println!();
-    let settle_s = rows.first().map_or(f64::NAN, |(_, r)| r.metrics.settle_s);
-    print!("{:<28}", format!("metric (t ≥ {settle_s} s)"));
-    for (name, _) in rows {
-        print!("{name:>16}");
-    }
-    println!();
-    type Getter = fn(&session::Metrics) -> f64;
-    let lines: [(&str, Getter); 8] = [
-        ("pos_err_max_m", |m| m.pos_err_max_m),
-        ("pos_err_rms_m", |m| m.pos_err_rms_m),
-        ("contact_force_err_max_n", |m| m.contact_force_err_max_n),
-        ("contact_force_err_rms_n", |m| m.contact_force_err_rms_n),
-        ("internal_force_err_max_n", |m| m.internal_force_err_max_n),
-        ("internal_force_err_rms_n", |m| m.internal_force_err_rms_n),
-        ("lambda_min_n", |m| m.lambda_min_n),
-        ("wall_time_s", |m| m.wall_time_s),
-    ];
-    for (name, f) in lines {
-        print!("{name:<28}");
-        for (_, r) in rows {
-            print!("{:>16.4e}", f(&r.metrics));
+fn print_table(rows: &[(&str, &RunResult)], u_max_nm: f32) {
+    let cases: Vec<(&str, &session::Metrics)> =
+        rows.iter().map(|(n, r)| (*n, &r.metrics)).collect();
+    print!(
+        "\n{}",
+        host_hil::report::run_table(&cases, f64::from(u_max_nm))
+    );
+}
+
+/// Throw away what was typed on the terminal and not read (`tcflush`): keys meant for a live
+/// view that was closed must not land in the shell.
+fn discard_typeahead() {
+    use std::io::IsTerminal;
+    if std::io::stdin().is_terminal() {
+        // SAFETY: tcflush on fd 0 only discards queued input; no memory is passed.
+        unsafe {
+            libc::tcflush(libc::STDIN_FILENO, libc::TCIFLUSH);
         }
-        println!();
     }
 }
 
@@ -489,6 +694,33 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         frames_log: !a.no_frames_log,
         ..Transport::default()
     };
+    if a.monitor {
+        use std::io::IsTerminal;
+        if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+            bail!(
+                "--monitor needs a terminal (standard input and output a TTY); without one, \
+                 watch a run on a CAN interface with `hil monitor --iface IFACE --headless-s S`"
+            );
+        }
+    }
+    match a.pace {
+        Some(p) if !(p.is_finite() && p >= 0.0) => {
+            bail!("--pace must be a number of simulated seconds per wall second ≥ 0, got {p}")
+        }
+        Some(p) if p > 0.0 && a.timing == TimingKind::Realtime => {
+            bail!("--pace is for lockstep runs: --timing realtime runs on the wall clock already")
+        }
+        _ => {}
+    }
+    // With a live view, lockstep goes at the wall clock's pace unless told otherwise.
+    let pace = a
+        .pace
+        .unwrap_or(if a.monitor && a.timing == TimingKind::Lockstep {
+            1.0
+        } else {
+            0.0
+        });
+    tr.pace = host_hil::transport::Pace::new(pace);
     let mut scn = match &a.config {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
@@ -525,51 +757,96 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         tr.trace,
         tr.frames_log,
     );
-    let cases = if a.compensation.is_some() { 1 } else { 2 };
-    host_hil::diskspace::check(&a.out, &scn, &est, cases, output::earlier_run_bytes(&a.out))?;
+    let (cases, earlier) = match a.compensation {
+        Some(c) => (
+            1,
+            output::earlier_case_bytes(&output::case_dir(&a.out, c == OnOff::On)),
+        ),
+        None => (2, output::earlier_pair_bytes(&a.out)),
+    };
+    // Known before anything is cleared: a run that cannot start leaves the earlier results.
+    if let Some(c) = a.compensation {
+        scn.compensation = c == OnOff::On;
+    }
+    preflight(&scn, &tr)?;
+    host_hil::diskspace::check(&a.out, &scn, &est, cases, earlier)?;
     // From here a signal stops the run at the end of a cycle instead of killing it.
     host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+    let ui = Ui::plain(a.quiet);
     let view = if a.monitor {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let open = std::sync::Arc::new(AtomicBool::new(true));
+        let closed = open.clone();
+        // A pace that only the view asked for ends with the view: closed, the run goes on
+        // at full speed.
+        let (pace, implicit) = (tr.pace.clone(), a.pace.is_none());
         let (tap, h) = host_hil::monitor::start(
             ratatui::init(),
             host_hil::monitor::terminal_key,
             host_hil::monitor::DEFAULT_REDRAW_HZ,
             scn.controller.trajectory,
+            true,
+            move || {
+                ratatui::restore();
+                closed.store(false, Ordering::Release);
+                if implicit {
+                    pace.set(0.0);
+                }
+            },
         );
+        *ui.view.borrow_mut() = Some(View {
+            events: tap.frames.clone(),
+            open,
+        });
         tr.monitor = Some(tap);
         Some(h)
     } else {
         None
     };
-    let quiet = a.quiet || a.monitor;
     let runs = match a.compensation {
-        Some(c) => {
-            scn.compensation = c == OnOff::On;
-            run_one(&scn, &a.out, quiet, &tr).map(|r| (r, None))
-        }
-        None => run_pair(&scn, &a.out, quiet, &tr, false).map(|(on, off)| (on, Some(off))),
+        Some(_) => run_single(&scn, &a.out, &ui, &tr).map(|r| (r, None)),
+        None => run_pair(&scn, &a.out, &ui, &tr, false).map(|(on, off)| (on, Some(off))),
     };
-    // The view ends when the sessions' taps are gone: this one is the last.
+    // A run that failed says so on the view's last screen too (a case that stopped has).
+    if let Err(e) = &runs {
+        if !ui.stopped_told.get() {
+            ui.event(host_hil::monitor::Event::CaseEnd(format!("error: {e:#}")));
+        }
+    }
+    // The view ends when the sessions' taps are gone (held open until `q`): these are the
+    // last.
     drop(tr);
+    ui.close();
     if let Some(h) = view {
         let r = h.join();
-        ratatui::restore();
         match r {
             Ok((_, _, r)) => r.context("monitor")?,
-            Err(_) => bail!("the monitor's thread panicked"),
+            Err(_) => {
+                ratatui::restore();
+                bail!("the monitor's thread panicked")
+            }
         };
+        // Keys typed after the view was closed (the run went on) are not the shell's.
+        discard_typeahead();
     }
+    ui.flush();
     match runs? {
         (res, None) => {
-            print_table(&[(if scn.compensation { "on" } else { "off" }, &res)]);
-            println!("\nwrote {}", a.out.display());
+            print_table(
+                &[(if scn.compensation { "on" } else { "off" }, &res)],
+                scn.controller.u_max_nm,
+            );
+            println!(
+                "\nwrote {}",
+                output::case_dir(&a.out, scn.compensation).display()
+            );
         }
         (r_on, Some(r_off)) => {
-            print_table(&[("on", &r_on), ("off", &r_off)]);
+            print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);
             let ratio =
                 |f: fn(&session::Metrics) -> f64| f(&r_off.metrics) / f(&r_on.metrics).max(1e-300);
             println!(
-                "\noff/on ratio: pos_err_rms {:.1}×, contact_force_err_rms {:.1}×",
+                "\noff / on: RMS position error {:.1}×, RMS contact-force error {:.1}×",
                 ratio(|m| m.pos_err_rms_m),
                 ratio(|m| m.contact_force_err_rms_n)
             );
@@ -702,7 +979,13 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
         host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
         output::prepare_dir(&a.out)?;
         let (scn, factors) = c.scenario(i, true);
-        let (r_on, r_off) = run_pair(&scn, &a.out, a.quiet, &campaign::campaign_transport(), true)?;
+        let (r_on, r_off) = run_pair(
+            &scn,
+            &a.out,
+            &Ui::plain(a.quiet),
+            &campaign::campaign_transport(),
+            true,
+        )?;
         let f: serde_json::Map<String, serde_json::Value> = campaign::spread::FACTORS
             .iter()
             .zip(&factors)
@@ -713,7 +996,7 @@ fn cmd_campaign(a: CampaignArgs) -> Result<()> {
             &a.out.join("draw.json"),
             (serde_json::to_string_pretty(&info)? + "\n").as_bytes(),
         )?;
-        print_table(&[("on", &r_on), ("off", &r_off)]);
+        print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);
         for (name, r) in [("on", &r_on), ("off", &r_off)] {
             let fails = host_hil::acceptance::failures(&r.metrics);
             if fails.is_empty() {
@@ -1061,6 +1344,8 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
                 || Ok(None),
                 host_hil::monitor::DEFAULT_REDRAW_HZ,
                 scn.controller.trajectory,
+                false,
+                || {},
             );
             tr.monitor = Some(tap);
             h
@@ -1121,40 +1406,7 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
 
 fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::Record]) {
     let s = host_hil::campaign::summary(c, recs);
-    let pct = |v: &serde_json::Value| {
-        v.as_f64()
-            .map_or("-".to_string(), |x| format!("{:.1} %", 100.0 * x))
-    };
-    println!("\n{} draws, seed {}", c.draws, c.seed);
-    println!("{:<28}{:>12}{:>12}", "pass rate", "on", "off");
-    println!(
-        "{:<28}{:>12}{:>12}",
-        "overall",
-        pct(&s["on"]["pass_rate"]),
-        pct(&s["off"]["pass_rate"])
-    );
-    for t in host_hil::acceptance::THRESHOLDS {
-        println!(
-            "{:<28}{:>12}{:>12}",
-            t.metric,
-            pct(&s["on"]["pass_rate_per_threshold"][t.metric]),
-            pct(&s["off"]["pass_rate_per_threshold"][t.metric])
-        );
-    }
-    println!(
-        "{:<28}{:>12}{:>12}",
-        "completed",
-        s["on"]["completed"].as_u64().unwrap_or(0),
-        s["off"]["completed"].as_u64().unwrap_or(0)
-    );
-    println!(
-        "on beats off in position RMS: {}",
-        pct(&s["on_beats_off_pos_err_rms_rate"])
-    );
-    println!(
-        "faults on: {}  off: {}",
-        s["on"]["fault_counts"], s["off"]["fault_counts"]
-    );
+    print!("\n{}", host_hil::report::campaign_table(&s));
 }
 
 fn cmd_check(a: CheckArgs) -> Result<()> {

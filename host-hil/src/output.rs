@@ -1,7 +1,8 @@
 //! Writing a run's files: `config.json`, `metrics.json`, `trace.csv` and the figures.
 //!
-//! A run first clears every file an earlier run left in its folder ([`clear_run_dir`]), so a
-//! run that fails leaves only its own (partial) results, never an earlier run's. The trace is
+//! A run first clears every file an earlier run left in its folder ([`clear_case_dir`],
+//! [`clear_pair`]), so a run that fails leaves only its own (partial) results, never an
+//! earlier run's. The trace is
 //! streamed to disk as it is made ([`TraceFile`]): memory stays flat in the run's length.
 //! Streamed files are written a whole line at a time, so they end on a whole line whenever
 //! the process stops. The result files are written atomically ([`write_atomic`]): after any
@@ -11,6 +12,7 @@
 
 use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
+use serde::Deserialize;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -26,48 +28,69 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
 }
 
 /// Every file `hil run` writes into a case folder.
-pub const RUN_FILES: [&str; 9] = [
+pub const RUN_FILES: [&str; 11] = [
     "config.json",
     "metrics.json",
     "trace.csv",
     "frames.log",
     "controller-config.json",
-    "fig_tracking.svg",
-    "fig_tracking_error.svg",
-    "fig_contact_force_error.svg",
-    "fig_internal_force_error.svg",
+    crate::plots::RUN_FIGURES[0],
+    crate::plots::RUN_FIGURES[1],
+    crate::plots::RUN_FIGURES[2],
+    crate::plots::RUN_FIGURES[3],
+    crate::plots::RUN_FIGURES[4],
+    crate::plots::RUN_FIGURES[5],
 ];
 
-/// The case folders and the figure of a both-cases run inside its output folder.
+/// The case folders of a run's output folder, compensation on and off: every case of `hil
+/// run` writes into its own, whether one case runs or both.
 pub const PAIR_DIRS: [&str; 2] = ["compensation_on", "compensation_off"];
 /// The comparison figure of a both-cases run.
 pub const COMPARISON_FILE: &str = "comparison.svg";
 
-/// The paths [`clear_run_dir`] removes (whether they exist or not).
-fn run_files(dir: &Path) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = RUN_FILES.iter().map(|f| dir.join(f)).collect();
-    files.push(dir.join(COMPARISON_FILE));
-    for case in PAIR_DIRS {
-        files.extend(RUN_FILES.iter().map(|f| dir.join(case).join(f)));
+/// The folder of the case with compensation `on` in the output folder `out`.
+pub fn case_dir(out: &Path, on: bool) -> PathBuf {
+    out.join(PAIR_DIRS[usize::from(!on)])
+}
+
+/// The paths [`clear_case_dir`] removes (whether they exist or not).
+fn case_files(dir: &Path) -> Vec<PathBuf> {
+    RUN_FILES.iter().map(|f| dir.join(f)).collect()
+}
+
+/// The paths [`clear_pair`] removes: the comparison figure, the [`RUN_FILES`] of both case
+/// folders, and those an older build's single-case run wrote into `out` itself.
+fn pair_files(out: &Path) -> Vec<PathBuf> {
+    let mut files = case_files(out);
+    files.push(out.join(COMPARISON_FILE));
+    for on in [true, false] {
+        files.extend(case_files(&case_dir(out, on)));
     }
     files
 }
 
-/// Bytes of the files an earlier run left in `dir` that [`clear_run_dir`] would remove (the
-/// space a new run into `dir` gets back before it writes).
-pub fn earlier_run_bytes(dir: &Path) -> u64 {
-    run_files(dir)
+fn bytes_of(files: &[PathBuf]) -> u64 {
+    files
         .iter()
         .filter_map(|f| std::fs::metadata(f).ok())
         .map(|m| m.len())
         .sum()
 }
 
-/// Remove what an earlier `hil run` (one case or both) wrote into `dir`: its [`RUN_FILES`],
-/// the comparison figure and the [`RUN_FILES`] of both case folders. Other files are left.
-pub fn clear_run_dir(dir: &Path) -> Result<()> {
-    for f in run_files(dir) {
-        match std::fs::remove_file(&f) {
+/// Bytes of the files an earlier run left in the case folder `dir` that [`clear_case_dir`]
+/// would remove (the space a new run of that case gets back before it writes).
+pub fn earlier_case_bytes(dir: &Path) -> u64 {
+    bytes_of(&case_files(dir))
+}
+
+/// Bytes of the files an earlier run left in `out` that [`clear_pair`] would remove.
+pub fn earlier_pair_bytes(out: &Path) -> u64 {
+    bytes_of(&pair_files(out))
+}
+
+fn remove_all(files: &[PathBuf]) -> Result<()> {
+    for f in files {
+        match std::fs::remove_file(f) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => {
@@ -78,6 +101,19 @@ pub fn clear_run_dir(dir: &Path) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Remove what an earlier run of one case wrote into its folder `dir` (its [`RUN_FILES`]).
+/// Other files, and every other folder, are left.
+pub fn clear_case_dir(dir: &Path) -> Result<()> {
+    remove_all(&case_files(dir))
+}
+
+/// Remove what an earlier run of both cases wrote into `out`: the comparison figure and the
+/// [`RUN_FILES`] of both case folders (and of `out` itself, where an older build wrote a
+/// single case). Other files are left.
+pub fn clear_pair(out: &Path) -> Result<()> {
+    remove_all(&pair_files(out))
 }
 
 /// The largest config file read, bytes (a config.json is about 5 kB; this bounds what
@@ -104,11 +140,53 @@ pub fn read_scenario(path: &Path) -> Result<Scenario> {
     // ±inf and is named by the range check, instead of a parse error naming only a column.
     let value: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("invalid config {}", path.display()))?;
-    let scn: Scenario = serde_json::from_value(value)
-        .with_context(|| format!("invalid config {}", path.display()))?;
+    let scn: Scenario = match Scenario::deserialize(&value) {
+        Ok(s) => s,
+        // serde names an unknown key but not where it is: the section is found in the file.
+        Err(e) => match unknown_key_path(&value, &e.to_string()) {
+            Some(at) => anyhow::bail!("invalid config {}: {at}: {e}", path.display()),
+            None => return Err(e).with_context(|| format!("invalid config {}", path.display())),
+        },
+    };
     crate::validate::check_scenario(&scn)
         .map_err(|why| anyhow::anyhow!("invalid config {}: {why}", path.display()))?;
     Ok(scn)
+}
+
+/// Where in `v` the key of serde's "unknown field `KEY`" message `msg` is, as a dotted path
+/// (`controller.u_max_nmm`); `None` for another message or a key found in no object.
+fn unknown_key_path(v: &serde_json::Value, msg: &str) -> Option<String> {
+    let key = msg.strip_prefix("unknown field `")?.split('`').next()?;
+    fn find(v: &serde_json::Value, key: &str, at: &str) -> Option<String> {
+        match v {
+            serde_json::Value::Object(m) => {
+                if m.contains_key(key) {
+                    return Some(if at.is_empty() {
+                        key.to_string()
+                    } else {
+                        format!("{at}.{key}")
+                    });
+                }
+                m.iter().find_map(|(k, x)| {
+                    find(
+                        x,
+                        key,
+                        &if at.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{at}.{k}")
+                        },
+                    )
+                })
+            }
+            serde_json::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| find(x, key, &format!("{at}[{i}]"))),
+            _ => None,
+        }
+    }
+    find(v, key, "")
 }
 
 /// The metrics object of a run, with the endpoint's counters merged in.
@@ -186,7 +264,12 @@ pub struct TraceFile {
     stride: u64,
     k: u64,
     kept: Vec<TraceRow>,
+    tail: std::collections::VecDeque<TraceRow>,
 }
+
+/// Rows at the end of a run [`TraceFile`] keeps at every cycle (1 s at 1 kHz): the torque
+/// figure's zoom.
+pub const TAIL_ROWS: usize = 1000;
 
 impl TraceFile {
     /// Create `path` with the header (`None`: no file), for a run of `steps` rows.
@@ -207,6 +290,7 @@ impl TraceFile {
             stride: (steps / FIG_POINTS).max(1),
             k: 0,
             kept: Vec::new(),
+            tail: std::collections::VecDeque::with_capacity(TAIL_ROWS),
         })
     }
 
@@ -229,19 +313,24 @@ impl TraceFile {
         if self.k.is_multiple_of(self.stride) {
             self.kept.push(*row);
         }
+        if self.tail.len() == TAIL_ROWS {
+            self.tail.pop_front();
+        }
+        self.tail.push_back(*row);
         self.k += 1;
         Ok(())
     }
 
     /// Flush the file: the rows the figures draw (also when the file failed: the figures
-    /// then still show what ran) and the first write error.
-    pub fn finish(mut self) -> (Vec<TraceRow>, Result<(), SessionError>) {
+    /// then still show what ran), the last [`TAIL_ROWS`] rows and the first write error.
+    pub fn finish(mut self) -> (Vec<TraceRow>, Vec<TraceRow>, Result<(), SessionError>) {
         let flushed = match &mut self.out {
             Some(out) => out.flush(),
             None => Ok(()),
         };
         let r = flushed.map_err(|e| self.io_error(e));
-        (std::mem::take(&mut self.kept), r)
+        let tail = std::mem::take(&mut self.tail).into();
+        (std::mem::take(&mut self.kept), tail, r)
     }
 }
 
@@ -252,24 +341,31 @@ pub fn write_config(dir: &Path, scn: &Scenario) -> Result<()> {
 }
 
 /// Write `metrics.json` and the figures of a run whose trace went to a [`TraceFile`]
-/// (`res.trace`: the rows it kept).
+/// (`res.trace`: the rows it kept; no figures when it kept none).
 pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> {
     let m = serde_json::to_string_pretty(&metrics_json(res))?;
     write_atomic(&dir.join("metrics.json"), (m + "\n").as_bytes())?;
+    if res.trace.is_empty() {
+        // A run that never reached its first cycle: nothing to draw.
+        return Ok(());
+    }
     let fd = scn.controller.f_internal_d_n.map(f64::from);
     let tag = if scn.compensation {
         "with compensation"
     } else {
         "no compensation"
     };
-    crate::plots::write_run_figures(
-        dir,
-        &res.trace,
-        f64::from(scn.controller.lambda_d_n),
-        [fd[0], fd[1], -fd[0], -fd[1]],
+    let spec = crate::plots::RunFigures {
+        lambda_d_n: f64::from(scn.controller.lambda_d_n),
+        fid_n: [fd[0], fd[1], -fd[0], -fd[1]],
         tag,
-    )
-    .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
+        settle_s: scn.settle_s,
+        duration_s: scn.duration_s,
+        u_max_nm: f64::from(scn.controller.u_max_nm),
+        metrics: &res.metrics,
+    };
+    crate::plots::write_run_figures(dir, &res.trace, &res.tail, &spec)
+        .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
 }
 
@@ -405,6 +501,14 @@ pub const LOCK_FILE: &str = ".hil.lock";
 pub struct DirLock {
     file: std::fs::File,
     path: PathBuf,
+    dir: PathBuf,
+}
+
+impl DirLock {
+    /// The folder this lock owns.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
 }
 
 impl Drop for DirLock {
@@ -506,7 +610,11 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
         f.set_len(0)
             .and_then(|()| f.write_all(text.as_bytes()))
             .with_context(|| format!("writing the lock file {}", path.display()))?;
-        return Ok(DirLock { file, path });
+        return Ok(DirLock {
+            file,
+            path,
+            dir: dir.to_path_buf(),
+        });
     }
 }
 

@@ -54,6 +54,8 @@ fn unwritable_output_directory_is_rejected() {
         "on",
         "--duration",
         "0.1",
+        "--settle",
+        "0",
         "--quiet",
         "--out",
         "/proc/hil-cannot-write-here",
@@ -80,6 +82,22 @@ fn controller_kinds_that_need_an_interface_say_so() {
     ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--iface"), "{}", stderr(&o));
+    // Values in any case; the kind named as the command line writes it.
+    let o = hil(&[
+        "run",
+        "--controller",
+        "SIL",
+        "--compensation",
+        "ON",
+        "--quiet",
+        "--out",
+        tmp("sil").to_str().unwrap(),
+    ]);
+    assert!(
+        stderr(&o).contains("--controller sil needs a CAN interface"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -105,9 +123,9 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
         "frames.log",
         "fig_tracking.svg",
     ] {
-        assert!(a.join(f).is_file(), "{f} missing");
+        assert!(a.join("compensation_on").join(f).is_file(), "{f} missing");
     }
-    let cfg = a.join("config.json");
+    let cfg = a.join("compensation_on/config.json");
     let b = tmp("cfg-b");
     let o = hil(&[
         "run",
@@ -120,8 +138,8 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
         b.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let ta = std::fs::read_to_string(a.join("trace.csv")).unwrap();
-    let tb = std::fs::read_to_string(b.join("trace.csv")).unwrap();
+    let ta = std::fs::read_to_string(a.join("compensation_on/trace.csv")).unwrap();
+    let tb = std::fs::read_to_string(b.join("compensation_on/trace.csv")).unwrap();
     assert_eq!(ta.lines().count(), 501);
     assert!(ta == tb, "the config file did not reproduce the run");
 
@@ -139,6 +157,47 @@ fn a_written_config_reproduces_the_run_and_bad_keys_are_named() {
     ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("durashun_s"), "{}", stderr(&o));
+    // A key of a section is named with its section; a value out of range as written.
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let u = v["controller"]
+        .as_object_mut()
+        .unwrap()
+        .remove("u_max_nm")
+        .unwrap();
+    v["controller"]["u_max_nmm"] = u;
+    let nested = a.join("nested.json");
+    std::fs::write(&nested, v.to_string()).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        nested.to_str().unwrap(),
+        "--quiet",
+        "--out",
+    ]
+    .into_iter()
+    .chain([tmp("cfg-e").to_str().unwrap()])
+    .collect::<Vec<_>>());
+    assert!(
+        stderr(&o).contains("controller.u_max_nmm: unknown field"),
+        "{}",
+        stderr(&o)
+    );
+    let neg = text.replacen("\"duration_s\": 0.5", "\"duration_s\": -3", 1);
+    let neg_path = a.join("neg.json");
+    std::fs::write(&neg_path, neg).unwrap();
+    let o = hil(&[
+        "run",
+        "--config",
+        neg_path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        tmp("cfg-f").to_str().unwrap(),
+    ]);
+    assert!(
+        stderr(&o).contains("duration_s = -3 is outside its allowed range"),
+        "{}",
+        stderr(&o)
+    );
 
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     // A plant key has no default (a gains key takes its default: tests/config_defaults.rs).
@@ -198,11 +257,11 @@ fn the_supervisor_section_configures_the_node() {
         a.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(a.join("config.json")).unwrap();
+    let text = std::fs::read_to_string(a.join("compensation_on/config.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["supervisor"]["enabled"], true);
     let faults = |dir: &PathBuf| -> serde_json::Value {
-        let m = std::fs::read_to_string(dir.join("metrics.json")).unwrap();
+        let m = std::fs::read_to_string(dir.join("compensation_on/metrics.json")).unwrap();
         serde_json::from_str::<serde_json::Value>(&m).unwrap()["controller_faults"].clone()
     };
     assert_eq!(faults(&a), serde_json::json!([]));
@@ -225,8 +284,8 @@ fn the_supervisor_section_configures_the_node() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(
-        std::fs::read_to_string(a.join("trace.csv")).unwrap(),
-        std::fs::read_to_string(b.join("trace.csv")).unwrap()
+        std::fs::read_to_string(a.join("compensation_on/trace.csv")).unwrap(),
+        std::fs::read_to_string(b.join("compensation_on/trace.csv")).unwrap()
     );
 
     // A 0.1 mm bound for 10 ms: the smooth start's few millimetres trip it.

@@ -11,8 +11,9 @@
 
 use anyhow::{anyhow, Context, Result};
 use host_hil::acceptance::{
-    Bound, CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
+    CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
 };
+use host_hil::display::{grouped, sig2};
 use host_hil::session::Metrics;
 use std::fmt::{self, Write};
 use std::path::Path;
@@ -29,31 +30,6 @@ pub const FIRMWARE_SECTION: &str = "firmware-cost";
 /// The marker name of the generated real-time table in README.md and docs/vcan.md.
 pub const LATENCY_SECTION: &str = "latency";
 
-/// `x` with two significant digits (no exponent; 0 as "0").
-fn sig2(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() {
-        return format!("{x}");
-    }
-    let decimals = (1 - x.abs().log10().floor() as i32).max(0) as usize;
-    format!("{x:.decimals$}")
-}
-
-/// An integer with a thin space every three digits, as the docs write large numbers.
-fn grouped(x: f64) -> String {
-    let s = format!("{:.0}", x.abs());
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i) % 3 == 0 {
-            out.push(' ');
-        }
-        out.push(c);
-    }
-    if x < 0.0 {
-        out.insert(0, '−');
-    }
-    out
-}
-
 fn mark(pass: bool) -> &'static str {
     if pass {
         "✓"
@@ -68,10 +44,7 @@ fn acceptance(metric: &str, on: &Metrics, scale: f64, unit: &str) -> String {
         .iter()
         .find(|t| t.metric == metric)
         .unwrap_or_else(|| unreachable!("{metric} is a threshold"));
-    let op = match t.bound {
-        Bound::AtMost => "≤",
-        Bound::Above => ">",
-    };
+    let op = t.bound.symbol();
     let limit = t.limit * scale;
     if limit == 0.0 {
         format!("{op} 0 {}", mark(t.passes(on)))
@@ -633,19 +606,3 @@ pub fn regenerate_vcan_doc(root: &Path) -> Result<String> {
 
 /// The document on the SocketCAN and real-time sessions.
 pub const VCAN_DOC: &str = "docs/vcan.md";
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn numbers_are_written_as_the_docs_write_them() {
-        assert_eq!(sig2(0.07877), "0.079");
-        assert_eq!(sig2(0.8164), "0.82");
-        assert_eq!(sig2(9.177), "9.2");
-        assert_eq!(sig2(0.0), "0");
-        assert_eq!(grouped(2002.8), "2 003");
-        assert_eq!(grouped(110610.0), "110 610");
-        assert_eq!(grouped(999.0), "999");
-    }
-}

@@ -97,6 +97,6 @@ fn readme_prose_has_no_hand_written_figures() {
     assert!(
         bad.is_empty(),
         "README.md has numbers outside its generated tables: {bad:?}; generate them \
-         (host-hil/src/readme.rs) or, for a fact of the scenario, allow it here with its source"
+         (xtask/src/readme.rs) or, for a fact of the scenario, allow it here with its source"
     );
 }

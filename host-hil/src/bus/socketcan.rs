@@ -217,6 +217,10 @@ pub struct SocketCanBus {
     iface: String,
     errors: CanErrorTracker,
     reopen: Reopen,
+    /// The receive buffer asked for ([`SocketCanBus::set_recv_buffer`]), kept for a reopen.
+    rcvbuf_bytes: Option<usize>,
+    /// Frames the sockets before a reopen dropped (their counts are gone with them).
+    dropped_before: u64,
 }
 
 impl std::fmt::Debug for SocketCanBus {
@@ -340,7 +344,26 @@ impl SocketCanBus {
             iface: iface.to_owned(),
             errors: CanErrorTracker::default(),
             reopen: Reopen::default(),
+            rcvbuf_bytes: None,
+            dropped_before: 0,
         })
+    }
+
+    /// Ask the kernel for a receive buffer of `bytes` for this socket (and the ones a reopen
+    /// makes), so that a reader that does not get the CPU for a while (a watcher beside
+    /// real-time threads) finds its frames queued instead of dropped: `SO_RCVBUFFORCE` where
+    /// permitted (root, CAP_NET_ADMIN), else `SO_RCVBUF` up to `net.core.rmem_max`. Returns
+    /// what the kernel set, bytes (it doubles the request for its bookkeeping).
+    pub fn set_recv_buffer(&mut self, bytes: usize) -> usize {
+        self.rcvbuf_bytes = Some(bytes);
+        raw_opts::set_rcvbuf(&self.sock, bytes)
+    }
+
+    /// Frames the kernel dropped on their way to this socket because its receive buffer was
+    /// full (the socket's `sk_drops`, read with `SO_MEMINFO`), reopens included; `None` where
+    /// the kernel does not say.
+    pub fn dropped(&self) -> Option<u64> {
+        raw_opts::drops(&self.sock).map(|d| d + self.dropped_before)
     }
 
     /// What the error frames reported so far.
@@ -368,7 +391,11 @@ impl SocketCanBus {
         }
         match Self::open(&self.iface) {
             Ok(fresh) => {
+                self.dropped_before += raw_opts::drops(&self.sock).unwrap_or(0);
                 self.sock = fresh.sock;
+                if let Some(b) = self.rcvbuf_bytes {
+                    raw_opts::set_rcvbuf(&self.sock, b);
+                }
                 self.reopen.reopened();
                 self.errors.stats.reopened += 1;
                 eprintln!("{}: interface up again", self.iface);
@@ -493,6 +520,60 @@ impl Bus for SocketCanBus {
         let mut m = serde_json::Map::new();
         m.insert("can_errors".into(), self.errors.to_json());
         m
+    }
+}
+
+/// The two socket options the safe wrappers lack.
+#[allow(unsafe_code)]
+mod raw_opts {
+    use std::os::fd::{AsRawFd, BorrowedFd};
+
+    fn set_int(fd: BorrowedFd<'_>, name: libc::c_int, v: libc::c_int) -> bool {
+        // SAFETY: `fd` is an open socket for the borrow's lifetime; the option value is a
+        // c_int that lives across the call, and its size is passed with it.
+        unsafe {
+            libc::setsockopt(
+                fd.as_raw_fd(),
+                libc::SOL_SOCKET,
+                name,
+                std::ptr::addr_of!(v).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            ) == 0
+        }
+    }
+
+    fn get_ints<const N: usize>(fd: BorrowedFd<'_>, name: libc::c_int) -> Option<[u32; N]> {
+        let mut v = [0u32; N];
+        let mut len = std::mem::size_of_val(&v) as libc::socklen_t;
+        // SAFETY: `fd` is an open socket; the kernel writes at most `len` bytes into `v`,
+        // which is that large, and sets `len` to what it wrote.
+        let rc = unsafe {
+            libc::getsockopt(
+                fd.as_raw_fd(),
+                libc::SOL_SOCKET,
+                name,
+                v.as_mut_ptr().cast(),
+                &mut len,
+            )
+        };
+        (rc == 0).then_some(v)
+    }
+
+    /// `SO_RCVBUFFORCE`, else `SO_RCVBUF`; what the kernel then has, bytes.
+    pub(super) fn set_rcvbuf(sock: &impl std::os::fd::AsFd, bytes: usize) -> usize {
+        let fd = sock.as_fd();
+        let v = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+        if !set_int(fd, libc::SO_RCVBUFFORCE, v) {
+            set_int(fd, libc::SO_RCVBUF, v);
+        }
+        get_ints::<1>(fd, libc::SO_RCVBUF).map_or(0, |[b]| b as usize)
+    }
+
+    /// The socket's drop counter (`SO_MEMINFO`, `SK_MEMINFO_DROPS`).
+    pub(super) fn drops(sock: &impl std::os::fd::AsFd) -> Option<u64> {
+        // SK_MEMINFO_DROPS is the last of the nine counters (include/uapi/linux/sock_diag.h).
+        get_ints::<9>(sock.as_fd(), libc::SO_MEMINFO)
+            .map(|m| u64::from(m[libc::SK_MEMINFO_DROPS as usize]))
     }
 }
 
