@@ -17,7 +17,7 @@
 //! sync byte and rescans the bytes after it for the next one; it counts each kind of error.
 //!
 //! Used by the firmware's QEMU board (`firmware/src/board/qemu.rs`) and by the host's
-//! `host-hil/src/qemu.rs`: one definition for both ends.
+//! `host-hil/src/bus/qemu.rs`: one definition for both ends.
 
 use crate::{raw::is_fd_len, RawFrame, StandardId, MAX_DATA_LEN};
 

@@ -1,30 +1,25 @@
 //! `host-hil`: the plant simulator and the HIL session.
-pub mod acceptance;
+//!
+//! - [`sim`]: the plant and its sensors;
+//! - [`bus`]: the buses (in-process, SocketCAN, the QEMU firmware's UART);
+//! - [`link`]: the plant's side of the link to its controller, transports, fault injection,
+//!   the host node, real time;
+//! - [`run`]: one session, its files, acceptance and figures;
+//! - [`campaign`]: studies over many runs or one long one (campaign, soak);
+//! - [`tools`]: decode, replay, monitor, check, the frame table.
 pub mod bus;
 pub mod campaign;
-pub mod candump;
-pub mod case;
-pub mod check;
-pub mod decode;
-pub mod diskspace;
-pub mod display;
-pub mod frame_table;
-pub mod histogram;
-pub mod inject;
-pub mod interrupt;
 pub mod link;
-pub mod monitor;
-pub mod output;
-pub mod plant;
-pub mod plots;
-pub mod qemu;
-pub mod replay;
-pub mod report;
-pub mod rng;
-pub mod rt;
-pub mod sensors;
-pub mod session;
-pub mod sil;
-pub mod soak;
-pub mod transport;
-pub mod validate;
+pub mod run;
+pub mod sim;
+pub mod tools;
+
+// Every module also at its path from before the folders (`host_hil::session`, ...).
+pub use bus::qemu;
+pub use campaign::soak;
+pub use link::{candump, histogram, inject, rt, sil, transport};
+pub use run::{
+    acceptance, case, diskspace, display, interrupt, output, plots, report, session, validate,
+};
+pub use sim::{plant, rng, sensors};
+pub use tools::{check, decode, frame_table, monitor, replay};

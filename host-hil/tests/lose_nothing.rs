@@ -457,7 +457,7 @@ fn the_estimate_of_what_a_run_writes_holds_for_todays_build() {
         assert!(
             rel < 0.02,
             "{file}: {got} bytes written, {est} estimated ({:.1} % off): measure again \
-             (host-hil/src/diskspace.rs)",
+             (host-hil/src/run/diskspace.rs)",
             100.0 * rel
         );
     }

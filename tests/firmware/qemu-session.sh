@@ -5,7 +5,7 @@
 # `hil run --sensors`, e.g. typical, default the scenario's: ideal) with the QEMU image of the
 # firmware as the controller (`hil run --controller qemu`, lockstep), and the same scenario with
 # the host SIL node on the in-process bus, then asks `hil check` (the verdict lives in
-# host-hil/src/check.rs, the thresholds in host-hil/src/acceptance.rs):
+# host-hil/src/tools/check.rs, the thresholds in host-hil/src/run/acceptance.rs):
 #   - the firmware answered every cycle (the run completed, no deadline misses, no rejected
 #     frames, no faults: `--clean`);
 #   - its TorqueCmd frames are byte-identical to the SIL node's, and so is trace.csv
@@ -15,7 +15,7 @@
 #   - for runs of 2 s or more, the firmware's step cost in its Status frames (`--step-cost`);
 # and prints the firmware's instructions per control step (sensor frame in -> TorqueCmd queued)
 # and the node's instructions per cycle (all node calls of a cycle), counted under QEMU's
-# `-icount` at the shift `hil` uses (host-hil/src/qemu.rs, `QemuOptions::default`).
+# `-icount` at the shift `hil` uses (host-hil/src/bus/qemu.rs, `QemuOptions::default`).
 # Needs target/firmware/qemu.elf (scripts/firmware-build) and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -38,7 +38,7 @@ fn readme_prose_has_no_hand_written_figures() {
             "plant.disturbance.amp_nm of the default scenario",
         ),
         ("1", "1 ms: the control period (plant.dt_s)"),
-        ("14", "the plant's 14 states (host-hil/src/plant.rs)"),
+        ("14", "the plant's 14 states (host-hil/src/sim/plant.rs)"),
         (
             "15",
             "15 %: the nominal model's mass error (ControllerConfig::default)",

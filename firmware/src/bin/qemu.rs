@@ -1,6 +1,6 @@
 //! The QEMU mps2-an386 image: the controller node with its CAN frames on UART0.
 //!
-//! Run with `hil qemu-cmd` (the command line `hil` uses, host-hil/src/qemu.rs; docs/firmware.md).
+//! Run with `hil qemu-cmd` (the command line `hil` uses, host-hil/src/bus/qemu.rs; docs/firmware.md).
 //! With `-append bench` it runs the trig and step benchmarks instead and exits. With
 //! `-append icount_shift=N` (what `hil` passes with its `-icount shift=N`) the profiling figures
 //! are converted at 40/2^N instructions per timer tick instead of 40.

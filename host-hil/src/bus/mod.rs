@@ -1,6 +1,8 @@
-//! Buses behind one small trait: the in-process bus (default) and SocketCAN (vcan0, can0).
+//! Buses behind one small trait: the in-process bus (default), SocketCAN (vcan0, can0) and the
+//! QEMU firmware's UART ([`qemu`]).
 
 pub mod inproc;
+pub mod qemu;
 pub mod socketcan;
 
 use can_protocol::RawFrame;

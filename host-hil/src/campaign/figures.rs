@@ -4,7 +4,7 @@
 //! log axis in ratio units with the pass line at 1, legends sit beside the data.
 
 use super::{factor_ranking, Record, FACTORS};
-use crate::acceptance::THRESHOLDS;
+use crate::run::acceptance::THRESHOLDS;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -25,7 +25,7 @@ const RATIO_MAX: f64 = 100.0;
 /// Write every campaign figure into `dir`.
 pub fn write_all(dir: &Path, recs: &[Record]) -> Res {
     // Each through a temporary name: a figure is whole or as it was.
-    use crate::output::write_staged;
+    use crate::run::output::write_staged;
     write_staged(&dir.join("pass_rates.svg"), |p| pass_rates(p, recs))?;
     write_staged(&dir.join("worst_ratio_on_vs_off.svg"), |p| scatter(p, recs))?;
     for (rank, (name, rho)) in factor_ranking(recs)
@@ -371,11 +371,11 @@ fn factor_fig(path: &Path, recs: &[Record], fi: usize, rho: f64) -> Res {
         .x_label_area_size(45)
         .y_label_area_size(60)
         .build_cartesian_2d(
-            crate::plots::NiceAxis::new(x0, x1, 8),
+            crate::run::plots::NiceAxis::new(x0, x1, 8),
             (lo..edge * 1.5).log_scale(),
         )?;
-    let x_step = crate::plots::nice_step(x1 - x0, 8);
-    let x_fmt = move |v: &f64| crate::plots::tick_label(*v, x_step);
+    let x_step = crate::run::plots::nice_step(x1 - x0, 8);
+    let x_fmt = move |v: &f64| crate::run::plots::tick_label(*v, x_step);
     chart
         .configure_mesh()
         .x_desc(factor_label(fi))

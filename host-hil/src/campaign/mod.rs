@@ -3,14 +3,18 @@
 //! in parallel; per-run rows in `campaign.csv`, a summary in `summary.json` and figures.
 //! Every draw is a function of (seed, index) alone, so `--jobs`, `--shard` and `merge` do not
 //! change a single byte of `campaign.csv` or `summary.json` (docs/campaign.md).
+//!
+//! The folder holds the studies built on metrics-only runs through the frames: this campaign
+//! and `hil soak` ([`soak`]), one long run measured in windows.
 
 pub mod figures;
 pub mod resume;
+pub mod soak;
 pub mod spread;
 
-use crate::acceptance::{self, THRESHOLDS};
-use crate::session::{Metrics, Scenario, SessionError};
-use crate::transport::{run_session_metrics, Transport};
+use crate::link::transport::{run_session_metrics, Transport};
+use crate::run::acceptance::{self, THRESHOLDS};
+use crate::run::session::{Metrics, Scenario, SessionError};
 use anyhow::{bail, ensure, Context, Result};
 use rayon::prelude::*;
 use serde_json::{json, Value};
@@ -131,7 +135,7 @@ impl Campaign {
             // Each draw's own sensor noise, from (seed, index) like its factors, on a stream
             // apart from theirs.
             let key = self.seed ^ SENSOR_SEED_SALT;
-            plant.sensors.seed = crate::rng::DrawRng::new(key, index).next_u64();
+            plant.sensors.seed = crate::sim::rng::DrawRng::new(key, index).next_u64();
         }
         let scn = Scenario {
             plant,
@@ -201,9 +205,9 @@ impl Campaign {
         self.spread.check(&self.base.plant)?;
         for &i in indices {
             let (scn, factors) = self.scenario(i, true);
-            let why = crate::validate::check_plant(&scn.plant)
+            let why = crate::run::validate::check_plant(&scn.plant)
                 .err()
-                .or_else(|| crate::validate::check_plant_start(&scn.plant).err());
+                .or_else(|| crate::run::validate::check_plant_start(&scn.plant).err());
             if let Some(why) = why {
                 let drawn: Vec<String> = FACTORS
                     .iter()
@@ -237,7 +241,7 @@ impl Campaign {
     }
 
     /// Run `tasks` (draw, compensation) on `jobs` threads; `done(record)` is called as each
-    /// run finishes, in the order they finish. After a signal (`crate::interrupt`) no run
+    /// run finishes, in the order they finish. After a signal (`crate::run::interrupt`) no run
     /// starts, the runs in progress stop at the end of their cycle and are left out: the
     /// records are those of the runs that finished, sorted by draw, compensation on first.
     pub fn run_tasks(
@@ -254,7 +258,7 @@ impl Campaign {
             tasks
                 .par_iter()
                 .filter_map(|&(i, c)| {
-                    if crate::interrupt::requested().is_some() {
+                    if crate::run::interrupt::requested().is_some() {
                         return None;
                     }
                     let (r, interrupted) = self.run_one_unless_interrupted(i, c);
@@ -408,7 +412,7 @@ fn csv_text(recs: &[Record]) -> String {
 
 /// Write campaign.csv (atomically: whole or as it was).
 pub fn write_csv(path: &Path, recs: &[Record]) -> Result<()> {
-    crate::output::write_atomic(path, csv_text(recs).as_bytes())
+    crate::run::output::write_atomic(path, csv_text(recs).as_bytes())
 }
 
 /// Read a campaign.csv back into records (the derived pass columns are recomputed).
@@ -742,7 +746,7 @@ pub fn write_outputs(
 /// Write what a campaign is into `dir`: campaign.json (with the shard), spread.toml and
 /// base_config.json, each atomically.
 pub fn write_meta(dir: &Path, c: &Campaign, shard: Option<(u64, u64)>) -> Result<()> {
-    use crate::output::write_atomic;
+    use crate::run::output::write_atomic;
     let mut meta = c.meta();
     if let Some((k, n)) = shard {
         meta["shard"] = json!({"k": k, "n": n});
@@ -763,7 +767,7 @@ pub fn write_summary(dir: &Path, c: &Campaign, recs: &[Record]) -> Result<()> {
 /// is no record).
 pub fn write_summary_value(dir: &Path, summary: &Value, recs: &[Record]) -> Result<()> {
     let s = serde_json::to_string_pretty(summary)? + "\n";
-    crate::output::write_atomic(&dir.join("summary.json"), s.as_bytes())?;
+    crate::run::output::write_atomic(&dir.join("summary.json"), s.as_bytes())?;
     if recs.is_empty() {
         return Ok(());
     }
@@ -823,8 +827,8 @@ pub fn merge(dirs: &[&Path], out: &Path) -> Result<(Campaign, Vec<Record>)> {
         "the shards do not cover the campaign: missing {} ...",
         missing.join(", ")
     );
-    crate::output::prepare_dir(out)?;
-    let _lock = crate::output::lock_dir(out)?;
+    crate::run::output::prepare_dir(out)?;
+    let _lock = crate::run::output::lock_dir(out)?;
     resume::clear_results(out)?;
     write_outputs(out, &c, &recs, None)?;
     Ok((c, recs))

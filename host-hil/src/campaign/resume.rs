@@ -10,7 +10,7 @@ use super::{
     csv_header, csv_row, parse_csv, shard_indices, sort_records, summary, write_csv, write_meta,
     write_outputs, write_summary_value, Campaign, Record,
 };
-use crate::output::write_atomic;
+use crate::run::output::write_atomic;
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
@@ -364,7 +364,7 @@ pub fn run_into(
             interrupted: None,
         });
     }
-    let signal = crate::interrupt::requested();
+    let signal = crate::run::interrupt::requested();
     write_csv(&dir.join(CSV_FILE), &recs)?;
     if shard.is_none() {
         let mut s = summary(c, &recs);
@@ -373,7 +373,7 @@ pub fn run_into(
     }
     let mut extra = timing;
     if let Some(sig) = signal {
-        extra["signal"] = json!(crate::interrupt::name(sig));
+        extra["signal"] = json!(crate::run::interrupt::name(sig));
     }
     run_json(State::Interrupted, recs.len(), extra)?;
     Ok(Outcome {

@@ -3,7 +3,7 @@
 //! random numbers (SplitMix64 keyed by seed and draw index, so a draw does not depend on which
 //! thread runs it or on how many draws run).
 
-use crate::plant::PlantConfig;
+use crate::sim::plant::PlantConfig;
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -243,7 +243,7 @@ impl Default for Spread {
         // With a sensor model (`--sensors typical`): force noise ×U(0.5, 1.5) and every force
         // bias drawn within the presets' tolerance.
         f.insert("force_noise_n".into(), u(0.5, 1.5, Mode::Scale));
-        let b = crate::sensors::PRESET_FORCE_BIAS_MAX_N;
+        let b = crate::sim::sensors::PRESET_FORCE_BIAS_MAX_N;
         for i in 1..=5 {
             f.insert(format!("force_bias{i}_n"), u(-b, b, Mode::Absolute));
         }
@@ -418,7 +418,7 @@ impl Spread {
     }
 }
 
-pub use crate::rng::DrawRng;
+pub use crate::sim::rng::DrawRng;
 
 impl Spread {
     /// Reject a spread that can draw a plant `hil run` would reject, before anything runs: for
@@ -459,9 +459,9 @@ impl Spread {
                 if let Some(field) = (f.field)(&mut p) {
                     *field = x;
                 }
-                let bad = crate::validate::check_plant(&p).err().or_else(|| {
+                let bad = crate::run::validate::check_plant(&p).err().or_else(|| {
                     (f.name == "x1_0_m")
-                        .then(|| crate::validate::check_plant_start(&p).err())
+                        .then(|| crate::run::validate::check_plant_start(&p).err())
                         .flatten()
                 });
                 if let Some(why) = bad {
@@ -517,7 +517,7 @@ mod tests {
         // With a sensor model the biases are drawn within their tolerance, the draws before
         // them unchanged.
         let typical = PlantConfig {
-            sensors: crate::sensors::SensorConfig::TYPICAL,
+            sensors: crate::sim::sensors::SensorConfig::TYPICAL,
             ..base
         };
         let (p, t) = s.draw(&typical, 1, 5);
@@ -525,8 +525,8 @@ mod tests {
         let bias = p.sensors.force.unwrap().bias_n;
         assert!(bias
             .iter()
-            .all(|b| b.abs() <= crate::sensors::PRESET_FORCE_BIAS_MAX_N));
-        assert_ne!(bias, crate::sensors::PRESET_FORCE_BIAS_N);
+            .all(|b| b.abs() <= crate::sim::sensors::PRESET_FORCE_BIAS_MAX_N));
+        assert_ne!(bias, crate::sim::sensors::PRESET_FORCE_BIAS_N);
         assert_ne!(a, c);
         assert_ne!(a, d);
         // Within the default ranges.

@@ -3,8 +3,8 @@
 //! plant's and controller's periods that must agree, and a run that computes something (at
 //! least one period).
 
-use crate::plant::PlantConfig;
-use crate::session::Scenario;
+use crate::run::session::Scenario;
+use crate::sim::plant::PlantConfig;
 use ctrl_core::validate::{self as v, check, Allowed, OutOfRange};
 
 /// RK4 sub-steps per control period (1: plain RK4; 1 000 is already far finer than the
@@ -98,7 +98,7 @@ pub fn check_plant(p: &PlantConfig) -> Result<(), String> {
 /// same when it starts (and stops at t = 0 with this cause); `hil campaign` asks it of every
 /// drawn plant before its first run. The message begins with `plant: `.
 pub fn check_plant_start(p: &PlantConfig) -> Result<(), String> {
-    let o = crate::plant::Plant::new(*p)
+    let o = crate::sim::plant::Plant::new(*p)
         .and_then(|plant| plant.outputs())
         .map_err(|e| format!("plant: {e}"))?;
     match crate::link::unsendable(&o) {

@@ -42,7 +42,7 @@ pub fn record(t_s: f64, iface: &str, frame: &RawFrame) -> CanDumpRecord {
 }
 
 /// The log line of `frame` at `t_s` on `iface`, with its newline: written in one piece
-/// ([`crate::output::LineFile`]), a log ends on a whole line wherever the process stops.
+/// ([`crate::run::output::LineFile`]), a log ends on a whole line wherever the process stops.
 pub fn line(t_s: f64, iface: &str, frame: &RawFrame) -> String {
     format!("{}\n", record(t_s, iface, frame))
 }

@@ -1,9 +1,9 @@
 //! One case of `hil run` into its folder: clear what an earlier run left, run through the
 //! frames with the trace streamed to disk, write the metrics and figures of what ran.
 
-use crate::output::{self, DirLock, TraceFile};
-use crate::session::{Metrics, RunResult, Scenario};
-use crate::transport::{run_session_with, Transport};
+use crate::link::transport::{run_session_with, Transport};
+use crate::run::output::{self, DirLock, TraceFile};
+use crate::run::session::{Metrics, RunResult, Scenario};
 use anyhow::Result;
 
 /// Run `scn` over `tr` into the folder `lock` owns ([`output::lock_dir`]): clear what an
@@ -12,7 +12,7 @@ use anyhow::Result;
 /// and the figures at the end, also for a run that stopped early (`res.error`; its settled
 /// metrics are NaN) or was interrupted by a signal (`stop_cause: "interrupted"`, and `signal`
 /// names it). A run whose controller could not be started (QEMU, `hil controller`, the bus:
-/// what [`crate::transport::preflight`] cannot see in advance) is an `Err`, and leaves a
+/// what [`crate::link::transport::preflight`] cannot see in advance) is an `Err`, and leaves a
 /// metrics.json with `completed: false` and that error as its `stop_cause`.
 /// `RunResult::trace` holds the rows the figures draw, not every row.
 pub fn run_case(
@@ -56,9 +56,9 @@ pub fn run_case(
     // Also when a signal stopped a peer first (a `hil controller` or QEMU child gets the
     // terminal's Ctrl-C too) and the run ended on that.
     if res.error.is_some() {
-        if let Some(sig) = crate::interrupt::requested() {
+        if let Some(sig) = crate::run::interrupt::requested() {
             res.extra
-                .insert("signal".into(), crate::interrupt::name(sig).into());
+                .insert("signal".into(), crate::run::interrupt::name(sig).into());
         }
     }
     for (on, file, flag) in [

@@ -10,7 +10,7 @@
 //! or cut. One run owns a folder at a time ([`lock_dir`]), and a run that would not fit on
 //! its disk does not start ([`check_space`]).
 
-use crate::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
+use crate::run::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
 use serde::Deserialize;
 use std::io::{Read, Write};
@@ -34,12 +34,12 @@ pub const RUN_FILES: [&str; 11] = [
     "trace.csv",
     "frames.log",
     "controller-config.json",
-    crate::plots::RUN_FIGURES[0],
-    crate::plots::RUN_FIGURES[1],
-    crate::plots::RUN_FIGURES[2],
-    crate::plots::RUN_FIGURES[3],
-    crate::plots::RUN_FIGURES[4],
-    crate::plots::RUN_FIGURES[5],
+    crate::run::plots::RUN_FIGURES[0],
+    crate::run::plots::RUN_FIGURES[1],
+    crate::run::plots::RUN_FIGURES[2],
+    crate::run::plots::RUN_FIGURES[3],
+    crate::run::plots::RUN_FIGURES[4],
+    crate::run::plots::RUN_FIGURES[5],
 ];
 
 /// The case folders of a run's output folder, compensation on and off: every case of `hil
@@ -121,7 +121,7 @@ pub fn clear_pair(out: &Path) -> Result<()> {
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
 /// Read a scenario file; unknown or missing keys are errors that name the key, and so is every
-/// value outside its range (`crate::validate`).
+/// value outside its range (`crate::run::validate`).
 pub fn read_scenario(path: &Path) -> Result<Scenario> {
     let f = std::fs::File::open(path)
         .with_context(|| format!("cannot read config {}", path.display()))?;
@@ -148,7 +148,7 @@ pub fn read_scenario(path: &Path) -> Result<Scenario> {
             None => return Err(e).with_context(|| format!("invalid config {}", path.display())),
         },
     };
-    crate::validate::check_scenario(&scn)
+    crate::run::validate::check_scenario(&scn)
         .map_err(|why| anyhow::anyhow!("invalid config {}: {why}", path.display()))?;
     Ok(scn)
 }
@@ -355,7 +355,7 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
     } else {
         "no compensation"
     };
-    let spec = crate::plots::RunFigures {
+    let spec = crate::run::plots::RunFigures {
         lambda_d_n: f64::from(scn.controller.lambda_d_n),
         fid_n: [fd[0], fd[1], -fd[0], -fd[1]],
         tag,
@@ -364,7 +364,7 @@ pub fn write_results(dir: &Path, scn: &Scenario, res: &RunResult) -> Result<()> 
         u_max_nm: f64::from(scn.controller.u_max_nm),
         metrics: &res.metrics,
     };
-    crate::plots::write_run_figures(dir, &res.trace, &res.tail, &spec)
+    crate::run::plots::write_run_figures(dir, &res.trace, &res.tail, &spec)
         .map_err(|e| anyhow::anyhow!("writing figures into {}: {e}", dir.display()))?;
     Ok(())
 }

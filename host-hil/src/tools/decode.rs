@@ -8,7 +8,7 @@
 //! the frame. Columns of signals the row's frame does not carry are empty (pandas reads NaN,
 //! PlotJuggler skips them); a signal at its "no value" marker (the DBC's SNA) is `nan`.
 
-use crate::candump::Logged;
+use crate::link::candump::Logged;
 use can_protocol::{
     CycleFollower, DecodeError, E2eChecker, E2eStatus, FrameKind, SignalKind, DEFS,
 };
@@ -334,7 +334,7 @@ fn dt_of(frames: &std::path::Path) -> f64 {
         .parent()
         .map(|d| d.join("config.json"))
         .filter(|p| p.is_file())
-        .and_then(|p| crate::output::read_scenario(&p).ok())
+        .and_then(|p| crate::run::output::read_scenario(&p).ok())
         .unwrap_or_default()
         .plant
         .dt_s
@@ -343,7 +343,7 @@ fn dt_of(frames: &std::path::Path) -> f64 {
 /// Run `hil decode`: the CSV, and a summary on standard error.
 pub fn cmd(a: DecodeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
-    let (frames, skipped) = crate::candump::read(&a.frames)?;
+    let (frames, skipped) = crate::link::candump::read(&a.frames)?;
     if frames.is_empty() {
         anyhow::bail!(
             "{} holds no frame of this bus{}: nothing to decode (a run that wrote it stopped \

@@ -1,7 +1,7 @@
 //! The acceptance thresholds of a run, defined once: the closed-loop tests, the fault tests and
 //! `hil campaign` all judge metrics (over the settled window t ≥ 5 s of a 20 s run) with these.
 
-use crate::session::Metrics;
+use crate::run::session::Metrics;
 
 /// Which side of the bound passes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -203,7 +203,7 @@ impl Threshold {
         format!(
             "{} {} {}",
             self.bound.symbol(),
-            crate::display::number(self.limit * self.unit.per_si),
+            crate::run::display::number(self.limit * self.unit.per_si),
             self.unit.symbol
         )
     }

@@ -1,7 +1,7 @@
 //! One HIL session: the scenario, the loop that exchanges sensor data and motor torques with a
 //! controller endpoint every 1 ms, the recorded trace and the metrics.
 
-use crate::plant::{Plant, PlantConfig, PlantError, PlantOutputs};
+use crate::sim::plant::{Plant, PlantConfig, PlantError, PlantOutputs};
 use ctrl_core::{ControlOutput, Controller, ControllerConfig, Measurement};
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +81,7 @@ pub enum SessionError {
     /// would reject every set): what, and what in the plant's configuration causes it
     /// (`crate::link::unsendable`).
     PlantStart(String),
-    /// SIGINT or SIGTERM asked the run to stop (`crate::interrupt`); it stopped at the end
+    /// SIGINT or SIGTERM asked the run to stop (`crate::run::interrupt`); it stopped at the end
     /// of a cycle, with its files whole.
     Interrupted,
 }
@@ -569,7 +569,7 @@ pub fn run_with(
         omega_rad_s: f64::from(traj.omega_rad_s),
         offset_m: f64::from(traj.offset_m),
     };
-    let mut sensors = crate::sensors::Sensors::new(scn.plant.sensors, scn.plant.dt_s);
+    let mut sensors = crate::sim::sensors::Sensors::new(scn.plant.sensors, scn.plant.dt_s);
     let mut error = None;
     let mut steps = 0u64;
     for k in 0..n {

@@ -161,7 +161,7 @@ impl Model {
         }
         let st = self.checkers[v.kind() as usize].check(&v);
         if !st.accepted() {
-            return self.reject(crate::decode::e2e_name(st));
+            return self.reject(crate::tools::decode::e2e_name(st));
         }
         let m = match v.decode() {
             Ok(d) => d.message,
@@ -669,7 +669,7 @@ pub fn live<B: ratatui::backend::Backend>(
 /// The keys pressed on the terminal since the last call, one per call (`None`: no more).
 ///
 /// The view's raw mode turns Ctrl-C into a key: under `hil run --monitor` (whose run stops on
-/// a signal, `crate::interrupt`) it stops the run as it would without the view (once: a second
+/// a signal, `crate::run::interrupt`) it stops the run as it would without the view (once: a second
 /// one would exit without restoring the terminal) and closes the view; in `hil monitor` it
 /// closes the view, as `q`.
 pub fn terminal_key() -> std::io::Result<Option<Key>> {
@@ -680,11 +680,11 @@ pub fn terminal_key() -> std::io::Result<Option<Key>> {
                 continue;
             }
             if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
-                if !crate::interrupt::installed() {
+                if !crate::run::interrupt::installed() {
                     return Ok(Some(Key::Quit));
                 }
-                if crate::interrupt::requested().is_none() {
-                    signal_hook::low_level::raise(crate::interrupt::SIGINT)?;
+                if crate::run::interrupt::requested().is_none() {
+                    signal_hook::low_level::raise(crate::run::interrupt::SIGINT)?;
                 }
                 return Ok(Some(Key::Interrupt));
             }
@@ -760,7 +760,11 @@ fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
     let mut bus =
         crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
     let rcvbuf_bytes = bus.set_recv_buffer(RECV_BUFFER_BYTES);
-    let mut model = Model::new(crate::session::Scenario::default().controller.trajectory);
+    let mut model = Model::new(
+        crate::run::session::Scenario::default()
+            .controller
+            .trajectory,
+    );
     let period = Duration::from_secs_f64(1.0 / a.redraw_hz);
     let t0 = Instant::now();
     let end = t0 + Duration::from_secs_f64(secs);
@@ -845,7 +849,11 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
     let mut bus =
         crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
     bus.set_recv_buffer(RECV_BUFFER_BYTES);
-    let mut model = Model::new(crate::session::Scenario::default().controller.trajectory);
+    let mut model = Model::new(
+        crate::run::session::Scenario::default()
+            .controller
+            .trajectory,
+    );
     let period = Duration::from_secs_f64(1.0 / a.redraw_hz);
     let t0 = Instant::now();
     let mut term = ratatui::init();
@@ -893,7 +901,7 @@ pub type LiveResult<B> = (ratatui::Terminal<B>, Model, std::io::Result<LiveEnd>)
 
 /// Start a live view on its own thread: [`live`] on `term` with `keys` (held open at the
 /// session's end with `hold`), fed by the sessions run with the returned tap in their
-/// [`crate::transport::Transport`]. The view ends when every clone of the tap is dropped (or
+/// [`crate::link::transport::Transport`]. The view ends when every clone of the tap is dropped (or
 /// on `q`, Ctrl-C); `on_end` runs on the view's thread as soon as it ends (restore the
 /// terminal there, so that it is back at once); join the handle for its result.
 pub fn start<B>(
@@ -904,7 +912,7 @@ pub fn start<B>(
     hold: bool,
     on_end: impl FnOnce() + Send + 'static,
 ) -> (
-    crate::transport::MonitorTap,
+    crate::link::transport::MonitorTap,
     std::thread::JoinHandle<LiveResult<B>>,
 )
 where
@@ -912,7 +920,7 @@ where
 {
     let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(crate::link::TAP_QUEUE_BATCHES);
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel();
-    let tap = crate::transport::MonitorTap {
+    let tap = crate::link::transport::MonitorTap {
         frames: frames_tx,
         commands: std::sync::Arc::new(std::sync::Mutex::new(cmd_rx)),
     };

@@ -4,8 +4,8 @@
 //! round trip took.
 
 use crate::bus::Bus;
-use crate::plant::PlantOutputs;
-use crate::session::{Endpoint, Reply, SessionError};
+use crate::run::session::{Endpoint, Reply, SessionError};
+use crate::sim::plant::PlantOutputs;
 use can_protocol::{
     encode_sensor_set, Arm, Command, CommandKind, E2eChecker, E2eStatus, Encoded, FaultCode,
     Forces, FrameKind, FrameView, Heartbeat, JointState, Message, NodeState, RawFrame, Sender,
@@ -100,7 +100,7 @@ pub const FRAME_QUEUE: usize = 65_536;
 
 /// The file behind a [`FrameLog`].
 struct LogFile {
-    out: crate::output::LineFile,
+    out: crate::run::output::LineFile,
     path: std::path::PathBuf,
     iface: String,
     now_s: f64,
@@ -124,7 +124,7 @@ pub struct TapBatch {
     /// Frames of earlier batches skipped because the view was behind.
     pub skipped: u64,
     /// What the run tells the view besides the frames (sent by the run, not the log).
-    pub event: Option<crate::monitor::Event>,
+    pub event: Option<crate::tools::monitor::Event>,
 }
 
 /// The tap of a [`FrameLog`]: the batch being filled and where it goes.
@@ -146,7 +146,7 @@ impl Tap {
 impl LogFile {
     fn open(p: &std::path::Path, iface: &str) -> std::io::Result<Self> {
         Ok(LogFile {
-            out: crate::output::LineFile::create(p)?,
+            out: crate::run::output::LineFile::create(p)?,
             path: p.to_path_buf(),
             iface: iface.to_string(),
             now_s: 0.0,
@@ -161,7 +161,7 @@ impl LogFile {
         }
         if let Err(e) = self
             .out
-            .write_line(crate::candump::line(t_s, &self.iface, f).as_bytes())
+            .write_line(crate::link::candump::line(t_s, &self.iface, f).as_bytes())
         {
             self.error = Some(e.to_string());
         }
@@ -468,7 +468,7 @@ pub struct LinkStats {
     pub deadline_misses: u64,
     /// Round-trip latencies (last sensor frame sent → torque command received), µs, as a
     /// histogram (constant memory in the run's length).
-    pub latency_us: crate::histogram::LatencyHist,
+    pub latency_us: crate::link::histogram::LatencyHist,
     /// Fault frames received: (cycle, code).
     pub faults: Vec<(u32, String)>,
     /// The controller's last reported state.
@@ -616,7 +616,7 @@ pub struct CanLink {
     sent_cycle: Option<u32>,
     torque_cycle: Option<u32>,
     /// Real time: the pacing of the plant's cycles (started at the end of the preamble).
-    pacer: Option<crate::rt::Pacer>,
+    pacer: Option<crate::link::rt::Pacer>,
     /// Real time: spin this long before each cycle's deadline.
     spin: Duration,
     /// Real time: when the last sensor set went out.
@@ -711,8 +711,8 @@ impl CanLink {
 
     /// Real time: the wake-ups of the plant's cycles so far (`None` in lockstep, or before
     /// the first cycle).
-    pub fn wake_stats(&self) -> Option<&crate::rt::WakeStats> {
-        self.pacer.as_ref().map(crate::rt::Pacer::stats)
+    pub fn wake_stats(&self) -> Option<&crate::link::rt::WakeStats> {
+        self.pacer.as_ref().map(crate::link::rt::Pacer::stats)
     }
 
     /// End the session at the first `Fault` frame from the controller, with
@@ -1005,7 +1005,7 @@ impl CanLink {
                     )))
                 }
                 // A signal while waiting for a controller ends the run now, not in 20 s.
-                Ok(None) if crate::interrupt::requested().is_some() => {
+                Ok(None) if crate::run::interrupt::requested().is_some() => {
                     return Err(SessionError::Interrupted)
                 }
                 Ok(None) => {}
@@ -1031,7 +1031,7 @@ impl CanLink {
         self.command(comp, o.t_s)?;
         self.command(CommandKind::Start, o.t_s)?;
         if self.timing == Timing::Realtime {
-            let p = crate::rt::Pacer::start(crate::rt::CYCLE, self.spin);
+            let p = crate::link::rt::Pacer::start(crate::link::rt::CYCLE, self.spin);
             self.t0 = p.t0();
             self.pacer = Some(p);
         } else {
@@ -1167,9 +1167,9 @@ impl CanLink {
         let cycle_start = match self.timing {
             Timing::Realtime => {
                 // An absolute deadline: a late cycle does not push the later ones back.
-                let p = self
-                    .pacer
-                    .get_or_insert_with(|| crate::rt::Pacer::start(crate::rt::CYCLE, self.spin));
+                let p = self.pacer.get_or_insert_with(|| {
+                    crate::link::rt::Pacer::start(crate::link::rt::CYCLE, self.spin)
+                });
                 p.wait(k);
                 Some(p.due(k))
             }
@@ -1179,7 +1179,8 @@ impl CanLink {
         let sent = (!self.clock_free()).then(Instant::now);
         if let (Timing::Realtime, Some(now)) = (self.timing, sent) {
             if let Some(prev) = self.last_set_sent.replace(now) {
-                let stall_us = ((now - prev).as_secs_f64() - crate::rt::CYCLE.as_secs_f64()) * 1e6;
+                let stall_us =
+                    ((now - prev).as_secs_f64() - crate::link::rt::CYCLE.as_secs_f64()) * 1e6;
                 if self.stats.longest_stall.is_none_or(|(us, _)| stall_us > us) {
                     self.stats.longest_stall = Some((stall_us, t));
                 }

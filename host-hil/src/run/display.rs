@@ -1,7 +1,7 @@
 //! Numbers as the docs and the terminal tables write them: two significant digits, large
 //! integers grouped by three, "–" for a value that was not measured.
 
-use crate::acceptance::Unit;
+use crate::run::acceptance::Unit;
 
 /// `x` with two significant digits (no exponent; 0 as "0").
 pub fn sig2(x: f64) -> String {
@@ -76,7 +76,7 @@ mod tests {
         assert_eq!(number(0.1), "0.1");
         assert_eq!(number(1.0), "1");
         assert_eq!(
-            with_unit(7.9964e-5, crate::acceptance::MM),
+            with_unit(7.9964e-5, crate::run::acceptance::MM),
             "0.080 mm".to_string()
         );
     }

@@ -6,7 +6,7 @@
 //! does ([`play`]).
 
 use crate::bus::{Bus, BusError};
-use crate::candump::Logged;
+use crate::link::candump::Logged;
 use can_protocol::{FrameKind, FrameView, Message, RawFrame, Sender};
 use ctrl_core::ControllerConfig;
 use ctrl_node::{Node, NodeConfig};
@@ -326,7 +326,7 @@ pub fn cmd(a: ReplayArgs) -> anyhow::Result<()> {
     if !(a.timeout_s.is_finite() && a.timeout_s > 0.0) {
         bail!("--timeout-s must be positive, got {}", a.timeout_s);
     }
-    let (rec, _) = crate::candump::read(&a.frames)?;
+    let (rec, _) = crate::link::candump::read(&a.frames)?;
     if !rec.iter().any(|l| from_hil(&l.frame)) {
         bail!("{}: no HIL frames to replay", a.frames.display());
     }
@@ -345,11 +345,11 @@ pub fn cmd(a: ReplayArgs) -> anyhow::Result<()> {
             (format!("the node on {iface}"), got)
         }
         (None, ReplayController::Qemu) => {
-            let mut opts = crate::qemu::QemuOptions::default();
+            let mut opts = crate::bus::qemu::QemuOptions::default();
             if let Some(f) = &a.firmware {
                 opts.image = f.clone();
             }
-            let mut bus = crate::qemu::QemuBus::spawn(opts).map_err(bus_err)?;
+            let mut bus = crate::bus::qemu::QemuBus::spawn(opts).map_err(bus_err)?;
             let got = play(&mut bus, &rec, Pace::Lockstep, timeout).map_err(bus_err)?;
             ("the QEMU firmware".to_string(), got)
         }
@@ -357,9 +357,9 @@ pub fn cmd(a: ReplayArgs) -> anyhow::Result<()> {
             let beside = a.frames.parent().map(|d| d.join("config.json"));
             let cfg = a.config.clone().or(beside.filter(|p| p.exists()));
             let scn = match &cfg {
-                Some(p) => crate::output::read_scenario(p)
+                Some(p) => crate::run::output::read_scenario(p)
                     .with_context(|| format!("configuring the node from {}", p.display()))?,
-                None => crate::session::Scenario::default(),
+                None => crate::run::session::Scenario::default(),
             };
             let node_cfg = NodeConfig {
                 watchdog_cycles: a.watchdog_cycles,

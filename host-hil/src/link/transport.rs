@@ -1,11 +1,11 @@
 //! How a session reaches its controller: the transports and peers behind `hil run`.
 
+use crate::bus::qemu::{QemuBus, QemuOptions};
 use crate::bus::{inproc::InProcBus, socketcan::SocketCanBus, Bus};
+use crate::link::rt::{RtSettings, ThreadSched};
+use crate::link::sil::{run_node, StopWhen};
 use crate::link::{CanLink, FrameLog, LoggedBus, MissPolicy, Timing};
-use crate::qemu::{QemuBus, QemuOptions};
-use crate::rt::{RtSettings, ThreadSched};
-use crate::session::{self, RunResult, Scenario};
-use crate::sil::{run_node, StopWhen};
+use crate::run::session::{self, RunResult, Scenario};
 use anyhow::{bail, Context, Result};
 use ctrl_node::ClockMode;
 use std::path::Path;
@@ -46,7 +46,7 @@ pub struct Transport {
     /// Lockstep: wait for a command this long before counting a deadline miss.
     pub lockstep_timeout_s: f64,
     /// Faults injected on the plant's side of the bus.
-    pub inject: crate::inject::Injection,
+    pub inject: crate::link::inject::Injection,
     /// What the plant does when commands are late.
     pub miss_policy: MissPolicy,
     /// The QEMU firmware image (`--controller qemu`); default target/firmware/qemu.elf.
@@ -321,7 +321,7 @@ fn start_peer_with(
         let sched = node_sched.clone();
         let h = std::thread::spawn(move || {
             if let Some(rt) = rt {
-                let _ = sched.set(crate::rt::setup_thread("node", &rt));
+                let _ = sched.set(crate::link::rt::setup_thread("node", &rt));
             }
             if let Err(e) = run_node(bus.as_mut(), cfg, node_cfg, clock, &s2) {
                 eprintln!("controller node stopped: {e}");
@@ -332,7 +332,7 @@ fn start_peer_with(
     match (tr.controller, &tr.iface) {
         (ControllerKind::Inproc, None) if tr.timing == TimingKind::Lockstep => {
             // Lockstep: the node runs inline, on the plant's thread (deterministic and fast).
-            let node = crate::sil::InlineNode::new(scn.controller, tr.node_config(scn));
+            let node = crate::link::sil::InlineNode::new(scn.controller, tr.node_config(scn));
             Ok((Box::new(node), Peer::None))
         }
         (ControllerKind::Inproc, None) => {
@@ -494,7 +494,7 @@ fn run_session_inner(
         bus
     };
     let bus: Box<dyn Bus> = if tr.inject.is_active() {
-        Box::new(crate::inject::FaultyBus::new(bus, tr.inject))
+        Box::new(crate::link::inject::FaultyBus::new(bus, tr.inject))
     } else {
         bus
     };
@@ -532,12 +532,12 @@ fn run_session_inner(
             std::thread::sleep(due - now);
         }
     };
-    // A signal (`crate::interrupt`) ends the run once the cycle's row is handed on: the
+    // A signal (`crate::run::interrupt`) ends the run once the cycle's row is handed on: the
     // session loop asks this sink once per cycle.
     let mut sink = |row: &session::TraceRow| {
         wait_for_pace(row.o.t_s);
         sink(row)?;
-        match crate::interrupt::requested() {
+        match crate::run::interrupt::requested() {
             None => Ok(()),
             Some(_) => Err(session::SessionError::Interrupted),
         }
@@ -608,7 +608,7 @@ enum Record {
 }
 
 /// The session loop of a real-time run on a loop thread of its own ("hil-plant", set up by
-/// [`crate::rt::setup_thread`]); the trace rows and progress reports go through a bounded
+/// [`crate::link::rt::setup_thread`]); the trace rows and progress reports go through a bounded
 /// queue of [`ROW_QUEUE`] to this thread, which calls `sink` and `progress`: the loop never
 /// waits for a file or a terminal. A sink that fails ends the run with its error, a few cycles
 /// later; a row that finds the queue full is counted, and the run then fails naming how many.
@@ -631,7 +631,7 @@ fn run_realtime(
         let plant = std::thread::Builder::new()
             .name("hil-plant".into())
             .spawn_scoped(s, move || {
-                let sched = crate::rt::setup_thread("plant", &rt);
+                let sched = crate::link::rt::setup_thread("plant", &rt);
                 let mut to_writer = |row: &session::TraceRow| {
                     if failed.load(Ordering::Acquire) {
                         let e = error.lock().unwrap_or_else(|p| p.into_inner()).take();

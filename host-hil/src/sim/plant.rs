@@ -61,10 +61,10 @@ pub struct PlantConfig {
     /// `default_substeps_match_a_fine_reference`); 2 (the default before 2026-12-16) cost
     /// twice the plant time for nothing the controller can see.
     pub substeps: u32,
-    /// What the drive's sensors make of the plant's outputs (`crate::sensors`). Missing in a
+    /// What the drive's sensors make of the plant's outputs (`crate::sim::sensors`). Missing in a
     /// file: ideal sensors, the model of every run before it existed.
     #[serde(default)]
-    pub sensors: crate::sensors::SensorConfig,
+    pub sensors: crate::sim::sensors::SensorConfig,
 }
 
 /// The true arm of the default scenario (paper Section 4).
@@ -108,7 +108,7 @@ impl Default for PlantConfig {
             delta_0_nm: [0.0; 4],
             dt_s: 1e-3,
             substeps: 1,
-            sensors: crate::sensors::SensorConfig::IDEAL,
+            sensors: crate::sim::sensors::SensorConfig::IDEAL,
         }
     }
 }

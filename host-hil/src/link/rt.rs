@@ -10,7 +10,7 @@
 //! stderr, the run goes on under the normal scheduler, and what was in force is recorded
 //! ([`ThreadSched`], `scheduling` in `metrics.json`).
 
-use crate::histogram::LatencyHist;
+use crate::link::histogram::LatencyHist;
 use anyhow::{bail, Context, Result};
 use nix::sys::time::TimeSpec;
 use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};

@@ -7,7 +7,7 @@
 //! and figures take. The only part that grows with the simulated time besides the number of
 //! rows is the integer part of the time stamps, which the estimate counts exactly.
 
-use crate::session::Scenario;
+use crate::run::session::Scenario;
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 

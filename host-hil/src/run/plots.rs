@@ -3,7 +3,7 @@
 //! motor torques with their limit and bound, the adaptive gains. Legends sit beside the data,
 //! never over it; tick labels carry the decimals their spacing needs (no "-0.0").
 
-use crate::session::{Metrics, TraceRow};
+use crate::run::session::{Metrics, TraceRow};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -296,7 +296,7 @@ pub const RUN_FIGURES: [&str; 6] = [
 pub fn write_run_figures(dir: &Path, trace: &[TraceRow], tail: &[TraceRow], f: &RunFigures) -> Res {
     for file in RUN_FIGURES {
         // Through a temporary name: each figure is whole or as it was.
-        crate::output::write_staged(&dir.join(file), |path| {
+        crate::run::output::write_staged(&dir.join(file), |path| {
             run_figure(path, file, trace, tail, f)
         })?;
     }
@@ -304,8 +304,8 @@ pub fn write_run_figures(dir: &Path, trace: &[TraceRow], tail: &[TraceRow], f: &
 }
 
 /// A value for a title: "0.080 mm", "–" when not measured.
-fn quote(si: f64, unit: crate::acceptance::Unit) -> String {
-    crate::display::with_unit(si, unit)
+fn quote(si: f64, unit: crate::run::acceptance::Unit) -> String {
+    crate::run::display::with_unit(si, unit)
 }
 
 fn run_figure(
@@ -315,7 +315,7 @@ fn run_figure(
     tail: &[TraceRow],
     f: &RunFigures,
 ) -> Res {
-    use crate::acceptance::{MM, N};
+    use crate::run::acceptance::{MM, N};
     let whole = (0.0, f.duration_s.max(trace.last().map_or(0.0, |r| r.o.t_s)));
     let window = (f.settle_s, whole.1);
     let set = settled(trace, f.settle_s);
@@ -465,7 +465,7 @@ fn run_figure(
                 let mut v: Vec<Line> = (0..4)
                     .map(|j| Line::data(names[j], colors[j], pts(rows, move |r| r.reply.u_nm[j])))
                     .collect();
-                let peak = crate::acceptance::U_PEAK_FRAC * f.u_max_nm;
+                let peak = crate::run::acceptance::U_PEAK_FRAC * f.u_max_nm;
                 for (label, y, c) in [
                     ("±u_max (limit)", f.u_max_nm, GREY_C),
                     ("±0.9 u_max (bound)", peak, PURPLE_C),
@@ -480,7 +480,7 @@ fn run_figure(
                 &format!(
                     "Motor torques u ({tag}); t ≥ {} s: largest |u| {}",
                     f.settle_s,
-                    quote(m.u_peak_nm, crate::acceptance::NM)
+                    quote(m.u_peak_nm, crate::run::acceptance::NM)
                 ),
                 "t [s]",
                 "u [N·m]",
@@ -545,7 +545,7 @@ pub fn write_comparison(
     (from_s, to_s): (f64, f64),
 ) -> Res {
     // Through a temporary name: the figure is whole or as it was.
-    crate::output::write_staged(path, |p| comparison(p, on, off, lambda_d_n, (from_s, to_s)))
+    crate::run::output::write_staged(path, |p| comparison(p, on, off, lambda_d_n, (from_s, to_s)))
 }
 
 fn comparison(

@@ -18,8 +18,8 @@
 //! repeats bit for bit and changing one channel's noise leaves the others' numbers alone.
 //! The `ideal` model passes the plant's outputs through unchanged.
 
-use crate::plant::PlantOutputs;
-use crate::rng::DrawRng;
+use crate::sim::plant::PlantOutputs;
+use crate::sim::rng::DrawRng;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 

@@ -7,8 +7,8 @@
 //! also cut into 15-second pieces, as long as the reference: [`Window::matched`] holds the
 //! median of each metric over those pieces, the length-matched comparison.
 
-use crate::session::{EffortAcc, Scenario, SessionError, TraceRow};
-use crate::transport::{run_session_metrics_with, Transport};
+use crate::link::transport::{run_session_metrics_with, Transport};
+use crate::run::session::{EffortAcc, Scenario, SessionError, TraceRow};
 use anyhow::Result;
 use serde::Serialize;
 
@@ -336,8 +336,8 @@ pub fn csv(s: &Soak) -> String {
 /// (dashed) and the drift bound around it (dotted), and the adaptive gains at the window's end;
 /// every axis from 0, so a flat line is a flat metric.
 pub fn write_figure(path: &std::path::Path, s: &Soak) -> Result<(), Box<dyn std::error::Error>> {
-    use crate::acceptance::SOAK_DRIFT_MAX;
-    use crate::plots::{BLUE_C, GREEN_C, RED_C};
+    use crate::run::acceptance::SOAK_DRIFT_MAX;
+    use crate::run::plots::{BLUE_C, GREEN_C, RED_C};
     use plotters::prelude::*;
     let root = SVGBackend::new(path, (900, 1000)).into_drawing_area();
     root.fill(&WHITE)?;

@@ -4,7 +4,7 @@
 //!
 //! What is judged:
 //! - the run completed;
-//! - the acceptance thresholds ([`crate::acceptance::THRESHOLDS`]) when the settled window is at
+//! - the acceptance thresholds ([`crate::run::acceptance::THRESHOLDS`]) when the settled window is at
 //!   least [`MIN_SETTLED_WINDOW_S`] long; λ > 0 and the constraint residual (both over the whole
 //!   run) always;
 //! - with [`Options::clean`]: no deadline misses, no rejected frames, no controller faults (a run
@@ -14,8 +14,8 @@
 //!   same torques, bit for bit);
 //! - with [`Options::step_cost`]: the step cost a firmware reports in its Status frames.
 
-use crate::acceptance::{self, Bound, Threshold, CONSTRAINT_RESIDUAL_MAX_M};
-use crate::session::Metrics;
+use crate::run::acceptance::{self, Bound, Threshold, CONSTRAINT_RESIDUAL_MAX_M};
+use crate::run::session::Metrics;
 use anyhow::{Context, Result};
 use can_protocol::FrameKind;
 use std::path::{Path, PathBuf};
@@ -127,10 +127,10 @@ pub fn torque_commands(frames_log: &str) -> Vec<&str> {
 pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
     // A folder a run is still writing holds another run's files or none yet (a run of both
     // cases owns the folder above its case folders too).
-    let owner = crate::output::lock_owner(dir).or_else(|| {
+    let owner = crate::run::output::lock_owner(dir).or_else(|| {
         dir.parent()
             .filter(|p| !p.as_os_str().is_empty())
-            .and_then(crate::output::lock_owner)
+            .and_then(crate::run::output::lock_owner)
     });
     if let Some(owner) = owner {
         anyhow::bail!(
@@ -142,7 +142,7 @@ pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
     let raw = read_json(&dir.join("metrics.json"))?;
     let m: Metrics = serde_json::from_value(raw.clone())
         .with_context(|| format!("{}: not a hil metrics.json", dir.display()))?;
-    let scn = crate::output::read_scenario(&dir.join("config.json"))?;
+    let scn = crate::run::output::read_scenario(&dir.join("config.json"))?;
     let mut criteria = Vec::new();
 
     criteria.push(Criterion {

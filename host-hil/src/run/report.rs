@@ -58,14 +58,14 @@ fn pad(s: &str, width: usize) -> String {
 
 /// The end-of-run table of `hil run`: one column per case (`(name, metrics)`), the metrics of
 /// the settled window in engineering units with ✓/✗ against the acceptance thresholds and the
-/// effort bounds (`crate::acceptance`, for a torque limit `u_max_nm`), the bound in the last
+/// effort bounds (`crate::run::acceptance`, for a torque limit `u_max_nm`), the bound in the last
 /// column; then the wall time of each case.
-pub fn run_table(cases: &[(&str, &crate::session::Metrics)], u_max_nm: f64) -> String {
-    use crate::acceptance::{
+pub fn run_table(cases: &[(&str, &crate::run::session::Metrics)], u_max_nm: f64) -> String {
+    use crate::run::acceptance::{
         effort_bounds, Threshold, CONSTRAINT_RESIDUAL_MAX_M, MM, N, THRESHOLDS,
     };
-    use crate::display::with_unit;
-    use crate::session::Metrics;
+    use crate::run::display::with_unit;
+    use crate::run::session::Metrics;
     type Get = fn(&Metrics) -> f64;
     /// A row: label, the value of each case as text, the bound (empty: shown, not judged).
     struct Row {
@@ -188,7 +188,7 @@ pub fn run_table(cases: &[(&str, &crate::session::Metrics)], u_max_nm: f64) -> S
 /// The table `hil campaign` prints: pass rates per acceptance threshold (human labels with
 /// their bounds), completion and faults, from a campaign's `summary.json` value `s`.
 pub fn campaign_table(s: &serde_json::Value) -> String {
-    use crate::acceptance::THRESHOLDS;
+    use crate::run::acceptance::THRESHOLDS;
     let pct = |v: &serde_json::Value| {
         v.as_f64()
             .map_or("–".to_string(), |x| format!("{:.1} %", 100.0 * x))
@@ -266,7 +266,7 @@ pub fn campaign_table(s: &serde_json::Value) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::session::Metrics;
+    use crate::run::session::Metrics;
 
     fn metrics() -> Metrics {
         Metrics {
