@@ -6,12 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
+mod support;
+use support::{hil, stderr};
 
 /// `hil` with a deadline: a run that hangs is killed and fails the test.
 fn hil_within(args: &[&str], limit: Duration) -> Output {
@@ -34,13 +30,7 @@ fn hil_within(args: &[&str], limit: Duration) -> Output {
 }
 
 fn tmp(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("hil-bad-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    support::tmp("bad", tag)
 }
 
 /// Exit code 1 (hil's error exit), not a panic (101) or a signal.
@@ -56,8 +46,7 @@ fn assert_clean_failure(o: &Output, what: &str) {
 }
 
 fn metrics(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json");
-    serde_json::from_str(&text).expect("metrics.json parses")
+    support::json(&dir.join("metrics.json"))
 }
 
 /// The default scenario as a JSON value (what `config.json` of a default run holds).

@@ -5,14 +5,10 @@
 
 use host_hil::session::{EffortAcc, Scenario};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
+mod support;
+use support::hil;
 
 fn ok(args: &[&str]) -> Output {
     let o = hil(args);

@@ -3,18 +3,9 @@
 //! frame identifiers from the frame table.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+mod support;
+use support::{hil, stdout};
 
 /// A short clean run (0.5 s, compensation on) into a fresh folder; its case folder.
 fn short_run(tag: &str) -> PathBuf {

@@ -2,23 +2,12 @@
 //! written by a run reproduces it; unknown or missing keys are errors that name the key.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
+mod support;
+use support::{hil, stderr};
 
 fn tmp(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("hil-cli-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    support::tmp("cli", tag)
 }
 
 #[test]

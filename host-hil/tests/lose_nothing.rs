@@ -6,23 +6,16 @@
 //! that can draw a plant `hil run` rejects is rejected before the first draw.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+
+mod support;
+use support::{hil, json, stderr};
 
 const HIL: &str = env!("CARGO_BIN_EXE_hil");
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(HIL).args(args).output().expect("hil runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 fn tmp(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("hil-lose-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    support::tmp("lose", tag)
 }
 
 fn s(p: &Path) -> &str {
@@ -82,11 +75,6 @@ fn finish(mut child: Child, limit: Duration) -> (ExitStatus, String) {
 
 fn size(p: &Path) -> u64 {
     std::fs::metadata(p).map_or(0, |m| m.len())
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 /// The file ends on a whole line.

@@ -3,19 +3,10 @@
 //! `-icount` shift QEMU runs at, and QEMU's exit code as its own.
 
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::Command;
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("hil runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+mod support;
+use support::{hil, text};
 
 #[test]
 fn print_gives_one_line_with_the_shift_from_the_firmware_words() {

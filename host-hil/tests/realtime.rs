@@ -3,30 +3,17 @@
 //! its first cause before its effect.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
+mod support;
+use support::{hil, text};
 
 fn tmp(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("hil-rt-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    support::tmp("rt", tag)
 }
 
 /// metrics.json of the compensated case run into `dir`.
 fn metrics(dir: &Path) -> serde_json::Value {
-    let s =
-        std::fs::read_to_string(dir.join("compensation_on/metrics.json")).expect("metrics.json");
-    serde_json::from_str(&s).unwrap()
+    support::json(&dir.join("compensation_on/metrics.json"))
 }
 
 /// Whether this process may use SCHED_FIFO (root, CAP_SYS_NICE or an RLIMIT_RTPRIO): asked of

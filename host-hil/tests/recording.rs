@@ -9,20 +9,11 @@ use host_hil::candump::{self, Logged};
 use host_hil::replay::{compare, play, Pace};
 use host_hil::sil::{run_node, StopWhen};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 use std::time::Duration;
 
-fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args(args)
-        .output()
-        .expect("hil runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+mod support;
+use support::{hil, text};
 
 /// One short compensated run, shared by the tests: its case folder.
 fn run_dir() -> &'static Path {

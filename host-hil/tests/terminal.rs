@@ -12,6 +12,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+mod support;
+
 /// A private tmux server with one 80×24 window running bash; killed when dropped.
 struct Tmux {
     socket: String,
@@ -120,14 +122,11 @@ impl Drop for Tmux {
 }
 
 fn tmp(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("hil-term-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    support::tmp("term", tag)
 }
 
 fn metrics(dir: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(dir.join("compensation_on/metrics.json")).unwrap();
-    serde_json::from_str(&t).unwrap()
+    support::json(&dir.join("compensation_on/metrics.json"))
 }
 
 /// The shell line that runs `hil ARGS`, then prints its exit code ("exitcode=N") and what was
