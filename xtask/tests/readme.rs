@@ -100,3 +100,31 @@ fn readme_prose_has_no_hand_written_figures() {
          (xtask/src/readme.rs) or, for a fact of the scenario, allow it here with its source"
     );
 }
+
+/// README is the entrance, read in a few minutes: what it is, the two commands, the results,
+/// the crates, the commands, the tests, the documents. How-tos and measurement series live in
+/// docs/.
+const README_MAX_LINES: usize = 150;
+
+#[test]
+fn readme_stays_an_entrance() {
+    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let text = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let n = text.lines().count();
+    assert!(
+        n <= README_MAX_LINES,
+        "README.md has {n} lines (at most {README_MAX_LINES}): move how-tos and series to docs/"
+    );
+    // It starts with the two commands: the main job and every test.
+    let first_block = text.split("```sh\n").nth(1).unwrap_or("");
+    let first_block = first_block.split("```").next().unwrap_or("");
+    let cmds: Vec<&str> = first_block.lines().collect();
+    assert_eq!(cmds.len(), 2, "README's first code block: {cmds:?}");
+    assert!(cmds[0].contains("hil -- run"), "{}", cmds[0]);
+    assert!(cmds[1].starts_with("scripts/test"), "{}", cmds[1]);
+    let ci = std::fs::read_to_string(root.join(".ci/run")).unwrap();
+    assert!(
+        ci.contains("scripts/test"),
+        ".ci/run does not call README's test command"
+    );
+}
