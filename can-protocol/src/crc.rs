@@ -56,8 +56,7 @@ const fn build_slices() -> [[u8; 256]; 3] {
 ///
 /// On hosts four bytes per step ([`update_sliced`]); on the M4F (`target_arch = "arm"`) byte by
 /// byte ([`update_bytewise`]): there slicing measured more instructions per control step under
-/// QEMU (mean 3 668 → 3 742 over steps 4001–5000 of `tests/firmware/qemu-session.sh 5`, on
-/// 2026-12-17), and the 768 bytes of extra tables stay out of its flash. Both give the same
+/// QEMU (docs/firmware.md), and the 768 bytes of extra tables stay out of its flash. Both give the same
 /// value (tested against a bitwise reference).
 #[inline]
 pub fn update(reg: u8, data: &[u8]) -> u8 {

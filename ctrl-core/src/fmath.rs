@@ -2,9 +2,8 @@
 //! `impl Real for f32`, i.e. of the controller on the host and on the Cortex-M4F alike.
 //!
 //! Why not the `libm` crate: its f32 functions (ports of musl) reduce and evaluate in f64, and
-//! the M4F has no double-precision FPU, so every f64 operation is a soft-float call (about
-//! 1 250 instructions per `libm::sinf` as of 2026-12-12, docs/firmware.md). These use f32 and
-//! integer arithmetic only; the fast paths are 15–50 instructions (as of 2026-12-12).
+//! the M4F has no double-precision FPU, so every f64 operation is a soft-float call (the
+//! costs of both: docs/firmware.md). These use f32 and integer arithmetic only.
 //!
 //! Every function is the same code on every target, and `+ − × ÷ √` are IEEE-exact everywhere
 //! (rustc never contracts `a * b + c` into an FMA), so results are bit-identical on the host and

@@ -67,7 +67,7 @@ pub struct ArmTerms<T: Real> {
 /// sin/cos of q1, q2 and q1 + q2 at one pose: what J, J̇, D, C and G are built from.
 ///
 /// The sum's pair comes from the angle-sum identities (six flops instead of a third `sincos`,
-/// ~45 instructions on the M4F as of 2026-12-12, twice per control step). As accurate as `sincos(q1 + q2)`:
+/// twice per control step; docs/firmware.md has the cost). As accurate as `sincos(q1 + q2)`:
 /// the identities add about 2ε absolute, the rounding of q1 + q2 that they avoid is up to
 /// ε·|q1 + q2|. Built once per pose, it lets the plant share one set of `sincos` between its
 /// Jacobian inverse (for q̇) and the terms, which otherwise each take their own.
@@ -221,8 +221,8 @@ impl<T: Real> ArmParams<T> {
     /// Computes the sin/cos pairs once and builds J, J̇q̇, D, Cq̇ and G from them: this is
     /// on the hot path of both the 1 kHz controller and the plant's RK4 stages.
     // Inlined so that the controller builds both arms' terms in place: out of line, each
-    // 88-byte result was returned through memory and copied into the caller's array
-    // (~100 instructions per step on the M4F, as of 2026-12-12).
+    // 88-byte result was returned through memory and copied into the caller's array (a
+    // `memcpy` per arm on the M4F; docs/firmware.md).
     #[inline(always)]
     pub fn terms(&self, q: &Vector2<T>, qd: &Vector2<T>, g_m_s2: T) -> Option<ArmTerms<T>> {
         self.terms_at(&JointTrig::new(q), qd, g_m_s2)

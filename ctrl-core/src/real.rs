@@ -9,8 +9,8 @@
 //! frames be compared with the SIL controller's byte for byte.
 //!
 //! - f32 (the controller): [`crate::fmath`], pure f32 and integer arithmetic. The `libm` crate's
-//!   f32 functions compute in f64, which the Cortex-M4F does in software (≈ 1 250 instructions
-//!   per `sinf` as of 2026-12-12; docs/firmware.md).
+//!   f32 functions compute in f64, which the Cortex-M4F does in software (their cost:
+//!   docs/firmware.md).
 //! - f64 (the host plant only): the `libm` crate.
 
 use nalgebra::RealField;
@@ -44,7 +44,7 @@ pub trait Real: RealField + Copy {
 /// 1 − e^{−y}. For |y| ≤ 1/16 from its Taylor series (Horner, `T::EXP_SERIES_TERMS` terms, no
 /// cancellation), otherwise `1 − exp(−y)`. The backlash model needs this at y = a·Δτ, the
 /// torque moved in one control period (typically 0.02 N·m·a): there the series is both cheaper
-/// than `exp` (five multiply-adds in f32 against ~40 instructions, as of 2026-12-12) and more accurate (`1 −
+/// than `exp` (five multiply-adds in f32) and more accurate (`1 −
 /// exp(−y)` loses up to ε absolute to cancellation).
 #[inline]
 pub fn one_minus_exp_neg<T: Real>(y: T) -> T {

@@ -1,8 +1,8 @@
 //! √x for f32 on a Cortex-M with a single-precision FPU: the `VSQRT.F32` instruction.
 //!
 //! Why: without `std`, `f32::sqrt` does not exist and nalgebra/simba fall back to
-//! `libm::sqrtf`, an integer algorithm of ~52 instructions on the M4F (as of 2026-12-12,
-//! docs/firmware.md); the FPU does it in one (14 cycles). Both are IEEE 754 correctly rounded, so the result is the
+//! `libm::sqrtf`, an integer algorithm of tens of instructions on the M4F (docs/firmware.md);
+//! the FPU does it in one (14 cycles). Both are IEEE 754 correctly rounded, so the result is the
 //! same bit pattern as `libm::sqrtf` and as the host's `sqrtss`: the SIL controller and the
 //! firmware stay bit-identical.
 //!

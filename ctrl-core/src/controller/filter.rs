@@ -7,9 +7,8 @@ impl Controller {
     /// Torque headroom of joint `j`'s command filter acceleration, from step 3's H_m and the
     /// measured τ, τ̇: u is affine in τ̈_c, u = u₀ + c_u·τ̈_c (the P_τ term's slope left out,
     /// covered by the margin), so |u| ≤ f·u_max bounds τ̈_c to `[lo, hi]`; `lo > hi` (1, −1)
-    /// means no bound (`Gains::u_headroom_frac` 0). (Computing the bound only where the
-    /// unbounded u comes near it was measured on 2026-12-16 under QEMU: the mean step fell, the
-    /// worst one, which the budget is about, rose by ~330 instructions.)
+    /// means no bound (`Gains::u_headroom_frac` 0). Computed every step: computing it only
+    /// near the limit made the worst step dearer (docs/firmware.md).
     #[inline(always)]
     pub(super) fn headroom(&self, j: usize, h_m: f32, tau: f32, tau_dot: f32) -> (f32, f32) {
         let g = &self.cfg.gains;

@@ -695,8 +695,8 @@ impl Controller {
     /// Written into `kin` field by field: a `Kinematic` returned by value and assigned is a
     /// `memcpy` call of its ~270 bytes on the M4F.
     ///
-    /// Out of line: one copy serves `prepare_arm` and the step's own fallback (flash: the
-    /// QEMU image was within 1 KiB of its 128 KiB with two inlined copies, 2026-12-17).
+    /// Out of line: one copy serves `prepare_arm` and the step's own fallback (two inlined
+    /// copies took the QEMU image over its flash budget; docs/firmware.md).
     #[inline(never)]
     fn kinematic(
         &mut self,

@@ -222,7 +222,7 @@ impl Controller {
             return false;
         }
         // Word by word, not `key == now`: the array comparison is a `memcmp` call on the M4F
-        // (~150 instructions per arm, measured under QEMU on 2026-12-17). With the observers
+        // (docs/firmware.md). With the observers
         // the prepared work depends on q and q_m only (the motors' velocities come from their
         // observers, the links' from the object observer), so the measured q̇ and q̇_m are not
         // compared then.

@@ -74,8 +74,8 @@ pub struct QemuOptions {
     /// `-icount shift=N` (N ≤ 3): one instruction is 2^N ns of virtual time, so the firmware's
     /// step reports are instruction counts, resolved to 40/2^N instructions (its 25 MHz timer;
     /// the firmware is told N on its semihosting command line, `icount_shift=N`). The default
-    /// `Some(3)` resolves 5 instructions and runs as fast as 0 here; `None` runs faster (about
-    /// 3× as of 2026-12-12) with wall-clock timing.
+    /// `Some(3)` resolves 5 instructions and runs as fast as 0 here; `None` runs faster, with
+    /// wall-clock timing.
     pub icount_shift: Option<u8>,
     /// Time allowed from spawn to the firmware's banner.
     pub startup_timeout: Duration,

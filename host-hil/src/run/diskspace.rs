@@ -12,8 +12,7 @@ use anyhow::{bail, Context, Result};
 use std::path::Path;
 
 /// The files of one measured run: the default scenario, 20 s, `hil run --compensation on
-/// --out DIR` (in-process node, lockstep, interface name "inproc"), measured on 2026-12-23
-/// with `ls -l DIR` and by counting rows, lines and the digits of the time stamps' integer
+/// --out DIR` (in-process node, lockstep, interface name "inproc"), measured with `ls -l DIR` and by counting rows, lines and the digits of the time stamps' integer
 /// seconds. `host-hil/tests/lose_nothing.rs` checks the estimate against a run of today's
 /// build.
 pub struct Measured {
@@ -35,8 +34,7 @@ pub struct Measured {
     pub frames_iface_len: u64,
     /// Everything else in the folder: config.json, metrics.json and the six figures (which
     /// draw at most `output::FIG_POINTS` points per curve and the last `output::TAIL_ROWS`
-    /// rows, so they do not grow with the run; re-measured on 2026-12-23 when the torque and
-    /// gain figures came).
+    /// rows, so they do not grow with the run).
     pub other_bytes: u64,
 }
 

@@ -58,8 +58,8 @@ pub struct PlantConfig {
     pub dt_s: f64,
     /// RK4 sub-steps per control period. Default 1: against a 64-sub-step reference its error
     /// is 100× below the sensor frames' quanta (tests/tests/plant_physics.rs,
-    /// `default_substeps_match_a_fine_reference`); 2 (the default before 2026-12-16) cost
-    /// twice the plant time for nothing the controller can see.
+    /// `default_substeps_match_a_fine_reference`); 2 cost twice the plant time for nothing the
+    /// controller can see.
     pub substeps: u32,
     /// What the drive's sensors make of the plant's outputs (`crate::sim::sensors`). Missing in a
     /// file: ideal sensors, the model of every run before it existed.
