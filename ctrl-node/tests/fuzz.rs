@@ -10,9 +10,8 @@
 //!
 //! Bounded for CI: `FUZZ_FRAMES` frames per target (default 300 000) and at most
 //! `FUZZ_MAX_S` seconds per target (default 15; three targets, so well under 60 s).
-//! `FUZZ_SEED` picks the generator's seed (default 1). A long run, e.g.
-//! `FUZZ_FRAMES=10000000 FUZZ_MAX_S=3600 cargo test --release -p ctrl-node --test fuzz -- --nocapture`,
-//! is reported in docs/protocol.md ("Fuzzing").
+//! `FUZZ_SEED` picks the generator's seed (default 1). The long run's command and its result:
+//! docs/protocol.md ("Fuzzing").
 
 use can_protocol::*;
 use ctrl_core::ControllerConfig;
