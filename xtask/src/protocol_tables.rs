@@ -112,7 +112,7 @@ pub fn write_bus_load(w: &mut dyn Write) -> fmt::Result {
     let c = worst_cycle_with_events();
     writeln!(
         w,
-        "worst cycle + one Command + one Fault: {:.1} µs = {:.1} %",
+        "worst cycle + one Command, one Fault and one CommandAck: {:.1} µs = {:.1} %",
         c.busy_us,
         c.load() * 100.0
     )

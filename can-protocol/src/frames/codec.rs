@@ -23,7 +23,7 @@ pub(super) struct Writer<'f> {
     report: EncodeReport,
 }
 
-/// The longest frame of the table (24 bytes): [`RawFrame::reset`] clears this many bytes with a
+/// The longest frame of the table (computed from it below): [`RawFrame::reset`] clears this many bytes with a
 /// fixed-size store, and more only if the frame it reuses was longer.
 pub(super) const WRITER_LEN: usize = {
     let mut n = 0;
