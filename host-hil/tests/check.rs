@@ -38,7 +38,8 @@ fn edit_metrics(dir: &Path, f: impl FnOnce(&mut serde_json::Map<String, serde_js
 
 fn line<'a>(out: &'a str, name: &str) -> &'a str {
     out.lines()
-        .find(|l| l.split_whitespace().nth(1) == Some(name))
+        // A threshold's line names it for people and, in parentheses, as metrics.json does.
+        .find(|l| l.split_whitespace().nth(1) == Some(name) || l.contains(&format!(" ({name}) ")))
         .unwrap_or_else(|| panic!("no line for {name} in:\n{out}"))
 }
 

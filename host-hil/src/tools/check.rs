@@ -100,17 +100,23 @@ fn read_json(path: &Path) -> Result<serde_json::Value> {
     serde_json::from_str(&text).with_context(|| format!("invalid JSON in {}", path.display()))
 }
 
-fn op(bound: Bound) -> &'static str {
-    bound.symbol()
-}
-
 fn threshold_criterion(t: &Threshold, m: &Metrics) -> Criterion {
     let v = (t.get)(m);
     Criterion {
-        name: t.metric.to_string(),
+        name: threshold_name(t),
         pass: Some(t.passes_value(v)),
-        detail: format!("{v:.4e} (needs {} {})", op(t.bound), t.limit),
+        detail: format!(
+            "{} (needs {})",
+            crate::run::display::with_unit(v, t.unit),
+            t.describe_limit()
+        ),
     }
+}
+
+/// A threshold's line name: for people, then as in metrics.json ("max position error
+/// (pos_err_max_m)").
+fn threshold_name(t: &Threshold) -> String {
+    format!("{} ({})", t.label, t.metric)
 }
 
 /// The data fields of the TorqueCmd frames of a candump log, in order.
@@ -168,7 +174,7 @@ pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
             criteria.push(threshold_criterion(t, &m));
         } else {
             criteria.push(Criterion {
-                name: t.metric.to_string(),
+                name: threshold_name(t),
                 pass: None,
                 detail: format!(
                     "settled window t ≥ {} s is {window_s:.1} s, shorter than {MIN_SETTLED_WINDOW_S} s",
@@ -179,9 +185,16 @@ pub fn check_run(dir: &Path, opt: &Options) -> Result<Report> {
     }
     let r = m.constraint_residual_max_m;
     criteria.push(Criterion {
-        name: "constraint_residual_max_m".into(),
+        name: "constraint residual (constraint_residual_max_m)".into(),
         pass: Some(r <= CONSTRAINT_RESIDUAL_MAX_M),
-        detail: format!("{r:.4e} (needs ≤ {CONSTRAINT_RESIDUAL_MAX_M:e})"),
+        detail: format!(
+            "{} m (needs ≤ {CONSTRAINT_RESIDUAL_MAX_M:e} m)",
+            if r == 0.0 {
+                "0".to_string()
+            } else {
+                format!("{r:.2e}")
+            }
+        ),
     });
 
     if opt.clean {
