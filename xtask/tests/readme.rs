@@ -31,33 +31,46 @@ fn vcan_doc_real_time_table_is_the_generated_one() {
 /// measurement typed into README by hand goes stale; this test catches it.
 #[test]
 fn readme_prose_has_no_hand_written_figures() {
-    // (token, where the fact lives)
-    const ALLOWED: [(&str, &str); 19] = [
+    // (token, the token that must follow it: its unit or noun, where the fact lives). A
+    // number is allowed only with what it counts, so "20 s" (the run) passes and "20 µs" does
+    // not.
+    const ALLOWED: [(&str, &str, &str); 20] = [
         (
             "0.3–0.5",
+            "N·m",
             "plant.disturbance.amp_nm of the default scenario",
         ),
-        ("1", "1 ms: the control period (plant.dt_s)"),
-        ("14", "the plant's 14 states (host-hil/src/sim/plant.rs)"),
+        ("1", "ms,", "1 ms: the control period (plant.dt_s)"),
+        (
+            "14",
+            "states,",
+            "the plant's 14 states (host-hil/src/sim/plant.rs)",
+        ),
         (
             "15",
+            "%",
             "15 %: the nominal model's mass error (ControllerConfig::default)",
         ),
-        ("2-link", "the arms (docs/derivation.md §1)"),
-        ("20", "20 s: Scenario::default().duration_s"),
-        ("200", "200 draws: campaign::DEFAULT_DRAWS"),
-        ("5", "t ≥ 5 s: Scenario::default().settle_s"),
-        ("Cortex-M4F", "a name"),
-        ("E2E,", "a name"),
-        ("RK4,", "a name"),
-        ("STM32G474,", "a name"),
-        ("can0", "a name"),
-        ("can0,", "a name"),
-        ("f32", "a type"),
-        ("f32,", "a type"),
-        ("f32/f64", "types"),
-        ("vcan0", "a name"),
-        ("vcan0,", "a name"),
+        (
+            "2-link",
+            "flexible-joint",
+            "the arms (docs/derivation.md §1)",
+        ),
+        ("20", "s", "20 s: Scenario::default().duration_s"),
+        ("20", "s)", "20 s: Scenario::default().duration_s"),
+        ("200", "times", "200 draws: campaign::DEFAULT_DRAWS"),
+        ("5", "s", "t ≥ 5 s: Scenario::default().settle_s"),
+        ("Cortex-M4F", "*", "a name"),
+        ("E2E,", "*", "a name"),
+        ("RK4,", "*", "a name"),
+        ("STM32G474,", "*", "a name"),
+        ("can0", "*", "a name"),
+        ("can0,", "*", "a name"),
+        ("f32", "*", "a type"),
+        ("f32,", "*", "a type"),
+        ("f32/f64", "*", "types"),
+        ("vcan0", "*", "a name"),
+        ("vcan0,", "*", "a name"),
     ];
     let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
     let text = std::fs::read_to_string(root.join("README.md")).unwrap();
@@ -89,10 +102,22 @@ fn readme_prose_has_no_hand_written_figures() {
         }
         prose.push('\n');
     }
-    let bad: Vec<&str> = prose
-        .split(|c: char| c.is_whitespace() || c == '|' || c == '(' || c == ')')
-        .filter(|t| t.chars().any(|c| c.is_ascii_digit()))
-        .filter(|t| !ALLOWED.iter().any(|(a, _)| a == t))
+    let tokens: Vec<&str> = prose
+        .split(|c: char| c.is_whitespace() || c == '|' || c == '(')
+        .filter(|t| !t.is_empty())
+        .collect();
+    let bad: Vec<String> = tokens
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.chars().any(|c| c.is_ascii_digit()))
+        .filter(|&(i, t)| {
+            let next = tokens.get(i + 1).copied().unwrap_or("");
+            let bare = t.trim_end_matches(')');
+            !ALLOWED
+                .iter()
+                .any(|&(a, n, _)| (a == *t || a == bare) && (n == "*" || n == next))
+        })
+        .map(|(i, t)| format!("{t} {}", tokens.get(i + 1).copied().unwrap_or("")))
         .collect();
     assert!(
         bad.is_empty(),
