@@ -174,7 +174,7 @@ pub fn effort_bounds(u_max_nm: f64) -> [Threshold; 3] {
 /// this fraction of the reference window's.
 pub const SOAK_DRIFT_MAX: f64 = 0.10;
 
-/// The contact force the lower bound on λ is measured against in [`Threshold::ratio`], N
+/// The contact force the lower bound on λ is measured against in [`Threshold::ratio_value`], N
 /// (the scenario's λ_d).
 pub const LAMBDA_REF_N: f64 = 10.0;
 

@@ -8,7 +8,7 @@
 //! the process stops. The result files are written atomically ([`write_atomic`]): after any
 //! failure a `metrics.json`, `config.json` or `summary.json` is whole or absent, never empty
 //! or cut. One run owns a folder at a time ([`lock_dir`]), and a run that would not fit on
-//! its disk does not start ([`check_space`]).
+//! its disk does not start ([`crate::run::diskspace::check`]).
 
 use crate::run::session::{RunResult, Scenario, SessionError, TraceRow, TRACE_HEADER};
 use anyhow::{Context, Result};
