@@ -108,7 +108,7 @@ pub struct Status {
     /// spare in the 20-byte frame, so the frame length and the bus load are unchanged.
     pub supervisor_trips: u8,
     /// The firmware's measured control-step cost over its last report window; `None` (all
-    /// three signals [`STEP_COST_NOT_AVAILABLE`]) when the sender measures none.
+    /// three signals [`STEP_COST_NOT_AVAILABLE`](super::STEP_COST_NOT_AVAILABLE)) when the sender measures none.
     pub step_cost: Option<StepCost>,
 }
 
