@@ -335,6 +335,30 @@ fn run_figure(
     root.fill(&WHITE)?;
     let areas = root.split_evenly((rows, cols));
     let settled_title = |what: &str| format!("{what}, settled window t ≥ {} s", f.settle_s);
+    // A quantity over the whole run (left) beside its zoom on the settled window (right).
+    let whole_and_settled = |pair: &[DrawingArea<SVGBackend, plotters::coord::Shift>],
+                             title: &str,
+                             zoom_title: &str,
+                             y_label: &str,
+                             lines: &dyn Fn(&[TraceRow]) -> Vec<Line>|
+     -> Res {
+        panel_lines(
+            &pair[0],
+            title,
+            "t [s]",
+            y_label,
+            Some(whole),
+            &lines(trace),
+        )?;
+        panel_lines(
+            &pair[1],
+            zoom_title,
+            "t [s]",
+            y_label,
+            Some(window),
+            &lines(set),
+        )
+    };
     match file {
         "fig_tracking.svg" => {
             panel_lines(
@@ -363,93 +387,56 @@ fn run_figure(
         "fig_tracking_error.svg" => {
             let e = |r: &TraceRow| (r.o.x_m[0] - r.x1d_m) * 1e3;
             let ed = |r: &TraceRow| (r.o.x1d_m_s - r.x1d_dot_m_s) * 1e3;
-            panel_lines(
-                &areas[0],
+            whole_and_settled(
+                &areas[0..2],
                 &format!("Position error e = x1 − x1d ({tag})"),
-                "t [s]",
-                "e [mm]",
-                Some(whole),
-                &[Line::data("e", C1, pts(trace, e))],
-            )?;
-            panel_lines(
-                &areas[1],
                 &format!(
                     "{}: max |e| {}, RMS {}",
                     settled_title("e"),
                     quote(m.pos_err_max_m, MM),
                     quote(m.pos_err_rms_m, MM)
                 ),
-                "t [s]",
                 "e [mm]",
-                Some(window),
-                &[Line::data("e", C1, pts(set, e))],
+                &|rows| vec![Line::data("e", C1, pts(rows, e))],
             )?;
-            panel_lines(
-                &areas[2],
+            whole_and_settled(
+                &areas[2..4],
                 &format!("Velocity error ė ({tag})"),
-                "t [s]",
-                "ė [mm/s]",
-                Some(whole),
-                &[Line::data("ė", C1, pts(trace, ed))],
-            )?;
-            panel_lines(
-                &areas[3],
                 &settled_title("ė"),
-                "t [s]",
                 "ė [mm/s]",
-                Some(window),
-                &[Line::data("ė", C1, pts(set, ed))],
+                &|rows| vec![Line::data("ė", C1, pts(rows, ed))],
             )?;
         }
         "fig_contact_force_error.svg" => {
             let el = |r: &TraceRow| r.o.lambda_n - f.lambda_d_n;
-            panel_lines(
-                &areas[0],
+            whole_and_settled(
+                &areas[0..2],
                 &format!("Contact-force error λ − λd ({tag})"),
-                "t [s]",
-                "e_λ [N]",
-                Some(whole),
-                &[Line::data("e_λ", C1, pts(trace, el))],
-            )?;
-            panel_lines(
-                &areas[1],
                 &format!(
                     "{}: max {}, RMS {}",
                     settled_title("e_λ"),
                     quote(m.contact_force_err_max_n, N),
                     quote(m.contact_force_err_rms_n, N)
                 ),
-                "t [s]",
                 "e_λ [N]",
-                Some(window),
-                &[Line::data("e_λ", C1, pts(set, el))],
+                &|rows| vec![Line::data("e_λ", C1, pts(rows, el))],
             )?;
         }
         "fig_internal_force_error.svg" => {
             for arm in 0..2 {
                 let (jx, jy) = (2 * arm, 2 * arm + 1);
                 let fid = f.fid_n;
-                let lines = |rows: &[TraceRow]| {
-                    [
-                        Line::data("x", C1, pts(rows, move |r| r.fi_n[jx] - fid[jx])),
-                        Line::data("y", C2, pts(rows, move |r| r.fi_n[jy] - fid[jy])),
-                    ]
-                };
-                panel_lines(
-                    &areas[2 * arm],
+                whole_and_settled(
+                    &areas[2 * arm..2 * arm + 2],
                     &format!("Internal-force error F_I − F_Id, arm {} ({tag})", arm + 1),
-                    "t [s]",
-                    "e_FI [N]",
-                    Some(whole),
-                    &lines(trace),
-                )?;
-                panel_lines(
-                    &areas[2 * arm + 1],
                     &format!("arm {}, settled window t ≥ {} s", arm + 1, f.settle_s),
-                    "t [s]",
                     "e_FI [N]",
-                    Some(window),
-                    &lines(set),
+                    &|rows| {
+                        vec![
+                            Line::data("x", C1, pts(rows, move |r| r.fi_n[jx] - fid[jx])),
+                            Line::data("y", C2, pts(rows, move |r| r.fi_n[jy] - fid[jy])),
+                        ]
+                    },
                 )?;
             }
         }
@@ -461,6 +448,7 @@ fn run_figure(
                 "u3 (arm 2, j1)",
                 "u4 (arm 2, j2)",
             ];
+            let peak_label = format!("±{} u_max (bound)", crate::run::acceptance::U_PEAK_FRAC);
             let u_lines = |rows: &[TraceRow], span: (f64, f64)| {
                 let mut v: Vec<Line> = (0..4)
                     .map(|j| Line::data(names[j], colors[j], pts(rows, move |r| r.reply.u_nm[j])))
@@ -468,7 +456,7 @@ fn run_figure(
                 let peak = crate::run::acceptance::U_PEAK_FRAC * f.u_max_nm;
                 for (label, y, c) in [
                     ("±u_max (limit)", f.u_max_nm, GREY_C),
-                    ("±0.9 u_max (bound)", peak, PURPLE_C),
+                    (peak_label.as_str(), peak, PURPLE_C),
                 ] {
                     v.push(Line::level(label, c, y, span));
                     v.push(Line::level("", c, -y, span));
