@@ -776,15 +776,17 @@ fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("{e}"))?
         {
             model.on_frame(t0.elapsed().as_micros() as u64, &f);
-            model.socket_dropped = bus.dropped().unwrap_or(0);
         }
         if Instant::now() >= next {
+            // The socket's drop count once per screen, not a system call per frame.
+            model.socket_dropped = bus.dropped().unwrap_or(0);
             // Drawn as the terminal view would be (its cost included), and dropped.
             screen_text(&model, false);
             redraws += 1;
             next += period;
         }
     }
+    model.socket_dropped = bus.dropped().unwrap_or(0);
     let screen = screen_text(&model, false);
     if let Some(p) = &a.screen {
         std::fs::write(p, &screen).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
@@ -867,10 +869,11 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
                     .map_err(|e| anyhow::anyhow!("{e}"))?
                 {
                     model.on_frame(t0.elapsed().as_micros() as u64, &f);
-                    model.socket_dropped = bus.dropped().unwrap_or(0);
                 }
             }
             next += period;
+            // The socket's drop count once per screen, not a system call per frame.
+            model.socket_dropped = bus.dropped().unwrap_or(0);
             if !paused {
                 term.draw(|f| draw(f, &model, paused))?;
             }
