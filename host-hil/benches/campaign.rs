@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use host_hil::campaign::campaign_transport;
-use host_hil::session::Scenario;
-use host_hil::transport::{run_session, run_session_metrics};
+use host_hil::link::transport::{run_session, run_session_metrics};
+use host_hil::run::session::Scenario;
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {

@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ctrl_core::Controller;
-use host_hil::plant::Plant;
-use host_hil::session::{measurement, run, Direct, Scenario};
+use host_hil::run::session::{measurement, run, Direct, Scenario};
+use host_hil::sim::plant::Plant;
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {

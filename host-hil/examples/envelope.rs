@@ -15,8 +15,8 @@
 
 use ctrl_core::{Controller, ControllerConfig};
 use ctrl_node::supervisor::{Sample, Supervisor, SupervisorConfig};
-use host_hil::plant::{PlantConfig, PlantOutputs};
-use host_hil::session::{self, Endpoint, Reply, Scenario, SessionError};
+use host_hil::run::session::{self, Endpoint, Reply, Scenario, SessionError};
+use host_hil::sim::plant::{PlantConfig, PlantOutputs};
 
 /// The controller called directly, the supervised signals recorded.
 struct Watch {

@@ -19,9 +19,9 @@
 
 use anyhow::Result;
 use host_hil::campaign::{spread::Spread, Campaign, Record};
-use host_hil::sensors::{SensorConfig, Velocity};
-use host_hil::session::{Metrics, Scenario};
-use host_hil::transport::{run_session, Transport};
+use host_hil::link::transport::{run_session, Transport};
+use host_hil::run::session::{Metrics, Scenario};
+use host_hil::sim::sensors::{SensorConfig, Velocity};
 use plotters::prelude::*;
 use serde_json::json;
 

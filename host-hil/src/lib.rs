@@ -13,13 +13,3 @@ pub mod link;
 pub mod run;
 pub mod sim;
 pub mod tools;
-
-// Every module also at its path from before the folders (`host_hil::session`, ...).
-pub use bus::qemu;
-pub use campaign::soak;
-pub use link::{candump, histogram, inject, rt, sil, transport};
-pub use run::{
-    acceptance, case, diskspace, display, interrupt, output, plots, report, session, validate,
-};
-pub use sim::{plant, rng, sensors};
-pub use tools::{check, decode, frame_table, monitor, replay};

@@ -51,7 +51,7 @@ fn metrics(dir: &Path) -> serde_json::Value {
 
 /// The default scenario as a JSON value (what `config.json` of a default run holds).
 fn default_config() -> serde_json::Value {
-    serde_json::to_value(host_hil::session::Scenario::default()).unwrap()
+    serde_json::to_value(host_hil::run::session::Scenario::default()).unwrap()
 }
 
 /// A config file of the default scenario with a settled window from `settle_s`.

@@ -3,7 +3,7 @@
 //! spread files name the offending key; the torque-effort metrics match hand-computed values;
 //! a controller fault ends a campaign run as not completed.
 
-use host_hil::session::{EffortAcc, Scenario};
+use host_hil::run::session::{EffortAcc, Scenario};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
@@ -116,7 +116,7 @@ fn jobs_and_shards_do_not_change_a_byte_and_draw_reproduces_a_row() {
     let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert_eq!(s["on"]["runs"], 6);
     assert_eq!(s["draws"], 6);
-    for t in host_hil::acceptance::THRESHOLDS {
+    for t in host_hil::run::acceptance::THRESHOLDS {
         assert!(s["on"]["pass_rate_per_threshold"][t.metric].is_number());
     }
     assert!(j1.join("pass_rates.svg").exists() && j1.join("worst_ratio_on_vs_off.svg").exists());
@@ -213,7 +213,7 @@ fn sensors_are_deterministic_per_seed_and_draw_and_the_same_with_jobs_and_shards
     let b: Vec<f64> = (0..6).map(|d| bias(&d.to_string(), "on")).collect();
     assert!(b
         .iter()
-        .all(|x| x.abs() <= host_hil::sensors::PRESET_FORCE_BIAS_MAX_N));
+        .all(|x| x.abs() <= host_hil::sim::sensors::PRESET_FORCE_BIAS_MAX_N));
     assert!(b.windows(2).any(|w| w[0] != w[1]));
     assert_eq!(bias("2", "on"), bias("2", "off"));
     // The sensors change the runs: ideal sensors give other metrics for the same plants.
@@ -419,23 +419,23 @@ fn a_controller_fault_ends_a_campaign_run_as_not_completed() {
         settle_s: 0.2,
         ..Scenario::default()
     };
-    let tr = host_hil::transport::Transport {
+    let tr = host_hil::link::transport::Transport {
         lockstep_timeout_s: 0.02,
-        inject: host_hil::inject::Injection {
+        inject: host_hil::link::inject::Injection {
             seed: 3,
             sensors_stop_s: Some(0.5),
             ..Default::default()
         },
         ..host_hil::campaign::campaign_transport()
     };
-    let r = host_hil::transport::run_session_metrics(&scn, &tr, |_, _| {}).unwrap();
+    let r = host_hil::link::transport::run_session_metrics(&scn, &tr, |_, _| {}).unwrap();
     let m = &r.metrics;
     assert!(!m.completed);
     let cause = m.stop_cause.as_deref().unwrap();
     assert!(cause.contains("SensorTimeout"), "{cause}");
     let t = m.stop_time_s.unwrap();
     assert!(t > 0.5 && t < 0.6, "stopped at {t}");
-    assert!(!host_hil::acceptance::judge(m).pass);
+    assert!(!host_hil::run::acceptance::judge(m).pass);
     assert!(r.trace.is_empty(), "metrics-only keeps no rows");
     assert_eq!(host_hil::campaign::fault_number("SensorTimeout"), Some(1));
 }
@@ -450,10 +450,10 @@ fn metrics_only_over_the_inline_node_counts_the_same_frames_and_times_nothing() 
         ..Scenario::default()
     };
     let tr = host_hil::campaign::campaign_transport();
-    let full = host_hil::transport::run_session(&scn, &tr, None, |_, _| {}).unwrap();
-    let lean = host_hil::transport::run_session_metrics(&scn, &tr, |_, _| {}).unwrap();
+    let full = host_hil::link::transport::run_session(&scn, &tr, None, |_, _| {}).unwrap();
+    let lean = host_hil::link::transport::run_session_metrics(&scn, &tr, |_, _| {}).unwrap();
     assert!(full.metrics.completed && lean.metrics.completed);
-    let strip = |m: &host_hil::session::Metrics| {
+    let strip = |m: &host_hil::run::session::Metrics| {
         let mut v = serde_json::to_value(m).unwrap();
         v.as_object_mut().unwrap().remove("wall_time_s");
         v

@@ -3,7 +3,7 @@
 //! scenario may leave out (sensors, supervisor), a config without it loads as the default;
 //! a key without a default (the plant's) is an error that names it.
 
-use host_hil::session::Scenario;
+use host_hil::run::session::Scenario;
 use serde_json::Value;
 
 fn without(path: &[&str], key: &str) -> Value {

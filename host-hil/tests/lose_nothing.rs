@@ -338,12 +338,12 @@ fn a_run_that_would_not_fit_on_the_disk_does_not_start() {
     // The longest run the wire's cycle counter allows: about 2.5 TB of trace.csv and
     // frames.log, more than a test machine has free.
     let longest_s = "4e6";
-    let scn = host_hil::session::Scenario {
+    let scn = host_hil::run::session::Scenario {
         duration_s: 4e6,
         ..Default::default()
     };
-    let need = host_hil::diskspace::estimate_case(&scn, "inproc", true, true).total();
-    let free = host_hil::diskspace::available_bytes(&std::env::temp_dir()).unwrap();
+    let need = host_hil::run::diskspace::estimate_case(&scn, "inproc", true, true).total();
+    let free = host_hil::run::diskspace::available_bytes(&std::env::temp_dir()).unwrap();
     if need <= free {
         eprintln!("skipped: {free} bytes free, a {longest_s} s run fits ({need} bytes)");
         return;
@@ -433,12 +433,12 @@ fn the_estimate_of_what_a_run_writes_holds_for_todays_build() {
         s(&dir),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let scn = host_hil::session::Scenario {
+    let scn = host_hil::run::session::Scenario {
         duration_s: 5.0,
         settle_s: 1.0,
         ..Default::default()
     };
-    let e = host_hil::diskspace::estimate_case(&scn, "inproc", true, true);
+    let e = host_hil::run::diskspace::estimate_case(&scn, "inproc", true, true);
     for (file, est) in [("trace.csv", e.trace_bytes), ("frames.log", e.frames_bytes)] {
         let got = size(&case.join(file)) as f64;
         let rel = (est as f64 - got).abs() / got;
@@ -454,7 +454,7 @@ fn the_estimate_of_what_a_run_writes_holds_for_todays_build() {
 
 /// A short base scenario (10 s, settled from 2 s) for the campaign tests.
 fn base_config(dir: &Path) -> PathBuf {
-    let scn = host_hil::session::Scenario {
+    let scn = host_hil::run::session::Scenario {
         duration_s: 10.0,
         settle_s: 2.0,
         ..Default::default()
@@ -645,7 +645,7 @@ fn a_start_the_sensors_cannot_report_is_a_plant_error() {
     // its frame: the controller rejects every such frame and would never answer.
     let dir = tmp("lm0");
     std::fs::create_dir_all(&dir).unwrap();
-    let mut v = serde_json::to_value(host_hil::session::Scenario::default()).unwrap();
+    let mut v = serde_json::to_value(host_hil::run::session::Scenario::default()).unwrap();
     v["plant"]["object"]["l_m"] = serde_json::json!(0.0);
     let cfg = dir.join("lm0.json");
     std::fs::write(&cfg, v.to_string()).unwrap();

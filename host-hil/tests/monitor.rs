@@ -1,13 +1,13 @@
 //! The monitor's view of a recorded session, drawn headless on ratatui's TestBackend: node
 //! state, rejects by reason, deadline misses, latency and the plot titles, from the frames.
 
-use host_hil::candump;
-use host_hil::monitor::Model;
+use host_hil::link::candump;
+use host_hil::tools::monitor::Model;
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
 
 fn screen(m: &Model) -> String {
-    host_hil::monitor::screen_text(m, false)
+    host_hil::tools::monitor::screen_text(m, false)
 }
 
 #[test]
@@ -32,7 +32,7 @@ fn a_recorded_session_shows_state_counters_and_plots() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (rec, _) = candump::read(&d.join("compensation_on/frames.log")).unwrap();
     std::fs::remove_dir_all(&d).ok();
-    let scn = host_hil::session::Scenario::default();
+    let scn = host_hil::run::session::Scenario::default();
     let mut m = Model::new(scn.controller.trajectory);
     // Stop before the final Stop command: the node is Running.
     // Cut right after a TorqueCmd, so no cycle is pending at the cut.
@@ -107,20 +107,24 @@ fn a_recorded_session_shows_state_counters_and_plots() {
 /// in order, from the first poll; returns the run folder's files and the view's end.
 fn session_with_view(
     dir: &std::path::Path,
-    keys: Vec<host_hil::monitor::Key>,
-) -> (String, host_hil::monitor::Model, host_hil::monitor::LiveEnd) {
+    keys: Vec<host_hil::tools::monitor::Key>,
+) -> (
+    String,
+    host_hil::tools::monitor::Model,
+    host_hil::tools::monitor::LiveEnd,
+) {
     let scn = short_scenario();
     let mut keys = keys.into_iter();
     let term = Terminal::new(TestBackend::new(120, 40)).unwrap();
-    let (tap, h) = host_hil::monitor::start(
+    let (tap, h) = host_hil::tools::monitor::start(
         term,
         move || Ok(keys.next()),
-        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        host_hil::tools::monitor::DEFAULT_REDRAW_HZ,
         scn.controller.trajectory,
         false,
         || {},
     );
-    let tr = host_hil::transport::Transport {
+    let tr = host_hil::link::transport::Transport {
         monitor: Some(tap),
         ..Default::default()
     };
@@ -129,23 +133,23 @@ fn session_with_view(
     run_into(&scn, dir, &tr);
     drop(tr);
     let (term, model, end) = h.join().unwrap();
-    let s = host_hil::monitor::buffer_text(term.backend().buffer());
+    let s = host_hil::tools::monitor::buffer_text(term.backend().buffer());
     (s, model, end.unwrap())
 }
 
 /// One case of `scn` into the folder `dir`, as `hil run` writes it.
 fn run_into(
-    scn: &host_hil::session::Scenario,
+    scn: &host_hil::run::session::Scenario,
     dir: &std::path::Path,
-    tr: &host_hil::transport::Transport,
+    tr: &host_hil::link::transport::Transport,
 ) {
-    host_hil::output::prepare_dir(dir).unwrap();
-    let lock = host_hil::output::lock_dir(dir).unwrap();
-    host_hil::case::run_case(scn, &lock, tr, |_, _| {}).unwrap();
+    host_hil::run::output::prepare_dir(dir).unwrap();
+    let lock = host_hil::run::output::lock_dir(dir).unwrap();
+    host_hil::run::case::run_case(scn, &lock, tr, |_, _| {}).unwrap();
 }
 
-fn short_scenario() -> host_hil::session::Scenario {
-    host_hil::session::Scenario {
+fn short_scenario() -> host_hil::run::session::Scenario {
+    host_hil::run::session::Scenario {
         duration_s: 0.5,
         settle_s: 0.0,
         compensation: true,
@@ -176,10 +180,10 @@ const WALL_CLOCK_KEYS: [&str; 2] = ["wall_time_s", "latency_"];
 
 #[test]
 fn a_live_view_sees_every_frame_and_changes_no_result() {
-    use host_hil::monitor::{Key, LiveEnd};
+    use host_hil::tools::monitor::{Key, LiveEnd};
     let base = std::env::temp_dir().join(format!("hil-monitor-live-{}", std::process::id()));
     let (plain, viewed) = (base.join("plain"), base.join("viewed"));
-    let tr = host_hil::transport::Transport::default();
+    let tr = host_hil::link::transport::Transport::default();
     run_into(&short_scenario(), &plain, &tr);
     let (s, m, end) = session_with_view(&viewed, vec![Key::Pause]);
     assert_eq!(end, LiveEnd::SessionEnded);
@@ -206,7 +210,7 @@ fn a_live_view_sees_every_frame_and_changes_no_result() {
 #[test]
 fn the_views_keys_send_commands_into_the_session_and_q_leaves_it_running() {
     use can_protocol::CommandKind::{FaultReset, Start, Stop};
-    use host_hil::monitor::{Key, LiveEnd};
+    use host_hil::tools::monitor::{Key, LiveEnd};
     let base = std::env::temp_dir().join(format!("hil-monitor-keys-{}", std::process::id()));
     let d = base.join("keys");
     let keys = vec![
@@ -275,13 +279,24 @@ fn a_headless_monitor_checks_its_arguments() {
     assert!(!ok && err.contains("--headless-s"), "{err}");
 }
 
-/// The view of a recorded 0.5 s session, as `hil run --monitor` feeds it (a lockstep case).
-fn recorded_model() -> Model {
-    let d = std::env::temp_dir().join(format!("hil-monitor-rec-{}", std::process::id()));
-    let scn = short_scenario();
-    run_into(&scn, &d, &host_hil::transport::Transport::default());
+/// The frames of a recorded 0.5 s session (a lockstep case); `tag` keeps the folders of
+/// tests that run at once apart.
+fn recording(tag: &str) -> Vec<candump::Logged> {
+    let d = std::env::temp_dir().join(format!("hil-monitor-{tag}-{}", std::process::id()));
+    run_into(
+        &short_scenario(),
+        &d,
+        &host_hil::link::transport::Transport::default(),
+    );
     let (rec, _) = candump::read(&d.join("frames.log")).unwrap();
     std::fs::remove_dir_all(&d).ok();
+    rec
+}
+
+/// The view of a recorded 0.5 s session, as `hil run --monitor` feeds it (a lockstep case).
+fn recorded_model() -> Model {
+    let scn = short_scenario();
+    let rec = recording("rec");
     let mut m = Model::new(scn.controller.trajectory);
     m.case = Some("compensation on".into());
     m.duration_s = Some(0.5);
@@ -292,17 +307,74 @@ fn recorded_model() -> Model {
     m
 }
 
-fn draw_at(m: &Model, st: &host_hil::monitor::ViewStatus, w: u16, h: u16) -> String {
+/// Frames the monitor's own socket dropped (a gap it is told of, as the kernel marks it) are
+/// not taken for sequence errors, also over more than 128 cycles (where the sensor parts'
+/// cycle tags no longer place them); the same gap untold is rejected, and a damaged frame
+/// after the gap's next CycleStart is rejected as ever.
+#[test]
+fn a_gap_of_the_monitors_own_is_not_a_reject_but_an_error_after_it_still_is() {
+    let rec = recording("gap");
+    let trajectory = short_scenario().controller.trajectory;
+    let cycle_starts: Vec<usize> = (0..rec.len())
+        .filter(|&i| rec[i].frame.id() == can_protocol::FrameKind::CycleStart.id())
+        .collect();
+    // From the middle of cycle 100 to the middle of cycle 300: 200 cycles of frames lost.
+    let (from, to) = (cycle_starts[100] + 2, cycle_starts[300] + 2);
+    let after = cycle_starts[301];
+    let feed = |announce: bool| {
+        let mut m = Model::new(trajectory);
+        for (i, l) in rec.iter().enumerate() {
+            if (from..to).contains(&i) {
+                continue;
+            }
+            if announce && i == to {
+                m.gap((to - from) as u64);
+            }
+            m.on_frame(l.t_us, &l.frame);
+            if i == after + 1 {
+                // The frame again: a repeat on the bus, after the gap's next CycleStart.
+                m.on_frame(l.t_us, &l.frame);
+            }
+        }
+        m
+    };
+    let told = feed(true);
+    assert_eq!(told.socket_dropped, (to - from) as u64);
+    assert_eq!(told.frames, (rec.len() - (to - from) + 1) as u64);
+    assert_eq!(
+        told.rejects.values().sum::<u64>(),
+        1,
+        "only the repeat: {:?}",
+        told.rejects
+    );
+    assert_eq!(told.rejects.get("repeated"), Some(&1), "{:?}", told.rejects);
+    // What the gap cut off before the next CycleStart is counted apart.
+    assert!(
+        told.unjudged_after_gap < 10,
+        "{} unjudged",
+        told.unjudged_after_gap
+    );
+    assert_eq!(told.deadline_misses, 0);
+    assert!(screen(&told).contains(&format!("missed here (receive buffer full): {}", to - from)));
+    let untold = feed(false);
+    assert!(
+        untold.rejects.values().sum::<u64>() > 1,
+        "an unannounced gap must show: {:?}",
+        untold.rejects
+    );
+}
+
+fn draw_at(m: &Model, st: &host_hil::tools::monitor::ViewStatus, w: u16, h: u16) -> String {
     let mut term = Terminal::new(TestBackend::new(w, h)).unwrap();
-    term.draw(|f| host_hil::monitor::draw_view(f, m, st))
+    term.draw(|f| host_hil::tools::monitor::draw_view(f, m, st))
         .unwrap();
-    host_hil::monitor::buffer_text(term.backend().buffer())
+    host_hil::tools::monitor::buffer_text(term.backend().buffer())
 }
 
 #[test]
 fn at_80_by_24_every_panel_keeps_its_legend_time_axis_and_the_keys() {
     let m = recorded_model();
-    let st = host_hil::monitor::ViewStatus {
+    let st = host_hil::tools::monitor::ViewStatus {
         pace: Some(1.0),
         ..Default::default()
     };
@@ -327,7 +399,7 @@ fn at_80_by_24_every_panel_keeps_its_legend_time_axis_and_the_keys() {
     // keep the rest.
     assert!(s.lines().nth(5).unwrap().starts_with('└'), "{s}");
     // The end: the outcome of each case and how to close the view, instead of the keys.
-    let st = host_hil::monitor::ViewStatus {
+    let st = host_hil::tools::monitor::ViewStatus {
         ended: Some(vec![
             "compensation on: completed, max position error 0.17 mm ✓".into(),
         ]),
@@ -344,26 +416,26 @@ fn at_80_by_24_every_panel_keeps_its_legend_time_axis_and_the_keys() {
 /// `short_scenario` into `dir`, which then ends.
 fn held_view(
     dir: &std::path::Path,
-    keys: std::sync::mpsc::Receiver<host_hil::monitor::Key>,
-) -> std::thread::JoinHandle<host_hil::monitor::LiveResult<TestBackend>> {
+    keys: std::sync::mpsc::Receiver<host_hil::tools::monitor::Key>,
+) -> std::thread::JoinHandle<host_hil::tools::monitor::LiveResult<TestBackend>> {
     let scn = short_scenario();
     let term = Terminal::new(TestBackend::new(100, 30)).unwrap();
-    let (tap, h) = host_hil::monitor::start(
+    let (tap, h) = host_hil::tools::monitor::start(
         term,
         move || Ok(keys.try_recv().ok()),
-        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        host_hil::tools::monitor::DEFAULT_REDRAW_HZ,
         scn.controller.trajectory,
         true,
         || {},
     );
     let events = tap.frames.clone();
-    let tr = host_hil::transport::Transport {
+    let tr = host_hil::link::transport::Transport {
         monitor: Some(tap),
         ..Default::default()
     };
     events
         .send(host_hil::link::TapBatch {
-            event: Some(host_hil::monitor::Event::Case {
+            event: Some(host_hil::tools::monitor::Event::Case {
                 name: "compensation on".into(),
                 duration_s: scn.duration_s,
                 pace: None,
@@ -375,7 +447,7 @@ fn held_view(
     run_into(&scn, dir, &tr);
     events
         .send(host_hil::link::TapBatch {
-            event: Some(host_hil::monitor::Event::CaseEnd(
+            event: Some(host_hil::tools::monitor::Event::CaseEnd(
                 "compensation on: completed".into(),
             )),
             ..Default::default()
@@ -387,7 +459,7 @@ fn held_view(
 
 #[test]
 fn the_view_stays_open_at_the_end_until_q_and_ctrl_c_closes_it_at_once() {
-    use host_hil::monitor::{Key, LiveEnd};
+    use host_hil::tools::monitor::{Key, LiveEnd};
     let base = std::env::temp_dir().join(format!("hil-monitor-hold-{}", std::process::id()));
     let (tx, rx) = std::sync::mpsc::channel();
     let h = held_view(&base.join("held"), rx);
@@ -400,7 +472,7 @@ fn the_view_stays_open_at_the_end_until_q_and_ctrl_c_closes_it_at_once() {
     tx.send(Key::Quit).unwrap();
     let (term, m, end) = h.join().unwrap();
     assert_eq!(end.unwrap(), LiveEnd::SessionEnded);
-    let s = host_hil::monitor::buffer_text(term.backend().buffer());
+    let s = host_hil::tools::monitor::buffer_text(term.backend().buffer());
     assert!(s.contains("compensation on: completed"), "{s}");
     assert!(s.contains("the run is over"), "{s}");
     assert!(s.contains("latency n/a (lockstep)"), "{s}");
@@ -420,9 +492,13 @@ fn a_paced_run_takes_at_least_its_simulated_time_and_changes_no_result() {
     let base = std::env::temp_dir().join(format!("hil-monitor-pace-{}", std::process::id()));
     let (fast, paced) = (base.join("fast"), base.join("paced"));
     let scn = short_scenario();
-    run_into(&scn, &fast, &host_hil::transport::Transport::default());
-    let tr = host_hil::transport::Transport {
-        pace: host_hil::transport::Pace::new(1.0),
+    run_into(
+        &scn,
+        &fast,
+        &host_hil::link::transport::Transport::default(),
+    );
+    let tr = host_hil::link::transport::Transport {
+        pace: host_hil::link::transport::Pace::new(1.0),
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
@@ -438,4 +514,42 @@ fn a_paced_run_takes_at_least_its_simulated_time_and_changes_no_result() {
         metrics_without_wall_clock(&paced)
     );
     std::fs::remove_dir_all(&base).ok();
+}
+
+/// The panels draw a series cut to its lowest and highest point per slice of time: every
+/// extreme stays, in time order, and at most two points a slice are left.
+#[test]
+fn a_decimated_series_keeps_its_extremes_in_time_order() {
+    let mut s = host_hil::tools::monitor::Series::default();
+    // 5 s at 1 kHz: a sine with a one-sample spike up at 2.0005 s and one down at 3.0005 s.
+    for i in 0..5000 {
+        let t = f64::from(i) * 1e-3;
+        let v = match i {
+            2000 => 9.0,
+            3000 => -9.0,
+            _ => (t * 7.0).sin(),
+        };
+        s.0.push_back((t, v));
+    }
+    let t = 4.999;
+    let d = host_hil::tools::monitor::decimated(&s, t, 200);
+    assert!(d.len() <= 400 && d.len() >= 200, "{}", d.len());
+    assert!(d.windows(2).all(|w| w[0].0 < w[1].0), "not in time order");
+    assert!(d.contains(&(2.0, 9.0)) && d.contains(&(3.0, -9.0)));
+    // In every slice, its range is the range of the points there.
+    let width = host_hil::tools::monitor::WINDOW_S / 200.0;
+    for k in 0..200 {
+        let inside = |p: &&(f64, f64)| ((p.0 / width).floor() as usize) == k;
+        let range = |it: Vec<&(f64, f64)>| {
+            it.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p.1), hi.max(p.1))
+                })
+        };
+        assert_eq!(
+            range(d.iter().filter(inside).collect()),
+            range(s.0.iter().filter(inside).collect()),
+            "slice {k}"
+        );
+    }
 }

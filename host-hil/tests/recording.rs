@@ -5,9 +5,9 @@
 
 use can_protocol::{FrameKind, Message, RawFrame, Telemetry, DEFS};
 use host_hil::bus::inproc::InProcBus;
-use host_hil::candump::{self, Logged};
-use host_hil::replay::{compare, play, Pace};
-use host_hil::sil::{run_node, StopWhen};
+use host_hil::link::candump::{self, Logged};
+use host_hil::link::sil::{run_node, StopWhen};
+use host_hil::tools::replay::{compare, play, Pace};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::Duration;
@@ -313,9 +313,9 @@ fn replay_reproduces_the_run_and_names_the_first_difference() {
 
 /// Play the recording to a SIL node in its own thread over the in-process bus, as onto a CAN
 /// interface: the same TorqueCmd frames, lockstep or paced.
-fn play_to_thread_node(rec: &[Logged], pace: Pace) -> host_hil::replay::Comparison {
+fn play_to_thread_node(rec: &[Logged], pace: Pace) -> host_hil::tools::replay::Comparison {
     let (mut a, mut b) = InProcBus::pair();
-    let scn = host_hil::output::read_scenario(&run_dir().join("config.json")).unwrap();
+    let scn = host_hil::run::output::read_scenario(&run_dir().join("config.json")).unwrap();
     let stop = StopWhen::default();
     let flag = stop.flag.clone();
     let node = std::thread::spawn(move || {
@@ -326,7 +326,7 @@ fn play_to_thread_node(rec: &[Logged], pace: Pace) -> host_hil::replay::Comparis
                 supervisor: scn.supervisor,
                 ..Default::default()
             },
-            host_hil::transport::node_clock(host_hil::transport::TimingKind::Lockstep),
+            host_hil::link::transport::node_clock(host_hil::link::transport::TimingKind::Lockstep),
             &stop,
         )
         .unwrap()

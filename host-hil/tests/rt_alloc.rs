@@ -5,9 +5,9 @@
 //!
 //! Alone in its test binary: the allocator and the plant-cycle probe are process-wide.
 
-use host_hil::rt::probe;
-use host_hil::session::Scenario;
-use host_hil::transport::{run_session_with, TimingKind, Transport};
+use host_hil::link::rt::probe;
+use host_hil::link::transport::{run_session_with, TimingKind, Transport};
+use host_hil::run::session::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -75,7 +75,7 @@ fn the_steady_state_real_time_cycle_allocates_nothing() {
         timing: TimingKind::Realtime,
         // A host that may not use SCHED_FIFO runs the same loop; only the allocations count.
         watchdog_cycles: 1000,
-        monitor: Some(host_hil::transport::MonitorTap {
+        monitor: Some(host_hil::link::transport::MonitorTap {
             frames: frames_tx,
             commands: std::sync::Arc::new(std::sync::Mutex::new(cmd_rx)),
         }),

@@ -1,9 +1,9 @@
-//! The paper's scenario in closed loop: the acceptance thresholds (`host_hil::acceptance`) on
+//! The paper's scenario in closed loop: the acceptance thresholds (`host_hil::run::acceptance`) on
 //! the settled window hold with every signal quantised through the CAN frames, and the
 //! in-process session is deterministic.
 
-use host_hil::session::{run, Direct, Metrics, RunResult, Scenario};
-use host_hil::transport::{run_session, Transport};
+use host_hil::link::transport::{run_session, Transport};
+use host_hil::run::session::{run, Direct, Metrics, RunResult, Scenario};
 
 fn via_frames(compensation: bool) -> (RunResult, tempdir::Dir) {
     let scn = Scenario {
@@ -19,11 +19,11 @@ fn via_frames(compensation: bool) -> (RunResult, tempdir::Dir) {
 
 fn assert_thresholds(m: &Metrics) {
     assert_eq!(m.steps, 20_000);
-    // The acceptance thresholds, as defined once in host_hil::acceptance.
-    let failed = host_hil::acceptance::failures(m);
+    // The acceptance thresholds, as defined once in host_hil::run::acceptance.
+    let failed = host_hil::run::acceptance::failures(m);
     assert!(failed.is_empty(), "acceptance: {}", failed.join("; "));
     assert!(
-        m.constraint_residual_max_m <= host_hil::acceptance::CONSTRAINT_RESIDUAL_MAX_M,
+        m.constraint_residual_max_m <= host_hil::run::acceptance::CONSTRAINT_RESIDUAL_MAX_M,
         "constraint_residual_max_m {}",
         m.constraint_residual_max_m
     );

@@ -3,10 +3,10 @@
 //! reason, the watchdog timing in simulated time) are unit-tested in ctrl-node; these check
 //! what the HIL sees end to end.
 
-use host_hil::inject::Injection;
+use host_hil::link::inject::Injection;
+use host_hil::link::transport::{run_session, Transport};
 use host_hil::link::MissPolicy;
-use host_hil::session::{RunResult, Scenario};
-use host_hil::transport::{run_session, Transport};
+use host_hil::run::session::{RunResult, Scenario};
 
 fn session(inj: Injection, duration_s: f64, policy: MissPolicy) -> RunResult {
     let scn = Scenario {
@@ -51,8 +51,8 @@ fn rare_frame_faults_are_rejected_and_counted_and_the_loop_holds() {
     let misses = x["deadline_misses"].as_u64().unwrap();
     assert!(misses > 50 && misses < 1000, "deadline misses {misses}");
     // Holding the last torque over a missed cycle keeps the closed loop within its thresholds
-    // (the acceptance thresholds of host_hil::acceptance, all of them).
-    let failed = host_hil::acceptance::failures(&r.metrics);
+    // (the acceptance thresholds of host_hil::run::acceptance, all of them).
+    let failed = host_hil::run::acceptance::failures(&r.metrics);
     assert!(failed.is_empty(), "acceptance: {}", failed.join("; "));
 }
 

@@ -5,8 +5,8 @@
 //! Regenerate after an intended change with `UPDATE_GOLDEN=1 cargo test -p hil-tests --test
 //! golden`, and say in the commit why the trace moved.
 
-use host_hil::session::{RunResult, Scenario};
-use host_hil::transport::{run_session, Transport};
+use host_hil::link::transport::{run_session, Transport};
+use host_hil::run::session::{RunResult, Scenario};
 
 const PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/golden/trace_5s.csv");
 const HEADER: &str =

@@ -1,6 +1,6 @@
 //! Physics of the plant simulator: energy balance, constraint and grasp residuals.
 
-use host_hil::plant::{Disturbance, Plant, PlantConfig};
+use host_hil::sim::plant::{Disturbance, Plant, PlantConfig};
 
 fn ideal_transmission() -> PlantConfig {
     PlantConfig {

@@ -1,10 +1,10 @@
 //! The controller beyond the one default scenario: the exact-model case (the adaptive and
 //! robust terms must act against the disturbance on their own), torque a real drive accepts,
 //! and single parameters pushed to the edges of the campaign's spread. Thresholds are the
-//! acceptance thresholds of `host_hil::acceptance`, unchanged.
+//! acceptance thresholds of `host_hil::run::acceptance`, unchanged.
 
-use host_hil::session::{Direct, Metrics, Scenario};
-use host_hil::transport::{run_session, Transport};
+use host_hil::link::transport::{run_session, Transport};
+use host_hil::run::session::{Direct, Metrics, Scenario};
 
 fn run(scn: &Scenario) -> (Metrics, Option<String>) {
     let r = run_session(scn, &Transport::default(), None, |_, _| {}).expect("session runs");
@@ -20,7 +20,7 @@ fn with_comp(scn: Scenario, compensation: bool) -> Scenario {
 
 fn assert_passes(m: &Metrics, err: &Option<String>, what: &str) {
     assert!(err.is_none(), "{what}: stopped early: {err:?}");
-    let failed = host_hil::acceptance::failures(m);
+    let failed = host_hil::run::acceptance::failures(m);
     assert!(failed.is_empty(), "{what}: {}", failed.join("; "));
 }
 
@@ -57,7 +57,7 @@ fn adaptive_term_acts_against_the_disturbance_when_the_observer_is_off() {
     scn.controller.gains.dob_tau_s = 0.0;
     // The controller called directly, so the gains are read unquantised.
     let mut ep = Direct::new(scn.controller, true);
-    let r = host_hil::session::run(&scn, &mut ep, |_, _| {}).unwrap();
+    let r = host_hil::run::session::run(&scn, &mut ep, |_, _| {}).unwrap();
     let a0_max = r
         .trace
         .iter()
@@ -79,10 +79,10 @@ fn adaptive_term_acts_against_the_disturbance_when_the_observer_is_off() {
     );
 }
 
-/// The effort bounds of `host_hil::acceptance` on a compensated run: total variation, the
+/// The effort bounds of `host_hil::run::acceptance` on a compensated run: total variation, the
 /// largest one-cycle change and the peak of u.
 fn assert_effort(m: &Metrics, what: &str) {
-    use host_hil::acceptance::{DU_MAX_FRAC, U_PEAK_FRAC, U_TV_MAX_NM_PER_S};
+    use host_hil::run::acceptance::{DU_MAX_FRAC, U_PEAK_FRAC, U_TV_MAX_NM_PER_S};
     let u_max = f64::from(Scenario::default().controller.u_max_nm);
     assert_eq!(
         m.u_limited_frac, 0.0,
@@ -109,8 +109,8 @@ fn assert_effort(m: &Metrics, what: &str) {
 #[test]
 fn compensated_torque_is_smooth_and_off_its_limit_with_ideal_and_typical_sensors() {
     for (name, sensors) in [
-        ("ideal", host_hil::sensors::SensorConfig::IDEAL),
-        ("typical", host_hil::sensors::SensorConfig::TYPICAL),
+        ("ideal", host_hil::sim::sensors::SensorConfig::IDEAL),
+        ("typical", host_hil::sim::sensors::SensorConfig::TYPICAL),
     ] {
         let mut scn = with_comp(Scenario::default(), true);
         scn.plant.sensors = sensors;

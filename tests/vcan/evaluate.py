@@ -59,6 +59,13 @@ def find(flat, patterns):
     return None, None
 
 
+def fmt(x):
+    """A measured figure as people read it: three significant digits, or '-' when absent."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return "-"
+    return f"{x:.3g}" if abs(x) < 1000 else f"{x:.0f}"
+
+
 def load_json(path):
     try:
         return json.loads(Path(path).read_text())
@@ -223,14 +230,32 @@ def cmd_check(a):
                          "different (expected when the VM's CPU model differs: libm FMA vs SSE2 paths)")
 
     # The live view, headless, on the real-time run: its verdict is hil's exit code (frames seen,
-    # the controller heard, no frame rejected by the monitor).
+    # the controller heard, no frame the bus delivered rejected; frames its own socket dropped
+    # while it waited for the CPU are counted and shown, and judged in the gap check below).
     mon = load_json(run / "monitor.json")
-    mon_detail = (f"exit {session.get('monitor_rc')}; {mon.get('frames')} frames, state {mon.get('state')}, "
-                  f"rejects {mon.get('rejects')}, {mon.get('redraws')} redraws, "
-                  f"plotted u {mon.get('plotted_points', {}).get('u')}"
+    mon_detail = (f"exit {session.get('monitor_rc')}; {mon.get('frames')} frames received, "
+                  f"{mon.get('socket_dropped')} dropped by its socket ({mon.get('unjudged_after_gap')} "
+                  f"after the gaps not judged), state {mon.get('state')}, rejects {mon.get('rejects')}, "
+                  f"{mon.get('redraws')} redraws, plotted u {mon.get('plotted_points', {}).get('u')}, "
+                  f"watched {fmt(mon.get('watched_s'))} s"
                   if "__error__" not in mon else f"exit {session.get('monitor_rc')}; {mon['__error__']}")
     mon_detail += last_log_line(run, "monitor", session)
     crit("hil monitor --headless-s on vcan0 (real-time run)", session.get("monitor_rc") == 0, mon_detail)
+
+    # The monitor's own gaps, made on purpose (stopped while the capture was replayed): every
+    # frame sent is either received and judged or counted as dropped by its socket, and none of
+    # those the bus delivered is rejected.
+    gap, sent = load_json(run / "monitor-gap.json"), load_json(run / "monitor-gap-sent.json")
+    if "__error__" in gap or "__error__" in sent:
+        crit("hil monitor: its own gaps counted and placed (stopped, 64 KiB buffer)", False,
+             gap.get("__error__") or sent.get("__error__"))
+    else:
+        got, dropped, n = gap.get("frames", 0), gap.get("socket_dropped", 0), sent.get("sent")
+        gap_ok = (sent.get("monitor_rc") == 0 and dropped > 0 and got + dropped == n
+                  and not gap.get("rejects"))
+        crit("hil monitor: its own gaps counted and placed (stopped, 64 KiB buffer)", gap_ok,
+             f"exit {sent.get('monitor_rc')}; sent {n}, received {got} + dropped {dropped} = {got + dropped}; "
+             f"rejects {gap.get('rejects')}; {gap.get('unjudged_after_gap')} after the gaps not judged")
 
     # Real time: completed, under SCHED_FIFO (plant in metrics.json; the SIL node says it on its
     # stderr, which is the run's log), misses within the budget measured in the VM before it.
@@ -251,9 +276,9 @@ def cmd_check(a):
     rt_line = (f"exit {session.get('realtime_rc')}, {session.get('realtime_wall_s')} s wall; plant {plant}, "
                f"SIL node {'SCHED_FIFO' if node_fifo else 'not SCHED_FIFO'}; deadline misses {misses} "
                f"(budget {budget.get('deadline_misses_max')}, watchdog {budget.get('watchdog_cycles')} cycles: "
-               f"{budget.get('why', budget.get('__error__'))}); wake-up lateness p50 {wake.get('p50_us')} "
-               f"p99 {wake.get('p99_us')} max {wake.get('max_us')} us; round trip p50 {rt.get('latency_p50_us')} "
-               f"p99 {rt.get('latency_p99_us')} us"
+               f"{budget.get('why', budget.get('__error__'))}); wake-up lateness p50 {fmt(wake.get('p50_us'))} "
+               f"p99 {fmt(wake.get('p99_us'))} max {fmt(wake.get('max_us'))} us; round trip p50 "
+               f"{fmt(rt.get('latency_p50_us'))} p99 {fmt(rt.get('latency_p99_us'))} us"
                if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
     if not keeps_up:
         rt_line += ("; completion not asked: the budget measured here exceeds half the run's "

@@ -8,6 +8,8 @@
 #   alive.json           the python-can listener's verdict on the alive counters (alive_check.py)
 #   monitor.json, monitor.txt  `hil monitor --headless-s` during the real-time run: its summary and
 #                        last screen
+#   monitor-gap.json, monitor-gap-sent.json  a monitor stopped while the lockstep capture is
+#                        replayed: its summary, and what was sent
 #   session.json         exit codes and wall times of the runs, each phase's budget, which ran out
 #   phase                the phase running now (name, start time, budget): what run.sh reports
 #                        when the VM as a whole times out
@@ -183,6 +185,26 @@ wait "$cd_pid" 2>/dev/null || true
 grep -v " $stop_id#" "$tmp/capture.raw" >"$out/capture.log" || true
 say "observers done $(since "$t")s after the run (python-can listener exit $al_rc)"
 
+# wait_watching LOG PID: until the monitor PID says in LOG that its socket is open (60 s at most).
+wait_watching() {
+    local t0
+    t0=$(now)
+    until grep -q "^hil monitor: watching" "$1" 2>/dev/null; do
+        kill -0 "$2" 2>/dev/null || die "hil monitor ended before it watched: $(tail -n 3 "$1")"
+        [ "$(since "$t0" | cut -d. -f1)" -lt 60 ] || die "hil monitor did not open its socket within 60 s"
+        sleep 0.1
+    done
+}
+
+# end_monitor PID: a second for the last frames to reach it, then Ctrl-C; its exit code in
+# $ended_rc (waited for here, in this shell: a subshell cannot wait for it).
+end_monitor() {
+    ended_rc=0
+    sleep 1
+    kill -INT "$1" 2>/dev/null || true
+    wait "$1" || ended_rc=$?
+}
+
 # --- real-time run ------------------------------------------------------------------------------------
 rt_args=()
 skip=0
@@ -208,14 +230,15 @@ printf '{"watchdog_cycles": %d, "deadline_misses_max": %d, "why": "%s"}\n' "$rt_
     "$rt_budget_why" >"$out/realtime-budget.json"
 
 # The live view, headless (no terminal in the VM), watches the real-time run from before its
-# start: `hil monitor` itself judges (exit 0: frames seen, the controller heard, none rejected).
-mon_s=$((rt_seconds + 10))
-say "hil monitor --iface $iface --headless-s $mon_s (during the real-time run)"
-"$hil" monitor --iface "$iface" --headless-s "$mon_s" --screen "$out/monitor.txt" \
+# start to after its end (SIGINT ends it, as a user's Ctrl-C would; the phase's budget bounds it):
+# `hil monitor` itself judges (exit 0: frames seen, the controller heard, none of the frames the
+# bus delivered rejected; what its own socket dropped is counted, and placed, not judged).
+say "hil monitor --iface $iface --headless-s $b_rt (during the real-time run)"
+"$hil" monitor --iface "$iface" --headless-s "$b_rt" --screen "$out/monitor.txt" \
     >"$out/monitor.json" 2>"$out/monitor.log" &
 mon_pid=$!
 pids+=("$mon_pid")
-sleep 1
+wait_watching "$out/monitor.log" "$mon_pid"
 say "hil run --iface $iface --controller $controller --timing realtime --duration $rt_seconds"
 t=$(now)
 set +e
@@ -227,12 +250,40 @@ set -e
 rt_wall=$(since "$t")
 say "real-time run: exit $rt_rc after ${rt_wall}s"
 [ "$rt_rc" -eq 0 ] || tail -n 20 "$out/realtime.log" >&2
-set +e
-wait "$mon_pid"
-mon_rc=$?
-set -e
+end_monitor "$mon_pid"
+mon_rc=$ended_rc
 say "headless monitor: exit $mon_rc: $(head -c 400 "$out/monitor.json")"
 [ "$mon_rc" -eq 0 ] || tail -n 5 "$out/monitor.log" >&2
+
+# --- the monitor's own gaps, made on purpose -----------------------------------------------------------
+# The lockstep capture replayed onto vcan0 (canplayer) to a monitor with a 64 KiB receive buffer,
+# stopped (SIGSTOP) through the middle part: the kernel drops what does not fit and marks the next
+# frame with its count. Every frame must be either received and judged or counted as dropped, and
+# none of those the bus delivered rejected (evaluate.py).
+gap_parts="2000 20000 2000"
+read -r g1 g2 g3 <<<"$gap_parts"
+head -n $((g1 + g2 + g3)) "$out/capture.log" >"$tmp/gap.log"
+sed -n "1,${g1}p" "$tmp/gap.log" >"$tmp/gap1.log"
+sed -n "$((g1 + 1)),$((g1 + g2))p" "$tmp/gap.log" >"$tmp/gap2.log"
+sed -n "$((g1 + g2 + 1)),\$p" "$tmp/gap.log" >"$tmp/gap3.log"
+say "hil monitor --recv-buffer-kib 64, stopped while canplayer sends frames $((g1 + 1))..$((g1 + g2)) of $((g1 + g2 + g3))"
+t=$(now)
+"$hil" monitor --iface "$iface" --headless-s "$b_drain" --recv-buffer-kib 64 \
+    >"$out/monitor-gap.json" 2>"$out/monitor-gap.log" &
+gap_pid=$!
+pids+=("$gap_pid")
+wait_watching "$out/monitor-gap.log" "$gap_pid"
+canplayer -t -g 1 -I "$tmp/gap1.log"
+kill -STOP "$gap_pid"
+canplayer -t -g 0 -I "$tmp/gap2.log"
+kill -CONT "$gap_pid"
+sleep 1
+canplayer -t -g 1 -I "$tmp/gap3.log"
+end_monitor "$gap_pid"
+gap_rc=$ended_rc
+printf '{"sent": %d, "stopped_for": [%d, %d], "monitor_rc": %d, "wall_s": %s}\n' "$((g1 + g2 + g3))" \
+    "$((g1 + 1))" "$((g1 + g2))" "$gap_rc" "$(since "$t")" >"$out/monitor-gap-sent.json"
+say "monitor with gaps: exit $gap_rc after $(since "$t")s: $(head -c 300 "$out/monitor-gap.json")"
 
 rm -f "$out/phase"
 printf '{"where": "%s", "realtime_s": %s, "inproc_rc": %d, "inproc_wall_s": %s, "lockstep_rc": %d, "lockstep_wall_s": %s, "alive_rc": %d, "realtime_rc": %d, "realtime_wall_s": %s, "monitor_rc": %d, "nproc": %d, "calib_wall_per_sim_s": %s, "budgets_s": {"inproc": %d, "lockstep": %d, "observers": %d, "realtime": %d}, "timed_out_phase": %s, "timed_out_reached_s": %s}\n' \

@@ -1,6 +1,6 @@
 //! README.md's table of the default run ("What the run shows"), generated from the recorded
 //! metrics of that run (`docs/figures/metrics_{on,off}.json`, which `scripts/update-figures`
-//! writes) and the acceptance thresholds of [`host_hil::acceptance`], between the markers
+//! writes) and the acceptance thresholds of [`host_hil::run::acceptance`], between the markers
 //! `<!-- generated: run-metrics -->` … `<!-- end generated: run-metrics -->`; and its table of
 //! the default campaign ("Robustness", markers `campaign`) from the recorded summaries of seeds
 //! 1 and 2 (`docs/figures/campaign_summary.json`, `campaign_summary_seed2.json`); and its
@@ -10,11 +10,11 @@
 //! `cargo xtask docs` rewrites it.
 
 use anyhow::{anyhow, Context, Result};
-use host_hil::acceptance::{
+use host_hil::run::acceptance::{
     CONSTRAINT_RESIDUAL_MAX_M, DU_MAX_FRAC, THRESHOLDS, U_PEAK_FRAC, U_TV_MAX_NM_PER_S,
 };
-use host_hil::display::{grouped, sig2};
-use host_hil::session::Metrics;
+use host_hil::run::display::{grouped, sig2};
+use host_hil::run::session::Metrics;
 use std::fmt::{self, Write};
 use std::path::Path;
 
@@ -72,7 +72,11 @@ type EffortRow<'a> = (
 
 /// The torque limit of the default controller, N·m (the table is of the default scenario).
 fn u_max_nm() -> f64 {
-    f64::from(host_hil::session::Scenario::default().controller.u_max_nm)
+    f64::from(
+        host_hil::run::session::Scenario::default()
+            .controller
+            .u_max_nm,
+    )
 }
 
 /// Writes the table (header, rows, source line): compensation on with ideal sensors (`on`) and

@@ -221,6 +221,10 @@ pub struct SocketCanBus {
     rcvbuf_bytes: Option<usize>,
     /// Frames the sockets before a reopen dropped (their counts are gone with them).
     dropped_before: u64,
+    /// Receives read the socket's drop count with each frame ([`SocketCanBus::mark_drops`]).
+    marks: bool,
+    /// The drop count the last frame received came with (reopens included).
+    drops_at_last: u64,
 }
 
 impl std::fmt::Debug for SocketCanBus {
@@ -346,6 +350,8 @@ impl SocketCanBus {
             reopen: Reopen::default(),
             rcvbuf_bytes: None,
             dropped_before: 0,
+            marks: false,
+            drops_at_last: 0,
         })
     }
 
@@ -364,6 +370,36 @@ impl SocketCanBus {
     /// the kernel does not say.
     pub fn dropped(&self) -> Option<u64> {
         raw_opts::drops(&self.sock).map(|d| d + self.dropped_before)
+    }
+
+    /// Have every received frame carry the socket's drop count (`SO_RXQ_OVFL`, as candump
+    /// reads it), so that a reader knows *where* its gaps are: [`SocketCanBus::drops_at_last`]
+    /// after each receive. `false` where the kernel refuses the option.
+    pub fn mark_drops(&mut self) -> bool {
+        self.marks = raw_opts::set_rxq_ovfl(&self.sock);
+        self.marks
+    }
+
+    /// With [`SocketCanBus::mark_drops`]: the frames this socket (and those before a reopen)
+    /// had dropped when the last received frame was queued. A count that grew since the frame
+    /// before says that frames are missing between the two.
+    pub fn drops_at_last(&self) -> u64 {
+        self.drops_at_last
+    }
+
+    /// One frame, within `timeout`: poll(2), then a read (a `recvmsg` with the drop count when
+    /// marking).
+    fn read_timeout(&mut self, timeout: Duration) -> io::Result<CanAnyFrame> {
+        if !self.marks {
+            return self.sock.read_frame_timeout(timeout);
+        }
+        if !raw_opts::readable(&self.sock, timeout)? {
+            return Err(ErrorKind::TimedOut.into());
+        }
+        let (frame, drops) = raw_opts::recv_marked(&self.sock)?;
+        // The kernel leaves the message out while the count is 0.
+        self.drops_at_last = self.dropped_before + u64::from(drops.unwrap_or(0));
+        Ok(frame)
     }
 
     /// What the error frames reported so far.
@@ -395,6 +431,9 @@ impl SocketCanBus {
                 self.sock = fresh.sock;
                 if let Some(b) = self.rcvbuf_bytes {
                     raw_opts::set_rcvbuf(&self.sock, b);
+                }
+                if self.marks {
+                    self.marks = raw_opts::set_rxq_ovfl(&self.sock);
                 }
                 self.reopen.reopened();
                 self.errors.stats.reopened += 1;
@@ -491,7 +530,7 @@ impl Bus for SocketCanBus {
                 continue;
             }
             // poll(2) for readability, then read: the thread sleeps in the kernel, no spinning.
-            match self.sock.read_frame_timeout(ceil_ms(left)) {
+            match self.read_timeout(ceil_ms(left)) {
                 Ok(CanAnyFrame::Error(e)) => {
                     self.errors.on_error_frame(e.error_bits(), e.data());
                 }
@@ -523,10 +562,13 @@ impl Bus for SocketCanBus {
     }
 }
 
-/// The two socket options the safe wrappers lack.
+/// The socket options and the marked read the safe wrappers lack.
 #[allow(unsafe_code)]
 mod raw_opts {
+    use socketcan::{CanAnyFrame, CanFdFrame, CanFrame};
+    use std::io;
     use std::os::fd::{AsRawFd, BorrowedFd};
+    use std::time::Duration;
 
     fn set_int(fd: BorrowedFd<'_>, name: libc::c_int, v: libc::c_int) -> bool {
         // SAFETY: `fd` is an open socket for the borrow's lifetime; the option value is a
@@ -568,6 +610,90 @@ mod raw_opts {
         }
         get_ints::<1>(fd, libc::SO_RCVBUF).map_or(0, |[b]| b as usize)
     }
+
+    /// `SO_RXQ_OVFL` on: every frame read with [`recv_marked`] carries the drop count.
+    pub(super) fn set_rxq_ovfl(sock: &impl std::os::fd::AsFd) -> bool {
+        set_int(sock.as_fd(), libc::SO_RXQ_OVFL, 1)
+    }
+
+    /// Whether `sock` has a frame to read within `timeout` (poll(2); a signal counts as none).
+    pub(super) fn readable(sock: &impl std::os::fd::AsFd, timeout: Duration) -> io::Result<bool> {
+        let mut p = libc::pollfd {
+            fd: sock.as_fd().as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+        // SAFETY: one valid pollfd, and its count, 1.
+        match unsafe { libc::poll(&mut p, 1, ms) } {
+            n if n > 0 => Ok(true),
+            0 => Ok(false),
+            _ => {
+                let e = io::Error::last_os_error();
+                if e.kind() == io::ErrorKind::Interrupted {
+                    Ok(false)
+                } else {
+                    Err(e)
+                }
+            }
+        }
+    }
+
+    /// Read one frame with `recvmsg(2)`, and the socket's drop count at the time the frame was
+    /// queued (the `SO_RXQ_OVFL` control message; `None` if the kernel sent none, which it does
+    /// while the count is 0).
+    pub(super) fn recv_marked(
+        sock: &impl std::os::fd::AsFd,
+    ) -> io::Result<(CanAnyFrame, Option<u32>)> {
+        // SAFETY: canfd_frame is plain old data; all zeros is a valid value.
+        let mut frame: libc::canfd_frame = unsafe { std::mem::zeroed() };
+        let mut iov = libc::iovec {
+            iov_base: std::ptr::addr_of_mut!(frame).cast(),
+            iov_len: std::mem::size_of::<libc::canfd_frame>(),
+        };
+        // Room for one u32 control message and then some, aligned as cmsghdr wants.
+        let mut ctrl = [0u64; 8];
+        // SAFETY: msghdr is plain old data; all zeros is a valid (empty) value.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = ctrl.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&ctrl) as _;
+        // SAFETY: msg points at the iovec and control buffer above, which outlive the call and
+        // whose lengths are given; the kernel writes at most that much into them.
+        let n = unsafe { libc::recvmsg(sock.as_fd().as_raw_fd(), &mut msg, 0) };
+        if n < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        let mut drops = None;
+        // SAFETY: the CMSG_* walk stays inside msg_control/msg_controllen as the kernel set
+        // them; SO_RXQ_OVFL's payload is one u32 (read unaligned).
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(&msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SO_RXQ_OVFL {
+                    drops = Some(std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>()));
+                }
+                c = libc::CMSG_NXTHDR(&msg, c);
+            }
+        }
+        let frame = match n as usize {
+            CANFD_MTU => CanFdFrame::from(frame).into(),
+            CAN_MTU => {
+                // SAFETY: can_frame is plain old data and its 16 bytes are canfd_frame's first
+                // 16 (identifier, length, flags, reserved, data[0..8]).
+                let classic: libc::can_frame =
+                    unsafe { std::ptr::read_unaligned(std::ptr::addr_of!(frame).cast()) };
+                CanFrame::from(classic).into()
+            }
+            _ => return Err(io::ErrorKind::InvalidData.into()),
+        };
+        Ok((frame, drops))
+    }
+
+    /// `CAN_MTU` and `CANFD_MTU`: the bytes a read of a classic and of a CAN FD frame gives.
+    const CAN_MTU: usize = std::mem::size_of::<libc::can_frame>();
+    const CANFD_MTU: usize = std::mem::size_of::<libc::canfd_frame>();
 
     /// The socket's drop counter (`SO_MEMINFO`, `SK_MEMINFO_DROPS`).
     pub(super) fn drops(sock: &impl std::os::fd::AsFd) -> Option<u64> {

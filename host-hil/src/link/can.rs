@@ -1013,6 +1013,11 @@ impl CanLink {
             }
         }
         self.send_sensors(0, o)?;
+        if self.timing == Timing::Realtime {
+            // The node's watchdog runs from this set on (it is Ready now): the wait for its
+            // answer and the commands below count in the plant's longest stall.
+            self.last_set_sent = Some(Instant::now());
+        }
         let wait = match self.timing {
             Timing::Lockstep { timeout } => timeout.max(Duration::from_secs(2)),
             Timing::Realtime => Duration::from_secs(2),

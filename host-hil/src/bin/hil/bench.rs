@@ -2,8 +2,8 @@
 
 use crate::OnOff;
 use anyhow::{bail, Result};
-use host_hil::session::{self, Scenario};
-use host_hil::transport::Transport;
+use host_hil::link::transport::Transport;
+use host_hil::run::session::{self, Scenario};
 
 #[derive(clap::Args)]
 pub(crate) struct BenchArgs {
@@ -50,7 +50,7 @@ pub(crate) fn cmd(a: BenchArgs) -> Result<()> {
             direct_cpu.push(c1 - c0);
         }
         let (w0, c0) = (std::time::Instant::now(), thread_cpu_s());
-        let r = host_hil::transport::run_session_metrics(&scn, &tr, |_, _| {})?;
+        let r = host_hil::link::transport::run_session_metrics(&scn, &tr, |_, _| {})?;
         if !r.metrics.completed {
             bail!("bench run stopped: {:?}", r.metrics.stop_cause);
         }
@@ -98,10 +98,10 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
         let view = with_view.then(|| {
             let term = ratatui::Terminal::new(ratatui::backend::TestBackend::new(120, 40))
                 .expect("a test backend cannot fail");
-            let (tap, h) = host_hil::monitor::start(
+            let (tap, h) = host_hil::tools::monitor::start(
                 term,
                 || Ok(None),
-                host_hil::monitor::DEFAULT_REDRAW_HZ,
+                host_hil::tools::monitor::DEFAULT_REDRAW_HZ,
                 scn.controller.trajectory,
                 false,
                 || {},
@@ -110,7 +110,7 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
             h
         });
         let w0 = std::time::Instant::now();
-        let r = host_hil::transport::run_session_with(
+        let r = host_hil::link::transport::run_session_with(
             scn,
             &tr,
             Some(&dir),
@@ -155,7 +155,7 @@ fn bench_monitor(scn: &Scenario, runs: u32) -> Result<()> {
          with a live view at {} Hz, median wall-time ratio {r:.3} ({:+.1} %; range {:.3}..{:.3})",
         scn.duration_s,
         median(&mut plain) * 1e3,
-        host_hil::monitor::DEFAULT_REDRAW_HZ,
+        host_hil::tools::monitor::DEFAULT_REDRAW_HZ,
         100.0 * (r - 1.0),
         ratios[0],
         ratios[ratios.len() - 1]

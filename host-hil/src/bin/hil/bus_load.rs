@@ -3,6 +3,6 @@
 use anyhow::Result;
 
 pub(crate) fn cmd() -> Result<()> {
-    host_hil::report::print_bus_load();
+    host_hil::run::report::print_bus_load();
     Ok(())
 }

@@ -5,8 +5,8 @@ use crate::parse_sensors;
 use crate::run::{print_table, run_pair, Ui};
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use host_hil::output;
-use host_hil::session::Scenario;
+use host_hil::run::output;
+use host_hil::run::session::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -56,7 +56,7 @@ pub(crate) struct CampaignArgs {
     /// Sensor model of every draw: a preset (ideal, typical, harsh) or a JSON file (default:
     /// the base scenario's, ideal); each draw gets its own noise seed.
     #[arg(long, value_parser = parse_sensors)]
-    sensors: Option<host_hil::sensors::SensorConfig>,
+    sensors: Option<host_hil::sim::sensors::SensorConfig>,
 }
 
 #[derive(Subcommand)]
@@ -100,7 +100,7 @@ pub(crate) fn cmd(a: CampaignArgs) -> Result<()> {
                 dir.display()
             );
         }
-        host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+        host_hil::run::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
         let _lock = output::lock_dir(dir)?;
         let (c, shard) = campaign::resume::read_meta(dir)?;
         let indices = match shard {
@@ -130,7 +130,7 @@ pub(crate) fn cmd(a: CampaignArgs) -> Result<()> {
     if let Some(s) = a.sensors {
         base.plant.sensors = s;
     }
-    host_hil::validate::check_scenario(&base)
+    host_hil::run::validate::check_scenario(&base)
         .map_err(|e| anyhow::anyhow!("invalid base scenario: {e}"))?;
     let spread = match &a.spread {
         Some(p) => campaign::spread::Spread::read(p)?,
@@ -150,7 +150,7 @@ pub(crate) fn cmd(a: CampaignArgs) -> Result<()> {
             bail!("--draw and --shard do not go together");
         }
         c.check(&[i])?;
-        host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+        host_hil::run::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
         output::prepare_dir(&a.out)?;
         let (scn, factors) = c.scenario(i, true);
         let (r_on, r_off) = run_pair(
@@ -172,7 +172,7 @@ pub(crate) fn cmd(a: CampaignArgs) -> Result<()> {
         )?;
         print_table(&[("on", &r_on), ("off", &r_off)], scn.controller.u_max_nm);
         for (name, r) in [("on", &r_on), ("off", &r_off)] {
-            let fails = host_hil::acceptance::failures(&r.metrics);
+            let fails = host_hil::run::acceptance::failures(&r.metrics);
             if fails.is_empty() {
                 println!("compensation {name}: passes every threshold");
             } else {
@@ -188,7 +188,7 @@ pub(crate) fn cmd(a: CampaignArgs) -> Result<()> {
         None => (0..c.draws).collect(),
     };
     c.check(&indices)?;
-    host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+    host_hil::run::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     output::prepare_dir(&a.out)?;
     let _lock = output::lock_dir(&a.out)?;
     campaign::resume::ensure_no_unfinished(&a.out)?;
@@ -232,7 +232,7 @@ fn run_campaign_into(
     if let Some(signal) = out.interrupted {
         // The bar stays at the runs that finished.
         pb.abandon();
-        return Err(host_hil::interrupt::Interrupted {
+        return Err(host_hil::run::interrupt::Interrupted {
             signal,
             what: format!(
                 "{} of {} runs finished and are kept in {} (campaign.csv{}; run.json says \
@@ -274,5 +274,5 @@ fn run_campaign_into(
 
 fn print_campaign(c: &host_hil::campaign::Campaign, recs: &[host_hil::campaign::Record]) {
     let s = host_hil::campaign::summary(c, recs);
-    print!("\n{}", host_hil::report::campaign_table(&s));
+    print!("\n{}", host_hil::run::report::campaign_table(&s));
 }

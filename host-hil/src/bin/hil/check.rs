@@ -1,4 +1,4 @@
-//! `hil check DIR`: the verdict on a run folder (the judging is `host_hil::check`).
+//! `hil check DIR`: the verdict on a run folder (the judging is `host_hil::tools::check`).
 
 use anyhow::Result;
 use std::path::PathBuf;
@@ -20,12 +20,12 @@ pub(crate) struct CheckArgs {
 }
 
 pub(crate) fn cmd(a: CheckArgs) -> Result<()> {
-    let opt = host_hil::check::Options {
+    let opt = host_hil::tools::check::Options {
         clean: a.clean,
         same_as: a.same_as,
         step_cost: a.step_cost,
     };
-    let report = host_hil::check::check_run(&a.dir, &opt)?;
+    let report = host_hil::tools::check::check_run(&a.dir, &opt)?;
     print!("{}", report.render(&a.dir));
     if !report.pass() {
         std::process::exit(1);

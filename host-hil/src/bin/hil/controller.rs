@@ -2,10 +2,10 @@
 
 use anyhow::Result;
 use host_hil::bus::socketcan::SocketCanBus;
-use host_hil::output;
-use host_hil::session::Scenario;
-use host_hil::sil::{run_node, StopWhen};
-use host_hil::transport::{node_clock, TimingKind};
+use host_hil::link::sil::{run_node, StopWhen};
+use host_hil::link::transport::{node_clock, TimingKind};
+use host_hil::run::output;
+use host_hil::run::session::Scenario;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -27,7 +27,7 @@ pub(crate) struct ControllerArgs {
     #[arg(long, default_value_t = ctrl_node::DEFAULT_WATCHDOG_CYCLES)]
     watchdog_cycles: u32,
     #[command(flatten)]
-    rt: host_hil::rt::RtArgs,
+    rt: host_hil::link::rt::RtArgs,
 }
 
 pub(crate) fn cmd(a: ControllerArgs) -> Result<()> {
@@ -42,7 +42,7 @@ pub(crate) fn cmd(a: ControllerArgs) -> Result<()> {
     };
     eprintln!("hil controller: node on {} ({:?} clock)", a.iface, a.timing);
     if a.timing == TimingKind::Realtime {
-        let s = host_hil::rt::setup_thread("node", &a.rt.settings()?);
+        let s = host_hil::link::rt::setup_thread("node", &a.rt.settings()?);
         eprintln!("hil controller: scheduling {}", s.describe());
     }
     let rep = run_node(

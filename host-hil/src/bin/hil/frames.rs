@@ -10,7 +10,7 @@ pub(crate) struct FramesArgs {
 }
 
 pub(crate) fn cmd(a: FramesArgs) -> Result<()> {
-    use host_hil::frame_table;
+    use host_hil::tools::frame_table;
     match a.id {
         Some(name) => match frame_table::by_name(&name) {
             Some(k) => println!("{}", frame_table::id_hex(k)),

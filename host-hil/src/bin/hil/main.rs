@@ -54,13 +54,13 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// A recording (frames.log) as physical signals: CSV, one column per signal, E2E status
     /// per frame.
-    Decode(host_hil::decode::DecodeArgs),
+    Decode(host_hil::tools::decode::DecodeArgs),
     /// Play a recording's sensor stream to a controller again and compare its TorqueCmd
     /// frames with the recorded ones (exit code 1 on any difference).
-    Replay(host_hil::replay::ReplayArgs),
+    Replay(host_hil::tools::replay::ReplayArgs),
     /// Terminal view of the session on a CAN interface: state, counters, live plots; keys to
     /// pause, send Start/Stop/FaultReset, quit.
-    Monitor(host_hil::monitor::MonitorArgs),
+    Monitor(host_hil::tools::monitor::MonitorArgs),
     /// Judge a run folder: completion, the acceptance thresholds, optionally a clean run and
     /// identity with a reference run; prints one line per criterion, exit code 0 only on PASS.
     Check(check::CheckArgs),
@@ -70,14 +70,14 @@ enum Cmd {
     /// Run the firmware's QEMU image with the command line `hil` uses (stdio inherited), or
     /// print it with --print; words after `--` are the firmware's command line (e.g. bench).
     #[command(name = "qemu-cmd")]
-    Qemu(host_hil::qemu::QemuCmdArgs),
+    Qemu(host_hil::bus::qemu::QemuCmdArgs),
     /// This host's own timer lateness under the real-time settings of `hil run --timing
     /// realtime` (like cyclictest): a thread paced at 1 kHz; p50/p99/max and a histogram.
-    Latency(host_hil::rt::LatencyArgs),
+    Latency(host_hil::link::rt::LatencyArgs),
 }
 
-fn parse_sensors(s: &str) -> Result<host_hil::sensors::SensorConfig, String> {
-    host_hil::sensors::SensorConfig::from_arg(s)
+fn parse_sensors(s: &str) -> Result<host_hil::sim::sensors::SensorConfig, String> {
+    host_hil::sim::sensors::SensorConfig::from_arg(s)
 }
 
 fn main() {
@@ -89,18 +89,18 @@ fn main() {
         Cmd::Campaign(a) => campaign::cmd(a),
         Cmd::Bench(a) => bench::cmd(a),
         Cmd::Soak(a) => soak::cmd(a),
-        Cmd::Decode(a) => host_hil::decode::cmd(a),
-        Cmd::Replay(a) => host_hil::replay::cmd(a),
-        Cmd::Monitor(a) => host_hil::monitor::cmd(a),
+        Cmd::Decode(a) => host_hil::tools::decode::cmd(a),
+        Cmd::Replay(a) => host_hil::tools::replay::cmd(a),
+        Cmd::Monitor(a) => host_hil::tools::monitor::cmd(a),
         Cmd::Check(a) => check::cmd(a),
         Cmd::Frames(a) => frames::cmd(a),
-        Cmd::Qemu(a) => host_hil::qemu::cmd(a),
-        Cmd::Latency(a) => host_hil::rt::cmd_latency(a),
+        Cmd::Qemu(a) => host_hil::bus::qemu::cmd(a),
+        Cmd::Latency(a) => host_hil::link::rt::cmd_latency(a),
     };
     if let Err(e) = r {
-        if let Some(i) = e.downcast_ref::<host_hil::interrupt::Interrupted>() {
+        if let Some(i) = e.downcast_ref::<host_hil::run::interrupt::Interrupted>() {
             eprintln!("hil: {e:#}");
-            std::process::exit(host_hil::interrupt::exit_code(i.signal));
+            std::process::exit(host_hil::run::interrupt::exit_code(i.signal));
         }
         eprintln!("error: {:#}", e.context("hil failed"));
         std::process::exit(1);

@@ -3,9 +3,9 @@
 
 use crate::{parse_sensors, OnOff};
 use anyhow::{bail, Context, Result};
-use host_hil::output::{self, DirLock};
-use host_hil::session::{self, RunResult, Scenario};
-use host_hil::transport::{ControllerKind, TimingKind, Transport};
+use host_hil::link::transport::{ControllerKind, TimingKind, Transport};
+use host_hil::run::output::{self, DirLock};
+use host_hil::run::session::{self, RunResult, Scenario};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -33,7 +33,7 @@ pub(crate) struct RunArgs {
     /// Sensor model: a preset (ideal, typical, harsh; docs/sensors.md) or a JSON file holding
     /// one (as config.json's plant.sensors); default: the scenario's (ideal).
     #[arg(long, value_parser = parse_sensors)]
-    sensors: Option<host_hil::sensors::SensorConfig>,
+    sensors: Option<host_hil::sim::sensors::SensorConfig>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -52,8 +52,8 @@ pub(crate) struct RunArgs {
     /// Inject faults: comma-separated key=value among seed, drop, duplicate, corrupt, delay
     /// (probabilities per sensor frame), noise_rad, noise_n (std devs), sensors_stop_s,
     /// controller_silent_s (sim times), e.g. `drop=0.001,corrupt=0.001,seed=7`.
-    #[arg(long, value_parser = host_hil::inject::Injection::parse)]
-    inject: Option<host_hil::inject::Injection>,
+    #[arg(long, value_parser = host_hil::link::inject::Injection::parse)]
+    inject: Option<host_hil::link::inject::Injection>,
     /// Watchdog of the host controller node: cycles without a valid sensor set before it
     /// latches SensorTimeout (the firmware's default is 5; a loaded non-real-time host running
     /// `--timing realtime` may need more).
@@ -89,7 +89,7 @@ pub(crate) struct RunArgs {
     #[arg(long, allow_hyphen_values = true)]
     pace: Option<f64>,
     #[command(flatten)]
-    rt: host_hil::rt::RtArgs,
+    rt: host_hil::link::rt::RtArgs,
     /// Do not write trace.csv (metrics.json and the figures are still written): a long run
     /// that keeps only its metrics.
     #[arg(long)]
@@ -171,7 +171,7 @@ impl Ui {
     }
 
     /// Tell the view (if any) what the run does.
-    fn event(&self, e: host_hil::monitor::Event) {
+    fn event(&self, e: host_hil::tools::monitor::Event) {
         if let Some(v) = self.view.borrow().as_ref() {
             // A view that was closed no longer listens.
             let _ = v.events.send(host_hil::link::TapBatch {
@@ -204,10 +204,10 @@ impl Ui {
 
 /// The error of a run that a signal stopped (`main` exits with 128 + the signal), or `None`.
 fn interrupted(res: &RunResult, dir: &Path) -> Option<anyhow::Error> {
-    let signal = host_hil::interrupt::requested()?;
+    let signal = host_hil::run::interrupt::requested()?;
     res.error.as_ref()?;
     Some(
-        host_hil::interrupt::Interrupted {
+        host_hil::run::interrupt::Interrupted {
             signal,
             what: format!(
                 "the run stopped at t = {:.3} s; what ran is in {} (metrics.json: completed \
@@ -235,7 +235,7 @@ fn run_one(scn: &Scenario, lock: &DirLock, ui: &Ui, tr: &Transport) -> Result<Ru
             stop_hint(tr, &e.to_string())
         );
     }
-    if let Some(why) = host_hil::case::empty_window(scn, &res) {
+    if let Some(why) = host_hil::run::case::empty_window(scn, &res) {
         bail!("{why} (results in {})", dir.display());
     }
     Ok(res)
@@ -271,7 +271,7 @@ fn run_one_allow_stop(
         "compensation off"
     };
     let pace = tr.pace.get();
-    ui.event(host_hil::monitor::Event::Case {
+    ui.event(host_hil::tools::monitor::Event::Case {
         name: label.into(),
         duration_s: scn.duration_s,
         pace: (pace > 0.0 && tr.timing == TimingKind::Lockstep).then_some(pace),
@@ -279,13 +279,13 @@ fn run_one_allow_stop(
     });
     let pb = ui.progress_bar(scn.steps(), label);
     let dt = scn.plant.dt_s;
-    let res = host_hil::case::run_case(scn, lock, tr, |k, _| {
+    let res = host_hil::run::case::run_case(scn, lock, tr, |k, _| {
         ui.resume(&pb, label);
         pb.set_position(k);
         pb.set_message(format!("{:.1} s", k as f64 * dt));
     });
     ui.stopped_told.set(true);
-    ui.event(host_hil::monitor::Event::CaseEnd(match &res {
+    ui.event(host_hil::tools::monitor::Event::CaseEnd(match &res {
         Ok(r) => {
             ui.stopped_told.set(!r.metrics.completed);
             outcome(label, scn, r, lock.dir())
@@ -304,7 +304,7 @@ fn run_one_allow_stop(
     if let Some(t) = res
         .as_ref()
         .ok()
-        .and_then(|r| host_hil::rt::summary(&r.extra))
+        .and_then(|r| host_hil::link::rt::summary(&r.extra))
     {
         ui.say(format!(
             "{label}: {}",
@@ -325,18 +325,18 @@ fn outcome(label: &str, scn: &Scenario, r: &RunResult, dir: &Path) -> String {
             dir.display()
         );
     }
-    let fails = host_hil::acceptance::THRESHOLDS
+    let fails = host_hil::run::acceptance::THRESHOLDS
         .iter()
-        .chain(&host_hil::acceptance::effort_bounds(f64::from(
+        .chain(&host_hil::run::acceptance::effort_bounds(f64::from(
             scn.controller.u_max_nm,
         )))
         .filter(|t| !t.passes(m))
         .count();
-    let t = &host_hil::acceptance::THRESHOLDS[0];
+    let t = &host_hil::run::acceptance::THRESHOLDS[0];
     format!(
         "{label}: completed, {} {} {}, {}",
         t.label,
-        host_hil::display::with_unit((t.get)(m), t.unit),
+        host_hil::run::display::with_unit((t.get)(m), t.unit),
         if t.passes(m) { "✓" } else { "✗" },
         if fails == 0 {
             "every threshold and effort bound met".to_string()
@@ -356,8 +356,8 @@ fn outcome(label: &str, scn: &Scenario, r: &RunResult, dir: &Path) -> String {
 /// What can be found wrong with a run before it starts (the settled window, the interface,
 /// the firmware image, the controller kind): checked before anything is cleared.
 fn preflight(scn: &Scenario, tr: &Transport) -> Result<()> {
-    host_hil::transport::preflight(tr)?;
-    if let Some(why) = host_hil::case::settled_window_empty(scn) {
+    host_hil::link::transport::preflight(tr)?;
+    if let Some(why) = host_hil::run::case::settled_window_empty(scn) {
         bail!("{why}");
     }
     Ok(())
@@ -425,7 +425,7 @@ pub(crate) fn run_pair(
     if let Some(e) = interrupted(&r_off, locks[1].dir()) {
         return Err(e);
     }
-    host_hil::plots::write_comparison(
+    host_hil::run::plots::write_comparison(
         &out.join(output::COMPARISON_FILE),
         &r_on.trace,
         &r_off.trace,
@@ -441,7 +441,7 @@ pub(crate) fn print_table(rows: &[(&str, &RunResult)], u_max_nm: f32) {
         rows.iter().map(|(n, r)| (*n, &r.metrics)).collect();
     print!(
         "\n{}",
-        host_hil::report::run_table(&cases, f64::from(u_max_nm))
+        host_hil::run::report::run_table(&cases, f64::from(u_max_nm))
     );
 }
 
@@ -508,7 +508,7 @@ pub(crate) fn cmd(a: RunArgs) -> Result<()> {
         } else {
             0.0
         });
-    tr.pace = host_hil::transport::Pace::new(pace);
+    tr.pace = host_hil::link::transport::Pace::new(pace);
     let mut scn = match &a.config {
         Some(p) => output::read_scenario(p)?,
         None => Scenario::default(),
@@ -538,8 +538,9 @@ pub(crate) fn cmd(a: RunArgs) -> Result<()> {
     if let Some(s) = a.sensors {
         scn.plant.sensors = s;
     }
-    host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
-    let est = host_hil::diskspace::estimate_case(
+    host_hil::run::validate::check_scenario(&scn)
+        .map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
+    let est = host_hil::run::diskspace::estimate_case(
         &scn,
         a.iface.as_deref().unwrap_or("inproc"),
         tr.trace,
@@ -557,9 +558,9 @@ pub(crate) fn cmd(a: RunArgs) -> Result<()> {
         scn.compensation = c == OnOff::On;
     }
     preflight(&scn, &tr)?;
-    host_hil::diskspace::check(&a.out, &scn, &est, cases, earlier)?;
+    host_hil::run::diskspace::check(&a.out, &scn, &est, cases, earlier)?;
     // From here a signal stops the run at the end of a cycle instead of killing it.
-    host_hil::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
+    host_hil::run::interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     let ui = Ui::plain(a.quiet);
     let view = if a.monitor {
         use std::sync::atomic::{AtomicBool, Ordering};
@@ -568,10 +569,10 @@ pub(crate) fn cmd(a: RunArgs) -> Result<()> {
         // A pace that only the view asked for ends with the view: closed, the run goes on
         // at full speed.
         let (pace, implicit) = (tr.pace.clone(), a.pace.is_none());
-        let (tap, h) = host_hil::monitor::start(
+        let (tap, h) = host_hil::tools::monitor::start(
             ratatui::init(),
-            host_hil::monitor::terminal_key,
-            host_hil::monitor::DEFAULT_REDRAW_HZ,
+            host_hil::tools::monitor::terminal_key,
+            host_hil::tools::monitor::DEFAULT_REDRAW_HZ,
             scn.controller.trajectory,
             true,
             move || {
@@ -598,7 +599,9 @@ pub(crate) fn cmd(a: RunArgs) -> Result<()> {
     // A run that failed says so on the view's last screen too (a case that stopped has).
     if let Err(e) = &runs {
         if !ui.stopped_told.get() {
-            ui.event(host_hil::monitor::Event::CaseEnd(format!("error: {e:#}")));
+            ui.event(host_hil::tools::monitor::Event::CaseEnd(format!(
+                "error: {e:#}"
+            )));
         }
     }
     // The view ends when the sessions' taps are gone (held open until `q`): these are the

@@ -1,10 +1,10 @@
-//! `hil soak`: one long run in windows (the study itself is `host_hil::soak`).
+//! `hil soak`: one long run in windows (the study itself is `host_hil::campaign::soak`).
 
 use crate::run::progress_bar;
 use crate::{parse_sensors, OnOff};
 use anyhow::{bail, Result};
-use host_hil::output;
-use host_hil::session::Scenario;
+use host_hil::run::output;
+use host_hil::run::session::Scenario;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -17,7 +17,7 @@ pub(crate) struct SoakArgs {
     window: f64,
     /// Sensor model: a preset (ideal, typical, harsh) or a JSON file.
     #[arg(long, value_parser = parse_sensors)]
-    sensors: Option<host_hil::sensors::SensorConfig>,
+    sensors: Option<host_hil::sim::sensors::SensorConfig>,
     /// A scenario file (a config.json of an earlier run).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -33,8 +33,8 @@ pub(crate) struct SoakArgs {
 }
 
 pub(crate) fn cmd(a: SoakArgs) -> Result<()> {
-    use host_hil::acceptance::SOAK_DRIFT_MAX;
-    use host_hil::soak;
+    use host_hil::campaign::soak;
+    use host_hil::run::acceptance::SOAK_DRIFT_MAX;
     if !(a.window.is_finite() && a.window >= soak::REFERENCE_S) {
         bail!(
             "--window must be at least {} s (the reference window), got {}",
@@ -51,7 +51,8 @@ pub(crate) fn cmd(a: SoakArgs) -> Result<()> {
     if let Some(s) = a.sensors {
         scn.plant.sensors = s;
     }
-    host_hil::validate::check_scenario(&scn).map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
+    host_hil::run::validate::check_scenario(&scn)
+        .map_err(|e| anyhow::anyhow!("invalid run: {e}"))?;
     if a.duration < scn.settle_s + soak::REFERENCE_S + a.window {
         bail!(
             "--duration {} s is shorter than the reference window (to {} s) and one window of {} s",

@@ -51,6 +51,12 @@ pub struct Model {
     /// monitor did not get the CPU in time): they never reached the model, and the frames
     /// after such a gap may be rejected for it (a counter that jumped too far).
     pub socket_dropped: u64,
+    /// A gap of dropped frames lies behind the last frame ([`Model::gap`]): until the next
+    /// good CycleStart, a frame that fails the checks because of it is not a reject.
+    after_gap: bool,
+    /// Frames not judged because a gap came before them (their counter or cycle was lost in
+    /// it), a subset of [`Model::frames`].
+    pub unjudged_after_gap: u64,
     /// The controller's own counters from its last Status: rejected, lost.
     pub ctrl_rejects: (u16, u16),
     /// Cycles whose TorqueCmd had not come when the next CycleStart did.
@@ -97,6 +103,8 @@ impl Model {
             fault: FaultCode::None,
             rejects: BTreeMap::new(),
             socket_dropped: 0,
+            after_gap: false,
+            unjudged_after_gap: 0,
             ctrl_rejects: (0, 0),
             deadline_misses: 0,
             latency_us: None,
@@ -128,7 +136,30 @@ impl Model {
     }
 
     fn reject(&mut self, why: String) {
-        *self.rejects.entry(why).or_default() += 1;
+        if self.after_gap {
+            self.unjudged_after_gap += 1;
+        } else {
+            *self.rejects.entry(why).or_default() += 1;
+        }
+    }
+
+    /// The monitor's own socket had dropped `dropped_total` frames by the time the next frame
+    /// came (its receive buffer was full: the monitor did not get the CPU in time). When the
+    /// count grew, frames are missing right before the next one: every alive counter starts
+    /// afresh and the cycle that straddles the gap is not judged, so a gap of the monitor's own
+    /// is not taken for a sequence error on the bus. What the bus delivers after the next good
+    /// CycleStart is judged as before.
+    pub fn gap(&mut self, dropped_total: u64) {
+        if dropped_total <= self.socket_dropped {
+            return;
+        }
+        self.socket_dropped = dropped_total;
+        for c in &mut self.checkers {
+            c.reset();
+        }
+        self.after_gap = true;
+        self.last_cycle = None;
+        self.forces_at = None;
     }
 
     /// Bus load over the last second of receive time, 0..1.
@@ -169,6 +200,7 @@ impl Model {
         };
         match m {
             Message::CycleStart(c) => {
+                self.after_gap = false;
                 if let Some((k, false)) = self.last_cycle {
                     if k != c.cycle {
                         self.deadline_misses += 1;
@@ -317,6 +349,51 @@ fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64, with_zero: bool) -> C
         )
 }
 
+/// The points of `s` to draw in the window of [`WINDOW_S`] up to `t` cut into `slices` equal
+/// parts of time: in each part its lowest and its highest point, in time order. A line through
+/// them covers the same range in every part as the line through all points, so on a canvas
+/// coarser than the parts every extreme is drawn where it was (a dot can move within its cell
+/// where two parts' lines join), for a fraction of the drawing: a 1 kHz series holds 5 000
+/// points, a panel a few hundred columns of dots.
+pub fn decimated(s: &Series, t: f64, slices: usize) -> Vec<(f64, f64)> {
+    let t0 = (t - WINDOW_S).max(0.0);
+    let width = WINDOW_S / slices.max(1) as f64;
+    let mut out = Vec::with_capacity(2 * slices.min(s.0.len()));
+    type Point = (f64, f64);
+    // The current part: its index, and its lowest and highest point.
+    let mut part: Option<(i64, Point, Point)> = None;
+    let flush = |out: &mut Vec<Point>, lo: Point, hi: Point| {
+        let (a, b) = if lo.0 <= hi.0 { (lo, hi) } else { (hi, lo) };
+        out.push(a);
+        if b != a {
+            out.push(b);
+        }
+    };
+    for &p in &s.0 {
+        let k = ((p.0 - t0) / width).floor() as i64;
+        match &mut part {
+            Some((pk, lo, hi)) if *pk == k => {
+                if p.1 < lo.1 {
+                    *lo = p;
+                }
+                if p.1 > hi.1 {
+                    *hi = p;
+                }
+            }
+            _ => {
+                if let Some((_, lo, hi)) = part {
+                    flush(&mut out, lo, hi);
+                }
+                part = Some((k, p, p));
+            }
+        }
+    }
+    if let Some((_, lo, hi)) = part {
+        flush(&mut out, lo, hi);
+    }
+    out
+}
+
 /// What the view shows besides the model: paused, a notice (a command sent), how the run
 /// ended, the pace of a lockstep run.
 #[derive(Clone, Debug, Default)]
@@ -395,7 +472,15 @@ pub fn draw_view(f: &mut ratatui::Frame, m: &Model, st: &ViewStatus) {
         format!(
             "rejected here: {rejects}{}  controller: {} rejected, {} lost",
             if m.socket_dropped > 0 {
-                format!("  missed here (receive buffer full): {}", m.socket_dropped)
+                format!(
+                    "  missed here (receive buffer full): {}{}",
+                    m.socket_dropped,
+                    if m.unjudged_after_gap > 0 {
+                        format!(", {} after the gaps not judged", m.unjudged_after_gap)
+                    } else {
+                        String::new()
+                    }
+                )
             } else {
                 String::new()
             },
@@ -444,11 +529,23 @@ pub fn draw_view(f: &mut ratatui::Frame, m: &Model, st: &ViewStatus) {
         .direction(Direction::Horizontal)
         .constraints([Constraint::Fill(1), Constraint::Fill(1)])
         .split(rows[2]);
-    let v = |s: &Series| s.0.iter().copied().collect::<Vec<_>>();
-    let (e, el) = (v(&m.e_mm), v(&m.e_lambda_n));
-    let u: Vec<Vec<(f64, f64)>> = m.u_nm.iter().map(v).collect();
-    let g: Vec<Vec<(f64, f64)>> = m.gains.iter().map(v).collect();
     let t = m.t_s;
+    // Parts twice as fine as a panel's braille dots (two a character cell).
+    let slices = |panel: ratatui::layout::Rect| 4 * usize::from(panel.width).max(1);
+    let (e, el) = (
+        decimated(&m.e_mm, t, slices(top[0])),
+        decimated(&m.e_lambda_n, t, slices(top[1])),
+    );
+    let u: Vec<Vec<(f64, f64)>> = m
+        .u_nm
+        .iter()
+        .map(|s| decimated(s, t, slices(bottom[0])))
+        .collect();
+    let g: Vec<Vec<(f64, f64)>> = m
+        .gains
+        .iter()
+        .map(|s| decimated(s, t, slices(bottom[1])))
+        .collect();
     f.render_widget(
         chart(
             "position error e [mm]",
@@ -713,13 +810,17 @@ pub struct MonitorArgs {
     /// With --headless-s: write the last screen here, as text.
     #[arg(long, requires = "headless_s")]
     pub screen: Option<std::path::PathBuf>,
+    /// The receive buffer to ask for the monitor's socket, KiB (the kernel grants up to
+    /// `net.core.rmem_max` without CAP_NET_ADMIN, and doubles it for its bookkeeping).
+    #[arg(long, default_value_t = RECV_BUFFER_BYTES / 1024)]
+    pub recv_buffer_kib: usize,
 }
 
 /// The receive buffer `hil monitor` asks for its socket, bytes: the kernel charges about 1 KiB
 /// per queued CAN FD frame, so this holds about a second of the session's ~8 frames a cycle
 /// while the monitor waits for the CPU beside real-time threads (the default, ~200 kB, held
 /// ~25 ms, and a monitor starved that long beside the real-time loop in a loaded VM lost
-/// frames and then rejected the counters that had jumped).
+/// frames). What a longer stall still drops is known where it is ([`Model::gap`]).
 pub const RECV_BUFFER_BYTES: usize = 8 << 20;
 
 /// Screen size of a headless view, characters.
@@ -749,17 +850,55 @@ pub fn buffer_text(buf: &ratatui::buffer::Buffer) -> String {
     s
 }
 
-/// `hil monitor --headless-s S`: the model fed from `iface` for `secs` of wall time, drawn at
-/// `redraw_hz` into a headless screen; the summary as JSON on stdout.
-fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
+/// The monitor's socket on `iface`: a large receive buffer, and every frame marked with the
+/// socket's drop count so that gaps of its own are known where they are. Returns the bus and
+/// the receive buffer the kernel granted, bytes.
+fn open_socket(a: &MonitorArgs) -> anyhow::Result<(crate::bus::socketcan::SocketCanBus, usize)> {
+    let mut bus =
+        crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rcvbuf_bytes = bus.set_recv_buffer(a.recv_buffer_kib.saturating_mul(1024));
+    if !bus.mark_drops() {
+        eprintln!(
+            "hil monitor: this kernel does not mark frames with the socket's drop count \
+             (SO_RXQ_OVFL); a gap of the monitor's own would show as rejected frames"
+        );
+    }
+    Ok((bus, rcvbuf_bytes))
+}
+
+/// Feed `model` with what `bus` brings within `wait` (at most one frame), a gap of the
+/// socket's own noted before the frame it precedes.
+fn take(
+    bus: &mut crate::bus::socketcan::SocketCanBus,
+    model: &mut Model,
+    t0: std::time::Instant,
+    wait: std::time::Duration,
+) -> anyhow::Result<()> {
     use crate::bus::Bus;
+    if let Some(f) = bus.recv_timeout(wait).map_err(|e| anyhow::anyhow!("{e}"))? {
+        model.gap(bus.drops_at_last());
+        model.on_frame(t0.elapsed().as_micros() as u64, &f);
+    }
+    Ok(())
+}
+
+/// `hil monitor --headless-s S`: the model fed from `iface` for `secs` of wall time (or until
+/// SIGINT or SIGTERM, the way a script ends it with the session it watched), drawn at
+/// `redraw_hz` into a headless screen; the summary as JSON on stdout. Fails when no frame
+/// came, no controller was heard, or a frame the bus delivered was rejected; frames the
+/// monitor's own socket dropped are counted and reported, not judged.
+fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
     use std::time::{Duration, Instant};
     if !(secs.is_finite() && secs > 0.0 && secs <= 86_400.0) {
         anyhow::bail!("--headless-s must be in (0, 86400] s, got {secs}");
     }
-    let mut bus =
-        crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let rcvbuf_bytes = bus.set_recv_buffer(RECV_BUFFER_BYTES);
+    crate::run::interrupt::install()?;
+    let (mut bus, rcvbuf_bytes) = open_socket(a)?;
+    // From here on every frame on the bus is queued for the monitor (a script waits for this).
+    eprintln!(
+        "hil monitor: watching {} (receive buffer {rcvbuf_bytes} B)",
+        a.iface
+    );
     let mut model = Model::new(
         crate::run::session::Scenario::default()
             .controller
@@ -770,36 +909,31 @@ fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
     let end = t0 + Duration::from_secs_f64(secs);
     let mut next = t0 + period;
     let mut redraws = 0u64;
-    while Instant::now() < end {
-        if let Some(f) = bus
-            .recv_timeout(Duration::from_millis(2))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-        {
-            model.on_frame(t0.elapsed().as_micros() as u64, &f);
-        }
+    while Instant::now() < end && crate::run::interrupt::requested().is_none() {
+        take(&mut bus, &mut model, t0, Duration::from_millis(2))?;
         if Instant::now() >= next {
-            // The socket's drop count once per screen, not a system call per frame.
-            model.socket_dropped = bus.dropped().unwrap_or(0);
             // Drawn as the terminal view would be (its cost included), and dropped.
             screen_text(&model, false);
             redraws += 1;
             next += period;
         }
     }
-    model.socket_dropped = bus.dropped().unwrap_or(0);
+    let watched_s = t0.elapsed().as_secs_f64();
     let screen = screen_text(&model, false);
     if let Some(p) = &a.screen {
         std::fs::write(p, &screen).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     let summary = serde_json::json!({
         "iface": a.iface,
-        "watched_s": secs,
+        "watched_s": watched_s,
+        "ended_by": crate::run::interrupt::requested().map_or("time", |_| "signal"),
         "redraws": redraws,
         "frames": model.frames,
         "state": model.state.map(|s| format!("{s:?}")),
         "fault": format!("{:?}", model.fault),
         "rejects": model.rejects,
         "socket_dropped": model.socket_dropped,
+        "unjudged_after_gap": model.unjudged_after_gap,
         "recv_buffer_bytes": rcvbuf_bytes,
         "deadline_misses": model.deadline_misses,
         "latency_us": model.latency_us,
@@ -811,26 +945,21 @@ fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
         },
     });
     println!("{summary}");
+    if model.socket_dropped > 0 {
+        eprintln!(
+            "hil monitor: its socket dropped {} of {} frames: the receive buffer ({rcvbuf_bytes} B) \
+             was full, the monitor did not get the CPU in time; {} frames right after those gaps \
+             were not judged",
+            model.socket_dropped,
+            model.socket_dropped + model.frames,
+            model.unjudged_after_gap
+        );
+    }
     if model.frames == 0 {
-        anyhow::bail!("no frame on {} in {secs} s", a.iface);
+        anyhow::bail!("no frame on {} in {watched_s:.1} s", a.iface);
     }
     if model.state.is_none() {
         anyhow::bail!("no controller heartbeat or status heard on {}", a.iface);
-    }
-    if model.socket_dropped > 0 {
-        anyhow::bail!(
-            "the monitor's socket dropped {} frames: its receive buffer ({rcvbuf_bytes} B) was \
-             full, the monitor did not get the CPU in time{}",
-            model.socket_dropped,
-            if model.rejects.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    " (the rejects that follow from the gaps: {:?})",
-                    model.rejects
-                )
-            }
-        );
     }
     if !model.rejects.is_empty() {
         anyhow::bail!("the monitor rejected frames: {:?}", model.rejects);
@@ -848,9 +977,7 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
     if let Some(secs) = a.headless_s {
         return headless(&a, secs);
     }
-    let mut bus =
-        crate::bus::socketcan::SocketCanBus::open(&a.iface).map_err(|e| anyhow::anyhow!("{e}"))?;
-    bus.set_recv_buffer(RECV_BUFFER_BYTES);
+    let (mut bus, _) = open_socket(&a)?;
     let mut model = Model::new(
         crate::run::session::Scenario::default()
             .controller
@@ -864,16 +991,9 @@ pub fn cmd(a: MonitorArgs) -> anyhow::Result<()> {
         let mut next = Instant::now();
         loop {
             while Instant::now() < next {
-                if let Some(f) = bus
-                    .recv_timeout(Duration::from_millis(2))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?
-                {
-                    model.on_frame(t0.elapsed().as_micros() as u64, &f);
-                }
+                take(&mut bus, &mut model, t0, Duration::from_millis(2))?;
             }
             next += period;
-            // The socket's drop count once per screen, not a system call per frame.
-            model.socket_dropped = bus.dropped().unwrap_or(0);
             if !paused {
                 term.draw(|f| draw(f, &model, paused))?;
             }
