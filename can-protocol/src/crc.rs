@@ -54,8 +54,8 @@ const fn build_slices() -> [[u8; 256]; 3] {
 
 /// Feed `data` into a running (un-finalised) CRC register.
 ///
-/// On hosts four bytes per step ([`update_sliced`]); on the M4F (`target_arch = "arm"`) byte by
-/// byte ([`update_bytewise`]): there slicing measured more instructions per control step under
+/// On hosts four bytes per step (`update_sliced`); on the M4F (`target_arch = "arm"`) byte by
+/// byte (`update_bytewise`): there slicing measured more instructions per control step under
 /// QEMU (docs/firmware.md), and the 768 bytes of extra tables stay out of its flash. Both give the same
 /// value (tested against a bitwise reference).
 #[inline]

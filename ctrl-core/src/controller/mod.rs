@@ -566,12 +566,12 @@ impl Controller {
     /// the node does it after the torque frame is out, so the clamps, the observers' model and
     /// their prediction cost the timed step nothing).
     ///
-    /// What needs no force measurement is done by [`Controller::arm_work`] and
-    /// [`Controller::prepare_step`], ahead ([`Controller::prepare_arm`]) or here; then the
-    /// hysteresis observer ([`Controller::observe`]) and the paper's three steps, each its own
-    /// function (all inlined: one body on the M4F): [`Controller::link_torque`] (step 1,
-    /// w_d), [`Controller::transmission_torque`] (step 2, τ_d) and
-    /// [`Controller::motor_torque`] (step 3, u).
+    /// What needs no force measurement is done by `arm_work` and
+    /// `prepare_step`, ahead ([`Controller::prepare_arm`]) or here; then the
+    /// hysteresis observer (`observe`) and the paper's three steps, each its own
+    /// function (all inlined: one body on the M4F): `link_torque` (step 1,
+    /// w_d), `transmission_torque` (step 2, τ_d) and
+    /// `motor_torque` (step 3, u).
     #[inline(always)]
     pub fn step_into(&mut self, raw: &Measurement, out: &mut ControlOutput) {
         // What `prepare_arm` did ahead for exactly this measurement, used once.
@@ -935,7 +935,7 @@ const MAX_MISSED_PERIODS: u32 = 16;
 impl Controller {
     /// The work of a step its torque does not wait for, due before the next step (the node
     /// calls it once the step's `TorqueCmd` is out; [`Controller::step`] calls it itself):
-    /// the state bounds ([`Controller::bound_states`]) and the observers' prediction over the
+    /// the state bounds (`bound_states`) and the observers' prediction over the
     /// coming period with this step's torques (motors: (u − τ)/J̄_m; the object: its model).
     pub fn after_step(&mut self) {
         self.bound_states();

@@ -11,8 +11,8 @@ impl Controller {
     /// has less left to do. The node calls it when the arm's `JointState` arrives, before the
     /// `Forces` frame that completes the set: the work is done while the rest of the set is
     /// still on the bus. Once both arms are prepared, everything else that needs no force
-    /// measurement is done too ([`Controller::prepare_step`]: the object observer, the link
-    /// velocities, [`Controller::kinematic`], and before the first step the start's
+    /// measurement is done too (`prepare_step`: the object observer, the link
+    /// velocities, `kinematic`, and before the first step the start's
     /// force-free part, for the step at `t_us`).
     ///
     /// A hint, never a change of result: the step uses the prepared work only where its
