@@ -307,8 +307,8 @@ fn recorded_model() -> Model {
     m
 }
 
-/// Frames the monitor's own socket dropped (a gap it is told of, as the kernel marks it) are
-/// not taken for sequence errors, also over more than 128 cycles (where the sensor parts'
+/// Frames the monitor's own socket dropped (a gap it is told of, as the kernel marks it) or a
+/// batch the in-process view skipped are not taken for sequence errors, also over more than 128 cycles (where the sensor parts'
 /// cycle tags no longer place them); the same gap untold is rejected, and a damaged frame
 /// after the gap's next CycleStart is rejected as ever.
 #[test]
@@ -321,14 +321,15 @@ fn a_gap_of_the_monitors_own_is_not_a_reject_but_an_error_after_it_still_is() {
     // From the middle of cycle 100 to the middle of cycle 300: 200 cycles of frames lost.
     let (from, to) = (cycle_starts[100] + 2, cycle_starts[300] + 2);
     let after = cycle_starts[301];
-    let feed = |announce: bool| {
+    let n_gap = (to - from) as u64;
+    let feed = |tell: &dyn Fn(&mut Model)| {
         let mut m = Model::new(trajectory);
         for (i, l) in rec.iter().enumerate() {
             if (from..to).contains(&i) {
                 continue;
             }
-            if announce && i == to {
-                m.gap((to - from) as u64);
+            if i == to {
+                tell(&mut m);
             }
             m.on_frame(l.t_us, &l.frame);
             if i == after + 1 {
@@ -338,8 +339,8 @@ fn a_gap_of_the_monitors_own_is_not_a_reject_but_an_error_after_it_still_is() {
         }
         m
     };
-    let told = feed(true);
-    assert_eq!(told.socket_dropped, (to - from) as u64);
+    let told = feed(&|m| m.gap(n_gap));
+    assert_eq!(told.socket_dropped, n_gap);
     assert_eq!(told.frames, (rec.len() - (to - from) + 1) as u64);
     assert_eq!(
         told.rejects.values().sum::<u64>(),
@@ -356,7 +357,12 @@ fn a_gap_of_the_monitors_own_is_not_a_reject_but_an_error_after_it_still_is() {
     );
     assert_eq!(told.deadline_misses, 0);
     assert!(screen(&told).contains(&format!("missed here (receive buffer full): {}", to - from)));
-    let untold = feed(false);
+    // A batch the in-process view skipped (`hil run --monitor` behind) is the same kind of gap.
+    let skipped = feed(&|m| m.skipped(n_gap));
+    assert_eq!(skipped.view_skipped, n_gap);
+    assert_eq!(skipped.rejects, told.rejects);
+    assert!(screen(&skipped).contains(&format!("missed here (view behind): {n_gap}")));
+    let untold = feed(&|_| {});
     assert!(
         untold.rejects.values().sum::<u64>() > 1,
         "an unannounced gap must show: {:?}",

@@ -51,7 +51,10 @@ pub struct Model {
     /// monitor did not get the CPU in time): they never reached the model, and the frames
     /// after such a gap may be rejected for it (a counter that jumped too far).
     pub socket_dropped: u64,
-    /// A gap of dropped frames lies behind the last frame ([`Model::gap`]): until the next
+    /// Frames of an in-process session that the view skipped because it was behind (the
+    /// session never waits for it, [`Model::skipped`]).
+    pub view_skipped: u64,
+    /// A gap of missed frames lies behind the last frame ([`Model::gap`]): until the next
     /// good CycleStart, a frame that fails the checks because of it is not a reject.
     after_gap: bool,
     /// Frames not judged because a gap came before them (their counter or cycle was lost in
@@ -103,6 +106,7 @@ impl Model {
             fault: FaultCode::None,
             rejects: BTreeMap::new(),
             socket_dropped: 0,
+            view_skipped: 0,
             after_gap: false,
             unjudged_after_gap: 0,
             ctrl_rejects: (0, 0),
@@ -154,6 +158,20 @@ impl Model {
             return;
         }
         self.socket_dropped = dropped_total;
+        self.resync();
+    }
+
+    /// `n` frames of the session were skipped before the next one, the view being behind
+    /// (`hil run --monitor`): the same as a gap of the socket's ([`Model::gap`]).
+    pub fn skipped(&mut self, n: u64) {
+        if n > 0 {
+            self.view_skipped += n;
+            self.resync();
+        }
+    }
+
+    /// After a gap: every alive counter starts afresh, the cycle across it is not judged.
+    fn resync(&mut self) {
         for c in &mut self.checkers {
             c.reset();
         }
@@ -261,6 +279,21 @@ impl Model {
     pub fn t_s(&self) -> f64 {
         self.t_s
     }
+}
+
+/// What never reached the model, and why ("" when nothing).
+fn missed_text(m: &Model) -> String {
+    let mut s = String::new();
+    if m.socket_dropped > 0 {
+        s += &format!("  missed here (receive buffer full): {}", m.socket_dropped);
+    }
+    if m.view_skipped > 0 {
+        s += &format!("  missed here (view behind): {}", m.view_skipped);
+    }
+    if m.unjudged_after_gap > 0 {
+        s += &format!(", {} after the gaps not judged", m.unjudged_after_gap);
+    }
+    s
 }
 
 /// One plotted line: name, points, colour.
@@ -471,19 +504,7 @@ pub fn draw_view(f: &mut ratatui::Frame, m: &Model, st: &ViewStatus) {
         ),
         format!(
             "rejected here: {rejects}{}  controller: {} rejected, {} lost",
-            if m.socket_dropped > 0 {
-                format!(
-                    "  missed here (receive buffer full): {}{}",
-                    m.socket_dropped,
-                    if m.unjudged_after_gap > 0 {
-                        format!(", {} after the gaps not judged", m.unjudged_after_gap)
-                    } else {
-                        String::new()
-                    }
-                )
-            } else {
-                String::new()
-            },
+            missed_text(m),
             m.ctrl_rejects.0,
             m.ctrl_rejects.1
         ),
@@ -663,9 +684,6 @@ pub enum LiveEnd {
     Interrupted,
 }
 
-/// Reason under which [`live`] counts frames the session skipped because the view was behind.
-pub const SKIPPED: &str = "skipped (view behind)";
-
 /// The live view of an in-process session (`hil run --monitor`): takes the session's frames
 /// and events from `frames` into `model`, redraws `term` every `1 / redraw_hz` s (unless
 /// paused), polls `keys` first and then once per redraw and sends Start/Stop/FaultReset into
@@ -737,9 +755,7 @@ pub fn live<B: ratatui::backend::Backend>(
                         Some(Event::CaseEnd(line)) => outcomes.push(line),
                         None => {}
                     }
-                    if b.skipped > 0 {
-                        *model.rejects.entry(SKIPPED.to_string()).or_default() += b.skipped;
-                    }
+                    model.skipped(b.skipped);
                     for (t_s, f) in &b.frames {
                         model.on_frame((t_s * 1e6) as u64, f);
                     }
