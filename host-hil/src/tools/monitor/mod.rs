@@ -883,20 +883,24 @@ fn open_socket(a: &MonitorArgs) -> anyhow::Result<(crate::bus::socketcan::Socket
 }
 
 /// Feed `model` with what `bus` brings within `wait` (at most one frame), a gap of the
-/// socket's own noted before the frame it precedes.
+/// socket's own noted before the frame it precedes; `false` when none came.
 fn take(
     bus: &mut crate::bus::socketcan::SocketCanBus,
     model: &mut Model,
     t0: std::time::Instant,
     wait: std::time::Duration,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<bool> {
     use crate::bus::Bus;
-    if let Some(f) = bus.recv_timeout(wait).map_err(|e| anyhow::anyhow!("{e}"))? {
-        model.gap(bus.drops_at_last());
-        model.on_frame(t0.elapsed().as_micros() as u64, &f);
-    }
-    Ok(())
+    let Some(f) = bus.recv_timeout(wait).map_err(|e| anyhow::anyhow!("{e}"))? else {
+        return Ok(false);
+    };
+    model.gap(bus.drops_at_last());
+    model.on_frame(t0.elapsed().as_micros() as u64, &f);
+    Ok(true)
 }
+
+/// How long a headless monitor at its end keeps taking what its socket already holds.
+const DRAIN_AT_END: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// `hil monitor --headless-s S`: the model fed from `iface` for `secs` of wall time (or until
 /// SIGINT or SIGTERM, the way a script ends it with the session it watched), drawn at
@@ -935,6 +939,14 @@ fn headless(a: &MonitorArgs, secs: f64) -> anyhow::Result<()> {
         }
     }
     let watched_s = t0.elapsed().as_secs_f64();
+    // The frames the kernel had already queued for it were on the bus while it watched: taken
+    // (for at most DRAIN_AT_END), then the drops after the last one counted, so that frames
+    // received and dropped add up to what the bus carried.
+    let drain_end = Instant::now() + DRAIN_AT_END;
+    while Instant::now() < drain_end && take(&mut bus, &mut model, t0, Duration::ZERO)? {}
+    if let Some(d) = bus.dropped() {
+        model.gap(d);
+    }
     let screen = screen_text(&model, false);
     if let Some(p) = &a.screen {
         std::fs::write(p, &screen).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
