@@ -265,11 +265,20 @@ def cmd_check(a):
     rt_log = (run / "realtime.log").read_text(errors="replace") if (run / "realtime.log").exists() else ""
     node_fifo = "hil controller: scheduling SCHED_FIFO" in rt_log
     wake = rt.get("wake_lateness") or {}
-    # A budget of at least half the run's cycles: what the machine measured of itself says it
-    # cannot keep a 1 kHz loop (TCG emulates ~10x slower than the host), so completion is not
-    # asked of it; the scheduling and the misses within the budget still are.
+    # Completion is asked only of a machine that measured itself able to keep a 1 kHz loop
+    # before the run (TCG emulates ~10x slower than the host); the scheduling and the misses
+    # within the budget are asked always. Two measurements say it cannot:
+    # - a budget of at least half the run's cycles (timer lateness, slow round trips);
+    # - the in-process calibration run (plant and controller on one thread, no bus) taking a
+    #   second of wall time or more per simulated second: then the plant and the node, one
+    #   after the other in each cycle, need more than the cycle, and the plant falls behind
+    #   from the first cycle on (measured 2026-12-23 at 1.44 s per simulated second: 4 772 of
+    #   4 773 cycles late by more than half a cycle, then a 10 ms stall tripped the watchdog).
     rt_cycles = round(float(session.get("realtime_s") or 0) * 1000)
-    keeps_up = budget.get("deadline_misses_max", rt_cycles) < rt_cycles / 2
+    calib = session.get("calib_wall_per_sim_s")
+    calib = float(calib) if isinstance(calib, (int, float)) else None
+    too_slow = calib is None or calib >= 1.0
+    keeps_up = (budget.get("deadline_misses_max", rt_cycles) < rt_cycles / 2) and not too_slow
     completed = session.get("realtime_rc") == 0 and rt.get("completed") is True
     rt_ok = ((completed or not keeps_up) and plant == "SCHED_FIFO" and node_fifo
              and misses is not None and misses <= budget.get("deadline_misses_max", -1))
@@ -280,7 +289,11 @@ def cmd_check(a):
                f"p99 {fmt(wake.get('p99_us'))} max {fmt(wake.get('max_us'))} us; round trip p50 "
                f"{fmt(rt.get('latency_p50_us'))} p99 {fmt(rt.get('latency_p99_us'))} us"
                if "__error__" not in rt else f"exit {session.get('realtime_rc')}; {rt['__error__']}")
-    if not keeps_up:
+    if too_slow:
+        rt_line += (f"; completion not asked: in-process the plant and the controller took {fmt(calib)} s "
+                    "of wall time per simulated second here (a 1 kHz loop needs less than 1), "
+                    "this machine cannot keep a 1 kHz loop")
+    elif not keeps_up:
         rt_line += ("; completion not asked: the budget measured here exceeds half the run's "
                     f"{rt_cycles} cycles, this machine cannot keep a 1 kHz loop")
     if rt.get("stop_cause"):
