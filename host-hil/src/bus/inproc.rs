@@ -8,10 +8,25 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Default)]
 struct Queue {
     frames: Mutex<(VecDeque<RawFrame>, bool)>,
     ready: Condvar,
+}
+
+/// Frames a direction of the bus holds without growing: 200 cycles of a stalled reader at the
+/// plant's five sensor frames a cycle. Allocated at the start, so that a reader that falls
+/// behind (a node thread off the CPU) does not make the sender allocate in its loop; a
+/// real-time session allocated 6 times in 1 500 cycles on a loaded host when the queue grew
+/// from empty.
+const QUEUE_FRAMES: usize = 1024;
+
+impl Default for Queue {
+    fn default() -> Self {
+        Self {
+            frames: Mutex::new((VecDeque::with_capacity(QUEUE_FRAMES), false)),
+            ready: Condvar::new(),
+        }
+    }
 }
 
 /// One end of an in-process bus.
@@ -112,6 +127,8 @@ mod tests {
             );
         }
         assert_eq!(b.recv_timeout(Duration::from_millis(5)).unwrap(), None);
+        // Room for a reader that falls behind, made at the start.
+        assert!(a.tx.frames.lock().unwrap().0.capacity() >= QUEUE_FRAMES);
         drop(a);
         assert!(matches!(
             b.recv_timeout(Duration::from_millis(5)),
