@@ -48,8 +48,8 @@ pub struct Model {
     /// Frames this monitor rejected, by reason.
     pub rejects: BTreeMap<String, u64>,
     /// Frames the monitor's own socket dropped because its receive buffer was full (the
-    /// monitor did not get the CPU in time): they never reached the model, and the frames
-    /// after such a gap may be rejected for it (a counter that jumped too far).
+    /// monitor did not get the CPU in time): they never reached the model, and the checks
+    /// start afresh after them ([`Model::gap`]).
     pub socket_dropped: u64,
     /// Frames of an in-process session that the view skipped because it was behind (the
     /// session never waits for it, [`Model::skipped`]).
@@ -365,7 +365,7 @@ fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64, with_zero: bool) -> C
                 .data(d)
         })
         .collect();
-    let t0 = (t - WINDOW_S).max(0.0);
+    let t0 = window_start(t);
     let t1 = t0 + WINDOW_S;
     Chart::new(ds)
         .block(Block::bordered().title(Line::from(head)))
@@ -382,6 +382,11 @@ fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64, with_zero: bool) -> C
         )
 }
 
+/// The start of the plotted window that ends at `t` (the last [`WINDOW_S`], not before 0).
+fn window_start(t: f64) -> f64 {
+    (t - WINDOW_S).max(0.0)
+}
+
 /// The points of `s` to draw in the window of [`WINDOW_S`] up to `t` cut into `slices` equal
 /// parts of time: in each part its lowest and its highest point, in time order. A line through
 /// them covers the same range in every part as the line through all points, so on a canvas
@@ -389,7 +394,7 @@ fn chart<'a>(title: &'a str, sets: Vec<Line2<'a>>, t: f64, with_zero: bool) -> C
 /// where two parts' lines join), for a fraction of the drawing: a 1 kHz series holds 5 000
 /// points, a panel a few hundred columns of dots.
 pub fn decimated(s: &Series, t: f64, slices: usize) -> Vec<(f64, f64)> {
-    let t0 = (t - WINDOW_S).max(0.0);
+    let t0 = window_start(t);
     let width = WINDOW_S / slices.max(1) as f64;
     let mut out = Vec::with_capacity(2 * slices.min(s.0.len()));
     type Point = (f64, f64);
