@@ -246,14 +246,14 @@ def cmd_check(a):
     # frame sent is either received and judged or counted as dropped by its socket, and none of
     # those the bus delivered is rejected.
     gap, sent = load_json(run / "monitor-gap.json"), load_json(run / "monitor-gap-sent.json")
+    gap_name = "hil monitor: its own gaps counted and placed (stopped, 64 KiB buffer)"
     if "__error__" in gap or "__error__" in sent:
-        crit("hil monitor: its own gaps counted and placed (stopped, 64 KiB buffer)", False,
-             gap.get("__error__") or sent.get("__error__"))
+        crit(gap_name, False, gap.get("__error__") or sent.get("__error__"))
     else:
         got, dropped, n = gap.get("frames", 0), gap.get("socket_dropped", 0), sent.get("sent")
         gap_ok = (sent.get("monitor_rc") == 0 and dropped > 0 and got + dropped == n
                   and not gap.get("rejects"))
-        crit("hil monitor: its own gaps counted and placed (stopped, 64 KiB buffer)", gap_ok,
+        crit(gap_name, gap_ok,
              f"exit {sent.get('monitor_rc')}; sent {n}, received {got} + dropped {dropped} = {got + dropped}; "
              f"rejects {gap.get('rejects')}; {gap.get('unjudged_after_gap')} after the gaps not judged")
 
@@ -271,9 +271,7 @@ def cmd_check(a):
     # - a budget of at least half the run's cycles (timer lateness, slow round trips);
     # - the in-process calibration run (plant and controller on one thread, no bus) taking a
     #   second of wall time or more per simulated second: then the plant and the node, one
-    #   after the other in each cycle, need more than the cycle, and the plant falls behind
-    #   from the first cycle on (measured 2026-12-23 at 1.44 s per simulated second: 4 772 of
-    #   4 773 cycles late by more than half a cycle, then a 10 ms stall tripped the watchdog).
+    #   after the other in each cycle, need more than the cycle (the run behind it: docs/vcan.md).
     rt_cycles = round(float(session.get("realtime_s") or 0) * 1000)
     calib = session.get("calib_wall_per_sim_s")
     calib = float(calib) if isinstance(calib, (int, float)) else None

@@ -13,11 +13,9 @@ struct Queue {
     ready: Condvar,
 }
 
-/// Frames a direction of the bus holds without growing: 200 cycles of a stalled reader at the
-/// plant's five sensor frames a cycle. Allocated at the start, so that a reader that falls
-/// behind (a node thread off the CPU) does not make the sender allocate in its loop; a
-/// real-time session allocated 6 times in 1 500 cycles on a loaded host when the queue grew
-/// from empty.
+/// Frames a direction of the bus holds without growing, allocated at the start so that a
+/// reader that falls behind (a node thread off the CPU) does not make the sender allocate in
+/// its real-time loop: 200 cycles of a stalled reader at the plant's five sensor frames a cycle.
 const QUEUE_FRAMES: usize = 1024;
 
 impl Default for Queue {
